@@ -1,0 +1,1 @@
+"""The ``nova-data`` command line (installed as the ``nova_data_cli`` package)."""

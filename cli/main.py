@@ -1,0 +1,38 @@
+"""``nova-data``: the click command group.
+
+Commands only parse arguments into config objects and call the library.
+"""
+
+from __future__ import annotations
+
+import click
+from nova_data_cli.schema_cmd import schema
+
+from nova_data import __version__
+from nova_data.logging_setup import LOG_LEVELS, configure_logging
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="nova-data")
+@click.option(
+    "--log-level",
+    type=click.Choice(LOG_LEVELS, case_sensitive=False),
+    default="info",
+    show_default=True,
+    help="Verbosity of the library's log messages (stderr).",
+)
+def cli(log_level: str) -> None:
+    """Turn driving logs (nuScenes, Waymo, the synthetic town) into token-ready records."""
+    configure_logging(log_level.lower())
+
+
+cli.add_command(schema)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    cli(prog_name="nova-data")
+
+
+if __name__ == "__main__":
+    main()

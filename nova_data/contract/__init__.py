@@ -1,0 +1,49 @@
+"""The record contract (schema v1): specs, Arrow schema and codec, validator, docs."""
+
+from __future__ import annotations
+
+from nova_data.contract.arrow import (
+    METADATA_CONTRACT_KEY,
+    METADATA_DIMS_KEY,
+    METADATA_VERSION_KEY,
+    arrow_schema,
+    decode_value,
+    encode_value,
+    records_to_table,
+    table_to_records,
+)
+from nova_data.contract.spec import (
+    FIELD_KINDS,
+    SCHEMA_VERSION,
+    Contract,
+    FieldSpec,
+    contract_from_json,
+    load_contract,
+)
+from nova_data.contract.validate import (
+    check_record,
+    dims_from_schema,
+    validate_record,
+    validate_table,
+)
+
+__all__ = [
+    "FIELD_KINDS",
+    "METADATA_CONTRACT_KEY",
+    "METADATA_DIMS_KEY",
+    "METADATA_VERSION_KEY",
+    "SCHEMA_VERSION",
+    "Contract",
+    "FieldSpec",
+    "arrow_schema",
+    "check_record",
+    "contract_from_json",
+    "decode_value",
+    "dims_from_schema",
+    "encode_value",
+    "load_contract",
+    "records_to_table",
+    "table_to_records",
+    "validate_record",
+    "validate_table",
+]

@@ -1,0 +1,360 @@
+"""Typed log objects: what every source yields and every feature stage consumes.
+
+Frozen dataclasses holding numpy arrays. Shapes and dtypes are checked on construction
+(a :class:`SourceError` names the object, the field and, where known, the token), and
+arrays are made read-only so that no stage can change another's input.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry.base import BaseGeometry
+
+from nova_data.errors import SourceError
+from nova_data.geometry import SE3
+
+__all__ = [
+    "AgentBox",
+    "CameraFrame",
+    "CanState",
+    "EgoPose",
+    "Frame",
+    "LidarSweep",
+    "PoseTrack",
+    "Scene",
+    "VectorMap",
+]
+
+
+def _frozen_array(
+    owner: str,
+    name: str,
+    value: Any,
+    dtype: Any,
+    shape: tuple[int | None, ...],
+    *,
+    finite: bool = True,
+) -> NDArray[Any]:
+    """A read-only copy of ``value`` as ``dtype`` with ``shape`` (None = any size)."""
+    try:
+        array = np.array(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise SourceError(f"{owner}.{name}: cannot convert to {np.dtype(dtype)} ({exc})") from exc
+    if array.ndim != len(shape) or any(
+        w is not None and g != w for g, w in zip(array.shape, shape)
+    ):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise SourceError(f"{owner}.{name}: expected shape {want}, got {array.shape}")
+    if finite and array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+        raise SourceError(f"{owner}.{name}: contains NaN or infinite values")
+    array.setflags(write=False)
+    return array
+
+
+def _check_int(owner: str, name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise SourceError(f"{owner}.{name}: expected an integer, got {type(value).__name__}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class EgoPose:
+    """Pose of the ego vehicle at one time.
+
+    Attributes:
+        timestamp_us: Unix microseconds.
+        world_from_ego: SE3 from the ego frame (x forward, y left, z up, rear axle) to world.
+    """
+
+    timestamp_us: int
+    world_from_ego: SE3
+
+    def __post_init__(self) -> None:
+        _check_int("EgoPose", "timestamp_us", self.timestamp_us)
+        if not isinstance(self.world_from_ego, SE3):
+            raise SourceError(f"EgoPose.world_from_ego at {self.timestamp_us} us: expected SE3")
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """One camera image with its calibration.
+
+    Exactly one of ``image_path`` (a JPEG/PNG file) or ``image_rgb`` (pixels) is set.
+
+    Attributes:
+        channel: sensor name (CAM_FRONT, FRONT).
+        timestamp_us: capture time, Unix microseconds.
+        intrinsics: (3, 3) float64 pinhole K, px (undistorted image).
+        width_px, height_px: image size.
+        ego_from_camera: SE3 from the camera frame (OpenCV) to the ego frame.
+        ego_pose: ego pose at ``timestamp_us``.
+        image_path: file holding the image.
+        image_rgb: (height, width, 3) uint8 RGB pixels.
+        token: source token of the image (for error messages), if any.
+    """
+
+    channel: str
+    timestamp_us: int
+    intrinsics: NDArray[np.float64]
+    width_px: int
+    height_px: int
+    ego_from_camera: SE3
+    ego_pose: EgoPose
+    image_path: Path | None = None
+    image_rgb: NDArray[np.uint8] | None = None
+    token: str = ""
+
+    def __post_init__(self) -> None:
+        owner = f"CameraFrame({self.channel} {self.token or self.timestamp_us})"
+        _check_int(owner, "timestamp_us", self.timestamp_us)
+        object.__setattr__(
+            self,
+            "intrinsics",
+            _frozen_array(owner, "intrinsics", self.intrinsics, np.float64, (3, 3)),
+        )
+        if (self.image_path is None) == (self.image_rgb is None):
+            raise SourceError(f"{owner}: exactly one of image_path and image_rgb must be set")
+        if self.image_rgb is not None:
+            rgb = _frozen_array(
+                owner, "image_rgb", self.image_rgb, np.uint8, (self.height_px, self.width_px, 3)
+            )
+            object.__setattr__(self, "image_rgb", rgb)
+        if self.width_px <= 0 or self.height_px <= 0:
+            raise SourceError(
+                f"{owner}: image size must be positive, got {self.width_px}x{self.height_px}"
+            )
+
+
+@dataclass(frozen=True)
+class LidarSweep:
+    """One LiDAR sweep.
+
+    Attributes:
+        channel: sensor name (LIDAR_TOP, TOP).
+        timestamp_us: sweep time, Unix microseconds.
+        points: (N, C) float32, C >= 3: x, y, z in the LiDAR frame (m), then extra
+            channels (nuScenes: intensity, ring index).
+        ego_from_lidar: SE3 from the LiDAR frame to the ego frame.
+        ego_pose: ego pose at ``timestamp_us``.
+        source_path: file the points came from, if any.
+    """
+
+    channel: str
+    timestamp_us: int
+    points: NDArray[np.float32]
+    ego_from_lidar: SE3
+    ego_pose: EgoPose
+    source_path: Path | None = None
+
+    def __post_init__(self) -> None:
+        owner = f"LidarSweep({self.channel} {self.source_path or self.timestamp_us})"
+        _check_int(owner, "timestamp_us", self.timestamp_us)
+        points = _frozen_array(owner, "points", self.points, np.float32, (None, None))
+        if points.shape[1] < 3:
+            raise SourceError(f"{owner}.points: expected at least 3 columns, got {points.shape[1]}")
+        object.__setattr__(self, "points", points)
+
+
+@dataclass(frozen=True)
+class AgentBox:
+    """Another road user at one time, world frame.
+
+    Attributes:
+        track_id: instance id, stable within a scene.
+        category: class name (vehicle.car, human.pedestrian.adult, ...).
+        center_world: (3,) float64 box centre, m.
+        size_lwh: (3,) float64 length, width, height, m.
+        yaw_rad: heading in the world frame, CCW from east.
+        velocity_world: (2,) float64 vx, vy in m/s (zeros when unknown).
+    """
+
+    track_id: str
+    category: str
+    center_world: NDArray[np.float64]
+    size_lwh: NDArray[np.float64]
+    yaw_rad: float
+    velocity_world: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+
+    def __post_init__(self) -> None:
+        owner = f"AgentBox({self.track_id})"
+        object.__setattr__(
+            self,
+            "center_world",
+            _frozen_array(owner, "center_world", self.center_world, np.float64, (3,)),
+        )
+        size = _frozen_array(owner, "size_lwh", self.size_lwh, np.float64, (3,))
+        if np.any(size <= 0):
+            raise SourceError(f"{owner}.size_lwh: sizes must be positive, got {size.tolist()}")
+        object.__setattr__(self, "size_lwh", size)
+        object.__setattr__(
+            self,
+            "velocity_world",
+            _frozen_array(owner, "velocity_world", self.velocity_world, np.float64, (2,)),
+        )
+        if not np.isfinite(self.yaw_rad):
+            raise SourceError(f"{owner}.yaw_rad: not finite")
+
+
+@dataclass(frozen=True)
+class CanState:
+    """Vehicle bus signals aligned to one key frame.
+
+    Attributes:
+        steering_wheel_rad: steering-wheel angle, rad, positive left (not road-wheel).
+        speed_mps: vehicle speed, m/s.
+        utime_us: time of the CAN message used.
+    """
+
+    steering_wheel_rad: float
+    speed_mps: float
+    utime_us: int
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.steering_wheel_rad) and np.isfinite(self.speed_mps)):
+            raise SourceError(f"CanState at {self.utime_us} us: non-finite steering or speed")
+
+
+@dataclass(frozen=True)
+class PoseTrack:
+    """The ego path at the source's full pose rate (used for steering and the future).
+
+    Attributes:
+        timestamps_us: (T,) int64, strictly increasing.
+        xyz_m: (T, 3) float64 positions, world frame.
+        yaw_rad: (T,) float64 headings, world frame (unwrapped or wrapped).
+    """
+
+    timestamps_us: NDArray[np.int64]
+    xyz_m: NDArray[np.float64]
+    yaw_rad: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        t = _frozen_array("PoseTrack", "timestamps_us", self.timestamps_us, np.int64, (None,))
+        if t.size and np.any(np.diff(t) <= 0):
+            raise SourceError("PoseTrack.timestamps_us: not strictly increasing")
+        object.__setattr__(self, "timestamps_us", t)
+        object.__setattr__(
+            self, "xyz_m", _frozen_array("PoseTrack", "xyz_m", self.xyz_m, np.float64, (t.size, 3))
+        )
+        object.__setattr__(
+            self,
+            "yaw_rad",
+            _frozen_array("PoseTrack", "yaw_rad", self.yaw_rad, np.float64, (t.size,)),
+        )
+
+
+class VectorMap:
+    """Per-layer shapely geometries of one map location, world frame, with spatial indexes.
+
+    Attributes:
+        location: map name (boston-seaport, singapore-onenorth, ...).
+        layers: layer name -> tuple of shapely geometries (polygons or lines).
+    """
+
+    def __init__(self, location: str, layers: Mapping[str, tuple[BaseGeometry, ...]]) -> None:
+        self.location = location
+        self.layers: dict[str, tuple[BaseGeometry, ...]] = {}
+        self._trees: dict[str, shapely.STRtree] = {}
+        for name, geometries in layers.items():
+            geoms = tuple(geometries)
+            for index, geom in enumerate(geoms):
+                if not isinstance(geom, BaseGeometry):
+                    raise SourceError(
+                        f"VectorMap({location}).{name}[{index}]: not a shapely geometry"
+                    )
+            self.layers[name] = geoms
+            self._trees[name] = shapely.STRtree(list(geoms))
+
+    def query(
+        self, layer: str, bounds: tuple[float, float, float, float]
+    ) -> tuple[BaseGeometry, ...]:
+        """Geometries of ``layer`` whose bounding boxes meet ``bounds`` (minx, miny, maxx, maxy), m.
+
+        Raises:
+            SourceError: the map has no such layer.
+        """
+        if layer not in self._trees:
+            raise SourceError(
+                f"VectorMap({self.location}): no layer {layer!r}; has {sorted(self.layers)}"
+            )
+        hits = self._trees[layer].query(shapely.box(*bounds))
+        geoms = self.layers[layer]
+        return tuple(geoms[i] for i in sorted(int(h) for h in hits))
+
+    def __repr__(self) -> str:
+        counts = ", ".join(f"{k}={len(v)}" for k, v in self.layers.items())
+        return f"VectorMap({self.location}: {counts})"
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One key frame: the sensors and context a record is built from.
+
+    Attributes:
+        index: position of the key frame within its scene, from 0.
+        timestamp_us: key-frame time (Unix microseconds).
+        token: source token (nuScenes sample token, Waymo frame id).
+        ego_pose: ego pose at ``timestamp_us``.
+        camera: the front camera.
+        lidar: the top LiDAR sweep (optionally accumulated).
+        agents: other road users at ``timestamp_us``.
+        can: CAN signals, or None when the source has none.
+    """
+
+    index: int
+    timestamp_us: int
+    token: str
+    ego_pose: EgoPose
+    camera: CameraFrame
+    lidar: LidarSweep
+    agents: tuple[AgentBox, ...] = ()
+    can: CanState | None = None
+
+    def __post_init__(self) -> None:
+        _check_int(f"Frame({self.token})", "index", self.index)
+        _check_int(f"Frame({self.token})", "timestamp_us", self.timestamp_us)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A contiguous drive: its key frames, the full-rate ego path and the map.
+
+    Attributes:
+        dataset: nuscenes, waymo or synthetic.
+        log_id: source log.
+        scene_id: scene name / segment context name.
+        location: map location.
+        frames: key frames in time order.
+        ego_track: ego poses at the source's full rate.
+        vector_map: the location's vector map, or None when the source has none.
+        wheelbase_m: the vehicle's wheelbase (Renault Zoe, Jaguar I-PACE), m.
+        source_root: dataset root the paths are relative to.
+    """
+
+    dataset: str
+    log_id: str
+    scene_id: str
+    location: str
+    frames: tuple[Frame, ...]
+    ego_track: PoseTrack
+    vector_map: VectorMap | None
+    wheelbase_m: float
+    source_root: Path | None = None
+
+    def __post_init__(self) -> None:
+        times = [f.timestamp_us for f in self.frames]
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise SourceError(
+                f"Scene({self.scene_id}): key frames not in strictly increasing time order"
+            )
+        if not (np.isfinite(self.wheelbase_m) and self.wheelbase_m > 0):
+            raise SourceError(
+                f"Scene({self.scene_id}): wheelbase_m must be positive, got {self.wheelbase_m}"
+            )

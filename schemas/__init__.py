@@ -1,0 +1,1 @@
+"""Record contract data, installed as ``nova_data.schemas`` (JSON files only, no code)."""

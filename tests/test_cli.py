@@ -1,0 +1,50 @@
+"""The nova-data command group."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from click.testing import CliRunner
+from nova_data_cli.main import cli
+
+from nova_data import __version__
+
+
+def test_version_and_help():
+    runner = CliRunner()
+    result = runner.invoke(cli, ["--version"])
+    assert result.exit_code == 0
+    assert __version__ in result.output
+    result = runner.invoke(cli, ["--help"])
+    assert result.exit_code == 0
+    assert "--log-level" in result.output
+
+
+def test_schema_json_is_the_contract(contract):
+    result = CliRunner().invoke(cli, ["schema", "--format", "json"])
+    assert result.exit_code == 0
+    assert json.loads(result.output)["version"] == contract.version
+
+
+def test_console_script_is_installed():
+    out = subprocess.run(
+        [sys.executable, "-m", "nova_data_cli.main", "--version"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "nova-data" in out.stdout
+
+
+def test_no_generic_cli_module_installed(tmp_path):
+    # Run outside the source tree so only what the install put on sys.path is visible.
+    code = (
+        "import importlib.util as u; "
+        "print(u.find_spec('cli'), u.find_spec('nova_data_cli') is not None)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.split() == ["None", "True"]

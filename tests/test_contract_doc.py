@@ -1,0 +1,22 @@
+"""docs/record-format.md is generated from schemas/ and must not go stale."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from nova_data.contract.doc import render_markdown
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "record-format.md"
+
+
+def test_record_format_doc_is_current(contract):
+    expected = render_markdown(contract)
+    assert DOC.read_text(encoding="utf-8") == expected, (
+        "docs/record-format.md is stale: run `python tools/gen_record_doc.py`"
+    )
+
+
+def test_doc_lists_every_field(contract):
+    text = render_markdown(contract)
+    for name in contract.names:
+        assert f"| `{name}` |" in text
