@@ -1,0 +1,117 @@
+"""Configuration of the synthetic town: world layout, traffic, sensors, export."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from nova_data.errors import ConfigError
+
+__all__ = ["LOCATIONS", "LocationSpec", "TownConfig"]
+
+
+@dataclass(frozen=True)
+class LocationSpec:
+    """A real nuScenes location the town is written under, with its real calibration.
+
+    Calibration values are nuScenes' own (see shared/reference/nuscenes-format.md): the
+    synthetic camera and LiDAR sit where the real ones do, so converters see real numbers.
+    """
+
+    name: str
+    log_prefix: str
+    drive_on_left: bool
+    canvas_edge_m: tuple[float, float]
+    map_png_hash: str
+    cam_translation: tuple[float, float, float]
+    cam_rotation_wxyz: tuple[float, float, float, float]
+    cam_fx: float
+    cam_cx: float
+    cam_cy: float
+    lidar_translation: tuple[float, float, float]
+
+
+_BOSTON_CAM_Q = (0.5077241387638071, -0.4973392230703816, 0.49837167536166627, -0.4964832014373754)
+
+LOCATIONS: dict[str, LocationSpec] = {
+    "boston-seaport": LocationSpec(
+        "boston-seaport",
+        "n008",
+        False,
+        (2979.5, 2118.1),
+        "36092f0b03a857c6a3403e25b4b7aab3",
+        (1.72200568478, 0.00475453292289, 1.49491291905),
+        _BOSTON_CAM_Q,
+        1252.8131021185304,
+        826.588114781398,
+        469.9846626224581,
+        (0.985793, 0.0, 1.84019),
+    ),
+    "singapore-onenorth": LocationSpec(
+        "singapore-onenorth",
+        "n015",
+        True,
+        (1585.6, 2025.0),
+        "53992ee3023e5494b90c316c183be829",
+        (1.70079118954, 0.0159456324149, 1.51095763913),
+        _BOSTON_CAM_Q,
+        1266.417203046554,
+        816.2670197447984,
+        491.50706579294757,
+        (0.943713, 0.0, 1.84023),
+    ),
+}
+
+
+@dataclass(frozen=True)
+class TownConfig:
+    """Everything that shapes a synthetic drive. Same config + seed = same bytes.
+
+    Attributes:
+        grid: intersections along x and y.
+        block_m: (min, max) spacing between neighbouring intersections, m.
+        scene_duration_s: length of each exported scene, s (nuScenes scenes are ~20 s).
+        location: nuScenes location name (sets calibration, traffic side, map file name).
+        vehicles: moving vehicles besides the ego.
+        pedestrians: pedestrians (each crosses at a crosswalk).
+        parked_per_road: mean parked cars per road.
+        image_size: (width, height) of the nuScenes camera, px (the real one is 1600x900).
+        waymo_image_size: (width, height) of the Waymo FRONT camera, px (real: 1920x1280).
+        camera_hz: camera rate (nuScenes CAM_FRONT runs at 12 Hz).
+        lidar_hz: LiDAR rate (20 Hz for nuScenes).
+        route_length_m: (min, max) length of the ego's planned route, m.
+    """
+
+    grid: tuple[int, int] = (3, 3)
+    block_m: tuple[float, float] = (90.0, 130.0)
+    scene_duration_s: float = 20.0
+    location: str = "boston-seaport"
+    vehicles: int = 10
+    pedestrians: int = 8
+    parked_per_road: float = 2.0
+    image_size: tuple[int, int] = (1600, 900)
+    waymo_image_size: tuple[int, int] = (1920, 1280)
+    camera_hz: float = 12.0
+    lidar_hz: float = 20.0
+    route_length_m: tuple[float, float] = (150.0, 260.0)
+    lane_width_m: float = 3.5
+    shoulder_m: float = 2.5
+    speed_limit_mps: float = 11.0
+
+    def __post_init__(self) -> None:
+        if self.location not in LOCATIONS:
+            raise ConfigError(f"location: {self.location!r} is not one of {sorted(LOCATIONS)}")
+        if min(self.grid) < 2:
+            raise ConfigError(f"grid: needs at least 2x2 intersections, got {self.grid}")
+        if self.scene_duration_s <= 0:
+            raise ConfigError(f"scene_duration_s: must be positive, got {self.scene_duration_s}")
+        if min(self.image_size) < 16 or min(self.waymo_image_size) < 16:
+            raise ConfigError("image_size: both sides must be at least 16 px")
+        if self.vehicles < 0 or self.pedestrians < 0 or self.parked_per_road < 0:
+            raise ConfigError("vehicles, pedestrians, parked_per_road: must not be negative")
+
+    @property
+    def spec(self) -> LocationSpec:
+        return LOCATIONS[self.location]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
