@@ -1,0 +1,179 @@
+"""Write synthetic drives as a nuScenes dataset: 13 tables, samples/sweeps, map, CAN bus.
+
+Layout (see shared/reference/nuscenes-format.md)::
+
+    <out>/<version>/{attribute,calibrated_sensor,category,ego_pose,instance,log,map,
+                     sample,sample_annotation,sample_data,scene,sensor,visibility}.json
+    <out>/samples/{CAM_FRONT,LIDAR_TOP}/<logfile>__<channel>__<ts>.{jpg,pcd.bin}
+    <out>/sweeps/...                      (non-key frames)
+    <out>/maps/<hash>.png                 (semantic prior, 10 px/m)
+    <out>/maps/expansion/<location>.json  (map expansion v1.3)
+    <out>/can_bus/scene-NNNN_<message>.json
+
+The whole tree is written under ``<out>.partial`` and renamed into place at the end, so
+a reader never sees half a dataset.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from nova_data.errors import ConfigError
+from nova_data.town.can_bus import can_messages
+from nova_data.town.config import TownConfig
+from nova_data.town.drive import record_drive
+from nova_data.town.nuscenes_map import build_map_expansion
+from nova_data.town.nuscenes_scene import SceneWriter
+from nova_data.town.sensors import SensorRig
+from nova_data.town.texture import paint_ground
+from nova_data.town.tokens import Tokens
+from nova_data.town.world import Town, World
+
+__all__ = ["NUSCENES_TABLES", "export_nuscenes"]
+
+NUSCENES_TABLES = (
+    "attribute",
+    "calibrated_sensor",
+    "category",
+    "ego_pose",
+    "instance",
+    "log",
+    "map",
+    "sample",
+    "sample_annotation",
+    "sample_data",
+    "scene",
+    "sensor",
+    "visibility",
+)
+# 2018-08-01 19:26:43.547590 UTC: scenes start an hour apart from here.
+BASE_TIMESTAMP_US = 1533151603547590
+CATEGORIES = {
+    "vehicle.car": "Vehicle designed primarily for personal use, e.g. sedans, hatch-backs.",
+    "human.pedestrian.adult": "Adult subcategory.",
+}
+ATTRIBUTES = {
+    "vehicle.moving": "Vehicle is moving.",
+    "vehicle.stopped": "Vehicle, with a driver/rider in/on it, is currently stationary.",
+    "vehicle.parked": "Vehicle is stationary (usually for longer duration) with no driver.",
+    "pedestrian.moving": "The human is moving.",
+    "pedestrian.standing": "The human is standing.",
+    "pedestrian.sitting_lying_down": "The human is sitting or lying down.",
+    "cycle.with_rider": "There is a rider on the bicycle or motorcycle.",
+    "cycle.without_rider": "There is NO rider on the bicycle or motorcycle.",
+}
+VISIBILITY = (
+    ("1", "v0-40", "visibility of whole object is between 0 and 40%"),
+    ("2", "v40-60", "visibility of whole object is between 40 and 60%"),
+    ("3", "v60-80", "visibility of whole object is between 60 and 80%"),
+    ("4", "v80-100", "visibility of whole object is between 80 and 100%"),
+)
+
+
+def _write_json(path: Path, content: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(content, indent=0, separators=(",", ":")))
+
+
+def export_nuscenes(
+    out_dir: Path,
+    config: TownConfig,
+    seed: int,
+    scenes: int,
+    *,
+    version: str = "v1.0-mini",
+    progress: Callable[[int], None] | None = None,
+) -> Path:
+    """Synthesise ``scenes`` drives in the town of ``seed`` and write them to ``out_dir``.
+
+    Returns ``out_dir``. Raises ConfigError if ``out_dir`` exists and is not empty.
+    ``progress(n)`` is called after each scene with the number of scenes finished.
+    """
+    out_dir = Path(out_dir)
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise ConfigError(f"{out_dir}: already exists and is not empty; choose a new --out")
+    if scenes < 1:
+        raise ConfigError(f"scenes: must be at least 1, got {scenes}")
+    tmp = out_dir.with_name(out_dir.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    tok = Tokens(f"nuscenes/{seed}/{config.location}")
+    town = Town.generate(config, seed)
+    texture = paint_ground(town.layout, town.network)
+    rig = SensorRig(town, texture, config)
+    tables: dict[str, list[dict[str, Any]]] = {name: [] for name in NUSCENES_TABLES}
+    _static_tables(tables, tok)
+    spec = config.spec
+    map_png = f"maps/{spec.map_png_hash}.png"
+    _write_semantic_prior(tmp / map_png, town)
+    _write_json(tmp / "maps" / "expansion" / f"{config.location}.json", build_map_expansion(town))
+    for i in range(scenes):
+        start_us = BASE_TIMESTAMP_US + i * 3_600_000_000
+        world = World(town, scene_seed=i)
+        log = record_drive(world, config.scene_duration_s + 0.2)
+        writer = SceneWriter(tmp, tables, tok, rig, config, i, start_us)
+        t0, t1 = writer.write(log)
+        name = f"scene-{i + 1:04d}"
+        for message, content in can_messages(log, start_us, t0, t1).items():
+            _write_json(tmp / "can_bus" / f"{name}_{message}.json", content)
+        if progress is not None:
+            progress(i + 1)
+    tables["map"].append(
+        {
+            "token": tok("map", config.location),
+            "log_tokens": [r["token"] for r in tables["log"]],
+            "category": "semantic_prior",
+            "filename": map_png,
+        }
+    )
+    for name, rows in tables.items():
+        _write_json(tmp / version / f"{name}.json", rows)
+    if out_dir.exists():
+        out_dir.rmdir()
+    os.replace(tmp, out_dir)
+    return out_dir
+
+
+def _static_tables(tables: dict[str, list], tok: Tokens) -> None:
+    for channel, modality in (("CAM_FRONT", "camera"), ("LIDAR_TOP", "lidar")):
+        tables["sensor"].append(
+            {"token": tok("sensor", channel), "channel": channel, "modality": modality}
+        )
+    for name, desc in CATEGORIES.items():
+        tables["category"].append(
+            {"token": tok("category", name), "name": name, "description": desc}
+        )
+    for name, desc in ATTRIBUTES.items():
+        tables["attribute"].append(
+            {"token": tok("attribute", name), "name": name, "description": desc}
+        )
+    for token, level, desc in VISIBILITY:
+        tables["visibility"].append({"token": token, "level": level, "description": desc})
+
+
+def _write_semantic_prior(path: Path, town: Town) -> None:
+    """Drivable area at 10 px/m from the map origin, north up (row 0 = largest y)."""
+    res = 0.1
+    x1, y1 = town.layout.bounds[2], town.layout.bounds[3]
+    w, h = int(np.ceil(x1 / res)), int(np.ceil(y1 / res))
+    img = np.zeros((h, w), np.uint8)
+    parts = getattr(town.layout.drivable_area, "geoms", [town.layout.drivable_area])
+    for poly in parts:
+        rings = [np.asarray(poly.exterior.coords)] + [np.asarray(r.coords) for r in poly.interiors]
+        px = [
+            np.round(np.stack([r[:, 0] / res, h - r[:, 1] / res], 1)).astype(np.int32)
+            for r in rings
+        ]
+        cv2.fillPoly(img, px[:1], 255)
+        for hole in px[1:]:
+            cv2.fillPoly(img, [hole], 0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 3])

@@ -1,0 +1,274 @@
+"""One synthetic scene as nuScenes records and sensor files.
+
+Timing follows nuScenes: LIDAR_TOP sweeps at 20 Hz with every 10th a key frame (2 Hz
+samples; ``sample.timestamp`` = the key LiDAR time), CAM_FRONT at 12 Hz with its key frame
+35 ms before the LiDAR's. Every sample_data has its own ego_pose (same token).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import shapely
+
+from nova_data.geometry import quaternion_from_yaw
+from nova_data.town.boxes import box_corners_3d
+from nova_data.town.config import TownConfig
+from nova_data.town.drive import DriveLog
+from nova_data.town.sensors import SensorRig
+from nova_data.town.tokens import Tokens
+
+__all__ = ["CAMERA_LEAD_S", "SceneWriter"]
+
+CAMERA_LEAD_S = 0.035
+KEY_EVERY = 10  # LiDAR sweeps per key frame
+ANNOTATION_RANGE_M = 60.0
+JPEG_QUALITY = 92
+
+
+def _q(yaw: float) -> list[float]:
+    return [float(v) for v in quaternion_from_yaw(yaw)]
+
+
+class SceneWriter:
+    def __init__(
+        self,
+        root: Path,
+        tables: dict[str, list],
+        tok: Tokens,
+        rig: SensorRig,
+        config: TownConfig,
+        index: int,
+        start_us: int,
+    ) -> None:
+        self.root, self.tables, self.tok, self.rig = root, tables, tok, rig
+        self.config, self.index, self.start_us = config, index, start_us
+        self.name = f"scene-{index + 1:04d}"
+        stamp = dt.datetime.fromtimestamp(start_us / 1e6, dt.timezone(dt.timedelta(hours=-4)))
+        self.logfile = f"{config.spec.log_prefix}-{stamp:%Y-%m-%d-%H-%M-%S}-0400"
+
+    def _ts(self, t: float) -> int:
+        return self.start_us + round(t * 1e6)
+
+    def write(self, log: DriveLog) -> tuple[float, float]:
+        """Write the scene; returns the (first, last) scene time covered, s."""
+        tok, T = self.tok, self.tables
+        n_lidar = round(self.config.scene_duration_s * self.config.lidar_hz) + 1
+        n_lidar = (n_lidar - 1) // KEY_EVERY * KEY_EVERY + 1
+        dt_l = 1.0 / self.config.lidar_hz
+        t_first = CAMERA_LEAD_S + 0.05
+        lidar_t = [t_first + k * dt_l for k in range(n_lidar)]
+        key_t = lidar_t[::KEY_EVERY]
+        log_token = tok("log", self.index)
+        date = self.logfile.split("-")[1:4]
+        T["log"].append(
+            {
+                "token": log_token,
+                "logfile": self.logfile,
+                "vehicle": self.config.spec.log_prefix,
+                "date_captured": "-".join(date),
+                "location": self.config.location,
+            }
+        )
+        cams = self._calibration(log_token)
+        sample_tokens = [tok("sample", self.index, k) for k in range(len(key_t))]
+        for k, t in enumerate(key_t):
+            T["sample"].append(
+                {
+                    "token": sample_tokens[k],
+                    "timestamp": self._ts(t),
+                    "scene_token": tok("scene", self.index),
+                    "prev": sample_tokens[k - 1] if k else "",
+                    "next": sample_tokens[k + 1] if k + 1 < len(key_t) else "",
+                }
+            )
+        T["scene"].append(
+            {
+                "token": tok("scene", self.index),
+                "name": self.name,
+                "description": f"Synthetic town drive {self.index} (seed {self.rig.town.seed})",
+                "log_token": log_token,
+                "nbr_samples": len(key_t),
+                "first_sample_token": sample_tokens[0],
+                "last_sample_token": sample_tokens[-1],
+            }
+        )
+        lidar_scans = {}
+        for k, t in enumerate(lidar_t):
+            scan = self.rig.lidar(log.world_from_ego(t), log.boxes(t))
+            key = k % KEY_EVERY == 0
+            fname = self._file("LIDAR_TOP", t, key, "pcd.bin")
+            (self.root / fname).write_bytes(scan.points_lidar.astype("<f4").tobytes())
+            self._sample_data(
+                "LIDAR_TOP", k, t, key, fname, sample_tokens, key_t, cams["LIDAR_TOP"], log, 0, 0
+            )
+            if key:
+                lidar_scans[k // KEY_EVERY] = scan
+        cam_dt = 1.0 / self.config.camera_hz
+        per_key = round(self.config.camera_hz / 2.0)
+        n_cam = math.floor((lidar_t[-1] - t_first + CAMERA_LEAD_S + 1e-9) / cam_dt) + 1
+        n_cam = (n_cam - 1) // per_key * per_key + 1
+        visible: dict[int, np.ndarray] = {}
+        for j in range(n_cam):
+            t = t_first - CAMERA_LEAD_S + j * cam_dt
+            actors = log.boxes(t)
+            img = self.rig.camera(log.world_from_ego(t), actors)
+            key = j % per_key == 0
+            fname = self._file("CAM_FRONT", t, key, "jpg")
+            _ok, buf = cv2.imencode(
+                ".jpg", img.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+            )
+            (self.root / fname).write_bytes(buf.tobytes())
+            w, h = self.config.image_size
+            self._sample_data(
+                "CAM_FRONT", j, t, key, fname, sample_tokens, key_t, cams["CAM_FRONT"], log, w, h
+            )
+            if key:
+                visible[j // per_key] = img.instance
+        self._annotations(log, key_t, sample_tokens, lidar_scans, visible)
+        return t_first - CAMERA_LEAD_S, lidar_t[-1]
+
+    def _file(self, channel: str, t: float, key: bool, ext: str) -> str:
+        folder = "samples" if key else "sweeps"
+        name = f"{folder}/{channel}/{self.logfile}__{channel}__{self._ts(t)}.{ext}"
+        (self.root / folder / channel).mkdir(parents=True, exist_ok=True)
+        return name
+
+    def _calibration(self, log_token: str) -> dict[str, str]:
+        rig, out = self.rig, {}
+        for channel, pose, K in (
+            ("CAM_FRONT", rig.ego_from_camera, rig.K.tolist()),
+            ("LIDAR_TOP", rig.ego_from_lidar, []),
+        ):
+            token = self.tok("calibrated_sensor", self.index, channel)
+            self.tables["calibrated_sensor"].append(
+                {
+                    "token": token,
+                    "sensor_token": self.tok("sensor", channel),
+                    "translation": [float(v) for v in pose.translation],
+                    "rotation": [float(v) for v in pose.quaternion],
+                    "camera_intrinsic": K,
+                }
+            )
+            out[channel] = token
+        return out
+
+    def _sample_data(
+        self, channel, k, t, key, fname, sample_tokens, key_t, calib, log, w, h
+    ) -> None:
+        tok = self.tok
+        token = tok("sample_data", self.index, channel, k)
+        x, y, yaw = (float(v) for v in log.ego_state(t)[:3])
+        self.tables["ego_pose"].append(
+            {
+                "token": token,
+                "timestamp": self._ts(t),
+                "translation": [x, y, 0.0],
+                "rotation": _q(yaw),
+            }
+        )
+        # A sweep belongs to the next sample in time (nuScenes' convention).
+        s_idx = min(int(np.searchsorted(np.asarray(key_t), t - 0.04)), len(key_t) - 1)
+        self.tables["sample_data"].append(
+            {
+                "token": token,
+                "sample_token": sample_tokens[s_idx],
+                "ego_pose_token": token,
+                "calibrated_sensor_token": calib,
+                "timestamp": self._ts(t),
+                "fileformat": "jpg" if channel.startswith("CAM") else "pcd",
+                "is_key_frame": bool(key),
+                "height": h,
+                "width": w,
+                "filename": fname,
+                "prev": tok("sample_data", self.index, channel, k - 1) if k else "",
+                "next": "",
+            }
+        )
+        if k:
+            self.tables["sample_data"][-2]["next"] = token
+
+    def _annotations(self, log, key_t, sample_tokens, lidar_scans, visible) -> None:
+        tok, T = self.tok, self.tables
+        per_instance: dict[str, list[str]] = {}
+        kinds = {}
+        for k, t in enumerate(key_t):
+            ego = log.ego_state(t)
+            counts = np.bincount(
+                lidar_scans[k].actor_index[lidar_scans[k].actor_index >= 0],
+                minlength=len(log.actor_ids),
+            )
+            cam_t = t - CAMERA_LEAD_S
+            for a_idx, box in enumerate(log.boxes(t)):
+                if math.dist(box.center[:2], ego[:2]) > ANNOTATION_RANGE_M or counts[a_idx] == 0:
+                    continue
+                ann = tok("sample_annotation", self.index, box.actor_id, k)
+                per_instance.setdefault(box.actor_id, []).append(ann)
+                kinds[box.actor_id] = box.kind
+                speed = math.hypot(*box.velocity)
+                length, w, h = box.size_lwh
+                T["sample_annotation"].append(
+                    {
+                        "token": ann,
+                        "sample_token": sample_tokens[k],
+                        "instance_token": tok("instance", self.index, box.actor_id),
+                        "visibility_token": self._visibility(
+                            log, cam_t, a_idx, visible.get(k), int(counts[a_idx])
+                        ),
+                        "attribute_tokens": [tok("attribute", _attribute(box.kind, speed))],
+                        "translation": list(box.center),
+                        "size": [w, length, h],
+                        "rotation": _q(box.yaw_rad),
+                        "prev": "",
+                        "next": "",
+                        "num_lidar_pts": int(counts[a_idx]),
+                        "num_radar_pts": 0,
+                    }
+                )
+        by_token = {r["token"]: r for r in T["sample_annotation"]}
+        for actor_id, anns in per_instance.items():
+            for a, b in zip(anns[:-1], anns[1:]):
+                by_token[a]["next"], by_token[b]["prev"] = b, a
+            category = (
+                "human.pedestrian.adult" if kinds[actor_id] == "pedestrian" else "vehicle.car"
+            )
+            T["instance"].append(
+                {
+                    "token": tok("instance", self.index, actor_id),
+                    "category_token": tok("category", category),
+                    "nbr_annotations": len(anns),
+                    "first_annotation_token": anns[0],
+                    "last_annotation_token": anns[-1],
+                }
+            )
+
+    def _visibility(self, log, cam_t, a_idx, instance, n_points) -> str:
+        """Visibility level: visible share of the box's silhouette in CAM_FRONT; boxes out
+        of that camera's view fall back to their LiDAR point count (docs/synthetic-town.md)."""
+        if instance is not None:
+            box = log.boxes(cam_t)[a_idx]
+            corners = box_corners_3d(box.center, box.size_lwh, box.yaw_rad)
+            cam = (log.world_from_ego(cam_t) @ self.rig.ego_from_camera).inverse().apply(corners)
+            if cam[:, 2].min() > 0.5:
+                uv = (
+                    cam[:, :2] / cam[:, 2:3] @ np.diag([self.rig.K[0, 0], self.rig.K[1, 1]])
+                    + self.rig.K[:2, 2]
+                )
+                h, w = instance.shape
+                hull = shapely.MultiPoint(uv).convex_hull.intersection(shapely.box(0, 0, w, h))
+                if hull.area > 4.0:
+                    share = float((instance == a_idx).sum()) / hull.area
+                    return str(1 + sum(share >= f for f in (0.4, 0.6, 0.8)))
+        return str(1 + sum(n_points >= n for n in (3, 10, 30)))
+
+
+def _attribute(kind: str, speed: float) -> str:
+    if kind == "pedestrian":
+        return "pedestrian.moving" if speed > 0.2 else "pedestrian.standing"
+    if kind == "parked_car":
+        return "vehicle.parked"
+    return "vehicle.moving" if speed > 0.5 else "vehicle.stopped"

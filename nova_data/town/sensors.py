@@ -1,0 +1,129 @@
+"""Sensor rig of the ego: where the camera and LiDAR sit and what they see at a time.
+
+Uses the real nuScenes CAM_FRONT / LIDAR_TOP calibration of the configured location, so
+the synthetic logs carry real extrinsics and intrinsics. Frames: ego (x forward, y left,
+z up, rear axle on the ground); camera OpenCV; nuScenes LiDAR x right, y forward, z up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from nova_data.geometry import SE3, quaternion_from_yaw
+from nova_data.town.camera_render import CameraImage, RenderBox, render_camera
+from nova_data.town.config import TownConfig
+from nova_data.town.drive import actor_colour
+from nova_data.town.lidar_render import BoxSet, RayHits, cast_rays, nuscenes_beam_directions
+from nova_data.town.texture import GroundTexture
+from nova_data.town.world import ActorBox, Town
+
+__all__ = ["LidarScan", "SensorRig"]
+
+NUSCENES_LIDAR_RANGE_M = 70.0
+BUILDING_RGB = ((150, 140, 130), (170, 160, 150), (120, 118, 125), (160, 120, 100))
+
+
+@dataclass(frozen=True)
+class LidarScan:
+    """points_lidar (N, 5) float32: x, y, z (LiDAR frame, m), intensity 0-255, ring 0-31;
+    actor_index (N,) int: row in the actor list per point (-1 ground/building)."""
+
+    points_lidar: NDArray[np.float32]
+    actor_index: NDArray[np.int64]
+
+
+class SensorRig:
+    """Renders the front camera and the roof LiDAR of the ego for a :class:`Town`."""
+
+    def __init__(self, town: Town, texture: GroundTexture, config: TownConfig) -> None:
+        spec = config.spec
+        self.town = town
+        self.texture = texture
+        self.image_size = config.image_size
+        sx = config.image_size[0] / 1600.0
+        sy = config.image_size[1] / 900.0
+        # Real CAM_FRONT intrinsics, scaled if a smaller image is asked for.
+        self.K = np.array(
+            [
+                [spec.cam_fx * sx, 0.0, (spec.cam_cx + 0.5) * sx - 0.5],
+                [0.0, spec.cam_fx * sy, (spec.cam_cy + 0.5) * sy - 0.5],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+        self.ego_from_camera = SE3.from_quaternion(spec.cam_rotation_wxyz, spec.cam_translation)
+        # LIDAR_TOP is mounted yawed -90 deg: its x points right, y forward.
+        self.ego_from_lidar = SE3.from_quaternion(
+            quaternion_from_yaw(-np.pi / 2), spec.lidar_translation
+        )
+        self._beam_dirs, self._rings = nuscenes_beam_directions()
+        b = town.layout.buildings
+        self._building_boxes = [
+            RenderBox(x.center, x.size_lwh, x.yaw_rad, BUILDING_RGB[i % 4], 100000 + i)
+            for i, x in enumerate(b)
+        ]
+        self._buildings = BoxSet(
+            np.array([x.center for x in b]).reshape(-1, 3),
+            np.array([x.size_lwh for x in b]).reshape(-1, 3) / 2,
+            np.array([x.yaw_rad for x in b]),
+            np.full(len(b), 25.0),
+            np.full(len(b), -1, np.int64),
+        )
+
+    def camera(self, world_from_ego: SE3, actors: list[ActorBox]) -> CameraImage:
+        """CAM_FRONT image, exact depth and per-pixel actor index (row in ``actors``)."""
+        boxes = self._building_boxes + [
+            RenderBox(a.center, a.size_lwh, a.yaw_rad, actor_colour(a.actor_id, a.kind), i)
+            for i, a in enumerate(actors)
+        ]
+        return render_camera(
+            self.K, self.image_size, world_from_ego @ self.ego_from_camera, self.texture, boxes
+        )
+
+    def actor_boxset(self, actors: list[ActorBox]) -> BoxSet:
+        """The buildings then ``actors`` as one :class:`BoxSet` (ids = actor row or -1)."""
+        inten = {"car": 40.0, "parked_car": 40.0, "pedestrian": 15.0}
+        return BoxSet(
+            np.concatenate(
+                [self._buildings.centers, np.array([a.center for a in actors]).reshape(-1, 3)]
+            ),
+            np.concatenate(
+                [
+                    self._buildings.half_sizes,
+                    np.array([a.size_lwh for a in actors]).reshape(-1, 3) / 2,
+                ]
+            ),
+            np.concatenate([self._buildings.yaws, np.array([a.yaw_rad for a in actors])]),
+            np.concatenate([self._buildings.intensity, [inten.get(a.kind, 30.0) for a in actors]]),
+            np.concatenate([self._buildings.ids, np.arange(len(actors))]),
+        )
+
+    def cast(
+        self,
+        world_from_sensor: SE3,
+        dirs_sensor: NDArray[np.float64],
+        actors: list[ActorBox],
+        max_range_m: float,
+    ) -> tuple[RayHits, BoxSet]:
+        boxes = self.actor_boxset(actors)
+        hits = cast_rays(
+            world_from_sensor.translation,
+            dirs_sensor @ world_from_sensor.rotation.T,
+            boxes,
+            self.texture,
+            max_range_m,
+        )
+        return hits, boxes
+
+    def lidar(self, world_from_ego: SE3, actors: list[ActorBox]) -> LidarScan:
+        """A 32-beam LIDAR_TOP sweep: returning points only, in the LiDAR frame."""
+        world_from_lidar = world_from_ego @ self.ego_from_lidar
+        hits, boxes = self.cast(world_from_lidar, self._beam_dirs, actors, NUSCENES_LIDAR_RANGE_M)
+        keep = np.isfinite(hits.range_m)
+        pts = world_from_lidar.inverse().apply(hits.points_world[keep])
+        cols = np.column_stack([pts, hits.intensity[keep], self._rings[keep]]).astype(np.float32)
+        box_row = hits.box[keep]
+        actor = np.where(box_row >= 0, boxes.ids[np.maximum(box_row, 0)], -1)
+        return LidarScan(cols, actor)
