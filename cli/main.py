@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import click
 from nova_data_cli.schema_cmd import schema
+from nova_data_cli.synth_cmd import synth
 
 from nova_data import __version__
 from nova_data.logging_setup import LOG_LEVELS, configure_logging
@@ -27,6 +28,7 @@ def cli(log_level: str) -> None:
 
 
 cli.add_command(schema)
+cli.add_command(synth)
 
 
 def main() -> None:

@@ -32,6 +32,7 @@ from nova_data.town.config import TownConfig
 from nova_data.town.drive import record_drive
 from nova_data.town.nuscenes_map import build_map_expansion
 from nova_data.town.nuscenes_scene import SceneWriter
+from nova_data.town.parallel import map_scenes
 from nova_data.town.sensors import SensorRig
 from nova_data.town.texture import paint_ground
 from nova_data.town.tokens import Tokens
@@ -90,6 +91,7 @@ def export_nuscenes(
     scenes: int,
     *,
     version: str = "v1.0-mini",
+    workers: int = 1,
     progress: Callable[[int], None] | None = None,
 ) -> Path:
     """Synthesise ``scenes`` drives in the town of ``seed`` and write them to ``out_dir``.
@@ -107,23 +109,18 @@ def export_nuscenes(
     tmp.mkdir(parents=True)
     tok = Tokens(f"nuscenes/{seed}/{config.location}")
     town = Town.generate(config, seed)
-    texture = paint_ground(town.layout, town.network)
-    rig = SensorRig(town, texture, config)
     tables: dict[str, list[dict[str, Any]]] = {name: [] for name in NUSCENES_TABLES}
     _static_tables(tables, tok)
     spec = config.spec
     map_png = f"maps/{spec.map_png_hash}.png"
     _write_semantic_prior(tmp / map_png, town)
     _write_json(tmp / "maps" / "expansion" / f"{config.location}.json", build_map_expansion(town))
-    for i in range(scenes):
-        start_us = BASE_TIMESTAMP_US + i * 3_600_000_000
-        world = World(town, scene_seed=i)
-        log = record_drive(world, config.scene_duration_s + 0.2)
-        writer = SceneWriter(tmp, tables, tok, rig, config, i, start_us)
-        t0, t1 = writer.write(log)
-        name = f"scene-{i + 1:04d}"
-        for message, content in can_messages(log, start_us, t0, t1).items():
-            _write_json(tmp / "can_bus" / f"{name}_{message}.json", content)
+    jobs = map_scenes(_setup, (config, seed, tmp), _scene_job, scenes, workers)
+    for i, (scene_tables, can_files) in enumerate(jobs):
+        for name, rows in scene_tables.items():
+            tables[name].extend(rows)
+        for fname, content in can_files.items():
+            _write_json(tmp / "can_bus" / fname, content)
         if progress is not None:
             progress(i + 1)
     tables["map"].append(
@@ -140,6 +137,34 @@ def export_nuscenes(
         out_dir.rmdir()
     os.replace(tmp, out_dir)
     return out_dir
+
+
+def _setup(config: TownConfig, seed: int, root: Path) -> dict[str, Any]:
+    town = Town.generate(config, seed)
+    rig = SensorRig(town, paint_ground(town.layout, town.network), config)
+    return {
+        "town": town,
+        "rig": rig,
+        "config": config,
+        "root": root,
+        "tok": Tokens(f"nuscenes/{seed}/{config.location}"),
+    }
+
+
+def _scene_job(ctx: dict[str, Any], i: int) -> tuple[dict[str, list], dict[str, Any]]:
+    """Render and write scene ``i``'s files; return its table rows and CAN bus files."""
+    config = ctx["config"]
+    start_us = BASE_TIMESTAMP_US + i * 3_600_000_000
+    log = record_drive(World(ctx["town"], scene_seed=i), config.scene_duration_s + 0.2)
+    tables: dict[str, list] = {name: [] for name in NUSCENES_TABLES}
+    writer = SceneWriter(ctx["root"], tables, ctx["tok"], ctx["rig"], config, i, start_us)
+    t0, t1 = writer.write(log)
+    name = f"scene-{i + 1:04d}"
+    can = {
+        f"{name}_{message}.json": content
+        for message, content in can_messages(log, start_us, t0, t1).items()
+    }
+    return tables, can
 
 
 def _static_tables(tables: dict[str, list], tok: Tokens) -> None:

@@ -1,0 +1,148 @@
+"""``nova-data synth``: write synthetic-town drives as a nuScenes or Waymo dataset."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import click
+
+from nova_data.errors import NovaDataError
+from nova_data.town.config import LOCATIONS, TownConfig
+from nova_data.town.synth import FORMATS, synthesize
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError as exc:
+        raise click.BadParameter(f"{text!r}: expected WIDTHxHEIGHT, e.g. 1600x900") from exc
+    return w, h
+
+
+@click.command()
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(FORMATS),
+    default="nuscenes",
+    show_default=True,
+    help="On-disk layout to write.",
+)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Output folder (must not exist or be empty).",
+)
+@click.option(
+    "--scenes",
+    type=click.IntRange(min=1),
+    default=2,
+    show_default=True,
+    help="Scenes (nuScenes) or segments (Waymo) to drive.",
+)
+@click.option(
+    "--seed",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Town and traffic seed: same seed and options, same bytes.",
+)
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=1.0),
+    default=20.0,
+    show_default=True,
+    help="Seconds per scene.",
+)
+@click.option(
+    "--location",
+    type=click.Choice(sorted(LOCATIONS)),
+    default="boston-seaport",
+    show_default=True,
+    help="nuScenes location (calibration, traffic side, map name).",
+)
+@click.option(
+    "--vehicles",
+    type=click.IntRange(min=0),
+    default=10,
+    show_default=True,
+    help="Moving vehicles besides the ego.",
+)
+@click.option(
+    "--pedestrians",
+    type=click.IntRange(min=0),
+    default=8,
+    show_default=True,
+    help="Pedestrians crossing at crosswalks.",
+)
+@click.option(
+    "--parked",
+    type=click.FloatRange(min=0.0),
+    default=2.0,
+    show_default=True,
+    help="Mean parked cars per road.",
+)
+@click.option(
+    "--image-size",
+    default=None,
+    help="Camera WIDTHxHEIGHT [default: 1600x900 nuScenes, 1920x1280 Waymo].",
+)
+@click.option(
+    "--camera-hz",
+    type=click.FloatRange(min=2.0, max=12.0),
+    default=12.0,
+    show_default=True,
+    help="nuScenes CAM_FRONT rate (key frames stay at 2 Hz).",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=os.cpu_count() or 1,
+    show_default="CPU count",
+    help="Scenes rendered in parallel.",
+)
+def synth(
+    fmt,
+    out,
+    scenes,
+    seed,
+    duration,
+    location,
+    vehicles,
+    pedestrians,
+    parked,
+    image_size,
+    camera_hz,
+    workers,
+) -> None:
+    """Drive the synthetic town and write the logs in a real dataset format."""
+    kwargs = {}
+    if image_size:
+        kwargs["waymo_image_size" if fmt == "waymo" else "image_size"] = _size(image_size)
+    try:
+        config = TownConfig(
+            scene_duration_s=duration,
+            location=location,
+            vehicles=vehicles,
+            pedestrians=pedestrians,
+            parked_per_road=parked,
+            camera_hz=camera_hz,
+            **kwargs,
+        )
+        with click.progressbar(
+            length=scenes, label=f"synth {fmt}", file=click.get_text_stream("stderr")
+        ) as bar:
+            last = [0]
+
+            def progress(done: int) -> None:
+                bar.update(done - last[0])
+                last[0] = done
+
+            path = synthesize(
+                fmt, out, config, seed=seed, scenes=scenes, workers=workers, progress=progress
+            )
+    except NovaDataError as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(f"wrote {scenes} {fmt} scene(s) to {path}")

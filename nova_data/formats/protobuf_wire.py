@@ -1,0 +1,130 @@
+"""Protocol-buffer wire format: a small encoder and a lazy decoder, no generated code.
+
+Only what Waymo's ``Frame`` needs: varints (wire type 0), 64-bit (1), length-delimited
+(2) and 32-bit (5) fields. Field numbers come from the caller, so no .proto is vendored.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterator
+
+from nova_data.errors import SourceError
+
+__all__ = ["Message", "decode_fields", "packed_doubles", "varint"]
+
+
+def varint(value: int) -> bytes:
+    """Base-128 varint; negative int64 values take ten bytes (two's complement)."""
+    if value < 0:
+        value += 1 << 64
+    out = bytearray()
+    while True:
+        byte = value & 0x7F
+        value >>= 7
+        if value:
+            out.append(byte | 0x80)
+        else:
+            out.append(byte)
+            return bytes(out)
+
+
+class Message:
+    """Builds one serialized message field by field, in call order."""
+
+    def __init__(self) -> None:
+        self._parts: list[bytes] = []
+
+    def _key(self, field: int, wire: int) -> None:
+        self._parts.append(varint(field << 3 | wire))
+
+    def int(self, field: int, value: int) -> Message:
+        self._key(field, 0)
+        self._parts.append(varint(int(value)))
+        return self
+
+    def bool(self, field: int, value: bool) -> Message:
+        return self.int(field, 1 if value else 0)
+
+    def double(self, field: int, value: float) -> Message:
+        self._key(field, 1)
+        self._parts.append(struct.pack("<d", value))
+        return self
+
+    def float(self, field: int, value: float) -> Message:
+        self._key(field, 5)
+        self._parts.append(struct.pack("<f", value))
+        return self
+
+    def bytes(self, field: int, value: bytes) -> Message:
+        self._key(field, 2)
+        self._parts.append(varint(len(value)))
+        self._parts.append(value)
+        return self
+
+    def string(self, field: int, value: str) -> Message:
+        return self.bytes(field, value.encode())
+
+    def message(self, field: int, value: Message) -> Message:
+        return self.bytes(field, value.serialize())
+
+    def packed_ints(self, field: int, values) -> Message:
+        return self.bytes(field, b"".join(varint(int(v)) for v in values))
+
+    def packed_doubles(self, field: int, values) -> Message:
+        return self.bytes(field, struct.pack(f"<{len(values)}d", *values))
+
+    def serialize(self) -> bytes:
+        return b"".join(self._parts)
+
+
+def _read_varint(data: memoryview, pos: int, where: str) -> tuple[int, int]:
+    result = shift = 0
+    while True:
+        if pos >= len(data):
+            raise SourceError(f"{where}: truncated varint at byte {pos}")
+        byte = data[pos]
+        pos += 1
+        result |= (byte & 0x7F) << shift
+        if not byte & 0x80:
+            return result, pos
+        shift += 7
+        if shift > 63:
+            raise SourceError(f"{where}: varint longer than 10 bytes at byte {pos}")
+
+
+def decode_fields(
+    data: bytes | memoryview, where: str = "protobuf"
+) -> Iterator[tuple[int, int, object]]:
+    """Yield (field number, wire type, value) for each field of one message.
+
+    Values: int for varints, bytes (8) / bytes (4) raw little-endian for fixed64 / fixed32,
+    memoryview for length-delimited. ``where`` names the file / record in errors.
+    """
+    view = memoryview(data)
+    pos = 0
+    while pos < len(view):
+        key, pos = _read_varint(view, pos, where)
+        field, wire = key >> 3, key & 7
+        if wire == 0:
+            value, pos = _read_varint(view, pos, where)
+        elif wire == 1:
+            value, pos = bytes(view[pos : pos + 8]), pos + 8
+        elif wire == 2:
+            length, pos = _read_varint(view, pos, where)
+            if pos + length > len(view):
+                raise SourceError(f"{where}: field {field} runs past the end of the message")
+            value, pos = view[pos : pos + length], pos + length
+        elif wire == 5:
+            value, pos = bytes(view[pos : pos + 4]), pos + 4
+        else:
+            raise SourceError(f"{where}: unsupported wire type {wire} for field {field}")
+        if pos > len(view):
+            raise SourceError(f"{where}: field {field} truncated")
+        yield field, wire, value
+
+
+def packed_doubles(value: object) -> list[float]:
+    """Doubles of a packed (length-delimited) or single fixed64 field value."""
+    raw = bytes(value)  # type: ignore[arg-type]
+    return list(struct.unpack(f"<{len(raw) // 8}d", raw))

@@ -1,0 +1,82 @@
+"""TFRecord container (uncompressed) without TensorFlow: framing and masked CRC-32C.
+
+Each record: uint64 length | uint32 masked_crc(length bytes) | data | uint32 masked_crc(data),
+little-endian; ``mask(c) = ((c >> 15) | (c << 17)) + 0xa282ead8 mod 2**32``.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+
+from nova_data.errors import SourceError
+
+__all__ = ["crc32c", "masked_crc32c", "read_records", "write_records"]
+
+
+def _table() -> list[int]:
+    poly = 0x82F63B78  # CRC-32C (Castagnoli), reflected
+    table = []
+    for n in range(256):
+        c = n
+        for _ in range(8):
+            c = (c >> 1) ^ poly if c & 1 else c >> 1
+        table.append(c)
+    return table
+
+
+_TABLE = _table()
+
+
+def crc32c(data: bytes) -> int:
+    """CRC-32C of ``data`` (pure Python: ~10 MB/s; fine for map records and tests)."""
+    crc = 0xFFFFFFFF
+    table = _TABLE
+    for byte in data:
+        crc = table[(crc ^ byte) & 0xFF] ^ (crc >> 8)
+    return crc ^ 0xFFFFFFFF
+
+
+def masked_crc32c(data: bytes) -> int:
+    c = crc32c(data)
+    return (((c >> 15) | (c << 17)) + 0xA282EAD8) & 0xFFFFFFFF
+
+
+def write_records(path: Path, records: list[bytes]) -> None:
+    """Write ``records`` to ``path`` atomically (temp file, then rename)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".partial")
+    with open(tmp, "wb") as fh:
+        for data in records:
+            length = struct.pack("<Q", len(data))
+            fh.write(length)
+            fh.write(struct.pack("<I", masked_crc32c(length)))
+            fh.write(data)
+            fh.write(struct.pack("<I", masked_crc32c(data)))
+    tmp.replace(path)
+
+
+def read_records(path: Path, *, verify: bool = True) -> Iterator[bytes]:
+    """Yield each record's payload; a bad length or CRC raises SourceError naming the offset."""
+    path = Path(path)
+    with open(path, "rb") as fh:
+        offset = 0
+        while True:
+            head = fh.read(12)
+            if not head:
+                return
+            if len(head) < 12:
+                raise SourceError(f"{path}: truncated record header at byte {offset}")
+            length_bytes, (length_crc,) = head[:8], struct.unpack("<I", head[8:])
+            if verify and masked_crc32c(length_bytes) != length_crc:
+                raise SourceError(f"{path}: bad length CRC at byte {offset}")
+            (length,) = struct.unpack("<Q", length_bytes)
+            data = fh.read(length)
+            tail = fh.read(4)
+            if len(data) < length or len(tail) < 4:
+                raise SourceError(f"{path}: truncated record at byte {offset}")
+            if verify and masked_crc32c(data) != struct.unpack("<I", tail)[0]:
+                raise SourceError(f"{path}: bad data CRC in the record at byte {offset}")
+            yield data
+            offset += 16 + length

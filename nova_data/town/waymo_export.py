@@ -1,0 +1,362 @@
+"""Write synthetic drives as Waymo Open Dataset v2 Parquet plus a v1 TFRecord with the map.
+
+``<out>/<split>/<component>/<segment>.parquet`` for camera_image, camera_calibration,
+lidar, lidar_calibration, lidar_pose, vehicle_pose, lidar_box and stats, with Waymo's
+column names; ``<out>/tfrecord/<split>/segment-<segment>_with_camera_labels.tfrecord``
+holds one v1 ``Frame`` per frame (context name, timestamp, pose, map_pose_offset) and the
+map features in the first. Only FRONT and TOP are synthesised.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from nova_data.errors import ConfigError
+from nova_data.formats.protobuf_wire import Message
+from nova_data.formats.tfrecord import write_records
+from nova_data.geometry import SE3
+from nova_data.town.config import TownConfig
+from nova_data.town.drive import DriveLog, record_drive
+from nova_data.town.parallel import map_scenes
+from nova_data.town.sensors import SensorRig
+from nova_data.town.texture import paint_ground
+from nova_data.town.waymo_map import map_feature_messages
+from nova_data.town.waymo_sensors import RANGE_IMAGE_SHAPE, WaymoRig
+from nova_data.town.world import Town, World
+
+__all__ = ["COMPONENTS", "export_waymo"]
+
+COMPONENTS = (
+    "camera_image",
+    "camera_calibration",
+    "lidar",
+    "lidar_calibration",
+    "lidar_pose",
+    "vehicle_pose",
+    "lidar_box",
+    "stats",
+)
+BASE_TIMESTAMP_US = 1557855899000000  # 2019-05-14, the era of the real perception segments
+FRONT, TOP = 1, 1
+WAYMO_TYPE = {"car": 1, "parked_car": 1, "pedestrian": 2}
+CAM, LID = "[CameraImageComponent].", "[LiDARComponent]."
+MAP_POSE_OFFSET = np.array([-1000.0, -500.0, 0.0])
+
+
+def _transforms(mats: list[np.ndarray]) -> pa.Array:
+    return pa.FixedSizeListArray.from_arrays(
+        pa.array(np.concatenate([m.ravel() for m in mats]) if mats else [], pa.float64()), 16
+    )
+
+
+def _shapes(n: int, shape) -> pa.Array:
+    return pa.FixedSizeListArray.from_arrays(pa.array(np.tile(shape, n), pa.int32()), 3)
+
+
+def _write(root: Path, split: str, component: str, segment: str, columns: dict) -> None:
+    path = root / split / component / f"{segment}.parquet"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.table(columns), path, compression="zstd", row_group_size=20)
+
+
+def export_waymo(
+    out_dir: Path,
+    config: TownConfig,
+    seed: int,
+    scenes: int,
+    *,
+    split: str = "training",
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> Path:
+    """Synthesise ``scenes`` segments of the town of ``seed`` into ``out_dir`` (atomic)."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise ConfigError(f"{out_dir}: already exists and is not empty; choose a new --out")
+    if scenes < 1:
+        raise ConfigError(f"scenes: must be at least 1, got {scenes}")
+    tmp = out_dir.with_name(out_dir.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for i, _ in enumerate(
+        map_scenes(_setup, (config, seed, tmp, split), _segment_job, scenes, workers)
+    ):
+        if progress is not None:
+            progress(i + 1)
+    if out_dir.exists():
+        out_dir.rmdir()
+    os.replace(tmp, out_dir)
+    return out_dir
+
+
+def _setup(config: TownConfig, seed: int, root: Path, split: str) -> dict:
+    town = Town.generate(config, seed)
+    base = SensorRig(town, paint_ground(town.layout, town.network), config)
+    return {
+        "town": town,
+        "rig": WaymoRig(base, config.waymo_image_size),
+        "config": config,
+        "root": root,
+        "split": split,
+        "seed": seed,
+    }
+
+
+def segment_name(seed: int, index: int, duration_s: float) -> str:
+    """A Waymo-style context name, ``<19 digits>_<start>_000_<end>_000``, fixed by seed."""
+    rng = np.random.default_rng([seed, index, 0xA7])
+    start_s = int(rng.integers(100, 9000))
+    digits = f"{int(rng.integers(10**17, 9 * 10**17))}{int(rng.integers(10, 99))}"
+    return f"{digits}_{start_s}_000_{start_s + round(duration_s)}_000"
+
+
+def _segment_job(ctx: dict, i: int) -> str:
+    config = ctx["config"]
+    segment = segment_name(ctx["seed"], i, config.scene_duration_s)
+    log = record_drive(World(ctx["town"], scene_seed=i), config.scene_duration_s + 0.2)
+    start_us = BASE_TIMESTAMP_US + i * 3_600_000_000
+    _write_segment(ctx["root"], ctx["split"], segment, log, ctx["rig"], start_us, ctx["town"])
+    return segment
+
+
+def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us, town) -> None:
+    n = max(1, round(log.t_s[-1] * 10.0) - 2)
+    times = [0.1 + k * 0.1 for k in range(n)]
+    ts = [start_us + round(t * 1e6) for t in times]
+    poses = [log.world_from_ego(t) for t in times]
+    seg_col = pa.array([segment] * n)
+    ts_col = pa.array(ts, pa.int64())
+    images, vel, ang, ranges, ranges2, pose_px, boxes = [], [], [], [], [], [], []
+    for t, pose in zip(times, poses):
+        actors = log.boxes(t)
+        img = rig.camera(pose, actors)
+        images.append(
+            cv2.imencode(".jpg", img.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes()
+        )
+        x, y, yaw, v, _, _, r = log.ego_state(t)
+        vel.append((v * math.cos(yaw), v * math.sin(yaw)))
+        ang.append(r)
+        ri, actor_px = rig.range_image(pose, actors)
+        ranges.append(ri.ravel())
+        ranges2.append(np.where(np.arange(ri.size) % 4 == 0, -1.0, 0.0).astype(np.float32))
+        px = np.zeros((*RANGE_IMAGE_SHAPE, 6), np.float32)
+        px[..., 2], px[..., 3], px[..., 4] = yaw, x, y
+        pose_px.append(px.ravel())
+        boxes.append(_boxes(actors, actor_px, pose, t, start_us))
+    mats = [p.matrix for p in poses]
+    _write(
+        root,
+        split,
+        "camera_image",
+        segment,
+        {
+            "key.segment_context_name": seg_col,
+            "key.frame_timestamp_micros": ts_col,
+            "key.camera_name": pa.array([FRONT] * n, pa.int8()),
+            CAM + "image": pa.array(images, pa.binary()),
+            CAM + "pose.transform": _transforms(mats),
+            CAM + "velocity.linear_velocity.x": pa.array([a for a, _ in vel], pa.float32()),
+            CAM + "velocity.linear_velocity.y": pa.array([b for _, b in vel], pa.float32()),
+            CAM + "velocity.linear_velocity.z": pa.array([0.0] * n, pa.float32()),
+            CAM + "velocity.angular_velocity.x": pa.array([0.0] * n, pa.float64()),
+            CAM + "velocity.angular_velocity.y": pa.array([0.0] * n, pa.float64()),
+            CAM + "velocity.angular_velocity.z": pa.array(ang, pa.float64()),
+            CAM + "pose_timestamp": pa.array([v / 1e6 for v in ts], pa.float64()),
+            CAM + "rolling_shutter_params.shutter": pa.array([0.0] * n, pa.float64()),
+            CAM + "rolling_shutter_params.camera_trigger_time": pa.array(
+                [v / 1e6 for v in ts], pa.float64()
+            ),
+            CAM + "rolling_shutter_params.camera_readout_done_time": pa.array(
+                [v / 1e6 for v in ts], pa.float64()
+            ),
+        },
+    )
+    cal = "[CameraCalibrationComponent]."
+    w, h = rig.image_size
+    _write(
+        root,
+        split,
+        "camera_calibration",
+        segment,
+        {
+            "key.segment_context_name": pa.array([segment]),
+            "key.camera_name": pa.array([FRONT], pa.int8()),
+            **{
+                cal + f"intrinsic.{k}": pa.array([v], pa.float64())
+                for k, v in rig.intrinsic.items()
+            },
+            cal + "extrinsic.transform": _transforms([rig.vehicle_from_camera.matrix]),
+            cal + "width": pa.array([w], pa.int32()),
+            cal + "height": pa.array([h], pa.int32()),
+            cal + "rolling_shutter_direction": pa.array([5], pa.int8()),  # GLOBAL_SHUTTER
+        },
+    )
+    shape = [*RANGE_IMAGE_SHAPE, 4]
+    _write(
+        root,
+        split,
+        "lidar",
+        segment,
+        {
+            "key.segment_context_name": seg_col,
+            "key.frame_timestamp_micros": ts_col,
+            "key.laser_name": pa.array([TOP] * n, pa.int8()),
+            LID + "range_image_return1.values": pa.array(ranges, pa.list_(pa.float32())),
+            LID + "range_image_return1.shape": _shapes(n, shape),
+            LID + "range_image_return2.values": pa.array(ranges2, pa.list_(pa.float32())),
+            LID + "range_image_return2.shape": _shapes(n, shape),
+        },
+    )
+    lcal = "[LiDARCalibrationComponent]."
+    _write(
+        root,
+        split,
+        "lidar_calibration",
+        segment,
+        {
+            "key.segment_context_name": pa.array([segment]),
+            "key.laser_name": pa.array([TOP], pa.int8()),
+            lcal + "extrinsic.transform": _transforms([rig.vehicle_from_top.matrix]),
+            lcal + "beam_inclination.min": pa.array([float(rig.inclinations[0])], pa.float64()),
+            lcal + "beam_inclination.max": pa.array([float(rig.inclinations[-1])], pa.float64()),
+            lcal + "beam_inclination.values": pa.array(
+                [rig.inclinations.tolist()], pa.list_(pa.float64())
+            ),
+        },
+    )
+    _write(
+        root,
+        split,
+        "lidar_pose",
+        segment,
+        {
+            "key.segment_context_name": seg_col,
+            "key.frame_timestamp_micros": ts_col,
+            "key.laser_name": pa.array([TOP] * n, pa.int8()),
+            "[LiDARPoseComponent].range_image_return1.values": pa.array(
+                pose_px, pa.list_(pa.float32())
+            ),
+            "[LiDARPoseComponent].range_image_return1.shape": _shapes(n, [*RANGE_IMAGE_SHAPE, 6]),
+        },
+    )
+    _write(
+        root,
+        split,
+        "vehicle_pose",
+        segment,
+        {
+            "key.segment_context_name": seg_col,
+            "key.frame_timestamp_micros": ts_col,
+            "[VehiclePoseComponent].world_from_vehicle.transform": _transforms(mats),
+        },
+    )
+    _write(root, split, "lidar_box", segment, _box_columns(segment, boxes))
+    _write(root, split, "stats", segment, _stats_columns(segment, ts, boxes))
+    _write_tfrecord(root, split, segment, ts, mats, town)
+
+
+def _boxes(actors, actor_px, pose: SE3, t, start_us) -> list[dict]:
+    """Labels of actors with >= 1 TOP return, in the vehicle frame at ``pose``."""
+    counts = np.bincount(actor_px[actor_px >= 0], minlength=len(actors))
+    inv = pose.inverse()
+    out = []
+    for k, a in enumerate(actors):
+        if counts[k] == 0:
+            continue
+        c = inv.apply(np.array([a.center]))[0]
+        vx, vy = inv.rotation[:2, :2] @ np.array(a.velocity)
+        out.append(
+            {
+                "ts": start_us + round(t * 1e6),
+                "id": a.actor_id,
+                "center": c,
+                "size": a.size_lwh,
+                "heading": a.yaw_rad - pose.yaw_rad,
+                "type": WAYMO_TYPE[a.kind],
+                "points": int(counts[k]),
+                "speed": (vx, vy),
+            }
+        )
+    return out
+
+
+def _box_columns(segment: str, per_frame: list[list[dict]]) -> dict:
+    rows = [b for frame in per_frame for b in frame]
+    B = "[LiDARBoxComponent]."
+    col = {
+        "key.segment_context_name": pa.array([segment] * len(rows), pa.string()),
+        "key.frame_timestamp_micros": pa.array([r["ts"] for r in rows], pa.int64()),
+        "key.laser_object_id": pa.array([r["id"] for r in rows], pa.string()),
+    }
+    for i, axis in enumerate("xyz"):
+        col[B + f"box.center.{axis}"] = pa.array(
+            [float(r["center"][i]) for r in rows], pa.float64()
+        )
+    for i, axis in enumerate("xyz"):
+        col[B + f"box.size.{axis}"] = pa.array([float(r["size"][i]) for r in rows], pa.float64())
+    col[B + "box.heading"] = pa.array(
+        [math.remainder(r["heading"], 2 * math.pi) for r in rows], pa.float64()
+    )
+    col[B + "type"] = pa.array([r["type"] for r in rows], pa.int8())
+    col[B + "num_lidar_points_in_box"] = pa.array([r["points"] for r in rows], pa.int32())
+    col[B + "num_top_lidar_points_in_box"] = pa.array([r["points"] for r in rows], pa.int32())
+    for i, axis in enumerate("xy"):
+        col[B + f"speed.{axis}"] = pa.array([float(r["speed"][i]) for r in rows], pa.float64())
+    col[B + "speed.z"] = pa.array([0.0] * len(rows), pa.float64())
+    for axis in "xyz":
+        col[B + f"acceleration.{axis}"] = pa.array([0.0] * len(rows), pa.float64())
+    col[B + "difficulty_level.detection"] = pa.array([1] * len(rows), pa.int8())
+    col[B + "difficulty_level.tracking"] = pa.array([1] * len(rows), pa.int8())
+    return col
+
+
+def _stats_columns(segment: str, ts: list[int], per_frame: list[list[dict]]) -> dict:
+    S = "[StatsComponent]."
+    types, counts = [], []
+    for frame in per_frame:
+        kinds = sorted({b["type"] for b in frame})
+        types.append(kinds)
+        counts.append([sum(b["type"] == k for b in frame) for k in kinds])
+    n = len(ts)
+    return {
+        "key.segment_context_name": pa.array([segment] * n),
+        "key.frame_timestamp_micros": pa.array(ts, pa.int64()),
+        S + "time_of_day": pa.array(["Day"] * n),
+        S + "location": pa.array(["location_synthetic"] * n),
+        S + "weather": pa.array(["sunny"] * n),
+        S + "lidar_object_counts.types": pa.array(types, pa.list_(pa.int8())),
+        S + "lidar_object_counts.counts": pa.array(counts, pa.list_(pa.int32())),
+    }
+
+
+def _write_tfrecord(root: Path, split: str, segment: str, ts, mats, town) -> None:
+    """v1 Frames: context.name (1.1), timestamp_micros (2), pose (3: Transform.transform 1),
+    map_features (10, first frame only), map_pose_offset (11: Vector3d x 1, y 2, z 3)."""
+    offset = (
+        Message()
+        .double(1, MAP_POSE_OFFSET[0])
+        .double(2, MAP_POSE_OFFSET[1])
+        .double(3, MAP_POSE_OFFSET[2])
+    )
+    features = map_feature_messages(town, MAP_POSE_OFFSET)
+    records = []
+    for k, (t, m) in enumerate(zip(ts, mats)):
+        frame = Message().message(1, Message().string(1, segment)).int(2, t)
+        frame.message(3, Message().packed_doubles(1, m.ravel().tolist()))
+        if k == 0:
+            for feature in features:
+                frame.message(10, feature)
+        frame.message(11, offset)
+        records.append(frame.serialize())
+    path = root / "tfrecord" / split / f"segment-{segment}_with_camera_labels.tfrecord"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_records(path, records)

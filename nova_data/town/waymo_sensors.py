@@ -1,0 +1,96 @@
+"""Waymo-like sensors: FRONT camera (1920x1280) and the 64-beam TOP LiDAR range image.
+
+Frames as in Waymo: vehicle x forward, y left, z up; camera x forward (optical axis),
+y left, z up; range image row 0 = highest beam, column 0 looks backwards and azimuth
+decreases with the column (shared/reference/waymo-format.md).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from nova_data.geometry import SE3, quaternion_from_yaw
+from nova_data.town.camera_render import CameraImage, RenderBox, render_camera
+from nova_data.town.drive import actor_colour
+from nova_data.town.sensors import SensorRig
+from nova_data.town.world import ActorBox
+
+__all__ = ["RANGE_IMAGE_SHAPE", "WaymoRig"]
+
+RANGE_IMAGE_SHAPE = (64, 2650)
+TOP_INCLINATION_DEG = (-17.6, 2.5)
+TOP_YAW_RAD = math.radians(148.0)
+TOP_TRANSLATION = (1.43, 0.0, 2.184)
+FRONT_TRANSLATION = (1.54, -0.02, 2.12)
+FRONT_FOCAL_PX = 2055.0
+TOP_RANGE_M = 75.0
+# OpenCV camera axes expressed in the Waymo camera frame (x fwd, y left, z up).
+WAYMO_FROM_OPENCV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+class WaymoRig:
+    """Renders Waymo FRONT images and TOP range images, reusing a nuScenes rig's scene."""
+
+    def __init__(self, base: SensorRig, image_size: tuple[int, int]) -> None:
+        self.base = base
+        self.image_size = image_size
+        w, h = image_size
+        f = FRONT_FOCAL_PX * w / 1920.0
+        self.intrinsic = {
+            "f_u": f,
+            "f_v": f,
+            "c_u": w / 2.0,
+            "c_v": h / 2.0,
+            "k1": 0.0,
+            "k2": 0.0,
+            "p1": 0.0,
+            "p2": 0.0,
+            "k3": 0.0,
+        }
+        self.K = np.array([[f, 0.0, w / 2.0 - 0.5], [0.0, f, h / 2.0 - 0.5], [0.0, 0.0, 1.0]])
+        self.vehicle_from_camera = SE3(np.eye(3), np.array(FRONT_TRANSLATION))
+        self.vehicle_from_top = SE3.from_quaternion(
+            quaternion_from_yaw(TOP_YAW_RAD), TOP_TRANSLATION
+        )
+        lo, hi = np.deg2rad(TOP_INCLINATION_DEG)
+        self.inclinations = np.linspace(lo, hi, RANGE_IMAGE_SHAPE[0])  # ascending
+        H, W = RANGE_IMAGE_SHAPE
+        incl = self.inclinations[::-1][:, None]  # row 0 = highest beam
+        az = ((W - np.arange(W) - 0.5) / W * 2.0 - 1.0) * np.pi - TOP_YAW_RAD
+        az = np.broadcast_to(az[None, :], (H, W))
+        self._dirs = np.stack(
+            [
+                np.cos(az) * np.cos(incl),
+                np.sin(az) * np.cos(incl),
+                np.broadcast_to(np.sin(incl), (H, W)),
+            ],
+            -1,
+        ).reshape(-1, 3)
+
+    def camera(self, world_from_vehicle: SE3, actors: list[ActorBox]) -> CameraImage:
+        opencv = SE3(WAYMO_FROM_OPENCV, np.zeros(3))
+        boxes = self.base._building_boxes + [
+            RenderBox(a.center, a.size_lwh, a.yaw_rad, actor_colour(a.actor_id, a.kind), i)
+            for i, a in enumerate(actors)
+        ]
+        pose = world_from_vehicle @ self.vehicle_from_camera @ opencv
+        return render_camera(self.K, self.image_size, pose, self.base.texture, boxes)
+
+    def range_image(
+        self, world_from_vehicle: SE3, actors: list[ActorBox]
+    ) -> tuple[NDArray, NDArray]:
+        """(64, 2650, 4) float32 range (m; -1 empty), intensity (0-1), elongation, NLZ (-1);
+        and (64, 2650) int actor row per pixel (-1 none)."""
+        pose = world_from_vehicle @ self.vehicle_from_top
+        hits, boxes = self.base.cast(pose, self._dirs, actors, TOP_RANGE_M)
+        H, W = RANGE_IMAGE_SHAPE
+        ok = np.isfinite(hits.range_m)
+        ri = np.zeros((H * W, 4), np.float32)
+        ri[:, 0] = np.where(ok, hits.range_m, -1.0)
+        ri[:, 1] = np.where(ok, hits.intensity / 255.0, 0.0)
+        ri[:, 3] = -1.0
+        actor = np.where(hits.box >= 0, boxes.ids[np.maximum(hits.box, 0)], -1)
+        return ri.reshape(H, W, 4), actor.reshape(H, W)
