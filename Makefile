@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= demo_out
+DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install demo test lint format docs clean
+.PHONY: install devkit demo test lint format docs bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,15 +17,29 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
-demo: install
-	@echo "demo: the synthetic town and build-shards are not built yet; printing the record contract."
-	$(VENV)/bin/nova-data schema --format arrow
+# The official nuscenes-devkit for the conformance test, in its own venv (it pins numpy<2).
+$(DEVKIT_VENV)/.installed: tests/devkit/requirements.txt
+	$(PYTHON) -m venv $(DEVKIT_VENV)
+	$(DEVKIT_VENV)/bin/python -m pip install --upgrade pip
+	$(DEVKIT_VENV)/bin/python -m pip install --no-deps nuscenes-devkit==1.2.0
+	$(DEVKIT_VENV)/bin/python -m pip install -r tests/devkit/requirements.txt
+	touch $@
 
-test: install
+devkit: $(DEVKIT_VENV)/.installed
+
+# The main job on the built-in default: drive the synthetic town and write real-format logs.
+demo: install
+	rm -rf $(OUT)/nuscenes $(OUT)/waymo
+	$(VENV)/bin/nova-data synth --format nuscenes --out $(OUT)/nuscenes --scenes 2 --seed 0
+	$(VENV)/bin/nova-data synth --format waymo --out $(OUT)/waymo --scenes 1 --seed 0 --duration 5
+	@echo "demo: wrote a nuScenes dataset to $(OUT)/nuscenes and a Waymo dataset to $(OUT)/waymo."
+	@echo "demo: build-shards, train and score are not built yet; nothing else was run."
+
+test: install devkit
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	# pytest exits 5 when it collects nothing: a test run that ran no test is a failure.
-	$(PY) -m pytest $(PYTEST_ARGS); status=$$?; \
+	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python $(PY) -m pytest $(PYTEST_ARGS); status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; \
 	exit $$status
 
@@ -39,5 +54,8 @@ format: install
 docs: install
 	$(PY) tools/gen_record_doc.py
 
+bench: install
+	$(PY) benchmarks/bench_synth.py
+
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache
+	rm -rf $(VENV) $(DEVKIT_VENV) $(OUT) .pytest_cache

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import click
@@ -131,9 +132,7 @@ def synth(
             camera_hz=camera_hz,
             **kwargs,
         )
-        with click.progressbar(
-            length=scenes, label=f"synth {fmt}", file=click.get_text_stream("stderr")
-        ) as bar:
+        with click.progressbar(length=scenes, label=f"synth {fmt}", file=sys.stderr) as bar:
             last = [0]
 
             def progress(done: int) -> None:

@@ -48,3 +48,33 @@ def test_no_generic_cli_module_installed(tmp_path):
         [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True
     )
     assert out.stdout.split() == ["None", "True"]
+
+
+def test_synth_writes_a_dataset_and_refuses_to_overwrite(tmp_path):
+    out = tmp_path / "town"
+    args = [
+        "synth",
+        "--out",
+        str(out),
+        "--scenes",
+        "1",
+        "--duration",
+        "2",
+        "--image-size",
+        "320x180",
+        "--workers",
+        "1",
+        "--vehicles",
+        "2",
+    ]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert (out / "v1.0-mini" / "scene.json").is_file()
+    assert "wrote 1 nuscenes scene(s)" in result.output
+    again = CliRunner().invoke(cli, args)
+    assert again.exit_code != 0 and str(out) in again.output
+
+
+def test_synth_rejects_a_bad_image_size(tmp_path):
+    result = CliRunner().invoke(cli, ["synth", "--out", str(tmp_path / "x"), "--image-size", "big"])
+    assert result.exit_code != 0 and "WIDTHxHEIGHT" in result.output

@@ -7,6 +7,7 @@ come back in scene order, so the output never depends on the number of workers.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -48,8 +49,14 @@ def map_scenes(
         for i in range(scenes):
             yield job(ctx, i)
         return
+    # spawn, not fork: a forked child inherits OpenCV's and BLAS's thread pools mid-state
+    # and can hang on its first call (seen under pytest).
+    context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(
-        max_workers=min(workers, scenes), initializer=_init, initargs=(setup, setup_args)
+        max_workers=min(workers, scenes),
+        mp_context=context,
+        initializer=_init,
+        initargs=(setup, setup_args),
     ) as pool:
         futures = [pool.submit(_run, job, i) for i in range(scenes)]
         for future in futures:

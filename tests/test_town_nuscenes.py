@@ -1,0 +1,189 @@
+"""The nuScenes export: tables, files, timing, map expansion, CAN bus, determinism."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from nova_data.errors import ConfigError
+from nova_data.town.can_bus import STEERING_RATIO
+from nova_data.town.nuscenes_export import NUSCENES_TABLES, export_nuscenes
+
+VERSION = "v1.0-mini"
+
+
+def _table(root: Path, name: str) -> list[dict]:
+    return json.loads((root / VERSION / f"{name}.json").read_text())
+
+
+def test_all_thirteen_tables_with_tokens(nuscenes_root):
+    for name in NUSCENES_TABLES:
+        rows = _table(nuscenes_root, name)
+        assert isinstance(rows, list) and rows, name
+        tokens = [r["token"] for r in rows]
+        assert len(set(tokens)) == len(tokens), f"{name}: duplicate tokens"
+
+
+def test_key_frames_at_2_hz_and_chains_per_channel(nuscenes_root):
+    samples = _table(nuscenes_root, "sample")
+    stamps = [s["timestamp"] for s in samples]
+    assert all(isinstance(t, int) for t in stamps)
+    assert set(np.diff(stamps)) == {500_000}
+    data = _table(nuscenes_root, "sample_data")
+    calib = {c["token"]: c for c in _table(nuscenes_root, "calibrated_sensor")}
+    sensor = {s["token"]: s["channel"] for s in _table(nuscenes_root, "sensor")}
+    by_token = {d["token"]: d for d in data}
+    for channel in ("CAM_FRONT", "LIDAR_TOP"):
+        rows = [
+            d
+            for d in data
+            if sensor[calib[d["calibrated_sensor_token"]]["sensor_token"]] == channel
+        ]
+        heads = [d for d in rows if d["prev"] == ""]
+        assert len(heads) == 1
+        walk, node = [], heads[0]
+        while True:
+            walk.append(node)
+            if not node["next"]:
+                break
+            node = by_token[node["next"]]
+        assert len(walk) == len(rows)
+        assert all(a["timestamp"] < b["timestamp"] for a, b in zip(walk, walk[1:]))
+        keys = [d for d in rows if d["is_key_frame"]]
+        assert len(keys) == len(samples)
+        for key, sample in zip(keys, samples):
+            assert key["sample_token"] == sample["token"]
+            offset = sample["timestamp"] - key["timestamp"]
+            assert offset == (35_000 if channel == "CAM_FRONT" else 0)
+    lidar_gaps = {b["timestamp"] - a["timestamp"] for a, b in zip(walk, walk[1:])}
+    assert lidar_gaps == {50_000}
+
+
+def test_sensor_files_are_real_jpeg_and_pcd_bin(nuscenes_root, small_town_config):
+    data = _table(nuscenes_root, "sample_data")
+    for d in data:
+        path = nuscenes_root / d["filename"]
+        assert path.is_file(), d["filename"]
+        assert d["filename"].startswith("samples/" if d["is_key_frame"] else "sweeps/")
+    cam = next(d for d in data if d["fileformat"] == "jpg")
+    img = cv2.imread(str(nuscenes_root / cam["filename"]))
+    assert (
+        (img.shape[1], img.shape[0])
+        == small_town_config.image_size
+        == (cam["width"], cam["height"])
+    )
+    lidar = next(d for d in data if d["fileformat"] == "pcd")
+    raw = np.fromfile(nuscenes_root / lidar["filename"], dtype="<f4")
+    assert raw.size % 5 == 0
+    pts = raw.reshape(-1, 5)
+    assert len(pts) > 20000 and set(np.unique(pts[:, 4])) <= set(range(32))
+    assert lidar["width"] == lidar["height"] == 0
+
+
+def test_annotations_boxes_instances_and_calibration(nuscenes_root):
+    anns = _table(nuscenes_root, "sample_annotation")
+    cats = {c["token"]: c["name"] for c in _table(nuscenes_root, "category")}
+    inst = {i["token"]: i for i in _table(nuscenes_root, "instance")}
+    vis = {v["token"] for v in _table(nuscenes_root, "visibility")}
+    assert vis == {"1", "2", "3", "4"}
+    for a in anns:
+        assert a["visibility_token"] in vis and a["num_lidar_pts"] > 0
+        width, length, _ = a["size"]
+        if cats[inst[a["instance_token"]]["category_token"]] == "vehicle.car":
+            assert length > width  # nuScenes size order: [width, length, height]
+        assert np.isclose(np.linalg.norm(a["rotation"]), 1.0)
+    for i in inst.values():
+        count, token = 1, i["first_annotation_token"]
+        by = {a["token"]: a for a in anns}
+        while by[token]["next"]:
+            token, count = by[token]["next"], count + 1
+        assert token == i["last_annotation_token"] and count == i["nbr_annotations"]
+    cam = next(c for c in _table(nuscenes_root, "calibrated_sensor") if c["camera_intrinsic"])
+    assert cam["translation"] == pytest.approx([1.72200568478, 0.00475453292289, 1.49491291905])
+
+
+def test_map_expansion_and_map_table(nuscenes_root):
+    expansion = json.loads(
+        (nuscenes_root / "maps" / "expansion" / "boston-seaport.json").read_text()
+    )
+    assert expansion["version"] == "1.3"
+    assert expansion["canvas_edge"] == [2979.5, 2118.1]
+    for layer in (
+        "node",
+        "line",
+        "polygon",
+        "drivable_area",
+        "road_segment",
+        "road_block",
+        "lane",
+        "ped_crossing",
+        "walkway",
+        "stop_line",
+        "carpark_area",
+        "road_divider",
+        "lane_divider",
+        "traffic_light",
+        "lane_connector",
+    ):
+        assert isinstance(expansion[layer], list) and expansion[layer], layer
+    assert set(expansion["connectivity"]) == set(expansion["arcline_path_3"])
+    nodes = {n["token"] for n in expansion["node"]}
+    for poly in expansion["polygon"]:
+        assert set(poly["exterior_node_tokens"]) <= nodes
+    kinds = {s["stop_line_type"] for s in expansion["stop_line"]}
+    assert kinds == {"TRAFFIC_LIGHT", "STOP_SIGN"}
+    (map_row,) = _table(nuscenes_root, "map")
+    assert {log["token"] for log in _table(nuscenes_root, "log")} <= set(map_row["log_tokens"])
+    assert (nuscenes_root / map_row["filename"]).stat().st_size > 0
+
+
+def test_can_bus_steering_sign_matches_yaw_rate(nuscenes_root):
+    can = nuscenes_root / "can_bus"
+    steer = json.loads((can / "scene-0001_steeranglefeedback.json").read_text())
+    pose = json.loads((can / "scene-0001_pose.json").read_text())
+    monitor = json.loads((can / "scene-0001_vehicle_monitor.json").read_text())
+    assert len(steer) > 1.9 * len(pose) and len(monitor) >= 10
+    s_t = np.array([m["utime"] for m in steer])
+    s_v = np.array([m["value"] for m in steer])
+    for m in pose:
+        yaw_rate, speed = m["rotation_rate"][2], m["vel"][0]
+        if abs(yaw_rate) > 0.05 and speed > 1.0:
+            value = np.interp(m["utime"], s_t, s_v)
+            assert np.sign(value) == np.sign(yaw_rate)
+            road_wheel = value / STEERING_RATIO
+            assert np.isclose(speed * np.tan(road_wheel) / 2.588, yaw_rate, atol=0.03)
+    for m in monitor:
+        assert m["vehicle_speed"] >= 0  # km/h
+
+
+def _digest(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+def test_same_seed_same_bytes_whatever_the_workers(nuscenes_root, small_town_config, tmp_path):
+    config = replace(small_town_config, scene_duration_s=2.0)
+    a = export_nuscenes(tmp_path / "a", config, 0, 2, workers=1)
+    b = export_nuscenes(tmp_path / "b", config, 0, 2, workers=2)
+    assert _digest(a) == _digest(b)
+    c = export_nuscenes(tmp_path / "c", config, 1, 1)
+    assert _digest(c) != _digest(a)
+
+
+def test_refuses_a_non_empty_output_and_leaves_it_alone(small_town_config, tmp_path):
+    out = tmp_path / "taken"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="taken"):
+        export_nuscenes(out, small_town_config, 0, 1)
+    assert (out / "keep.txt").read_text() == "mine"
+    assert not (tmp_path / "taken.partial").exists()

@@ -1,0 +1,105 @@
+"""The Waymo export: v2 Parquet components with real column names, v1 TFRecord with maps."""
+
+from __future__ import annotations
+
+import struct
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from nova_data.errors import SourceError
+from nova_data.formats.protobuf_wire import Message, decode_fields, packed_doubles
+from nova_data.formats.tfrecord import crc32c, read_records, write_records
+from nova_data.town.waymo_export import COMPONENTS, MAP_POSE_OFFSET
+
+
+def _component(root, name):
+    (path,) = sorted((root / "training" / name).glob("*.parquet"))
+    return path.stem, pq.read_table(path)
+
+
+def test_every_component_is_one_parquet_per_segment(waymo_root):
+    segments = {_component(waymo_root, c)[0] for c in COMPONENTS}
+    assert len(segments) == 1
+    (segment,) = segments
+    parts = segment.split("_")
+    assert len(parts) == 5 and len(parts[0]) == 20 and parts[2] == parts[4] == "000"
+
+
+def test_columns_names_and_types_follow_waymo_v2(waymo_root, small_town_config):
+    _, cam = _component(waymo_root, "camera_image")
+    assert cam.schema.field("key.camera_name").type == pa.int8()
+    assert cam.schema.field("key.frame_timestamp_micros").type == pa.int64()
+    transform = cam.schema.field("[CameraImageComponent].pose.transform").type
+    assert transform == pa.list_(pa.float64(), 16)
+    stamps = cam.column("key.frame_timestamp_micros").to_pylist()
+    assert set(np.diff(stamps)) == {100_000}
+    jpeg = cam.column("[CameraImageComponent].image")[0].as_py()
+    img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    assert (img.shape[1], img.shape[0]) == (480, 320)
+    _, lidar = _component(waymo_root, "lidar")
+    shape = lidar.column("[LiDARComponent].range_image_return1.shape")[0].as_py()
+    values = lidar.column("[LiDARComponent].range_image_return1.values")[0].values.to_numpy()
+    assert shape == [64, 2650, 4] and values.size == 64 * 2650 * 4
+    ri = values.reshape(shape)
+    assert (ri[..., 0] > 0).mean() > 0.3 and set(np.unique(ri[..., 0][ri[..., 0] <= 0])) == {-1.0}
+    _, calib = _component(waymo_root, "lidar_calibration")
+    extrinsic = np.array(
+        calib.column("[LiDARCalibrationComponent].extrinsic.transform")[0].as_py()
+    ).reshape(4, 4)
+    assert np.degrees(np.arctan2(extrinsic[1, 0], extrinsic[0, 0])) == pytest.approx(148.0)
+    incl = calib.column("[LiDARCalibrationComponent].beam_inclination.values")[0].as_py()
+    assert len(incl) == 64 and incl == sorted(incl)
+    _, boxes = _component(waymo_root, "lidar_box")
+    assert set(boxes.column("[LiDARBoxComponent].type").to_pylist()) <= {1, 2}
+    lengths = boxes.column("[LiDARBoxComponent].box.size.x").to_numpy()
+    widths = boxes.column("[LiDARBoxComponent].box.size.y").to_numpy()
+    assert np.all(lengths >= widths)  # Waymo size: x = length, y = width
+    _, pose = _component(waymo_root, "vehicle_pose")
+    assert pose.num_rows == cam.num_rows
+
+
+def test_tfrecord_frames_carry_the_map_in_the_first_frame(waymo_root):
+    segment, _ = _component(waymo_root, "vehicle_pose")
+    path = waymo_root / "tfrecord" / "training" / f"segment-{segment}_with_camera_labels.tfrecord"
+    frames = list(read_records(path))
+    assert len(frames) == _component(waymo_root, "vehicle_pose")[1].num_rows
+    kinds = {}
+    for k, frame in enumerate(frames):
+        fields = {}
+        for number, _, value in decode_fields(frame, f"{path.name}#{k}"):
+            fields.setdefault(number, []).append(value)
+        (context,) = fields[1]
+        name = dict((f, v) for f, _, v in decode_fields(context))[1]
+        assert bytes(name).decode() == segment
+        offset = {f: struct.unpack("<d", v)[0] for f, _, v in decode_fields(fields[11][0])}
+        assert [offset[1], offset[2], offset[3]] == MAP_POSE_OFFSET.tolist()
+        pose = np.array(packed_doubles(dict((f, v) for f, _, v in decode_fields(fields[3][0]))[1]))
+        assert pose.shape == (16,) and pose[15] == 1.0
+        if k == 0:
+            for feature in fields[10]:
+                kind = [f for f, _, _ in decode_fields(feature) if f != 1]
+                kinds[kind[0]] = kinds.get(kind[0], 0) + 1
+        else:
+            assert 10 not in fields
+    assert {3, 4, 5, 7, 8} <= set(kinds)  # lane, road_line, road_edge, stop_sign, crosswalk
+
+
+def test_protobuf_round_trip_and_crc32c_check_value(tmp_path):
+    assert crc32c(b"123456789") == 0xE3069283
+    msg = Message().int(1, -5).double(2, 1.5).string(3, "lane").packed_ints(4, [1, 300])
+    fields = list(decode_fields(msg.serialize()))
+    assert fields[0][2] == (1 << 64) - 5
+    assert struct.unpack("<d", fields[1][2])[0] == 1.5
+    assert bytes(fields[2][2]) == b"lane"
+    path = tmp_path / "x.tfrecord"
+    write_records(path, [b"abc", b"defg"])
+    assert list(read_records(path)) == [b"abc", b"defg"]
+    raw = bytearray(path.read_bytes())
+    raw[13] ^= 0xFF  # a data byte of the first record
+    path.write_bytes(bytes(raw))
+    with pytest.raises(SourceError, match=r"bad data CRC.*byte 0"):
+        list(read_records(path))

@@ -1,0 +1,110 @@
+"""Synthetic town world: network, expert driver, rules (no rendering)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+
+from nova_data.errors import ConfigError
+from nova_data.town.boxes import footprint, footprints_overlap
+from nova_data.town.config import TownConfig
+from nova_data.town.drive import record_drive
+from nova_data.town.layout import CAR_SIZE_LWH
+from nova_data.town.world import Town, World
+
+CONFIG = TownConfig()
+
+
+@pytest.fixture(scope="module")
+def town() -> Town:
+    return Town.generate(CONFIG, seed=3)
+
+
+def test_network_has_every_junction_kind_and_a_connected_lane_graph(town):
+    net = town.network
+    controls = {j.control for j in net.junctions.values()}
+    assert {"traffic_light", "stop_sign"} <= controls
+    assert all(net.successors[k] for k in net.lanes), "dead-end lane"
+    assert {len(r.lanes_ab) for r in net.roads.values()} <= {1, 2}
+    # Every lane and connector lies on the drivable area.
+    drivable = town.layout.drivable_area.buffer(0.05)
+    for lane_id, poly in town.layout.lane_polygons.items():
+        assert poly.difference(drivable).area < 0.5, lane_id
+    kinds = {s.kind for s in net.stop_lines.values()}
+    assert kinds == {"TRAFFIC_LIGHT", "STOP_SIGN"}
+
+
+def test_world_frame_is_east_north_and_layers_exist(town):
+    lay = town.layout
+    assert lay.ped_crossings and lay.walkways and lay.buildings and lay.parked_cars
+    assert lay.road_dividers and lay.carparks
+    for box in lay.parked_cars:  # parked cars stand on the road, clear of the lanes
+        fp = shapely.Polygon(footprint(box.center, box.yaw_rad, *box.size_lwh[:2]))
+        assert lay.drivable_area.buffer(0.05).contains(fp)
+
+
+def test_same_seed_same_town_and_different_seed_different_town():
+    a, b = Town.generate(CONFIG, 5), Town.generate(CONFIG, 5)
+    c = Town.generate(CONFIG, 6)
+    assert a.layout.drivable_area.equals(b.layout.drivable_area)
+    assert not a.layout.drivable_area.equals(c.layout.drivable_area)
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(ConfigError, match="location"):
+        TownConfig(location="paris")
+    with pytest.raises(ConfigError, match="grid"):
+        TownConfig(grid=(1, 4))
+
+
+@pytest.mark.parametrize("scene", [0, 1, 2])
+def test_expert_stays_in_its_lanes_and_never_collides(town, scene):
+    world = World(town, scene_seed=scene)
+    route = world.ego.route
+    lanes = shapely.union_all([town.layout.lane_polygons[k] for k in route.lane_ids]).buffer(0.3)
+    drivable = town.layout.drivable_area.buffer(0.05)
+    for _ in range(400):  # 20 s
+        world.step(0.05)
+        ego = world.ego
+        assert lanes.contains(shapely.Point(ego.state.x_m, ego.state.y_m))
+        fp = footprint(ego.box_center, ego.state.yaw_rad, *CAR_SIZE_LWH[:2])
+        assert drivable.contains(shapely.Polygon(fp))
+        for box in world.actor_boxes():
+            assert not footprints_overlap(
+                fp, footprint(box.center, box.yaw_rad, *box.size_lwh[:2])
+            ), f"t={world.t_s:.2f}: ego hits {box.actor_id}"
+
+
+def test_drive_log_steering_matches_yaw_rate_through_the_bicycle_model(town):
+    log = record_drive(World(town, scene_seed=1), 20.0)
+    speed, steer, yaw_rate = log.ego[:, 3], log.ego[:, 4], log.ego[:, 6]
+    moving = speed > 2.0
+    predicted = speed * np.tan(steer) / log.wheelbase_m
+    assert np.allclose(predicted[moving], yaw_rate[moving], atol=0.02)
+    turning = moving & (np.abs(yaw_rate) > 0.05)
+    if turning.any():
+        assert np.all(np.sign(steer[turning]) == np.sign(yaw_rate[turning]))
+    # Headings integrate the yaw rate (unwrapped log).
+    dyaw = np.diff(log.ego[:, 2]) / np.diff(log.t_s)
+    assert np.allclose(dyaw, yaw_rate[1:], atol=0.05)
+
+
+def test_traffic_light_cycles_through_phases(town):
+    world = World(town, scene_seed=0)
+    sid = next(k for k, s in town.network.stop_lines.items() if s.kind == "TRAFFIC_LIGHT")
+    states = {world.light_state(sid, t) for t in np.arange(0.0, 60.0, 0.5)}
+    assert states == {"GREEN", "YELLOW", "RED"}
+    junction = town.network.stop_lines[sid].junction_id
+    same = [k for k, s in town.network.stop_lines.items() if s.junction_id == junction]
+    for t in np.arange(0.0, 60.0, 0.5):  # never two approaches green at once
+        assert sum(world.light_state(k, t) != "RED" for k in same) <= 1
+
+
+def test_heading_of_route_points_east_north(town):
+    world = World(town, scene_seed=0)
+    pts = world.ego.route.points
+    d = pts[1] - pts[0]
+    assert math.isclose(math.atan2(d[1], d[0]), world.ego.state.yaw_rad, abs_tol=0.05)
