@@ -1,0 +1,1 @@
+"""nuScenes source: tables, map expansion and CAN bus read without the devkit."""
