@@ -67,7 +67,9 @@ def iter_json_array(path: Path) -> Iterator[tuple[int, int, dict[str, Any]]]:
                 record, end = _DECODER.raw_decode(buf, pos)
             except json.JSONDecodeError as exc:
                 if eof:
-                    raise SourceError(f"{path}: invalid JSON at byte {byte_pos}: {exc.msg}") from exc
+                    raise SourceError(
+                        f"{path}: invalid JSON at byte {byte_pos}: {exc.msg}"
+                    ) from exc
                 fill()
                 continue
             length = _nbytes(buf[pos:end])

@@ -1,0 +1,119 @@
+"""nuScenes map expansion JSON (v1.3+) to a :class:`VectorMap`.
+
+Layers kept: drivable_area, road_segment, road_block, lane, lane_connector, ped_crossing,
+walkway, stop_line, carpark_area (polygons), road_divider, lane_divider, traffic_light
+(lines), plus ``traffic_control``: stop lines of type TRAFFIC_LIGHT or STOP_SIGN and the
+traffic lights (lines buffered 0.5 m). Invalid polygons are repaired with
+``shapely.make_valid`` and reported in ``VectorMap.repairs``; a polygon that cannot be
+repaired into an area raises SourceError naming its token. Nothing is dropped silently.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import shapely
+
+from nova_data.errors import SourceError
+from nova_data.log_objects import VectorMap
+from nova_data.sources.nuscenes.tables import read_json
+
+__all__ = ["MIN_MAP_VERSION", "load_vector_map"]
+
+log = logging.getLogger(__name__)
+MIN_MAP_VERSION = (1, 3)
+POLYGON_LAYERS = (
+    "drivable_area",
+    "road_segment",
+    "road_block",
+    "lane",
+    "lane_connector",
+    "ped_crossing",
+    "walkway",
+    "stop_line",
+    "carpark_area",
+)
+LINE_LAYERS = ("road_divider", "lane_divider", "traffic_light")
+
+
+def _version(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(p) for p in str(text).split("."))
+    except ValueError:
+        return (0,)
+
+
+def load_vector_map(path: Path) -> VectorMap:
+    path = Path(path)
+    data = read_json(path)
+    if _version(data.get("version", "0")) < MIN_MAP_VERSION:
+        raise SourceError(f"{path}: map version {data.get('version')!r} is below 1.3")
+    nodes = {n["token"]: (n["x"], n["y"]) for n in data.get("node", [])}
+    repairs: list[str] = []
+
+    def coords(tokens: list[str], owner: str) -> list[tuple[float, float]]:
+        try:
+            return [nodes[t] for t in tokens]
+        except KeyError as exc:
+            raise SourceError(f"{path}: {owner} refers to missing node {exc.args[0]!r}") from None
+
+    polygons = {}
+    for p in data.get("polygon", []):
+        shell = coords(p["exterior_node_tokens"], f"polygon {p['token']}")
+        holes = [coords(h["node_tokens"], f"polygon {p['token']}") for h in p.get("holes", [])]
+        polygons[p["token"]] = (shell, holes)
+    lines = {
+        ln["token"]: coords(ln["node_tokens"], f"line {ln['token']}") for ln in data.get("line", [])
+    }
+
+    def polygon(token: str, owner: str) -> list[shapely.Geometry]:
+        if token not in polygons:
+            raise SourceError(f"{path}: {owner} refers to missing polygon {token!r}")
+        shell, holes = polygons[token]
+        geom = shapely.Polygon(shell, holes) if len(shell) >= 3 else shapely.Polygon()
+        if geom.is_valid and not geom.is_empty:
+            return [geom]
+        fixed = shapely.make_valid(geom)
+        parts = [
+            g for g in getattr(fixed, "geoms", [fixed]) if g.geom_type == "Polygon" and g.area > 0
+        ]
+        if not parts:
+            raise SourceError(
+                f"{path}: {owner} polygon {token} is invalid and has no area to repair"
+            )
+        repairs.append(f"{owner} polygon {token}: repaired into {len(parts)} polygon(s)")
+        return parts
+
+    layers: dict[str, list[shapely.Geometry]] = {}
+    for name in POLYGON_LAYERS:
+        out = []
+        for rec in data.get(name, []):
+            tokens = rec.get("polygon_tokens") or [rec["polygon_token"]]
+            for tok in tokens:
+                out.extend(polygon(tok, f"{name} {rec['token']}"))
+        layers[name] = out
+    for name in LINE_LAYERS:
+        out = []
+        for rec in data.get(name, []):
+            if rec["line_token"] not in lines:
+                raise SourceError(
+                    f"{path}: {name} {rec['token']} refers to missing line {rec['line_token']!r}"
+                )
+            pts = lines[rec["line_token"]]
+            if len(pts) >= 2:
+                out.append(shapely.LineString(pts))
+        layers[name] = out
+    control = [
+        g
+        for rec in data.get("stop_line", [])
+        if rec.get("stop_line_type") in ("TRAFFIC_LIGHT", "STOP_SIGN")
+        for g in polygon(rec["polygon_token"], f"stop_line {rec['token']}")
+    ]
+    control += [line.buffer(0.5) for line in layers["traffic_light"]]
+    layers["traffic_control"] = control
+    for message in repairs:
+        log.warning("%s: %s", path, message)
+    vmap = VectorMap(path.stem, {k: tuple(v) for k, v in layers.items()})
+    vmap.repairs = tuple(repairs)
+    return vmap

@@ -1,0 +1,236 @@
+"""nuScenes source: a dataroot's scenes as :class:`nova_data.log_objects.Scene` objects.
+
+Reads the 13 tables (indexed, see :mod:`tables`), the map expansion and, when present,
+the CAN bus expansion, without the devkit. One scene at a time is materialised: its key
+frames (CAM_FRONT + LIDAR_TOP, each with the ego pose at its own timestamp), the full-rate
+LIDAR_TOP ego path, annotations and CAN signals aligned by nearest utime.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from nova_data.errors import SourceError
+from nova_data.geometry import SE3
+from nova_data.log_objects import (
+    AgentBox,
+    CameraFrame,
+    EgoPose,
+    Frame,
+    LidarSweep,
+    PoseTrack,
+    Scene,
+    VectorMap,
+)
+from nova_data.sources.nuscenes.can import load_can
+from nova_data.sources.nuscenes.map_expansion import load_vector_map
+from nova_data.sources.nuscenes.tables import NuScenesTables
+
+__all__ = ["NUSCENES_WHEELBASE_M", "NuScenesSource", "read_pcd_bin"]
+
+log = logging.getLogger(__name__)
+NUSCENES_WHEELBASE_M = 2.588  # Renault Zoe
+CAMERA, LIDAR = "CAM_FRONT", "LIDAR_TOP"
+
+
+def read_pcd_bin(path: Path) -> np.ndarray:
+    """(N, 5) float32 x, y, z, intensity, ring of a nuScenes ``.pcd.bin`` file."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise SourceError(f"{path}: LiDAR file is missing") from None
+    if len(raw) == 0 or len(raw) % 20:
+        raise SourceError(
+            f"{path}: {len(raw)} bytes is not a whole number of 5-float points (truncated?)"
+        )
+    return np.frombuffer(raw, dtype="<f4").reshape(-1, 5).astype(np.float32)
+
+
+def _pose(rec: dict, name: str) -> SE3:
+    q = np.asarray(rec["rotation"], dtype=np.float64)
+    if not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > 1e-3:
+        raise SourceError(f"{name}: rotation {rec['rotation']} is not a unit quaternion")
+    return SE3.from_quaternion(q, rec["translation"], name=name)
+
+
+class NuScenesSource:
+    """Scenes of ``<dataroot>/<version>``. ``scenes()`` lists names; ``load(name)`` builds one."""
+
+    dataset = "nuscenes"
+
+    def __init__(self, dataroot: Path, version: str = "v1.0-trainval") -> None:
+        self.dataroot = Path(dataroot)
+        self.version = version
+        self.tables = NuScenesTables(self.dataroot, version)
+        self._by_name = {r["name"]: r for r in self.tables.small["scene"].values()}
+        self._maps: dict[str, VectorMap | None] = {}
+
+    def scene_names(self, select: Iterable[str] | str | None = None) -> list[str]:
+        """Scene names in name order: all, a list of names, or the lines of a split file."""
+        names = sorted(self._by_name)
+        if select is None:
+            return names
+        if isinstance(select, str | Path) and Path(select).is_file():
+            wanted = [ln.strip() for ln in Path(select).read_text().splitlines() if ln.strip()]
+        elif isinstance(select, str):
+            wanted = [s for s in re.split(r"[,\s]+", select) if s]
+        else:
+            wanted = list(select)
+        unknown = sorted(set(wanted) - set(names))
+        if unknown:
+            raise SourceError(f"{self.tables.folder}: unknown scene(s) {', '.join(unknown)}")
+        return [n for n in names if n in set(wanted)]
+
+    def log_of(self, name: str) -> dict:
+        scene = self._by_name[name]
+        return self.tables.get("log", scene["log_token"], referrer=f"scene {name}")
+
+    def vector_map(self, location: str) -> VectorMap | None:
+        if location not in self._maps:
+            path = self.dataroot / "maps" / "expansion" / f"{location}.json"
+            self._maps[location] = load_vector_map(path) if path.is_file() else None
+            if self._maps[location] is None:
+                log.warning("%s: no map expansion; records will have map_available = false", path)
+        return self._maps[location]
+
+    def load(self, name: str, *, with_map: bool = True) -> Scene:
+        """The scene ``name`` with its key frames; errors name the file or token."""
+        if name not in self._by_name:
+            raise SourceError(f"{self.tables.folder}: no scene named {name!r}")
+        scene = self._by_name[name]
+        t = self.tables
+        log_rec = self.log_of(name)
+        samples, token = [], scene["first_sample_token"]
+        while token:
+            sample = t.get("sample", token, referrer=f"scene {name}")
+            samples.append(sample)
+            token = sample["next"]
+        can = load_can(self.dataroot / "can_bus", name)
+        track_rows, frames = [], []
+        for index, sample in enumerate(samples):
+            rows = t.sample_data_of(sample["token"])
+            for r in rows:
+                if t.channel_of_calib.get(r["calibrated_sensor_token"]) == LIDAR:
+                    track_rows.append(r)
+            cam = self._key(rows, CAMERA, sample)
+            lidar = self._key(rows, LIDAR, sample)
+            frames.append(self._frame(index, sample, cam, lidar, can))
+        track_rows.sort(key=lambda r: r["timestamp"])
+        poses = [
+            t.get("ego_pose", r["ego_pose_token"], referrer=f"sample_data {r['token']}")
+            for r in track_rows
+        ]
+        track = PoseTrack(
+            np.array([p["timestamp"] for p in poses], np.int64),
+            np.array([p["translation"] for p in poses], np.float64),
+            np.array([_pose(p, f"ego_pose {p['token']}").yaw_rad for p in poses]),
+        )
+        location = log_rec["location"]
+        return Scene(
+            "nuscenes",
+            log_rec["logfile"],
+            name,
+            location,
+            tuple(frames),
+            track,
+            self.vector_map(location) if with_map else None,
+            NUSCENES_WHEELBASE_M,
+            self.dataroot,
+        )
+
+    def _key(self, rows: list[dict], channel: str, sample: dict) -> dict:
+        for r in rows:
+            if (
+                r["is_key_frame"]
+                and self.tables.channel_of_calib.get(r["calibrated_sensor_token"]) == channel
+            ):
+                return r
+        raise SourceError(f"sample {sample['token']}: no key-frame {channel} sample_data")
+
+    def _ego(self, sd: dict) -> EgoPose:
+        rec = self.tables.get(
+            "ego_pose", sd["ego_pose_token"], referrer=f"sample_data {sd['token']}"
+        )
+        return EgoPose(int(rec["timestamp"]), _pose(rec, f"ego_pose {rec['token']}"))
+
+    def _frame(self, index: int, sample: dict, cam_sd: dict, lidar_sd: dict, can) -> Frame:
+        t = self.tables
+        cam_cal = t.get(
+            "calibrated_sensor",
+            cam_sd["calibrated_sensor_token"],
+            referrer=f"sample_data {cam_sd['token']}",
+        )
+        lid_cal = t.get(
+            "calibrated_sensor",
+            lidar_sd["calibrated_sensor_token"],
+            referrer=f"sample_data {lidar_sd['token']}",
+        )
+        camera = CameraFrame(
+            CAMERA,
+            int(cam_sd["timestamp"]),
+            np.array(cam_cal["camera_intrinsic"], np.float64),
+            int(cam_sd["width"]),
+            int(cam_sd["height"]),
+            _pose(cam_cal, f"calibrated_sensor {cam_cal['token']}"),
+            self._ego(cam_sd),
+            image_path=self.dataroot / cam_sd["filename"],
+            token=cam_sd["token"],
+        )
+        points = read_pcd_bin(self.dataroot / lidar_sd["filename"])
+        lidar = LidarSweep(
+            LIDAR,
+            int(lidar_sd["timestamp"]),
+            points,
+            _pose(lid_cal, f"calibrated_sensor {lid_cal['token']}"),
+            self._ego(lidar_sd),
+            source_path=self.dataroot / lidar_sd["filename"],
+        )
+        agents = tuple(self._agent(a) for a in t.annotations_of(sample["token"]))
+        can_state = can.at(int(sample["timestamp"])) if can is not None else None
+        return Frame(
+            index,
+            int(sample["timestamp"]),
+            sample["token"],
+            lidar.ego_pose,
+            camera,
+            lidar,
+            agents,
+            can_state,
+        )
+
+    def _agent(self, ann: dict) -> AgentBox:
+        t = self.tables
+        inst = t.get(
+            "instance", ann["instance_token"], referrer=f"sample_annotation {ann['token']}"
+        )
+        cat = t.get("category", inst["category_token"], referrer=f"instance {inst['token']}")
+        pose = _pose(ann, f"sample_annotation {ann['token']}")
+        width, length, height = ann["size"]
+        return AgentBox(
+            ann["instance_token"],
+            cat["name"],
+            np.array(ann["translation"], np.float64),
+            np.array([length, width, height], np.float64),
+            pose.yaw_rad,
+            self._velocity(ann),
+        )
+
+    def _velocity(self, ann: dict) -> np.ndarray:
+        """World-frame (vx, vy) m/s from the neighbouring annotations (as the devkit does)."""
+        t = self.tables
+        prev = t.indexed["sample_annotation"].get(ann["prev"]) if ann["prev"] else ann
+        nxt = t.indexed["sample_annotation"].get(ann["next"]) if ann["next"] else ann
+        if prev is nxt:
+            return np.zeros(2)
+        t0 = t.get("sample", prev["sample_token"])["timestamp"]
+        t1 = t.get("sample", nxt["sample_token"])["timestamp"]
+        dt = (t1 - t0) / 1e6
+        if dt <= 0:
+            return np.zeros(2)
+        return (np.array(nxt["translation"][:2]) - np.array(prev["translation"][:2])) / dt
