@@ -1,0 +1,1 @@
+"""Feature stages: pure functions from typed log objects to record fields."""

@@ -1,0 +1,150 @@
+"""LiDAR depth for the camera: projection, deterministic z-buffer, completion, tokens.
+
+Pose chain (as nuScenes' devkit): lidar -> ego (at LiDAR time) -> world -> ego (at camera
+time) -> camera (OpenCV). Points with camera z <= ``MIN_DEPTH_M`` are culled. The z-buffer
+keeps, per pixel, the nearest point, decided by sorting on an int64 key (pixel index in the
+high bits, float32 depth bits in the low bits), so ties resolve the same way every run.
+
+Completion (IP-Basic style, OpenCV morphology) runs at 1 / ``completion_scale`` of the
+depth resolution, where the ring gaps of a 32-beam LiDAR (~23 px at 1280x720) shrink to a
+few pixels, then is upsampled. ``valid`` marks pixels inside LiDAR coverage: within a ring
+gap of a real return; completed depth is zero outside it, never invented.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from nova_data.geometry import MIN_DEPTH_M, SE3
+
+__all__ = [
+    "DepthConfig",
+    "complete_depth",
+    "depth_png16",
+    "depth_tokens",
+    "lidar_in_camera",
+    "project_sparse",
+]
+
+_DIAMOND5 = np.array(
+    [[0, 0, 1, 0, 0], [0, 1, 1, 1, 0], [1, 1, 1, 1, 1], [0, 1, 1, 1, 0], [0, 0, 1, 0, 0]], np.uint8
+)
+
+
+@dataclass(frozen=True)
+class DepthConfig:
+    """width/height: depth image px (same field of view as the camera); grid: tokens per side;
+    max_depth_m: clip (16-bit KITTI encoding tops out at 255.99 m)."""
+
+    width: int = 1280
+    height: int = 720
+    grid: int = 16
+    max_depth_m: float = 80.0
+    completion_scale: int = 4
+    coverage_gap_px: int = 7  # at completion scale: ring gap a pixel may sit in and be valid
+
+
+def lidar_in_camera(
+    points_lidar: NDArray,
+    ego_from_lidar: SE3,
+    world_from_ego_lidar: SE3,
+    world_from_ego_camera: SE3,
+    ego_from_camera: SE3,
+) -> NDArray[np.float64]:
+    """(N, 3) float64 points in the camera frame (m) from (N, >=3) LiDAR-frame points."""
+    camera_from_lidar = (
+        ego_from_camera.inverse()
+        @ world_from_ego_camera.inverse()
+        @ world_from_ego_lidar
+        @ ego_from_lidar
+    )
+    return camera_from_lidar.apply(np.asarray(points_lidar)[:, :3].astype(np.float64))
+
+
+def project_sparse(
+    points_cam: NDArray[np.float64], K: NDArray[np.float64], width: int, height: int
+) -> tuple[NDArray[np.float32], NDArray[np.float64]]:
+    """Sparse depth (H, W) float32 (0 = no return) by nearest-point z-buffer, and the
+    (M, 2) float64 pixel positions (u, v) of the points kept in front of the camera."""
+    z = points_cam[:, 2]
+    front = z > MIN_DEPTH_M
+    p = points_cam[front]
+    uv = p[:, :2] / p[:, 2:3] @ np.diag([K[0, 0], K[1, 1]]) + K[:2, 2]
+    u, v = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
+    inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    u, v, depth = u[inside], v[inside], p[inside, 2].astype(np.float32)
+    pix = v * width + u
+    key = (pix << 32) | depth.view(np.uint32).astype(np.int64)
+    order = np.argsort(key, kind="stable")
+    pix_sorted = pix[order]
+    first = np.concatenate([[True], pix_sorted[1:] != pix_sorted[:-1]])
+    sparse = np.zeros(height * width, np.float32)
+    sparse[pix_sorted[first]] = depth[order][first]
+    return sparse.reshape(height, width), uv[inside]
+
+
+def _min_pool(sparse: NDArray[np.float32], s: int) -> NDArray[np.float32]:
+    h, w = sparse.shape
+    hs, ws = h // s, w // s
+    blocks = np.where(sparse[: hs * s, : ws * s] > 0, sparse[: hs * s, : ws * s], np.inf)
+    pooled = blocks.reshape(hs, s, ws, s).min(axis=(1, 3))
+    return np.where(np.isfinite(pooled), pooled, 0.0).astype(np.float32)
+
+
+def complete_depth(
+    sparse: NDArray[np.float32], cfg: DepthConfig
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """Dense depth (H, W) float32 m (0 outside coverage) and the coverage mask (H, W) bool."""
+    h, w = sparse.shape
+    s = cfg.completion_scale
+    small = np.minimum(_min_pool(sparse, s), cfg.max_depth_m)
+    hit = small > 0.1
+    # Invert so that near points win the max-based morphology (IP-Basic).
+    inv = np.where(hit, cfg.max_depth_m + 1.0 - small, 0.0).astype(np.float32)
+    inv = cv2.dilate(inv, _DIAMOND5)
+    inv = cv2.morphologyEx(inv, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+    # Ring gaps: normalised convolution (mean of the covered neighbours) interpolates the
+    # ground smoothly between rings where a max-dilation would smear the nearer ring.
+    kernel = (3, cfg.coverage_gap_px)
+    known = (inv > 0.1).astype(np.float32)
+    mean = cv2.blur(inv * known, kernel) / np.maximum(cv2.blur(known, kernel), 1e-6)
+    inv = np.where(known > 0, inv, mean).astype(np.float32)
+    inv = cv2.medianBlur(inv, 5)
+    covered = cv2.dilate(hit.astype(np.uint8), np.ones((cfg.coverage_gap_px, 5), np.uint8)) > 0
+    covered &= inv > 0.1
+    dense_small = np.where(covered, cfg.max_depth_m + 1.0 - inv, 0.0).astype(np.float32)
+    dense = cv2.resize(dense_small, (w, h), interpolation=cv2.INTER_NEAREST)
+    valid = cv2.resize(covered.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    # Real returns are kept exactly at full resolution.
+    exact = sparse > 0
+    dense[exact] = np.minimum(sparse[exact], cfg.max_depth_m)
+    valid |= exact
+    return np.where(valid, dense, 0.0).astype(np.float32), valid
+
+
+def depth_tokens(
+    dense: NDArray[np.float32], valid: NDArray[np.bool_], grid: int
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """(grid, grid) mean completed depth over valid pixels (0 without coverage) and the
+    (grid, grid) valid fraction per patch; patches split the image as evenly as possible."""
+    h, w = dense.shape
+    rows = np.linspace(0, h, grid + 1).round().astype(int)
+    cols = np.linspace(0, w, grid + 1).round().astype(int)
+    vsum = np.add.reduceat(np.add.reduceat(np.where(valid, dense, 0.0), rows[:-1], 0), cols[:-1], 1)
+    vcnt = np.add.reduceat(np.add.reduceat(valid.astype(np.float64), rows[:-1], 0), cols[:-1], 1)
+    area = np.outer(np.diff(rows), np.diff(cols))
+    tokens = np.where(vcnt > 0, vsum / np.maximum(vcnt, 1), 0.0)
+    return tokens.astype(np.float32), (vcnt / area).astype(np.float32)
+
+
+def depth_png16(dense: NDArray[np.float32]) -> bytes:
+    """KITTI convention: uint16 = round(depth_m * 256), 0 = invalid; lossless PNG."""
+    value = np.clip(np.round(dense.astype(np.float64) * 256.0), 0, 65535).astype(np.uint16)
+    ok, buf = cv2.imencode(".png", value, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise ValueError("PNG encoding of the depth image failed")
+    return buf.tobytes()

@@ -1,0 +1,187 @@
+"""Ego-centred, heading-up map raster: one bit-plane per layer.
+
+Pixel convention (docs/map-raster.md): a tile of ``size_px`` x ``size_px`` covers
+[-R, R] x [-R, R] metres of the ego frame (R = ``radius_m``; resolution 2R / size_px).
+Row 0 is ahead, column 0 is left: pixel (row, col) has its centre at ego
+x = R - (row + 0.5) * res (forward), y = R - (col + 0.5) * res (left). A polygon covers
+the pixels whose centres it contains (OpenCV fillPoly, 1/16 px vertex precision); lines
+are drawn ``line_width_m`` wide.
+
+Two paths give the same tile: :func:`rasterize_vector` draws the vector map per frame (the
+test oracle); :class:`SceneRaster` draws a region once at twice the tile resolution,
+packs up to 8 layers into the bits of one uint8 image and crops each tile with one
+``cv2.warpAffine`` (nearest), which is the fast path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from nova_data.errors import ConfigError
+from nova_data.log_objects import VectorMap
+
+__all__ = [
+    "DEFAULT_MAP_LAYERS",
+    "LAYER_SOURCES",
+    "MapRasterConfig",
+    "SceneRaster",
+    "rasterize_vector",
+]
+
+DEFAULT_MAP_LAYERS = (
+    "drivable_area",
+    "lane",
+    "divider",
+    "ped_crossing",
+    "walkway",
+    "stop_line",
+    "traffic_control",
+    "carpark_area",
+)
+# Raster layer -> vector-map layers drawn into it.
+LAYER_SOURCES = {
+    "drivable_area": ("drivable_area",),
+    "lane": ("lane", "lane_connector"),
+    "divider": ("road_divider", "lane_divider"),
+    "ped_crossing": ("ped_crossing",),
+    "walkway": ("walkway",),
+    "stop_line": ("stop_line",),
+    "traffic_control": ("traffic_control",),
+    "carpark_area": ("carpark_area",),
+    "road_segment": ("road_segment",),
+}
+_SHIFT = 4
+
+
+@dataclass(frozen=True)
+class MapRasterConfig:
+    """radius_m: half the tile side (m); size_px: tile side (px); coarse ablation: size 125."""
+
+    radius_m: float = 25.0
+    size_px: int = 256
+    layers: tuple[str, ...] = DEFAULT_MAP_LAYERS
+    line_width_m: float = 0.4
+
+    def __post_init__(self) -> None:
+        if not self.layers or len(self.layers) > 8:
+            raise ConfigError(f"map layers: need 1-8 layers, got {len(self.layers)}")
+        unknown = [name for name in self.layers if name not in LAYER_SOURCES]
+        if unknown:
+            raise ConfigError(f"map layers: unknown {unknown}; known {sorted(LAYER_SOURCES)}")
+        if self.radius_m <= 0 or self.size_px < 8:
+            raise ConfigError("map raster: radius_m must be > 0 and size_px >= 8")
+
+    @property
+    def resolution_m(self) -> float:
+        return 2.0 * self.radius_m / self.size_px
+
+
+def _draw(mask: NDArray[np.uint8], geom, to_px, line_px: int, value: int = 1) -> None:
+    """Draw one geometry (polygon parts one per fillPoly call; lines as polylines)."""
+    for part in getattr(geom, "geoms", [geom]):
+        if part.is_empty:
+            continue
+        if part.geom_type == "Polygon":
+            rings = [to_px(np.asarray(part.exterior.coords))]
+            rings += [to_px(np.asarray(r.coords)) for r in part.interiors]
+            cv2.fillPoly(mask, rings, value, cv2.LINE_8, _SHIFT)
+        elif part.geom_type == "LineString":
+            cv2.polylines(
+                mask, [to_px(np.asarray(part.coords))], False, value, line_px, cv2.LINE_8, _SHIFT
+            )
+        else:
+            _draw(mask, part, to_px, line_px, value)
+
+
+def rasterize_vector(
+    vmap: VectorMap, x_m: float, y_m: float, yaw_rad: float, cfg: MapRasterConfig
+) -> NDArray[np.bool_]:
+    """(L, N, N) bool tile at ego pose (x, y, yaw) in the world frame, from vector geometry."""
+    R, res, N = cfg.radius_m, cfg.resolution_m, cfg.size_px
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    reach = R * math.sqrt(2.0) + 1.0
+    bounds = (x_m - reach, y_m - reach, x_m + reach, y_m + reach)
+
+    def to_px(coords: NDArray[np.float64]) -> NDArray[np.int32]:
+        dx, dy = coords[:, 0] - x_m, coords[:, 1] - y_m
+        fwd, left = c * dx + s * dy, -s * dx + c * dy
+        px = np.stack([(R - left) / res - 0.5, (R - fwd) / res - 0.5], axis=1)
+        return np.round(px * (1 << _SHIFT)).astype(np.int32)
+
+    line_px = max(1, round(cfg.line_width_m / res))
+    out = np.zeros((len(cfg.layers), N, N), np.uint8)
+    clip = shapely.box(*bounds)
+    for k, name in enumerate(cfg.layers):
+        for src in LAYER_SOURCES[name]:
+            if src not in vmap.layers:
+                continue
+            for geom in vmap.query(src, bounds):
+                _draw(out[k], geom.intersection(clip), to_px, line_px)
+    return out.astype(bool)
+
+
+class SceneRaster:
+    """A region of the map pre-drawn at ``cfg.resolution_m / oversample`` m/px, bit-packed.
+
+    ``bounds`` (x0, y0, x1, y1) world metres must cover every tile asked for (pad by
+    radius * sqrt(2)); tiles reaching outside are zero there.
+    """
+
+    def __init__(
+        self,
+        vmap: VectorMap,
+        bounds: tuple[float, float, float, float],
+        cfg: MapRasterConfig,
+        oversample: int = 2,
+    ) -> None:
+        self.cfg = cfg
+        self.res = cfg.resolution_m / oversample
+        x0, y0, x1, y1 = bounds
+        self.x0, self.y1 = x0, y1
+        w, h = math.ceil((x1 - x0) / self.res), math.ceil((y1 - y0) / self.res)
+        self.packed = np.zeros((h, w), np.uint8)
+        line_px = max(1, round(cfg.line_width_m / self.res))
+        clip = shapely.box(*bounds)
+
+        def to_px(coords: NDArray[np.float64]) -> NDArray[np.int32]:
+            px = np.stack(
+                [(coords[:, 0] - x0) / self.res - 0.5, (y1 - coords[:, 1]) / self.res - 0.5], 1
+            )
+            return np.round(px * (1 << _SHIFT)).astype(np.int32)
+
+        for k, name in enumerate(cfg.layers):
+            plane = np.zeros((h, w), np.uint8)
+            for src in LAYER_SOURCES[name]:
+                if src in vmap.layers:
+                    for geom in vmap.query(src, bounds):
+                        _draw(plane, geom.intersection(clip), to_px, line_px)
+            self.packed |= (plane > 0).astype(np.uint8) << k
+
+    def tile(self, x_m: float, y_m: float, yaw_rad: float) -> NDArray[np.bool_]:
+        """(L, N, N) bool tile at ego pose (x, y, yaw): one warpAffine, then unpack bits."""
+        R, res, N = self.cfg.radius_m, self.cfg.resolution_m, self.cfg.size_px
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+
+        def src_of(col: float, row: float) -> tuple[float, float]:
+            fwd, left = R - (row + 0.5) * res, R - (col + 0.5) * res
+            xw, yw = x_m + c * fwd - s * left, y_m + s * fwd + c * left
+            return (xw - self.x0) / self.res - 0.5, (self.y1 - yw) / self.res - 0.5
+
+        o, ex, ey = np.array(src_of(0, 0)), np.array(src_of(1, 0)), np.array(src_of(0, 1))
+        M = np.column_stack([ex - o, ey - o, o])
+        tile = cv2.warpAffine(
+            self.packed,
+            M,
+            (N, N),
+            flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
+        bits = np.arange(len(self.cfg.layers), dtype=np.uint8)
+        return ((tile[None] >> bits[:, None, None]) & 1).astype(bool)

@@ -1,0 +1,234 @@
+"""One function from a :class:`Scene` and a :class:`RecordConfig` to validated records.
+
+``scene_records`` is what build-shards and score call: it runs every feature stage on each
+key frame (camera resize + JPEG, depth + tokens, map tile, goal prompt + ids, actions,
+future, agents, occupancy, rationale) and checks each record against the contract.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from nova_data import __version__
+from nova_data.contract import check_record, load_contract
+from nova_data.errors import SourceError
+from nova_data.features.context import RationaleTokenizer, agents_in_ego, occupancy, rationale_text
+from nova_data.features.depth import (
+    DepthConfig,
+    complete_depth,
+    depth_png16,
+    depth_tokens,
+    lidar_in_camera,
+    project_sparse,
+)
+from nova_data.features.goals import (
+    GoalConfig,
+    GoalTokenizer,
+    goal_prompt,
+    next_goal,
+    path_arclength,
+)
+from nova_data.features.map_raster import MapRasterConfig, SceneRaster
+from nova_data.features.motion import MotionConfig, future_trajectory, track_kinematics
+from nova_data.geometry import SE3, intrinsics_after_resize
+from nova_data.log_objects import Frame, Scene
+
+__all__ = ["RecordConfig", "scene_records"]
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    image_size: tuple[int, int] = (224, 224)
+    jpeg_quality: int = 90
+    depth: DepthConfig = field(default_factory=DepthConfig)
+    map: MapRasterConfig = field(default_factory=MapRasterConfig)
+    goal: GoalConfig = field(default_factory=GoalConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    goal_k: int = 8
+    rationale_k: int = 16
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @property
+    def config_hash(self) -> str:
+        text = json.dumps(self.to_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @property
+    def dims(self) -> dict[str, int]:
+        return {
+            "image_width": self.image_size[0],
+            "image_height": self.image_size[1],
+            "depth_width": self.depth.width,
+            "depth_height": self.depth.height,
+            "depth_grid": self.depth.grid,
+            "map_size": self.map.size_px,
+            "map_layers": len(self.map.layers),
+            "occupancy_layers": 2,
+            "goal_k": self.goal_k,
+            "rationale_k": self.rationale_k,
+            "future_steps": self.motion.future_steps,
+        }
+
+
+def _pose7(pose: SE3) -> np.ndarray:
+    return np.concatenate([pose.translation, pose.quaternion])
+
+
+def _load_image(frame: Frame) -> np.ndarray:
+    cam = frame.camera
+    if cam.image_rgb is not None:
+        return np.asarray(cam.image_rgb)
+    bgr = cv2.imread(str(cam.image_path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise SourceError(
+            f"{cam.image_path}: missing or not a decodable image (sample_data {cam.token})"
+        )
+    if (bgr.shape[1], bgr.shape[0]) != (cam.width_px, cam.height_px):
+        raise SourceError(
+            f"{cam.image_path}: image is {bgr.shape[1]}x{bgr.shape[0]}, "
+            f"the table says {cam.width_px}x{cam.height_px}"
+        )
+    return bgr[..., ::-1]
+
+
+def scene_records(
+    scene: Scene, cfg: RecordConfig, *, split: str, episode_id: str | None = None
+) -> list[dict]:
+    """Validated records, one per key frame of ``scene``; SourceError names the bad input."""
+    contract = load_contract()
+    kin = track_kinematics(scene.ego_track, scene.wheelbase_m, cfg.motion)
+    t_first, t_last = scene.frames[0].timestamp_us, scene.frames[-1].timestamp_us
+    t_rel = (scene.ego_track.timestamps_us - kin.t0_us) / 1e6
+    inside = (scene.ego_track.timestamps_us >= t_first) & (scene.ego_track.timestamps_us <= t_last)
+    path = kin.xy[inside] if inside.sum() >= 2 else kin.xy
+    s_path = path_arclength(path)
+    route_length = float(s_path[-1])
+    last_pose = scene.frames[-1].ego_pose.world_from_ego
+    goal_pose = np.array([*last_pose.translation[:2], last_pose.yaw_rad])
+    raster = None
+    if scene.vector_map is not None:
+        pad = cfg.map.radius_m * 1.5 + 2.0
+        lo, hi = kin.xy.min(0) - pad, kin.xy.max(0) + pad
+        raster = SceneRaster(scene.vector_map, (lo[0], lo[1], hi[0], hi[1]), cfg.map)
+    episode = episode_id or scene.scene_id
+    goal_tok, why_tok = GoalTokenizer(cfg.goal_k), RationaleTokenizer(cfg.rationale_k)
+    speeds_all = np.gradient(kin.speed, kin.t_s) if len(kin.t_s) > 2 else np.zeros(len(kin.t_s))
+    records, prev_id = [], None
+    for frame in scene.frames:
+        pose = frame.ego_pose.world_from_ego
+        x, y, yaw = float(pose.translation[0]), float(pose.translation[1]), pose.yaw_rad
+        record_id = f"{scene.dataset}/{scene.log_id}/{episode}/{frame.index:06d}"
+        rgb = _load_image(frame)
+        cam = frame.camera
+        small = cv2.resize(rgb, cfg.image_size, interpolation=cv2.INTER_AREA)
+        jpeg = cv2.imencode(".jpg", small[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])[
+            1
+        ].tobytes()
+        K_small = intrinsics_after_resize(
+            cam.intrinsics, (cam.width_px, cam.height_px), cfg.image_size
+        )
+        K_depth = intrinsics_after_resize(
+            cam.intrinsics, (cam.width_px, cam.height_px), (cfg.depth.width, cfg.depth.height)
+        )
+        pts_cam = lidar_in_camera(
+            frame.lidar.points,
+            frame.lidar.ego_from_lidar,
+            frame.lidar.ego_pose.world_from_ego,
+            cam.ego_pose.world_from_ego,
+            cam.ego_from_camera,
+        )
+        sparse, _ = project_sparse(pts_cam, K_depth, cfg.depth.width, cfg.depth.height)
+        dense, valid = complete_depth(sparse, cfg.depth)
+        tokens, coverage = depth_tokens(dense, valid, cfg.depth.grid)
+        tile = (
+            raster.tile(x, y, yaw)
+            if raster is not None
+            else np.zeros((len(cfg.map.layers), cfg.map.size_px, cfg.map.size_px), bool)
+        )
+        s_ego = float(
+            np.interp(
+                (frame.timestamp_us - kin.t0_us) / 1e6,
+                t_rel[inside] if inside.sum() >= 2 else t_rel,
+                s_path,
+            )
+        )
+        east, north, gyaw = next_goal(path, s_ego, (x, y), yaw, cfg.goal)
+        prompt = goal_prompt(east, north, gyaw)
+        steer, speed = kin.at(frame.timestamp_us)
+        accel = float(np.interp((frame.timestamp_us - kin.t0_us) / 1e6, kin.t_s, speeds_all))
+        future, future_ok = future_trajectory(kin, frame.timestamp_us, cfg.motion)
+        agents = agents_in_ego(frame.agents, pose)
+        points_ego = frame.lidar.ego_from_lidar.apply(frame.lidar.points[:, :3].astype(np.float64))
+        why = rationale_text(agents, speed, accel, steer)
+        record = {
+            "record_id": record_id,
+            "dataset": scene.dataset,
+            "split": split,
+            "log_id": scene.log_id,
+            "scene_id": scene.scene_id,
+            "episode_id": episode,
+            "frame_index": frame.index,
+            "timestamp_us": frame.timestamp_us,
+            "source_file": _relative(frame.lidar.source_path, scene.source_root),
+            "converter_version": __version__,
+            "config_hash": cfg.config_hash,
+            "ego_pose": _pose7(pose),
+            "camera_jpeg": jpeg,
+            "camera_intrinsics": K_small.astype(np.float32).ravel(),
+            "camera_size_original": np.array([cam.width_px, cam.height_px], np.int32),
+            "camera_timestamp_us": cam.timestamp_us,
+            "camera_from_ego": _pose7(cam.ego_from_camera.inverse()),
+            "depth_u16": depth_png16(dense),
+            "depth_intrinsics": K_depth.astype(np.float32).ravel(),
+            "depth_valid": valid,
+            "depth_tokens": tokens,
+            "depth_coverage": coverage,
+            "map_bits": tile,
+            "map_resolution_m": np.float32(cfg.map.resolution_m),
+            "map_available": raster is not None,
+            "goal_east_m": np.float32(east),
+            "goal_north_m": np.float32(north),
+            "goal_yaw_deg": np.float32(gyaw),
+            "goal_prompt": prompt,
+            "goal_token_ids": goal_tok.encode(prompt),
+            "steer_rad": np.float32(steer),
+            "steer_can_rad": None
+            if frame.can is None
+            else np.float32(frame.can.steering_wheel_rad),
+            "speed_mps": np.float32(speed),
+            "speed_norm": np.float32(np.clip(speed / cfg.motion.v_max_mps, 0, 1)),
+            "future_xyyaw": future,
+            "future_valid": future_ok,
+            "agents": agents,
+            "occupancy_bits": occupancy(agents, points_ego, cfg.map),
+            "episode_goal_pose": goal_pose,
+            "route_length_m": np.float32(route_length),
+            "is_first": frame is scene.frames[0],
+            "is_last": frame is scene.frames[-1],
+            "prev_record_id": prev_id,
+            "rationale": why,
+            "rationale_templated": True,
+            "rationale_token_ids": why_tok.encode(why),
+        }
+        check_record(record, contract, cfg.dims)
+        records.append(record)
+        prev_id = record_id
+    return records
+
+
+def _relative(path: Path | None, root: Path | None) -> str:
+    if path is None:
+        return ""
+    try:
+        return str(Path(path).relative_to(root)) if root is not None else str(path)
+    except ValueError:
+        return str(path)
