@@ -61,12 +61,13 @@ def occupancy(
         ]
         fwd = a["x_m"] + c * half[:, 0] - s * half[:, 1]
         left = a["y_m"] + s * half[:, 0] + c * half[:, 1]
-        px = np.stack([(R - left) / res - 0.5, (R - fwd) / res - 0.5], 1)
+        px = np.stack([(R - left) / res - 1.0, (R - fwd) / res - 1.0], 1)
         cv2.fillConvexPoly(out[0], np.round(px * 16).astype(np.int32), 1, cv2.LINE_8, 4)
     z = points_ego[:, 2]
     pts = points_ego[(z > LIDAR_OBSTACLE_Z_M[0]) & (z < LIDAR_OBSTACLE_Z_M[1])]
-    col = np.floor((R - pts[:, 1]) / res).astype(int)
-    row = np.floor((R - pts[:, 0]) / res).astype(int)
+    # Nearest pixel centre in the map grid convention (centre of (r, c) at R - (r + 1) res).
+    col = np.round((R - pts[:, 1]) / res - 1.0).astype(int)
+    row = np.round((R - pts[:, 0]) / res - 1.0).astype(int)
     ok = (col >= 0) & (col < N) & (row >= 0) & (row < N)
     out[1, row[ok], col[ok]] = 1
     return out.astype(bool)

@@ -65,11 +65,12 @@ def next_goal(
 
 
 def goal_prompt(east_m: float, north_m: float, yaw_deg: float) -> str:
+    """The prompt text; yaw rounds to whole degrees in (-180, 180] (-180 is written 180)."""
+    yaw = round(yaw_deg)
+    yaw = 180 if yaw <= -180 else yaw
     # "+ 0.0" turns a rounded -0.0 into 0.0 so the text never shows "-0.0".
-    return (
-        f"<goal> east={round(east_m, 1) + 0.0:.1f}m, north={round(north_m, 1) + 0.0:.1f}m, "
-        f"yaw={round(yaw_deg) + 0:.0f}° </goal>"
-    )
+    east, north = round(east_m, 1) + 0.0, round(north_m, 1) + 0.0
+    return f"<goal> east={east:.1f}m, north={north:.1f}m, yaw={yaw:d}° </goal>"
 
 
 class GoalTokenizer:

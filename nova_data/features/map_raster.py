@@ -3,9 +3,11 @@
 Pixel convention (docs/map-raster.md): a tile of ``size_px`` x ``size_px`` covers
 [-R, R] x [-R, R] metres of the ego frame (R = ``radius_m``; resolution 2R / size_px).
 Row 0 is ahead, column 0 is left: pixel (row, col) has its centre at ego
-x = R - (row + 0.5) * res (forward), y = R - (col + 0.5) * res (left). A polygon covers
-the pixels whose centres it contains (OpenCV fillPoly, 1/16 px vertex precision); lines
-are drawn ``line_width_m`` wide.
+x = R - (row + 1) * res (forward), y = R - (col + 1) * res (left), so the ego sits at the
+centre of pixel (N/2 - 1, N/2 - 1). This is nuScenes' get_map_mask grid turned heading-up
+(``ours = devkit[::-1, ::-1].T``), so the two agree pixel for pixel. A polygon covers the
+pixels whose centres it contains (OpenCV fillPoly, 1/16 px vertex precision); lines are
+drawn ``line_width_m`` wide.
 
 Two paths give the same tile: :func:`rasterize_vector` draws the vector map per frame (the
 test oracle); :class:`SceneRaster` draws a region once at twice the tile resolution,
@@ -111,7 +113,7 @@ def rasterize_vector(
     def to_px(coords: NDArray[np.float64]) -> NDArray[np.int32]:
         dx, dy = coords[:, 0] - x_m, coords[:, 1] - y_m
         fwd, left = c * dx + s * dy, -s * dx + c * dy
-        px = np.stack([(R - left) / res - 0.5, (R - fwd) / res - 0.5], axis=1)
+        px = np.stack([(R - left) / res - 1.0, (R - fwd) / res - 1.0], axis=1)
         return np.round(px * (1 << _SHIFT)).astype(np.int32)
 
     line_px = max(1, round(cfg.line_width_m / res))
@@ -169,7 +171,7 @@ class SceneRaster:
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
 
         def src_of(col: float, row: float) -> tuple[float, float]:
-            fwd, left = R - (row + 0.5) * res, R - (col + 0.5) * res
+            fwd, left = R - (row + 1.0) * res, R - (col + 1.0) * res
             xw, yw = x_m + c * fwd - s * left, y_m + s * fwd + c * left
             return (xw - self.x0) / self.res - 0.5, (self.y1 - yw) / self.res - 0.5
 

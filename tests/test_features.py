@@ -1,0 +1,212 @@
+"""Feature stages: records validate; map, projection, goals, steering and depth are right."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nova_data.contract import load_contract, validate_record
+from nova_data.features.depth import (
+    DepthConfig,
+    complete_depth,
+    depth_tokens,
+    lidar_in_camera,
+    project_sparse,
+)
+from nova_data.features.goals import GoalConfig, GoalTokenizer, goal_prompt, next_goal
+from nova_data.features.map_raster import MapRasterConfig, SceneRaster, rasterize_vector
+from nova_data.log_objects import VectorMap
+from nova_data.records import RecordConfig, scene_records
+from nova_data.sources.nuscenes.source import NuScenesSource
+from nova_data.town.can_bus import STEERING_RATIO
+
+AREA_LAYERS = ("drivable_area", "lane", "ped_crossing", "walkway", "stop_line", "carpark_area")
+
+
+@pytest.fixture(scope="module")
+def scene(nuscenes_root):
+    return NuScenesSource(nuscenes_root, "v1.0-mini").load("scene-0001")
+
+
+@pytest.fixture(scope="module")
+def records(scene):
+    return scene_records(scene, RecordConfig(), split="train")
+
+
+def _iou(a, b) -> float:
+    union = (a | b).sum()
+    return float((a & b).sum() / union) if union else 1.0
+
+
+def test_every_key_frame_yields_a_valid_record(scene, records):
+    contract = load_contract()
+    assert len(records) == len(scene.frames)
+    for r in records:
+        assert validate_record(r, contract, RecordConfig().dims) == []
+    assert records[0]["is_first"] and records[-1]["is_last"]
+    assert records[1]["prev_record_id"] == records[0]["record_id"]
+    assert all(r["map_available"] for r in records)
+
+
+def test_fast_map_tile_matches_the_vector_oracle(scene):
+    cfg = MapRasterConfig()
+    xy = scene.ego_track.xyz_m[:, :2]
+    pad = 40.0
+    raster = SceneRaster(scene.vector_map, (*(xy.min(0) - pad), *(xy.max(0) + pad)), cfg)
+    for f in scene.frames[::3]:
+        p = f.ego_pose.world_from_ego
+        fast = raster.tile(p.translation[0], p.translation[1], p.yaw_rad)
+        slow = rasterize_vector(
+            scene.vector_map, p.translation[0], p.translation[1], p.yaw_rad, cfg
+        )
+        for k, name in enumerate(cfg.layers):
+            if name in ("drivable_area", "lane", "walkway"):
+                assert _iou(fast[k], slow[k]) > 0.97, name
+
+
+def test_map_tile_orientation_row0_ahead_col0_left():
+    import shapely
+
+    # A 2 m square 10 m ahead and 5 m to the left of an ego at (100, 200) facing north.
+    box = shapely.box(95 - 1, 210 - 1, 95 + 1, 210 + 1)
+    vmap = VectorMap("x", {"drivable_area": (box,)})
+    tile = rasterize_vector(
+        vmap, 100.0, 200.0, math.pi / 2, MapRasterConfig(layers=("drivable_area",))
+    )[0]
+    rows, cols = np.nonzero(tile)
+    res = 50.0 / 256
+    assert 25 - (rows.mean() + 1) * res == pytest.approx(10.0, abs=0.2)  # forward
+    assert 25 - (cols.mean() + 1) * res == pytest.approx(5.0, abs=0.2)  # left
+
+
+@pytest.fixture(scope="module")
+def devkit_features(nuscenes_root, tmp_path_factory):
+    python = os.environ.get("NOVA_DEVKIT_PYTHON")
+    if not python:
+        pytest.skip("NOVA_DEVKIT_PYTHON is not set (make test sets it up)")
+    out = tmp_path_factory.mktemp("devkit")
+    script = Path(__file__).parent / "devkit" / "devkit_features.py"
+    done = subprocess.run(
+        [python, str(script), str(nuscenes_root), "v1.0-mini", "boston-seaport", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return [np.load(p) for p in sorted(out.glob("sample_*.npz"))]
+
+
+def test_map_raster_agrees_with_devkit_get_map_mask(scene, devkit_features):
+    assert devkit_features
+    for ref in devkit_features:
+        x, y, yaw = ref["pose"]
+        for i, name in enumerate(ref["layers"]):
+            ours = rasterize_vector(
+                VectorMap("x", {name: scene.vector_map.layers[name]}),
+                x,
+                y,
+                yaw,
+                MapRasterConfig(layers=(name,)),
+            )[0]
+            theirs = ref["mask"][i][::-1, ::-1].T.astype(bool)  # devkit grid -> heading-up
+            if theirs.sum() or ours.sum():
+                assert _iou(ours, theirs) >= 0.95, name
+
+
+def test_lidar_projection_agrees_with_devkit_within_005_px(scene, devkit_features):
+    for k, ref in enumerate(devkit_features):
+        f = scene.frames[k]
+        cam = f.camera
+        pc = lidar_in_camera(
+            f.lidar.points,
+            f.lidar.ego_from_lidar,
+            f.lidar.ego_pose.world_from_ego,
+            cam.ego_pose.world_from_ego,
+            cam.ego_from_camera,
+        )
+        z = pc[:, 2]
+        uv = (
+            pc[:, :2] / z[:, None] @ np.diag([cam.intrinsics[0, 0], cam.intrinsics[1, 1]])
+            + cam.intrinsics[:2, 2]
+        )
+        keep = (
+            (z > 1.0)
+            & (uv[:, 0] > 1)
+            & (uv[:, 0] < cam.width_px - 1)
+            & (uv[:, 1] > 1)
+            & (uv[:, 1] < cam.height_px - 1)
+        )
+        assert keep.sum() == ref["uv"].shape[1]
+        assert np.abs(uv[keep].T - ref["uv"]).max() < 0.05
+
+
+def test_goal_prompt_round_trips_through_the_tokenizer(records):
+    tok = GoalTokenizer(8)
+    for r in records:
+        ids = r["goal_token_ids"]
+        assert ids.shape == (8,) and ids[0] == 1
+        east, north, yaw = tok.decode(ids)
+        assert abs(east - r["goal_east_m"]) <= 0.3 and abs(north - r["goal_north_m"]) <= 0.3
+        assert abs((yaw - r["goal_yaw_deg"] + 180.0) % 360.0 - 180.0) <= 1.0
+    assert goal_prompt(-0.04, 3.26, -179.6) == "<goal> east=0.0m, north=3.3m, yaw=180° </goal>"
+    with pytest.raises(ValueError):
+        tok.encode("go north")
+
+
+def test_next_goal_is_a_waypoint_ahead_with_ccw_yaw():
+    path = np.stack([np.zeros(101), np.linspace(0, 100, 101)], 1)  # straight north
+    east, north, yaw = next_goal(
+        path, 0.0, (0.0, 0.0), 0.0, GoalConfig(spacing_m=5, lookahead_m=10)
+    )
+    assert (east, north) == pytest.approx((0.0, 10.0)) and yaw == pytest.approx(90.0)
+    *_, yaw_end = next_goal(path, 99.0, (0.0, 99.0), math.pi / 2, GoalConfig())
+    assert yaw_end == pytest.approx(0.0, abs=1e-6)
+
+
+def test_path_steering_matches_the_expert_steering(nuscenes_root, records):
+    steer = json.loads(
+        (nuscenes_root / "can_bus" / "scene-0001_steeranglefeedback.json").read_text()
+    )
+    t = np.array([m["utime"] for m in steer])
+    truth = np.array([m["value"] for m in steer]) / STEERING_RATIO
+    errors = [abs(float(r["steer_rad"]) - np.interp(r["timestamp_us"], t, truth)) for r in records]
+    assert np.median(errors) < 0.02
+
+
+def test_depth_completion_on_held_out_points_is_bounded_by_exact_depth():
+    from nova_data.town.config import TownConfig
+    from nova_data.town.drive import record_drive
+    from nova_data.town.sensors import SensorRig
+    from nova_data.town.texture import paint_ground
+    from nova_data.town.world import Town, World
+
+    cfg = TownConfig(image_size=(1280, 720), vehicles=20)
+    town = Town.generate(cfg, 1)
+    rig = SensorRig(town, paint_ground(town.layout, town.network), cfg)
+    log = record_drive(World(town, scene_seed=0), 3.0)
+    pose, actors = log.world_from_ego(2.0), log.boxes(2.0)
+    exact, scan = rig.camera(pose, actors).depth_m, rig.lidar(pose, actors).points_lidar
+    held = (np.random.default_rng(0).random(len(scan)) < 0.15) | (scan[:, 4] % 4 == 0)
+
+    def sparse_of(pts):
+        pc = lidar_in_camera(pts, rig.ego_from_lidar, pose, pose, rig.ego_from_camera)
+        return project_sparse(pc, rig.K, 1280, 720)[0]
+
+    dense, valid = complete_depth(sparse_of(scan[~held]), DepthConfig())
+    truth = sparse_of(scan[held])
+    m = (truth > 0) & valid
+    rel = np.abs(dense[m] - truth[m]) / truth[m]
+    assert m.sum() > 200
+    assert np.median(np.abs(dense[m] - truth[m])) < 0.1 and np.mean(rel < 0.05) > 0.9
+    on = valid & (exact > 0)
+    rel_exact = np.abs(dense[on] - exact[on]) / exact[on]
+    assert np.median(rel_exact) < 0.03 and np.mean(rel_exact < 0.05) > 0.7
+    assert (valid & (exact == 0)).mean() < 0.01  # sky is not covered
+    tokens, coverage = depth_tokens(dense, valid, 16)
+    assert tokens.shape == coverage.shape == (16, 16) and 0 < coverage.mean() < 1
