@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench clean
+.PHONY: install devkit demo test lint format docs bench bench-features clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -56,6 +56,9 @@ docs: install
 
 bench: install
 	$(PY) benchmarks/bench_synth.py
+
+bench-features: install devkit
+	$(PY) benchmarks/bench_features.py
 
 clean:
 	rm -rf $(VENV) $(DEVKIT_VENV) $(OUT) .pytest_cache

@@ -88,11 +88,14 @@ def project_sparse(
 
 
 def _min_pool(sparse: NDArray[np.float32], s: int) -> NDArray[np.float32]:
+    """Nearest return per s x s block (0 where a block has none), from the few non-zeros."""
     h, w = sparse.shape
     hs, ws = h // s, w // s
-    blocks = np.where(sparse[: hs * s, : ws * s] > 0, sparse[: hs * s, : ws * s], np.inf)
-    pooled = blocks.reshape(hs, s, ws, s).min(axis=(1, 3))
-    return np.where(np.isfinite(pooled), pooled, 0.0).astype(np.float32)
+    rows, cols = np.nonzero(sparse[: hs * s, : ws * s])
+    pooled = np.full(hs * ws, np.inf, np.float32)
+    np.minimum.at(pooled, (rows // s) * ws + cols // s, sparse[rows, cols])
+    pooled[~np.isfinite(pooled)] = 0.0
+    return pooled.reshape(hs, ws)
 
 
 def complete_depth(
@@ -144,7 +147,9 @@ def depth_tokens(
 def depth_png16(dense: NDArray[np.float32]) -> bytes:
     """KITTI convention: uint16 = round(depth_m * 256), 0 = invalid; lossless PNG."""
     value = np.clip(np.round(dense.astype(np.float64) * 256.0), 0, 65535).astype(np.uint16)
-    ok, buf = cv2.imencode(".png", value, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    # RLE strategy: as small as the default on depth maps at a fraction of the time.
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+    ok, buf = cv2.imencode(".png", value, params)
     if not ok:
         raise ValueError("PNG encoding of the depth image failed")
     return buf.tobytes()
