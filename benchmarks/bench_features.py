@@ -23,6 +23,7 @@ from pathlib import Path
 
 import cv2
 
+from nova_data.engine import limit_threads
 from nova_data.features.depth import DepthConfig, complete_depth, lidar_in_camera, project_sparse
 from nova_data.features.map_raster import SceneRaster, rasterize_vector
 from nova_data.geometry import intrinsics_after_resize
@@ -30,7 +31,6 @@ from nova_data.records import RecordConfig, scene_records
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.town.config import TownConfig
 from nova_data.town.nuscenes_export import export_nuscenes
-from nova_data.town.parallel import limit_threads
 
 ROOT = Path(__file__).resolve().parents[1]
 

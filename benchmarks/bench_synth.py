@@ -19,10 +19,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from nova_data.engine import limit_threads
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import record_drive
 from nova_data.town.nuscenes_export import export_nuscenes
-from nova_data.town.parallel import limit_threads
 from nova_data.town.sensors import SensorRig
 from nova_data.town.texture import paint_ground
 from nova_data.town.waymo_sensors import WaymoRig

@@ -22,12 +22,28 @@ try:
 except PackageNotFoundError:  # running from a source tree without an install
     __version__ = "0.0.0+unknown"
 
+_DATASET_NAMES = ("ShardDataset", "ShardIterableDataset", "collate", "to_tensors")
+
+
+def __getattr__(name: str):
+    """``from nova_data import ShardDataset``: torch is imported only when asked for."""
+    if name in _DATASET_NAMES:
+        from nova_data import dataset
+
+        return getattr(dataset, name)
+    raise AttributeError(f"module 'nova_data' has no attribute {name!r}")
+
+
 __all__ = [
     "ConfigError",
     "GeometryError",
     "NovaDataError",
     "SchemaError",
+    "ShardDataset",
     "ShardError",
+    "ShardIterableDataset",
     "SourceError",
     "__version__",
+    "collate",
+    "to_tensors",
 ]

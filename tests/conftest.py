@@ -50,3 +50,46 @@ def waymo_root(tmp_path_factory) -> Path:
 
     config = replace(SMALL_TOWN, scene_duration_s=3.0)
     return export_waymo(tmp_path_factory.mktemp("wod") / "waymo", config, 0, 1)
+
+
+@pytest.fixture(scope="session")
+def nuscenes_root3(tmp_path_factory) -> Path:
+    """A three-scene, 3 s nuScenes export of the small town (for builds and datasets)."""
+    from dataclasses import replace
+
+    from nova_data.town.nuscenes_export import export_nuscenes
+
+    config = replace(SMALL_TOWN, scene_duration_s=3.0, camera_hz=2.0, image_size=(480, 270))
+    return export_nuscenes(tmp_path_factory.mktemp("nus3") / "nuscenes", config, 0, 3)
+
+
+@pytest.fixture(scope="session")
+def small_record_config():
+    """Reduced depth and map sizes: the same code paths, faster tests."""
+    from nova_data.features.depth import DepthConfig
+    from nova_data.features.map_raster import MapRasterConfig
+    from nova_data.records import RecordConfig
+
+    return RecordConfig(
+        image_size=(64, 64),
+        depth=DepthConfig(width=320, height=180),
+        map=MapRasterConfig(size_px=64),
+    )
+
+
+@pytest.fixture(scope="session")
+def built_dataset(nuscenes_root3, small_record_config, tmp_path_factory) -> Path:
+    from nova_data.build import BuildConfig, build_shards
+
+    out = tmp_path_factory.mktemp("built") / "ds"
+    cfg = BuildConfig(
+        out=out,
+        source="nuscenes",
+        root=nuscenes_root3,
+        record=small_record_config,
+        val_fraction=0.0,
+        row_group_size=3,
+    )
+    result = build_shards(cfg)
+    assert not result.errors and not result.failed
+    return out

@@ -148,7 +148,12 @@ def depth_png16(dense: NDArray[np.float32]) -> bytes:
     """KITTI convention: uint16 = round(depth_m * 256), 0 = invalid; lossless PNG."""
     value = np.clip(np.round(dense.astype(np.float64) * 256.0), 0, 65535).astype(np.uint16)
     # RLE strategy: as small as the default on depth maps at a fraction of the time.
-    params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+    params = [
+        cv2.IMWRITE_PNG_COMPRESSION,
+        1,
+        cv2.IMWRITE_PNG_STRATEGY,
+        cv2.IMWRITE_PNG_STRATEGY_RLE,
+    ]
     ok, buf = cv2.imencode(".png", value, params)
     if not ok:
         raise ValueError("PNG encoding of the depth image failed")

@@ -26,13 +26,13 @@ from typing import Any
 import cv2
 import numpy as np
 
+from nova_data.engine import map_scenes
 from nova_data.errors import ConfigError
 from nova_data.town.can_bus import can_messages
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import record_drive
 from nova_data.town.nuscenes_map import build_map_expansion
 from nova_data.town.nuscenes_scene import SceneWriter
-from nova_data.town.parallel import map_scenes
 from nova_data.town.sensors import SensorRig
 from nova_data.town.texture import paint_ground
 from nova_data.town.tokens import Tokens

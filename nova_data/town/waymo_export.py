@@ -20,13 +20,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from nova_data.engine import map_scenes
 from nova_data.errors import ConfigError
 from nova_data.formats.protobuf_wire import Message
 from nova_data.formats.tfrecord import write_records
 from nova_data.geometry import SE3
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import DriveLog, record_drive
-from nova_data.town.parallel import map_scenes
 from nova_data.town.sensors import SensorRig
 from nova_data.town.texture import paint_ground
 from nova_data.town.waymo_map import map_feature_messages

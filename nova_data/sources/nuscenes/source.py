@@ -62,9 +62,11 @@ def _pose(rec: dict, name: str) -> SE3:
 class NuScenesSource:
     """Scenes of ``<dataroot>/<version>``. ``scenes()`` lists names; ``load(name)`` builds one."""
 
-    dataset = "nuscenes"
-
-    def __init__(self, dataroot: Path, version: str = "v1.0-trainval") -> None:
+    def __init__(
+        self, dataroot: Path, version: str = "v1.0-trainval", *, dataset: str = "nuscenes"
+    ) -> None:
+        """``dataset`` labels the records: nuscenes, or synthetic for the town's export."""
+        self.dataset = dataset
         self.dataroot = Path(dataroot)
         self.version = version
         self.tables = NuScenesTables(self.dataroot, version)
@@ -133,7 +135,7 @@ class NuScenesSource:
         )
         location = log_rec["location"]
         return Scene(
-            "nuscenes",
+            self.dataset,
             log_rec["logfile"],
             name,
             location,

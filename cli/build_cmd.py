@@ -1,0 +1,183 @@
+"""``nova-data build-shards`` and ``nova-data validate``."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import fields, replace
+from pathlib import Path
+
+import click
+import tomllib
+
+from nova_data.build import BuildConfig, build_shards
+from nova_data.check_dataset import validate_dataset
+from nova_data.errors import ConfigError, NovaDataError
+from nova_data.records import RecordConfig
+
+_SECTIONS = ("depth", "map", "goal", "motion")
+
+
+def record_config_from_toml(path: Path) -> RecordConfig:
+    """[record] keys, and [depth] / [map] / [goal] / [motion] tables, over the defaults."""
+    data = tomllib.loads(Path(path).read_text())
+    base = RecordConfig()
+    top = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.get("record", {}).items()}
+    for section in _SECTIONS:
+        if section in data:
+            current = getattr(base, section)
+            known = {f.name for f in fields(current)}
+            unknown = set(data[section]) - known
+            if unknown:
+                raise ConfigError(
+                    f"{path}: [{section}] has unknown keys {sorted(unknown)}; known {sorted(known)}"
+                )
+            values = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data[section].items()}
+            top[section] = replace(current, **values)
+    unknown = set(data) - {"record", *_SECTIONS}
+    if unknown:
+        raise ConfigError(f"{path}: unknown tables {sorted(unknown)}")
+    return replace(base, **top)
+
+
+@click.command("build-shards")
+@click.option(
+    "--source",
+    type=click.Choice(["nuscenes", "town"]),
+    default=None,
+    help="Input kind [default: nuscenes with --root, else the synthetic town].",
+)
+@click.option(
+    "--root",
+    type=click.Path(path_type=Path, exists=True, file_okay=False),
+    default=None,
+    help="nuScenes dataroot (holds the version folder, maps/, can_bus/).",
+)
+@click.option(
+    "--out", type=click.Path(path_type=Path), required=True, help="Dataset folder to build."
+)
+@click.option(
+    "--version", "version", default="v1.0-mini", show_default=True, help="nuScenes version folder."
+)
+@click.option(
+    "--scenes", default=None, help="Scene names (comma-separated) or a file with one per line."
+)
+@click.option(
+    "--workers", type=click.IntRange(min=1), default=os.cpu_count() or 1, show_default="CPU count"
+)
+@click.option(
+    "--config",
+    "config_file",
+    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    default=None,
+    help="TOML with [record], [depth], [map], [goal], [motion] settings.",
+)
+@click.option(
+    "--split-file",
+    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    default=None,
+    help='JSON {"train": [...], "val": [...], "test": [...]} of log or scene names.',
+)
+@click.option(
+    "--val-fraction",
+    type=click.FloatRange(0.0, 1.0),
+    default=0.2,
+    show_default=True,
+    help="Share of logs put in val when no split file names them (by log hash).",
+)
+@click.option("--on-error", type=click.Choice(["skip", "fail"]), default="skip", show_default=True)
+@click.option(
+    "--max-error-rate",
+    type=click.FloatRange(0.0, 1.0),
+    default=0.1,
+    show_default=True,
+    help="With --on-error skip: fail the run when more scenes than this share fail.",
+)
+@click.option(
+    "--town-scenes",
+    type=click.IntRange(min=1),
+    default=2,
+    show_default=True,
+    help="Synthetic default: scenes to drive.",
+)
+@click.option("--town-duration", type=click.FloatRange(min=2.0), default=20.0, show_default=True)
+@click.option(
+    "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."
+)
+def build_shards_cmd(
+    source,
+    root,
+    out,
+    version,
+    scenes,
+    workers,
+    config_file,
+    split_file,
+    val_fraction,
+    on_error,
+    max_error_rate,
+    town_scenes,
+    town_duration,
+    seed,
+) -> None:
+    """Convert driving logs into validated Parquet shards plus a manifest (resumable)."""
+    source = source or ("nuscenes" if root else "town")
+    if scenes and Path(scenes).is_file():
+        scene_list = tuple(ln.strip() for ln in Path(scenes).read_text().splitlines() if ln.strip())
+    else:
+        scene_list = tuple(s for s in (scenes or "").split(",") if s) or None
+    try:
+        record = record_config_from_toml(config_file) if config_file else RecordConfig()
+        cfg = BuildConfig(
+            out=out,
+            source=source,
+            root=root,
+            version=version,
+            scenes=scene_list,
+            workers=workers,
+            on_error=on_error,
+            max_error_rate=max_error_rate,
+            val_fraction=val_fraction,
+            split_file=split_file,
+            record=record,
+            town_scenes=town_scenes,
+            town_seed=seed,
+            town_duration_s=town_duration,
+        )
+        start = time.perf_counter()
+        with click.progressbar(length=1, label="scenes", file=sys.stderr, show_pos=True) as bar:
+
+            def progress(done: int, records: int) -> None:
+                bar.length = max(bar.length, done)
+                rate = records / max(time.perf_counter() - start, 1e-6)
+                bar.label = f"scenes ({records} records, {rate:.1f} frames/s)"
+                bar.update(1)
+
+            result = build_shards(cfg, progress)
+    except NovaDataError as exc:
+        raise click.ClickException(str(exc)) from exc
+    took = time.perf_counter() - start
+    click.echo(
+        f"built {result.records} records in {result.shards} shard(s), {result.bytes / 1e6:.1f} MB, "
+        f"{len(result.errors)} failed scene(s), {result.skipped_done} already done, {took:.1f} s"
+    )
+    click.echo(f"manifest: {result.manifest_path}")
+    for err in result.errors:
+        click.echo(f"  failed {err['scene']}: {err['reason']}", err=True)
+    if result.failed:
+        raise SystemExit(1)
+
+
+@click.command("validate")
+@click.argument("root", type=click.Path(path_type=Path, exists=True, file_okay=False))
+@click.option("--no-records", is_flag=True, help="Check files and checksums only (fast).")
+def validate_cmd(root: Path, no_records: bool) -> None:
+    """Check every shard against the manifest and every record against the contract."""
+    problems = validate_dataset(root, records=not no_records)
+    for p in problems:
+        click.echo(p)
+    if problems:
+        click.echo(f"{len(problems)} problem(s) in {root}", err=True)
+        raise SystemExit(1)
+    click.echo(f"{root}: OK")

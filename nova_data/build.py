@@ -1,0 +1,292 @@
+"""build-shards: scenes -> validated records -> Parquet shards + manifest, resumable.
+
+One task per scene (the local engine spreads them over spawned worker processes). A
+task writes its shard ``<out>/<split>/<log_id>/<scene>.parquet`` atomically, then a done
+marker ``<out>/.state/<scene>.json`` carrying the config hash; a rerun skips scenes whose
+marker matches, so a killed build redoes only unfinished scenes. The manifest is written
+last, in scene order, with no wall-clock content: the same inputs and config give the same
+bytes whatever the worker count. Splits are by log (never by frame).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nova_data import __version__
+from nova_data.contract import load_contract
+from nova_data.engine import map_scenes
+from nova_data.errors import ConfigError, NovaDataError
+from nova_data.records import RecordConfig, scene_records
+from nova_data.sinks.parquet import write_parquet_shard
+from nova_data.sources.nuscenes.source import NuScenesSource
+
+__all__ = ["BuildConfig", "BuildResult", "build_shards"]
+
+log = logging.getLogger(__name__)
+MANIFEST = "manifest.json"
+SPLITS = ("train", "val", "test")
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """What build-shards does. ``source``: nuscenes, or town (the synthetic default)."""
+
+    out: Path
+    source: str = "town"
+    root: Path | None = None
+    version: str = "v1.0-mini"
+    scenes: tuple[str, ...] | None = None
+    workers: int = 1
+    on_error: str = "skip"
+    max_error_rate: float = 0.1
+    val_fraction: float = 0.2
+    split_file: Path | None = None
+    row_group_size: int = 16
+    record: RecordConfig = field(default_factory=RecordConfig)
+    town_scenes: int = 2
+    town_seed: int = 0
+    town_duration_s: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.source not in ("nuscenes", "town"):
+            raise ConfigError(f"source: {self.source!r} is not nuscenes or town")
+        if self.source == "nuscenes" and self.root is None:
+            raise ConfigError("source nuscenes needs --root (the nuScenes dataroot)")
+        if self.on_error not in ("skip", "fail"):
+            raise ConfigError(f"on_error: {self.on_error!r} is not skip or fail")
+
+    def content(self) -> dict[str, Any]:
+        """The parts of the config that shape the output (paths and workers excluded)."""
+        keep = {
+            k: v
+            for k, v in asdict(self).items()
+            if k not in ("out", "root", "workers", "split_file")
+        }
+        keep["scenes"] = list(self.scenes) if self.scenes else None
+        keep["split_file_sha256"] = _file_sha(self.split_file)
+        return json.loads(json.dumps(keep, default=str))
+
+    @property
+    def config_hash(self) -> str:
+        return hashlib.sha256(json.dumps(self.content(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass
+class BuildResult:
+    manifest_path: Path
+    records: int
+    shards: int
+    bytes: int
+    errors: list[dict[str, str]]
+    skipped_done: int
+    failed: bool
+
+
+def _file_sha(path: Path | None) -> str | None:
+    return None if path is None else hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def split_of_log(log_id: str, val_fraction: float, assigned: dict[str, str]) -> str:
+    """A user-assigned split, else val for a deterministic ``val_fraction`` of logs."""
+    if log_id in assigned:
+        return assigned[log_id]
+    h = int(hashlib.sha256(log_id.encode()).hexdigest()[:8], 16) / 0xFFFFFFFF
+    return "val" if h < val_fraction else "train"
+
+
+def _read_split_file(path: Path | None) -> dict[str, str]:
+    """JSON {"train": [log or scene names], "val": [...], "test": [...]}."""
+    if path is None:
+        return {}
+    data = json.loads(Path(path).read_text())
+    unknown = set(data) - set(SPLITS)
+    if unknown:
+        raise ConfigError(f"{path}: unknown split(s) {sorted(unknown)}; use {SPLITS}")
+    return {name: split for split, names in data.items() for name in names}
+
+
+def _dataroot(cfg: BuildConfig) -> Path:
+    if cfg.source == "nuscenes":
+        return Path(cfg.root)
+    from dataclasses import replace
+
+    from nova_data.town.config import TownConfig
+    from nova_data.town.nuscenes_export import export_nuscenes
+
+    root = Path(cfg.out) / "_source" / f"town-seed{cfg.town_seed}"
+    if not (root / cfg.version).is_dir():
+        town = replace(TownConfig(), scene_duration_s=cfg.town_duration_s)
+        log.info("synthesising %d town scenes into %s", cfg.town_scenes, root)
+        export_nuscenes(
+            root, town, cfg.town_seed, cfg.town_scenes, version=cfg.version, workers=cfg.workers
+        )
+    return root
+
+
+def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
+    source = NuScenesSource(
+        root, cfg.version, dataset="synthetic" if cfg.source == "town" else "nuscenes"
+    )
+    return {
+        "cfg": cfg,
+        "source": source,
+        "names": source.scene_names(cfg.scenes),
+        "assigned": _read_split_file(cfg.split_file),
+        "contract": load_contract(),
+    }
+
+
+def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
+    cfg: BuildConfig = ctx["cfg"]
+    name = ctx["names"][index]
+    marker = Path(cfg.out) / ".state" / f"{name}.json"
+    if marker.is_file():
+        done = json.loads(marker.read_text())
+        if done.get("config_hash") == cfg.config_hash:
+            done["resumed"] = True
+            return done
+    source: NuScenesSource = ctx["source"]
+    result: dict[str, Any] = {
+        "scene": name,
+        "config_hash": cfg.config_hash,
+        "shards": [],
+        "error": None,
+    }
+    try:
+        log_rec = source.log_of(name)
+        split = ctx["assigned"].get(name) or split_of_log(
+            log_rec["logfile"], cfg.val_fraction, ctx["assigned"]
+        )
+        scene = source.load(name)
+        records = scene_records(scene, cfg.record, split=split)
+        meta = {
+            "nova_data.map_layers": json.dumps(list(cfg.record.map.layers)),
+            "nova_data.v_max_mps": str(cfg.record.motion.v_max_mps),
+            "nova_data.config_hash": cfg.config_hash,
+        }
+        path = Path(cfg.out) / split / scene.log_id / f"{name}.parquet"
+        info = write_parquet_shard(
+            records, path, Path(cfg.out), ctx["contract"], cfg.record.dims, meta, cfg.row_group_size
+        )
+        speeds = np.array([float(r["speed_mps"]) for r in records])
+        steers = np.array([float(r["steer_rad"]) for r in records])
+        result.update(
+            {
+                "split": split,
+                "log_id": scene.log_id,
+                "shards": [asdict(info)],
+                "episode": {
+                    "episode_id": records[0]["episode_id"],
+                    "records": len(records),
+                    "route_length_m": float(records[0]["route_length_m"]),
+                    "split": split,
+                },
+                "stats": {
+                    "n": len(records),
+                    "speed_sum": float(speeds.sum()),
+                    "speed_sq": float((speeds**2).sum()),
+                    "steer_sum": float(steers.sum()),
+                    "steer_sq": float((steers**2).sum()),
+                },
+            }
+        )
+    except NovaDataError as exc:
+        log.error("scene %s failed: %s", name, exc)
+        result["error"] = f"{type(exc).__name__}: {exc}"
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    tmp = marker.with_name(marker.name + ".partial")
+    tmp.write_text(json.dumps(result, sort_keys=True))
+    os.replace(tmp, marker)
+    return result
+
+
+def build_shards(
+    cfg: BuildConfig, progress: Callable[[int, int], None] | None = None
+) -> BuildResult:
+    """Build (or finish building) the dataset at ``cfg.out``; returns the summary."""
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    root = _dataroot(cfg)
+    ctx = _setup(cfg, root)
+    names = ctx["names"]
+    results = []
+    for i, res in enumerate(map_scenes(_setup, (cfg, root), _scene_job, len(names), cfg.workers)):
+        results.append(res)
+        if progress is not None:
+            progress(i + 1, sum(r.get("stats", {}).get("n", 0) for r in results))
+    errors = [{"scene": r["scene"], "reason": r["error"]} for r in results if r.get("error")]
+    manifest = _manifest(cfg, root, results, errors)
+    path = out / MANIFEST
+    text = json.dumps(manifest, indent=1, sort_keys=True)
+    if not path.is_file() or path.read_text() != text:
+        tmp = path.with_name(MANIFEST + ".partial")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    rate = len(errors) / max(len(names), 1)
+    failed = bool(errors) and (cfg.on_error == "fail" or rate > cfg.max_error_rate)
+    shards = [s for r in results for s in r.get("shards", [])]
+    return BuildResult(
+        path,
+        sum(s["rows"] for s in shards),
+        len(shards),
+        sum(s["bytes"] for s in shards),
+        errors,
+        sum(1 for r in results if r.get("resumed")),
+        failed,
+    )
+
+
+def _manifest(
+    cfg: BuildConfig, root: Path, results: list[dict], errors: list[dict]
+) -> dict[str, Any]:
+    contract = load_contract()
+    ok = [r for r in results if not r.get("error")]
+    train = [r["stats"] for r in ok if r["split"] == "train"] or [r["stats"] for r in ok]
+    n = sum(s["n"] for s in train)
+
+    def moments(key: str) -> dict[str, float]:
+        if n == 0:
+            return {"mean": 0.0, "std": 0.0}
+        mean = sum(s[f"{key}_sum"] for s in train) / n
+        var = max(sum(s[f"{key}_sq"] for s in train) / n - mean * mean, 0.0)
+        return {"mean": mean, "std": var**0.5}
+
+    return {
+        "format": "nova-data shards",
+        "schema_version": contract.version,
+        "code_version": __version__,
+        "config": cfg.content(),
+        "config_hash": cfg.config_hash,
+        "dims": cfg.record.dims,
+        "map_layers": list(cfg.record.map.layers),
+        "source": {
+            "kind": cfg.source,
+            "version": cfg.version,
+            "root": str(root) if cfg.source == "nuscenes" else str(Path(root).relative_to(cfg.out)),
+        },
+        "shards": [
+            dict(s, scene=r["scene"], split=r["split"], log_id=r["log_id"])
+            for r in ok
+            for s in r["shards"]
+        ],
+        "episodes": [r["episode"] for r in ok],
+        "splits": {
+            split: sorted({r["log_id"] for r in ok if r["split"] == split}) for split in SPLITS
+        },
+        "normalisation": {
+            "speed_mps": moments("speed"),
+            "steer_rad": moments("steer"),
+            "v_max_mps": cfg.record.motion.v_max_mps,
+            "records": n,
+        },
+        "errors": errors,
+    }

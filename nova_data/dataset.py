@@ -1,0 +1,248 @@
+"""PyTorch datasets over nova-data Parquet shards.
+
+- :class:`ShardDataset` (map-style): random access by index or record id through a
+  row-group index; Parquet files open lazily per process (safe with DataLoader workers,
+  fork or spawn); a small row-group cache; column projection; optional pairs of
+  consecutive frames (for the smoothness loss).
+- :class:`ShardIterableDataset`: a seeded per-epoch shuffle of row groups and of rows
+  within them, split across distributed ranks and DataLoader workers so each record is
+  seen exactly once per epoch, resumable from :meth:`state_dict`.
+
+Samples are model-ready tensors (:func:`to_tensors`); ``transform=None`` gives the
+decoded records instead.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+from torch.utils.data import Dataset, IterableDataset, get_worker_info
+
+from nova_data.contract import load_contract, table_to_records
+from nova_data.errors import ShardError
+
+__all__ = ["ShardDataset", "ShardIterableDataset", "collate", "to_tensors"]
+
+TENSOR_KEYS = (
+    "image",
+    "depth_tokens",
+    "depth_coverage",
+    "map",
+    "goal_ids",
+    "action",
+    "future",
+    "future_valid",
+    "occupancy",
+    "rationale_ids",
+)
+
+
+def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
+    """Model-ready tensors of one decoded record (missing columns are left out).
+
+    image (3, H, W) uint8 RGB; depth_tokens / depth_coverage (G, G) float32; map (L, N, N)
+    and occupancy (2, N, N) bool; goal_ids / rationale_ids (k,) int64; action (2,) float32
+    = (steer_rad, speed_norm); future (T, 3) float32 and future_valid (T,) bool.
+    """
+    out: dict[str, Any] = {"record_id": record.get("record_id")}
+    if "camera_jpeg" in record:
+        bgr = cv2.imdecode(np.frombuffer(record["camera_jpeg"], np.uint8), cv2.IMREAD_COLOR)
+        out["image"] = torch.from_numpy(np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1)))
+    pairs = {
+        "depth_tokens": "depth_tokens",
+        "depth_coverage": "depth_coverage",
+        "map_bits": "map",
+        "occupancy_bits": "occupancy",
+        "future_xyyaw": "future",
+        "future_valid": "future_valid",
+    }
+    for src, dst in pairs.items():
+        if src in record:
+            out[dst] = torch.from_numpy(np.ascontiguousarray(record[src]))
+    for src, dst in (("goal_token_ids", "goal_ids"), ("rationale_token_ids", "rationale_ids")):
+        if src in record:
+            out[dst] = torch.from_numpy(np.asarray(record[src], np.int64))
+    if "steer_rad" in record and "speed_norm" in record:
+        out["action"] = torch.tensor([float(record["steer_rad"]), float(record["speed_norm"])])
+    return out
+
+
+def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
+    """Stack tensors; strings and other values become lists. Pairs collate element-wise."""
+    if isinstance(samples[0], tuple):
+        return tuple(collate(list(group)) for group in zip(*samples))
+    out: dict[str, Any] = {}
+    for key in samples[0]:
+        values = [s[key] for s in samples]
+        out[key] = torch.stack(values) if isinstance(values[0], torch.Tensor) else values
+    return out
+
+
+class _Shards:
+    """Manifest, shard row-group layout and per-process open files."""
+
+    def __init__(self, root: Path, split: str | None) -> None:
+        self.root = Path(root)
+        path = self.root / "manifest.json"
+        if not path.is_file():
+            raise ShardError(f"{path}: no manifest; run nova-data build-shards first")
+        self.manifest = json.loads(path.read_text())
+        self.shards = [s for s in self.manifest["shards"] if split is None or s["split"] == split]
+        self.contract = load_contract(self.manifest["schema_version"])
+        self.dims = self.manifest["dims"]
+        self.units: list[tuple[int, int, int]] = []  # (shard, row group, rows)
+        for k, shard in enumerate(self.shards):
+            meta = pq.read_metadata(self.root / shard["path"])
+            for g in range(meta.num_row_groups):
+                self.units.append((k, g, meta.row_group(g).num_rows))
+        self._pid = None
+        self._files: dict[int, pq.ParquetFile] = {}
+        self._cache: OrderedDict = OrderedDict()
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Open files and cached rows stay in their process (spawned workers reopen lazily).
+        state = dict(self.__dict__)
+        state.update(_pid=None, _files={}, _cache=OrderedDict())
+        return state
+
+    def file(self, k: int) -> pq.ParquetFile:
+        if self._pid != os.getpid():  # a new (worker) process: never share file handles
+            self._pid, self._files, self._cache = os.getpid(), {}, OrderedDict()
+        if k not in self._files:
+            self._files[k] = pq.ParquetFile(self.root / self.shards[k]["path"])
+        return self._files[k]
+
+    def rows(self, k: int, g: int, columns: list[str] | None) -> list[dict[str, Any]]:
+        key = (k, g)
+        if self._pid == os.getpid() and key in self._cache:
+            self._cache.move_to_end(key)
+            return self._cache[key]
+        table = self.file(k).read_row_group(g, columns=columns)
+        rows = table_to_records(table, self.contract, self.dims)
+        self._cache[key] = rows
+        while len(self._cache) > 4:
+            self._cache.popitem(last=False)
+        return rows
+
+
+class ShardDataset(Dataset):
+    """Map-style dataset. ``columns``: contract fields to read (None = all)."""
+
+    def __init__(
+        self,
+        root: Path,
+        *,
+        split: str | None = None,
+        columns: list[str] | None = None,
+        transform=to_tensors,
+        pairs: bool = False,
+    ) -> None:
+        self.shards = _Shards(root, split)
+        self.columns = (
+            None if columns is None else sorted(set(columns) | {"record_id", "prev_record_id"})
+        )
+        self.transform, self.pairs = transform, pairs
+        self._starts = np.cumsum([0] + [n for _, _, n in self.shards.units])
+        self._ids: dict[str, int] | None = None
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def _record(self, index: int) -> dict[str, Any]:
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        u = int(np.searchsorted(self._starts, index, side="right") - 1)
+        k, g, _ = self.shards.units[u]
+        return self.shards.rows(k, g, self.columns)[index - int(self._starts[u])]
+
+    def index_of(self, record_id: str) -> int:
+        if self._ids is None:
+            ids: dict[str, int] = {}
+            base = 0
+            for k, shard in enumerate(self.shards.shards):
+                col = self.shards.file(k).read(columns=["record_id"]).column(0).to_pylist()
+                ids.update({rid: base + i for i, rid in enumerate(col)})
+                base += shard["rows"]
+            self._ids = ids
+        if record_id not in self._ids:
+            raise KeyError(f"no record {record_id!r} in {self.shards.root}")
+        return self._ids[record_id]
+
+    def by_id(self, record_id: str) -> Any:
+        return self[self.index_of(record_id)]
+
+    def __getitem__(self, index: int) -> Any:
+        rec = self._record(index)
+        item = self.transform(rec) if self.transform else rec
+        if not self.pairs:
+            return item
+        prev_id = rec.get("prev_record_id")
+        prev = self._record(self.index_of(prev_id)) if prev_id else rec
+        return (self.transform(prev) if self.transform else prev), item
+
+
+class ShardIterableDataset(IterableDataset):
+    """Streams every record once per epoch, shuffled by (seed, epoch), split over
+    ``world_size`` ranks and the DataLoader's workers. ``batch_size``: the DataLoader's,
+    so that with workers the stream keeps this dataset's order (and resume is exact)."""
+
+    def __init__(
+        self,
+        root: Path,
+        *,
+        split: str | None = None,
+        columns: list[str] | None = None,
+        seed: int = 0,
+        shuffle: bool = True,
+        rank: int = 0,
+        world_size: int = 1,
+        batch_size: int = 1,
+        transform=to_tensors,
+    ) -> None:
+        self.shards = _Shards(root, split)
+        self.columns = None if columns is None else sorted(set(columns) | {"record_id"})
+        self.seed, self.shuffle, self.rank, self.world_size = seed, shuffle, rank, world_size
+        self.batch_size, self.transform = batch_size, transform
+        self.epoch, self.skip = 0, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch, self.skip = epoch, 0
+
+    def state_dict(self, samples_seen: int) -> dict[str, int]:
+        """Where to resume: pass the number of samples this rank has consumed this epoch."""
+        return {"epoch": self.epoch, "samples_seen": int(samples_seen), "seed": self.seed}
+
+    def load_state_dict(self, state: dict[str, int]) -> None:
+        self.epoch, self.skip, self.seed = state["epoch"], state["samples_seen"], state["seed"]
+
+    def _order(self) -> list[tuple[int, int, int]]:
+        """(shard, row group, row) of this rank's records, in stream order."""
+        units = list(range(len(self.shards.units)))
+        rng = np.random.default_rng([self.seed, self.epoch])
+        if self.shuffle:
+            units = [units[i] for i in rng.permutation(len(units))]
+        order = []
+        for u in units:
+            k, g, n = self.shards.units[u]
+            rows = rng.permutation(n) if self.shuffle else np.arange(n)
+            order.extend((k, g, int(r)) for r in rows)
+        return order[self.rank :: self.world_size]
+
+    def __iter__(self):
+        info = get_worker_info()
+        wid, nw = (info.id, info.num_workers) if info else (0, 1)
+        order = self._order()
+        for pos in range(self.skip, len(order)):
+            if ((pos - self.skip) // self.batch_size) % nw != wid:
+                continue
+            k, g, r = order[pos]
+            rec = self.shards.rows(k, g, self.columns)[r]
+            yield self.transform(rec) if self.transform else rec

@@ -1,0 +1,1 @@
+"""Sinks: write validated records to shards (Parquet, MCAP) atomically."""

@@ -1,0 +1,229 @@
+"""build-shards: shards, manifest, determinism, resume, validate, errors."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+from nova_data_cli.main import cli
+
+from nova_data.build import BuildConfig, build_shards
+from nova_data.check_dataset import validate_dataset
+from nova_data.contract import load_contract, table_to_records
+
+
+def _digest(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and ".state" not in p.parts
+    }
+
+
+def test_shards_manifest_and_layout(built_dataset):
+    manifest = json.loads((built_dataset / "manifest.json").read_text())
+    assert manifest["schema_version"] == 1 and len(manifest["shards"]) == 3
+    for shard in manifest["shards"]:
+        split, log_id, name = shard["path"].split("/")
+        assert split == shard["split"] == "train" and log_id == shard["log_id"]
+        assert name == f"{shard['scene']}.parquet"
+        pf = pq.ParquetFile(built_dataset / shard["path"])
+        assert pf.metadata.num_rows == shard["rows"] == 7 and pf.metadata.num_row_groups == 3
+        cols = {
+            pf.metadata.row_group(0).column(i).path_in_schema: pf.metadata.row_group(0)
+            .column(i)
+            .compression
+            for i in range(pf.metadata.num_columns)
+        }
+        assert cols["camera_jpeg"] == "UNCOMPRESSED" and cols["depth_u16"] == "UNCOMPRESSED"
+        assert cols["map_bits"] == "ZSTD"
+    assert manifest["splits"]["train"] and manifest["errors"] == []
+    assert manifest["normalisation"]["records"] == 21
+    assert validate_dataset(built_dataset) == []
+
+
+def test_parquet_round_trip_gives_back_the_record(
+    built_dataset, nuscenes_root3, small_record_config
+):
+    from nova_data.records import scene_records
+    from nova_data.sources.nuscenes.source import NuScenesSource
+
+    scene = NuScenesSource(nuscenes_root3, "v1.0-mini").load("scene-0002")
+    fresh = scene_records(scene, small_record_config, split="train")
+    manifest = json.loads((built_dataset / "manifest.json").read_text())
+    shard = next(s for s in manifest["shards"] if s["scene"] == "scene-0002")
+    back = table_to_records(
+        pq.read_table(built_dataset / shard["path"]), load_contract(), small_record_config.dims
+    )
+    assert len(back) == len(fresh)
+    for a, b in zip(fresh, back):
+        for key, value in a.items():
+            if isinstance(value, np.ndarray):
+                assert np.array_equal(np.asarray(b[key]), value), key
+            elif key == "agents":
+                assert [r["track_id"] for r in b[key]] == [r["track_id"] for r in value]
+            elif isinstance(value, float | np.floating):
+                assert float(b[key]) == pytest.approx(float(value), rel=1e-6), key
+            else:
+                assert b[key] == value, key
+
+
+def test_same_bytes_for_one_and_two_workers_and_rerun_does_nothing(
+    nuscenes_root3, small_record_config, tmp_path
+):
+    def build(out, workers):
+        return build_shards(
+            BuildConfig(
+                out=out,
+                source="nuscenes",
+                root=nuscenes_root3,
+                workers=workers,
+                record=small_record_config,
+                scenes=("scene-0001", "scene-0003"),
+            )
+        )
+
+    build(tmp_path / "a", 1)
+    build(tmp_path / "b", 2)
+    assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "a").rglob("*.parquet")}
+    again = build(tmp_path / "a", 1)
+    assert again.skipped_done == 2
+    assert before == {p: p.stat().st_mtime_ns for p in (tmp_path / "a").rglob("*.parquet")}
+
+
+def test_validate_catches_a_flipped_byte_and_a_missing_shard(built_dataset, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(built_dataset, copy)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    first, second = manifest["shards"][0]["path"], manifest["shards"][1]["path"]
+    raw = bytearray((copy / first).read_bytes())
+    raw[len(raw) // 2] ^= 0x01
+    (copy / first).write_bytes(bytes(raw))
+    (copy / second).unlink()
+    problems = validate_dataset(copy)
+    assert any(first in p and "sha256" in p for p in problems)
+    assert any(second in p and "missing" in p for p in problems)
+    result = CliRunner().invoke(cli, ["validate", str(copy)])
+    assert result.exit_code == 1
+
+
+def test_a_bad_scene_is_reported_and_the_rest_goes_on(
+    nuscenes_root3, small_record_config, tmp_path
+):
+    root = tmp_path / "nus"
+    shutil.copytree(nuscenes_root3, root)
+    rows = json.loads((root / "v1.0-mini" / "sample_data.json").read_text())
+    victim = next(r for r in rows if r["is_key_frame"] and r["filename"].endswith(".pcd.bin"))
+    (root / victim["filename"]).write_bytes(b"\x00" * 13)
+    cfg = BuildConfig(
+        out=tmp_path / "out",
+        source="nuscenes",
+        root=root,
+        record=small_record_config,
+        max_error_rate=0.5,
+    )
+    result = build_shards(cfg)
+    assert len(result.errors) == 1 and "truncated" in result.errors[0]["reason"]
+    assert result.shards == 2 and not result.failed
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert manifest["errors"][0]["scene"] == result.errors[0]["scene"]
+    strict = build_shards(
+        BuildConfig(
+            out=tmp_path / "out2",
+            source="nuscenes",
+            root=root,
+            record=small_record_config,
+            on_error="fail",
+        )
+    )
+    assert strict.failed
+
+
+def test_killed_build_resumes_to_identical_output(nuscenes_root3, tmp_path):
+    args = [
+        "--source",
+        "nuscenes",
+        "--root",
+        str(nuscenes_root3),
+        "--workers",
+        "1",
+        "--val-fraction",
+        "0",
+    ]
+    cmd = [sys.executable, "-m", "nova_data_cli.main", "build-shards"]
+    whole = subprocess.run(
+        [*cmd, "--out", str(tmp_path / "whole"), *args], capture_output=True, text=True
+    )
+    assert whole.returncode == 0, whole.stderr
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(out), *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and not list(out.glob(".state/*.json")):
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "manifest.json").exists()
+    resumed = subprocess.run([*cmd, "--out", str(out), *args], capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "already done" in resumed.stdout
+    assert _digest(out) == _digest(tmp_path / "whole")
+
+
+def test_build_shards_cli_with_a_toml_config(nuscenes_root3, tmp_path):
+    config = tmp_path / "build.toml"
+    config.write_text(
+        "[record]\nimage_size = [32, 32]\n[depth]\nwidth = 160\nheight = 90\n[map]\nsize_px = 32\n"
+    )
+    out = tmp_path / "ds"
+    result = CliRunner().invoke(
+        cli,
+        [
+            "build-shards",
+            "--root",
+            str(nuscenes_root3),
+            "--out",
+            str(out),
+            "--scenes",
+            "scene-0001",
+            "--config",
+            str(config),
+            "--workers",
+            "1",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert "built 7 records in 1 shard(s)" in result.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["dims"]["map_size"] == 32 and manifest["config"]["record"]["image_size"] == [
+        32,
+        32,
+    ]
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[depth]\nwidht = 3\n")
+    result = CliRunner().invoke(
+        cli,
+        [
+            "build-shards",
+            "--root",
+            str(nuscenes_root3),
+            "--out",
+            str(tmp_path / "x"),
+            "--config",
+            str(bad),
+        ],
+    )
+    assert result.exit_code != 0 and "widht" in result.output

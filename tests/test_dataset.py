@@ -1,0 +1,66 @@
+"""PyTorch datasets over built shards: tensors, ids, pairs, ranks x workers, resume."""
+
+from __future__ import annotations
+
+import torch
+from torch.utils.data import DataLoader
+
+from nova_data import ShardDataset, ShardIterableDataset, collate
+
+
+def test_map_style_gives_model_ready_tensors(built_dataset):
+    ds = ShardDataset(built_dataset)
+    assert len(ds) == 21
+    sample = ds[5]
+    assert sample["image"].shape == (3, 64, 64) and sample["image"].dtype == torch.uint8
+    assert sample["map"].shape == (8, 64, 64) and sample["map"].dtype == torch.bool
+    assert sample["depth_tokens"].shape == (16, 16) and sample["goal_ids"].dtype == torch.int64
+    assert sample["action"].shape == (2,) and sample["future"].shape == (8, 3)
+    assert ds.by_id(sample["record_id"])["record_id"] == sample["record_id"]
+    batch = collate([ds[0], ds[1], ds[2]])
+    assert batch["image"].shape == (3, 3, 64, 64) and len(batch["record_id"]) == 3
+
+
+def test_column_projection_and_pairs(built_dataset):
+    ds = ShardDataset(
+        built_dataset, columns=["goal_token_ids", "steer_rad", "speed_norm"], pairs=True
+    )
+    prev, cur = ds[4]
+    assert set(cur) == {"record_id", "goal_ids", "action"}
+    idx = int(cur["record_id"][-6:])
+    assert int(prev["record_id"][-6:]) == max(idx - 1, 0)
+    raw = ShardDataset(built_dataset, columns=["record_id"], transform=None)[0]
+    assert set(raw) == {"record_id", "prev_record_id"}
+
+
+def _record_id(record):
+    return record["record_id"]
+
+
+def _epoch(root, rank, world, workers, epoch=0, state=None, batch=2):
+    ds = ShardIterableDataset(root, columns=["record_id"], seed=7, rank=rank, world_size=world,
+                              batch_size=batch, transform=_record_id)  # fmt: skip
+    ds.set_epoch(epoch)
+    if state:
+        ds.load_state_dict(state)
+    loader = DataLoader(ds, batch_size=batch, num_workers=workers, collate_fn=list,
+                        multiprocessing_context="spawn" if workers else None)  # fmt: skip
+    return [rid for b in loader for rid in b]
+
+
+def test_two_ranks_two_workers_see_every_record_once_per_epoch(built_dataset):
+    seen = _epoch(built_dataset, 0, 2, 2) + _epoch(built_dataset, 1, 2, 2)
+    assert len(seen) == 21 and len(set(seen)) == 21
+    assert _epoch(built_dataset, 0, 2, 2) == _epoch(
+        built_dataset, 0, 2, 0
+    )  # workers keep the order
+    assert _epoch(built_dataset, 0, 1, 0, epoch=1) != _epoch(built_dataset, 0, 1, 0, epoch=0)
+
+
+def test_resume_mid_epoch_continues_with_the_remaining_records(built_dataset):
+    full = _epoch(built_dataset, 0, 1, 0, epoch=3)
+    ds = ShardIterableDataset(built_dataset, seed=7, batch_size=2)
+    ds.set_epoch(3)
+    state = ds.state_dict(samples_seen=8)
+    rest = _epoch(built_dataset, 0, 1, 2, state=state)
+    assert rest == full[8:]
