@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features clean
+.PHONY: install devkit demo test lint format docs bench bench-features bench-shards clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,13 +27,13 @@ $(DEVKIT_VENV)/.installed: tests/devkit/requirements.txt
 
 devkit: $(DEVKIT_VENV)/.installed
 
-# The main job on the built-in default: drive the synthetic town and write real-format logs.
+# The main job on the built-in default: drive the synthetic town (2 scenes, nuScenes
+# layout), convert it to token-ready Parquet shards, and validate them. Rerunning resumes.
 demo: install
-	rm -rf $(OUT)/nuscenes $(OUT)/waymo
-	$(VENV)/bin/nova-data synth --format nuscenes --out $(OUT)/nuscenes --scenes 2 --seed 0
-	$(VENV)/bin/nova-data synth --format waymo --out $(OUT)/waymo --scenes 1 --seed 0 --duration 5
-	@echo "demo: wrote a nuScenes dataset to $(OUT)/nuscenes and a Waymo dataset to $(OUT)/waymo."
-	@echo "demo: build-shards, train and score are not built yet; nothing else was run."
+	$(VENV)/bin/nova-data build-shards --out $(OUT)/shards
+	$(VENV)/bin/nova-data validate $(OUT)/shards
+	@echo "demo: shards and manifest in $(OUT)/shards (the town's nuScenes logs in $(OUT)/shards/_source)."
+	@echo "demo: train and score are not built yet; nothing else was run."
 
 test: install devkit
 	$(VENV)/bin/ruff check .
@@ -56,6 +56,9 @@ docs: install
 
 bench: install
 	$(PY) benchmarks/bench_synth.py
+
+bench-shards: install
+	$(PY) benchmarks/bench_shards.py
 
 bench-features: install devkit
 	$(PY) benchmarks/bench_features.py

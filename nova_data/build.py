@@ -73,6 +73,7 @@ class BuildConfig:
         }
         keep["scenes"] = list(self.scenes) if self.scenes else None
         keep["split_file_sha256"] = _file_sha(self.split_file)
+        keep["code_version"] = __version__  # a new release rebuilds rather than mixing outputs
         return json.loads(json.dumps(keep, default=str))
 
     @property

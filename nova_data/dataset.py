@@ -26,11 +26,29 @@ import pyarrow.parquet as pq
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
-from nova_data.contract import load_contract, table_to_records
+from nova_data.contract import load_contract
+from nova_data.contract.arrow import decode_columns
 from nova_data.errors import ShardError
 
 __all__ = ["ShardDataset", "ShardIterableDataset", "collate", "to_tensors"]
 
+# The columns to_tensors uses: the default projection when transform is to_tensors, so the
+# depth image, its mask and the provenance strings are not read or decoded for training.
+MODEL_COLUMNS = (
+    "record_id",
+    "prev_record_id",
+    "camera_jpeg",
+    "depth_tokens",
+    "depth_coverage",
+    "map_bits",
+    "occupancy_bits",
+    "future_xyyaw",
+    "future_valid",
+    "goal_token_ids",
+    "rationale_token_ids",
+    "steer_rad",
+    "speed_norm",
+)
 TENSOR_KEYS = (
     "image",
     "depth_tokens",
@@ -66,7 +84,7 @@ def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
     }
     for src, dst in pairs.items():
         if src in record:
-            out[dst] = torch.from_numpy(np.ascontiguousarray(record[src]))
+            out[dst] = torch.from_numpy(np.array(record[src]))  # a copy: batch arrays stay shared
     for src, dst in (("goal_token_ids", "goal_ids"), ("rationale_token_ids", "rationale_ids")):
         if src in record:
             out[dst] = torch.from_numpy(np.asarray(record[src], np.int64))
@@ -126,7 +144,8 @@ class _Shards:
             self._cache.move_to_end(key)
             return self._cache[key]
         table = self.file(k).read_row_group(g, columns=columns)
-        rows = table_to_records(table, self.contract, self.dims)
+        cols = decode_columns(table, self.contract, self.dims)
+        rows = [{name: values[i] for name, values in cols.items()} for i in range(table.num_rows)]
         self._cache[key] = rows
         while len(self._cache) > 4:
             self._cache.popitem(last=False)
@@ -134,7 +153,8 @@ class _Shards:
 
 
 class ShardDataset(Dataset):
-    """Map-style dataset. ``columns``: contract fields to read (None = all)."""
+    """Map-style dataset. ``columns``: contract fields to read (default: what ``transform``
+    needs, i.e. MODEL_COLUMNS for to_tensors, all columns for ``transform=None``)."""
 
     def __init__(
         self,
@@ -208,6 +228,8 @@ class ShardIterableDataset(IterableDataset):
         transform=to_tensors,
     ) -> None:
         self.shards = _Shards(root, split)
+        if columns is None and transform is to_tensors:
+            columns = list(MODEL_COLUMNS)
         self.columns = None if columns is None else sorted(set(columns) | {"record_id"})
         self.seed, self.shuffle, self.rank, self.world_size = seed, shuffle, rank, world_size
         self.batch_size, self.transform = batch_size, transform

@@ -197,3 +197,41 @@ def table_to_records(
             record[name] = decode_value(spec, values[row], resolved) if spec else values[row]
         out.append(record)
     return out
+
+
+def decode_columns(
+    table: pa.Table, contract: Contract, dims: Mapping[str, int] | None = None
+) -> dict[str, Any]:
+    """Whole columns at once: tensors / bits / vectors / scalars as (n, ...) numpy arrays,
+    other kinds as Python lists. The fast path of the datasets (one decode per row group)."""
+    resolved = contract.resolve_dims(dims)
+    specs = {spec.name: spec for spec in contract.fields}
+    out: dict[str, Any] = {}
+    n = table.num_rows
+    for name in table.column_names:
+        spec = specs.get(name)
+        column = table.column(name).combine_chunks()
+        if spec is None or spec.nullable or column.null_count:
+            values = column.to_pylist()
+            out[name] = [decode_value(spec, v, resolved) for v in values] if spec else values
+            continue
+        shape = spec.resolved_shape(resolved)
+        if spec.kind in ("tensor", "bits"):
+            width = column.type.byte_width
+            raw = np.frombuffer(column.buffers()[1], np.uint8)
+            raw = raw[column.offset * width : (column.offset + n) * width].reshape(n, width)
+            if spec.kind == "tensor":
+                dtype = np.dtype(spec.dtype).newbyteorder("<")
+                out[name] = raw.view(dtype).astype(spec.dtype).reshape(n, *shape)
+            else:
+                count = int(np.prod(shape))
+                bits = np.unpackbits(raw, axis=1, count=count, bitorder="little")
+                out[name] = bits.view(bool).reshape(n, *shape)
+        elif spec.kind == "vector":
+            flat = column.flatten().to_numpy(zero_copy_only=False)
+            out[name] = flat.astype(spec.dtype).reshape(n, *shape)
+        elif spec.kind == "scalar":
+            out[name] = column.to_numpy(zero_copy_only=False)
+        else:
+            out[name] = column.to_pylist()
+    return out
