@@ -86,6 +86,14 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     show_default=True,
     help="Share of logs put in val when no split file names them (by log hash).",
 )
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["parquet", "mcap", "both"]),
+    default="parquet",
+    show_default=True,
+    help="Shard files: Parquet, the MCAP mirror (opens in Foxglove), or both.",
+)
 @click.option("--on-error", type=click.Choice(["skip", "fail"]), default="skip", show_default=True)
 @click.option(
     "--max-error-rate",
@@ -115,6 +123,7 @@ def build_shards_cmd(
     config_file,
     split_file,
     val_fraction,
+    fmt,
     on_error,
     max_error_rate,
     town_scenes,
@@ -139,6 +148,7 @@ def build_shards_cmd(
             on_error=on_error,
             max_error_rate=max_error_rate,
             val_fraction=val_fraction,
+            format=fmt,
             split_file=split_file,
             record=record,
             town_scenes=town_scenes,
@@ -181,3 +191,30 @@ def validate_cmd(root: Path, no_records: bool) -> None:
         click.echo(f"{len(problems)} problem(s) in {root}", err=True)
         raise SystemExit(1)
     click.echo(f"{root}: OK")
+
+
+@click.command("inspect")
+@click.argument("root", type=click.Path(path_type=Path, exists=True, file_okay=False))
+@click.option("--record", "record_id", default=None, help="One record id.")
+@click.option("--episode", "episode_id", default=None, help="Every frame of one episode.")
+@click.option(
+    "--out", type=click.Path(path_type=Path, dir_okay=False), required=True, help="PNG to write."
+)
+def inspect_cmd(root: Path, record_id: str | None, episode_id: str | None, out: Path) -> None:
+    """Draw a contact sheet (one row per frame) of a record or an episode."""
+    import cv2
+    import numpy as np
+
+    from nova_data.inspect_sheet import contact_sheet, records_from_dataset
+
+    if bool(record_id) == bool(episode_id):
+        raise click.UsageError("give exactly one of --record or --episode")
+    try:
+        records = records_from_dataset(root, record_id=record_id, episode_id=episode_id)
+    except NovaDataError as exc:
+        raise click.ClickException(str(exc)) from exc
+    sheet = np.concatenate([contact_sheet(r) for r in records], axis=0)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), sheet):
+        raise click.ClickException(f"{out}: could not write the PNG")
+    click.echo(f"wrote {len(records)} frame(s) to {out}")

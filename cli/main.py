@@ -6,7 +6,7 @@ Commands only parse arguments into config objects and call the library.
 from __future__ import annotations
 
 import click
-from nova_data_cli.build_cmd import build_shards_cmd, validate_cmd
+from nova_data_cli.build_cmd import build_shards_cmd, inspect_cmd, validate_cmd
 from nova_data_cli.schema_cmd import schema
 from nova_data_cli.synth_cmd import synth
 
@@ -32,6 +32,7 @@ cli.add_command(schema)
 cli.add_command(synth)
 cli.add_command(build_shards_cmd)
 cli.add_command(validate_cmd)
+cli.add_command(inspect_cmd)
 
 
 def main() -> None:

@@ -26,6 +26,7 @@ from nova_data.contract import load_contract
 from nova_data.engine import map_scenes
 from nova_data.errors import ConfigError, NovaDataError
 from nova_data.records import RecordConfig, scene_records
+from nova_data.sinks.mcap_sink import write_mcap_shard
 from nova_data.sinks.parquet import write_parquet_shard
 from nova_data.sources.nuscenes.source import NuScenesSource
 
@@ -51,6 +52,7 @@ class BuildConfig:
     val_fraction: float = 0.2
     split_file: Path | None = None
     row_group_size: int = 16
+    format: str = "parquet"  # parquet | mcap | both
     record: RecordConfig = field(default_factory=RecordConfig)
     town_scenes: int = 2
     town_seed: int = 0
@@ -61,6 +63,8 @@ class BuildConfig:
             raise ConfigError(f"source: {self.source!r} is not nuscenes or town")
         if self.source == "nuscenes" and self.root is None:
             raise ConfigError("source nuscenes needs --root (the nuScenes dataroot)")
+        if self.format not in ("parquet", "mcap", "both"):
+            raise ConfigError(f"format: {self.format!r} is not parquet, mcap or both")
         if self.on_error not in ("skip", "fail"):
             raise ConfigError(f"on_error: {self.on_error!r} is not skip or fail")
 
@@ -174,17 +178,36 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
             "nova_data.v_max_mps": str(cfg.record.motion.v_max_mps),
             "nova_data.config_hash": cfg.config_hash,
         }
-        path = Path(cfg.out) / split / scene.log_id / f"{name}.parquet"
-        info = write_parquet_shard(
-            records, path, Path(cfg.out), ctx["contract"], cfg.record.dims, meta, cfg.row_group_size
-        )
+        base = Path(cfg.out) / split / scene.log_id / name
+        infos = []
+        if cfg.format in ("parquet", "both"):
+            info = write_parquet_shard(
+                records,
+                base.with_suffix(".parquet"),
+                Path(cfg.out),
+                ctx["contract"],
+                cfg.record.dims,
+                meta,
+                cfg.row_group_size,
+            )
+            infos.append(dict(asdict(info), format="parquet"))
+        if cfg.format in ("mcap", "both"):
+            info = write_mcap_shard(
+                records,
+                base.with_suffix(".mcap"),
+                Path(cfg.out),
+                ctx["contract"],
+                cfg.record.dims,
+                meta,
+            )
+            infos.append(dict(asdict(info), format="mcap"))
         speeds = np.array([float(r["speed_mps"]) for r in records])
         steers = np.array([float(r["steer_rad"]) for r in records])
         result.update(
             {
                 "split": split,
                 "log_id": scene.log_id,
-                "shards": [asdict(info)],
+                "shards": infos,
                 "episode": {
                     "episode_id": records[0]["episode_id"],
                     "records": len(records),

@@ -39,6 +39,9 @@ def validate_dataset(root: Path, *, records: bool = True) -> list[str]:
         if sha256_of(file) != shard["sha256"]:
             problems.append(f"{rel}: sha256 differs from the manifest (corrupted or replaced)")
             continue
+        if shard.get("format") == "mcap":
+            problems.extend(_check_mcap(file, rel, shard, contract, records))
+            continue
         try:
             pf = pq.ParquetFile(file)
         except Exception as exc:  # pyarrow raises several types for a damaged file
@@ -59,8 +62,23 @@ def validate_dataset(root: Path, *, records: bool = True) -> list[str]:
             )
         if records:
             problems.extend(f"{rel}: {p}" for p in validate_table(pf.read(), contract))
-    for file in sorted(root.glob("*/*/*.parquet")):
+    for file in sorted([*root.glob("*/*/*.parquet"), *root.glob("*/*/*.mcap")]):
         rel = str(file.relative_to(root))
         if rel not in listed and not rel.startswith("_source"):
             problems.append(f"{rel}: shard on disk is not in the manifest")
+    return problems
+
+
+def _check_mcap(file: Path, rel: str, shard: dict, contract, records: bool) -> list[str]:
+    from nova_data.sinks.mcap_sink import read_mcap_tables
+
+    try:
+        table = read_mcap_tables(file)
+    except Exception as exc:  # the mcap reader raises several types for a damaged file
+        return [f"{rel}: unreadable MCAP ({exc})"]
+    problems = []
+    if table.num_rows != shard["rows"]:
+        problems.append(f"{rel}: {table.num_rows} records, manifest says {shard['rows']}")
+    if records:
+        problems.extend(f"{rel}: {p}" for p in validate_table(table, contract))
     return problems

@@ -107,17 +107,27 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
 class _Shards:
     """Manifest, shard row-group layout and per-process open files."""
 
-    def __init__(self, root: Path, split: str | None) -> None:
+    def __init__(self, root: Path, split: str | None, fmt: str = "parquet") -> None:
         self.root = Path(root)
+        self.format = fmt
         path = self.root / "manifest.json"
         if not path.is_file():
             raise ShardError(f"{path}: no manifest; run nova-data build-shards first")
         self.manifest = json.loads(path.read_text())
-        self.shards = [s for s in self.manifest["shards"] if split is None or s["split"] == split]
+        self.shards = [
+            s
+            for s in self.manifest["shards"]
+            if (split is None or s["split"] == split) and s.get("format", "parquet") == fmt
+        ]
+        if not self.shards:
+            raise ShardError(f"{self.root}: no {fmt} shards{f' in split {split}' if split else ''}")
         self.contract = load_contract(self.manifest["schema_version"])
         self.dims = self.manifest["dims"]
         self.units: list[tuple[int, int, int]] = []  # (shard, row group, rows)
         for k, shard in enumerate(self.shards):
+            if fmt == "mcap":  # one unit per MCAP file
+                self.units.append((k, 0, shard["rows"]))
+                continue
             meta = pq.read_metadata(self.root / shard["path"])
             for g in range(meta.num_row_groups):
                 self.units.append((k, g, meta.row_group(g).num_rows))
@@ -143,7 +153,13 @@ class _Shards:
         if self._pid == os.getpid() and key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
-        table = self.file(k).read_row_group(g, columns=columns)
+        if self.format == "mcap":
+            from nova_data.sinks.mcap_sink import read_mcap_tables
+
+            table = read_mcap_tables(self.root / self.shards[k]["path"])
+            table = table.select(columns) if columns else table
+        else:
+            table = self.file(k).read_row_group(g, columns=columns)
         cols = decode_columns(table, self.contract, self.dims)
         rows = [{name: values[i] for name, values in cols.items()} for i in range(table.num_rows)]
         self._cache[key] = rows
@@ -164,8 +180,11 @@ class ShardDataset(Dataset):
         columns: list[str] | None = None,
         transform=to_tensors,
         pairs: bool = False,
+        format: str = "parquet",
     ) -> None:
-        self.shards = _Shards(root, split)
+        self.shards = _Shards(root, split, format)
+        if columns is None and transform is to_tensors:
+            columns = list(MODEL_COLUMNS)
         self.columns = (
             None if columns is None else sorted(set(columns) | {"record_id", "prev_record_id"})
         )
@@ -188,7 +207,10 @@ class ShardDataset(Dataset):
             ids: dict[str, int] = {}
             base = 0
             for k, shard in enumerate(self.shards.shards):
-                col = self.shards.file(k).read(columns=["record_id"]).column(0).to_pylist()
+                if self.shards.format == "mcap":
+                    col = [r["record_id"] for r in self.shards.rows(k, 0, ["record_id"])]
+                else:
+                    col = self.shards.file(k).read(columns=["record_id"]).column(0).to_pylist()
                 ids.update({rid: base + i for i, rid in enumerate(col)})
                 base += shard["rows"]
             self._ids = ids
@@ -226,8 +248,9 @@ class ShardIterableDataset(IterableDataset):
         world_size: int = 1,
         batch_size: int = 1,
         transform=to_tensors,
+        format: str = "parquet",
     ) -> None:
-        self.shards = _Shards(root, split)
+        self.shards = _Shards(root, split, format)
         if columns is None and transform is to_tensors:
             columns = list(MODEL_COLUMNS)
         self.columns = None if columns is None else sorted(set(columns) | {"record_id"})

@@ -227,3 +227,78 @@ def test_build_shards_cli_with_a_toml_config(nuscenes_root3, tmp_path):
         ],
     )
     assert result.exit_code != 0 and "widht" in result.output
+
+
+def test_inspect_draws_a_contact_sheet_per_frame(built_dataset, tmp_path):
+    import cv2
+
+    manifest = json.loads((built_dataset / "manifest.json").read_text())
+    episode = manifest["episodes"][0]["episode_id"]
+    out = tmp_path / "sheet.png"
+    result = CliRunner().invoke(
+        cli, ["inspect", str(built_dataset), "--episode", episode, "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    sheet = cv2.imread(str(out))
+    assert sheet.shape[0] == 7 * (256 + 64) and sheet.shape[1] == 455 * 2 + 256 * 2
+    assert sheet[:256].std() > 10  # not blank
+    missing = CliRunner().invoke(
+        cli, ["inspect", str(built_dataset), "--record", "nope", "--out", str(out)]
+    )
+    assert missing.exit_code != 0 and "nope" in missing.output
+
+
+def test_mcap_mirror_reads_back_with_foxglove_schemas_and_losslessly(
+    nuscenes_root3, small_record_config, tmp_path
+):
+    import base64
+
+    import cv2
+    from mcap.reader import make_reader
+
+    from nova_data import ShardDataset
+
+    out = tmp_path / "both"
+    build_shards(
+        BuildConfig(
+            out=out,
+            source="nuscenes",
+            root=nuscenes_root3,
+            record=small_record_config,
+            scenes=("scene-0002",),
+            format="both",
+        )
+    )
+    assert validate_dataset(out) == []
+    (mcap_path,) = list(out.glob("*/*/*.mcap"))
+    topics, schemas = {}, {}
+    with open(mcap_path, "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            topics[channel.topic] = topics.get(channel.topic, 0) + 1
+            if schema is not None:
+                schemas[channel.topic] = schema.name
+            if channel.topic == "/camera/image" and topics[channel.topic] == 1:
+                msg = json.loads(message.data)
+                img = cv2.imdecode(
+                    np.frombuffer(base64.b64decode(msg["data"]), np.uint8), cv2.IMREAD_COLOR
+                )
+                assert img.shape == (64, 64, 3) and msg["format"] == "jpeg"
+            if channel.topic == "/map" and topics[channel.topic] == 1:
+                msg = json.loads(message.data)
+                assert msg["column_count"] == 64 and len(base64.b64decode(msg["data"])) == 64 * 64
+    assert topics["/nova/record"] == 7 and topics["/tf"] == 14
+    assert (
+        schemas["/camera/image"] == "foxglove.CompressedImage"
+        and schemas["/map"] == "foxglove.Grid"
+    )
+    assert (
+        schemas["/depth"] == "foxglove.RawImage" and schemas["/future"] == "foxglove.PosesInFrame"
+    )
+    pq_records = ShardDataset(out, transform=None)
+    mcap_records = ShardDataset(out, transform=None, format="mcap")
+    for i in range(len(pq_records)):
+        a, b = pq_records[i], mcap_records[i]
+        for key, value in a.items():
+            assert (
+                np.array_equal(value, b[key]) if isinstance(value, np.ndarray) else value == b[key]
+            ), key

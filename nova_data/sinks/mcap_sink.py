@@ -1,0 +1,260 @@
+"""MCAP mirror of a shard: Foxglove well-known messages per frame plus the full record.
+
+Topics (JSON, schemas in :mod:`foxglove_schemas`): ``/tf`` (world -> ego, ego -> camera),
+``/camera/image`` (CompressedImage, JPEG), ``/camera/calibration``, ``/depth`` (RawImage
+16UC1, metres x 256), ``/map`` and ``/occupancy`` (Grid in the ego frame, one uint8 per
+cell with bit k = layer k), ``/future`` (PosesInFrame), ``/goal`` and ``/rationale``
+(Log), ``/actions``. ``/nova/record`` carries each record losslessly as a one-row Arrow
+IPC stream (message encoding ``nova-data.arrow-ipc``), which is what the reader uses.
+The LiDAR points themselves are not in records, so no PointCloud topic is written.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from nova_data.contract import Contract, arrow_schema, records_to_table
+from nova_data.errors import ShardError
+from nova_data.sinks.foxglove_schemas import SCHEMAS, schema_bytes
+from nova_data.sinks.parquet import ShardInfo, sha256_of
+
+__all__ = ["RECORD_TOPIC", "read_mcap_tables", "write_mcap_shard"]
+
+RECORD_TOPIC = "/nova/record"
+RECORD_ENCODING = "nova-data.arrow-ipc"
+_TOPICS = {
+    "/tf": "foxglove.FrameTransform",
+    "/camera/image": "foxglove.CompressedImage",
+    "/camera/calibration": "foxglove.CameraCalibration",
+    "/depth": "foxglove.RawImage",
+    "/map": "foxglove.Grid",
+    "/occupancy": "foxglove.Grid",
+    "/future": "foxglove.PosesInFrame",
+    "/goal": "foxglove.Log",
+    "/rationale": "foxglove.Log",
+    "/actions": "nova_data.Actions",
+}
+
+
+def _time(us: int) -> dict[str, int]:
+    return {"sec": int(us // 1_000_000), "nsec": int(us % 1_000_000) * 1000}
+
+
+def _quat(wxyz) -> dict[str, float]:
+    w, x, y, z = (float(v) for v in wxyz)
+    return {"x": x, "y": y, "z": z, "w": w}
+
+
+def _grid(bits: np.ndarray, res: float, stamp: dict) -> dict[str, Any]:
+    """Heading-up tile (L, N, N) -> Foxglove Grid in the ego frame (column = +x, row = +y)."""
+    packed = np.zeros(bits.shape[1:], np.uint8)
+    for k in range(bits.shape[0]):
+        packed |= bits[k].astype(np.uint8) << k
+    cells = np.ascontiguousarray(packed[::-1, ::-1].T)
+    n = cells.shape[0]
+    half = res * n / 2
+    return {
+        "timestamp": stamp,
+        "frame_id": "ego",
+        "pose": {
+            "position": {"x": -half, "y": -half, "z": 0.0},
+            "orientation": _quat((1, 0, 0, 0)),
+        },
+        "column_count": n,
+        "cell_size": {"x": res, "y": res},
+        "row_stride": n,
+        "cell_stride": 1,
+        "fields": [{"name": "layers", "offset": 0, "type": 1}],
+        "data": base64.b64encode(cells.tobytes()).decode(),
+    }
+
+
+def _frame_messages(rec: Mapping[str, Any]) -> list[tuple[str, dict]]:
+    stamp = _time(rec["timestamp_us"])
+    x, y, z, *q = (float(v) for v in rec["ego_pose"])
+    cam = [float(v) for v in rec["camera_from_ego"]]
+    K = [float(v) for v in rec["camera_intrinsics"]]
+    depth = cv2.imdecode(np.frombuffer(rec["depth_u16"], np.uint8), cv2.IMREAD_UNCHANGED)
+    h, w = depth.shape
+    img = cv2.imdecode(np.frombuffer(rec["camera_jpeg"], np.uint8), cv2.IMREAD_COLOR)
+    msgs = [
+        (
+            "/tf",
+            {
+                "timestamp": stamp,
+                "parent_frame_id": "world",
+                "child_frame_id": "ego",
+                "translation": {"x": x, "y": y, "z": z},
+                "rotation": _quat(q),
+            },
+        ),
+        (
+            "/tf",
+            {
+                "timestamp": stamp,
+                "parent_frame_id": "camera",
+                "child_frame_id": "ego",
+                "translation": dict(zip("xyz", cam[:3])),
+                "rotation": _quat(cam[3:]),
+            },
+        ),
+        (
+            "/camera/image",
+            {
+                "timestamp": stamp,
+                "frame_id": "camera",
+                "format": "jpeg",
+                "data": base64.b64encode(rec["camera_jpeg"]).decode(),
+            },
+        ),
+        (
+            "/camera/calibration",
+            {
+                "timestamp": stamp,
+                "frame_id": "camera",
+                "width": img.shape[1],
+                "height": img.shape[0],
+                "distortion_model": "plumb_bob",
+                "D": [0.0] * 5,
+                "K": K,
+                "R": [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
+                "P": [K[0], K[1], K[2], 0.0, K[3], K[4], K[5], 0.0, K[6], K[7], K[8], 0.0],
+            },
+        ),
+        (
+            "/depth",
+            {
+                "timestamp": stamp,
+                "frame_id": "camera",
+                "width": w,
+                "height": h,
+                "encoding": "16UC1",
+                "step": 2 * w,
+                "data": base64.b64encode(depth.astype("<u2").tobytes()).decode(),
+            },
+        ),
+        ("/map", _grid(np.asarray(rec["map_bits"]), float(rec["map_resolution_m"]), stamp)),
+        (
+            "/occupancy",
+            _grid(np.asarray(rec["occupancy_bits"]), float(rec["map_resolution_m"]), stamp),
+        ),
+        (
+            "/future",
+            {
+                "timestamp": stamp,
+                "frame_id": "ego",
+                "poses": [
+                    {
+                        "position": {"x": float(px), "y": float(py), "z": 0.0},
+                        "orientation": _quat((np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))),
+                    }
+                    for (px, py, yaw), ok in zip(rec["future_xyyaw"], rec["future_valid"])
+                    if ok
+                ],
+            },
+        ),
+        (
+            "/goal",
+            {
+                "timestamp": stamp,
+                "level": 2,
+                "message": rec["goal_prompt"],
+                "name": "goal",
+                "file": "",
+                "line": 0,
+            },
+        ),
+        (
+            "/rationale",
+            {
+                "timestamp": stamp,
+                "level": 2,
+                "message": rec["rationale"],
+                "name": "rationale",
+                "file": "",
+                "line": 0,
+            },
+        ),
+        (
+            "/actions",
+            {
+                "steer_rad": float(rec["steer_rad"]),
+                "speed_mps": float(rec["speed_mps"]),
+                "speed_norm": float(rec["speed_norm"]),
+                "steer_can_rad": None
+                if rec["steer_can_rad"] is None
+                else float(rec["steer_can_rad"]),
+            },
+        ),
+    ]
+    return msgs
+
+
+def write_mcap_shard(
+    records: list[Mapping[str, Any]],
+    path: Path,
+    root: Path,
+    contract: Contract,
+    dims: Mapping[str, int],
+    metadata: Mapping[str, str],
+) -> ShardInfo:
+    """Write the MCAP mirror of ``records`` to ``path`` (atomic)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".partial")
+    schema = arrow_schema(contract, dims, metadata)
+    with open(tmp, "wb") as fh:
+        writer = Writer(fh, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="nova-data")
+        ids = {
+            name: writer.register_schema(name, "jsonschema", schema_bytes(name)) for name in SCHEMAS
+        }
+        channels = {
+            topic: writer.register_channel(topic, "json", ids[name])
+            for topic, name in _TOPICS.items()
+        }
+        record_channel = writer.register_channel(
+            RECORD_TOPIC, RECORD_ENCODING, 0, {"contract_version": str(contract.version)}
+        )
+        for seq, rec in enumerate(records):
+            t_ns = int(rec["timestamp_us"]) * 1000
+            for topic, msg in _frame_messages(rec):
+                data = json.dumps(msg, sort_keys=True).encode()
+                writer.add_message(channels[topic], t_ns, data, t_ns, seq)
+            sink = io.BytesIO()
+            with pa.ipc.new_stream(sink, schema) as ipc:
+                ipc.write_table(records_to_table([rec], contract, dims, metadata))
+            writer.add_message(record_channel, t_ns, sink.getvalue(), t_ns, seq)
+        writer.finish()
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return ShardInfo(
+        str(path.relative_to(root)), len(records), path.stat().st_size, sha256_of(path), 0
+    )
+
+
+def read_mcap_tables(path: Path) -> pa.Table:
+    """The records of an MCAP shard as one Arrow table (contract schema)."""
+    tables = []
+    with open(path, "rb") as fh:
+        for _, channel, message in make_reader(fh).iter_messages(topics=[RECORD_TOPIC]):
+            if channel.message_encoding != RECORD_ENCODING:
+                raise ShardError(
+                    f"{path}: {RECORD_TOPIC} has encoding {channel.message_encoding!r}"
+                )
+            tables.append(pa.ipc.open_stream(message.data).read_all())
+    if not tables:
+        raise ShardError(f"{path}: no {RECORD_TOPIC} messages")
+    return pa.concat_tables(tables)
