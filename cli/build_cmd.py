@@ -9,7 +9,11 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 import click
-import tomllib
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 
 from nova_data.build import BuildConfig, build_shards
 from nova_data.check_dataset import validate_dataset
@@ -94,6 +98,13 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     show_default=True,
     help="Shard files: Parquet, the MCAP mirror (opens in Foxglove), or both.",
 )
+@click.option(
+    "--sweeps",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Preceding LiDAR sweeps accumulated (motion-compensated) into each key frame.",
+)
 @click.option("--on-error", type=click.Choice(["skip", "fail"]), default="skip", show_default=True)
 @click.option(
     "--max-error-rate",
@@ -124,6 +135,7 @@ def build_shards_cmd(
     split_file,
     val_fraction,
     fmt,
+    sweeps,
     on_error,
     max_error_rate,
     town_scenes,
@@ -149,6 +161,7 @@ def build_shards_cmd(
             max_error_rate=max_error_rate,
             val_fraction=val_fraction,
             format=fmt,
+            sweeps=sweeps,
             split_file=split_file,
             record=record,
             town_scenes=town_scenes,
@@ -156,10 +169,12 @@ def build_shards_cmd(
             town_duration_s=town_duration,
         )
         start = time.perf_counter()
-        with click.progressbar(length=1, label="scenes", file=sys.stderr, show_pos=True) as bar:
+        with click.progressbar(
+            length=1, label="scenes", file=sys.stderr, show_pos=True, show_eta=True
+        ) as bar:
 
-            def progress(done: int, records: int) -> None:
-                bar.length = max(bar.length, done)
+            def progress(done: int, records: int, total: int) -> None:
+                bar.length = total  # known once the scenes are listed; gives the ETA
                 rate = records / max(time.perf_counter() - start, 1e-6)
                 bar.label = f"scenes ({records} records, {rate:.1f} frames/s)"
                 bar.update(1)

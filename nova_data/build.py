@@ -53,6 +53,7 @@ class BuildConfig:
     split_file: Path | None = None
     row_group_size: int = 16
     format: str = "parquet"  # parquet | mcap | both
+    sweeps: int = 0  # preceding LiDAR sweeps accumulated into each key frame
     record: RecordConfig = field(default_factory=RecordConfig)
     town_scenes: int = 2
     town_seed: int = 0
@@ -171,7 +172,7 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
         split = ctx["assigned"].get(name) or split_of_log(
             log_rec["logfile"], cfg.val_fraction, ctx["assigned"]
         )
-        scene = source.load(name)
+        scene = source.load(name, sweeps=cfg.sweeps)
         records = scene_records(scene, cfg.record, split=split)
         meta = {
             "nova_data.map_layers": json.dumps(list(cfg.record.map.layers)),
@@ -246,7 +247,7 @@ def build_shards(
     for i, res in enumerate(map_scenes(_setup, (cfg, root), _scene_job, len(names), cfg.workers)):
         results.append(res)
         if progress is not None:
-            progress(i + 1, sum(r.get("stats", {}).get("n", 0) for r in results))
+            progress(i + 1, sum(r.get("stats", {}).get("n", 0) for r in results), len(names))
     errors = [{"scene": r["scene"], "reason": r["error"]} for r in results if r.get("error")]
     manifest = _manifest(cfg, root, results, errors)
     path = out / MANIFEST

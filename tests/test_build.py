@@ -302,3 +302,13 @@ def test_mcap_mirror_reads_back_with_foxglove_schemas_and_losslessly(
             assert (
                 np.array_equal(value, b[key]) if isinstance(value, np.ndarray) else value == b[key]
             ), key
+
+
+def test_duckdb_reads_the_shards_with_the_documented_columns(built_dataset):
+    import duckdb
+
+    glob = str(built_dataset / "*" / "*" / "*.parquet")
+    rows = duckdb.sql(
+        f"SELECT record_id, goal_prompt, speed_mps FROM read_parquet('{glob}') ORDER BY record_id"
+    ).fetchall()
+    assert len(rows) == 21 and rows[0][1].startswith("<goal> east=")

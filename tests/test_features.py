@@ -210,3 +210,52 @@ def test_depth_completion_on_held_out_points_is_bounded_by_exact_depth():
     assert (valid & (exact == 0)).mean() < 0.01  # sky is not covered
     tokens, coverage = depth_tokens(dense, valid, 16)
     assert tokens.shape == coverage.shape == (16, 16) and 0 < coverage.mean() < 1
+
+
+def test_a_line_that_leaves_and_reenters_the_tile_is_drawn():
+    import shapely
+
+    # A U that goes 40 m ahead (out of the 25 m tile) and comes back: clipping gives two parts.
+    line = shapely.LineString([(-5, 0), (-5, 40), (5, 40), (5, 0)])
+    vmap = VectorMap("x", {"road_divider": (line,)})
+    tile = rasterize_vector(vmap, 0.0, 0.0, math.pi / 2, MapRasterConfig(layers=("divider",)))[0]
+    cols = np.nonzero(tile[60])[0]  # the row 13 m ahead: both legs of the U cross it
+    assert len(cols) >= 2 and cols.max() - cols.min() > 40
+
+
+def test_hugging_face_tokenizer_json_is_padded_or_truncated_to_k(tmp_path):
+    from tokenizers import Tokenizer, models, pre_tokenizers
+
+    from nova_data.features.goals import HuggingFaceGoalTokenizer
+
+    words = ["<pad>", "<unk>", "<goal>", "</goal>", "east", "north", "yaw", "=", "m", ",", "°"]
+    tok = Tokenizer(models.WordLevel({w: i for i, w in enumerate(words)}, unk_token="<unk>"))
+    tok.pre_tokenizer = pre_tokenizers.WhitespaceSplit()
+    path = tmp_path / "tokenizer.json"
+    tok.save(str(path))
+    prompt = goal_prompt(1.0, 2.0, 3.0)
+    ids = HuggingFaceGoalTokenizer(path, k=4).encode(prompt)
+    assert ids.shape == (4,) and ids[0] == 2
+    ids = HuggingFaceGoalTokenizer(path, k=32).encode(prompt)
+    assert ids.shape == (32,) and ids[-1] == 0
+
+
+def test_sweeps_are_accumulated_motion_compensated(nuscenes_root, small_town_config):
+    from nova_data.town.world import Town
+
+    src = NuScenesSource(nuscenes_root, "v1.0-mini")
+    key_only = src.load("scene-0001").frames[4]
+    frame = src.load("scene-0001", sweeps=4).frames[4]
+    assert len(frame.lidar.points) > 4 * len(key_only.lidar.points)
+    world_from_lidar = frame.lidar.ego_pose.world_from_ego @ frame.lidar.ego_from_lidar
+    world = world_from_lidar.apply(frame.lidar.points[:, :3].astype(np.float64))
+    high = world[world[:, 2] > 3.0]  # above every car: only buildings are that tall
+    assert len(high) > 1000
+    buildings = Town.generate(small_town_config, 0).layout.buildings
+    inside = np.zeros(len(high), bool)
+    for b in buildings:
+        c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
+        d = high - np.array(b.center)
+        local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], 1)
+        inside |= np.all(np.abs(local) <= np.array(b.size_lwh) / 2 + 0.05, axis=1)
+    assert inside.mean() > 0.999  # a pose error of a few cm would throw points off the walls

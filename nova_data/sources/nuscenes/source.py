@@ -101,8 +101,12 @@ class NuScenesSource:
                 log.warning("%s: no map expansion; records will have map_available = false", path)
         return self._maps[location]
 
-    def load(self, name: str, *, with_map: bool = True) -> Scene:
-        """The scene ``name`` with its key frames; errors name the file or token."""
+    def load(self, name: str, *, with_map: bool = True, sweeps: int = 0) -> Scene:
+        """The scene ``name`` with its key frames; errors name the file or token.
+
+        ``sweeps``: also accumulate up to this many preceding LIDAR_TOP sweeps into each key
+        frame's point cloud, motion-compensated into the key sweep's LiDAR frame.
+        """
         if name not in self._by_name:
             raise SourceError(f"{self.tables.folder}: no scene named {name!r}")
         scene = self._by_name[name]
@@ -122,7 +126,7 @@ class NuScenesSource:
                     track_rows.append(r)
             cam = self._key(rows, CAMERA, sample)
             lidar = self._key(rows, LIDAR, sample)
-            frames.append(self._frame(index, sample, cam, lidar, can))
+            frames.append(self._frame(index, sample, cam, lidar, can, sweeps))
         track_rows.sort(key=lambda r: r["timestamp"])
         poses = [
             t.get("ego_pose", r["ego_pose_token"], referrer=f"sample_data {r['token']}")
@@ -161,7 +165,32 @@ class NuScenesSource:
         )
         return EgoPose(int(rec["timestamp"]), _pose(rec, f"ego_pose {rec['token']}"))
 
-    def _frame(self, index: int, sample: dict, cam_sd: dict, lidar_sd: dict, can) -> Frame:
+    def _accumulate(
+        self, key_sd: dict, key_points: np.ndarray, world_from_key: SE3, count: int
+    ) -> np.ndarray:
+        """Key points plus up to ``count`` earlier sweeps, each moved into the key LiDAR frame."""
+        t, parts, sd = self.tables, [key_points], key_sd
+        key_from_world = world_from_key.inverse()
+        for _ in range(count):
+            if not sd["prev"]:
+                break
+            sd = t.get("sample_data", sd["prev"], referrer=f"sample_data {sd['token']}")
+            cal = t.get(
+                "calibrated_sensor",
+                sd["calibrated_sensor_token"],
+                referrer=f"sample_data {sd['token']}",
+            )
+            world_from_sweep = self._ego(sd).world_from_ego @ _pose(
+                cal, f"calibrated_sensor {cal['token']}"
+            )
+            pts = read_pcd_bin(self.dataroot / sd["filename"]).copy()
+            pts[:, :3] = (key_from_world @ world_from_sweep).apply(pts[:, :3].astype(np.float64))
+            parts.append(pts)
+        return np.concatenate(parts).astype(np.float32)
+
+    def _frame(
+        self, index: int, sample: dict, cam_sd: dict, lidar_sd: dict, can, sweeps: int = 0
+    ) -> Frame:
         t = self.tables
         cam_cal = t.get(
             "calibrated_sensor",
@@ -185,6 +214,10 @@ class NuScenesSource:
             token=cam_sd["token"],
         )
         points = read_pcd_bin(self.dataroot / lidar_sd["filename"])
+        if sweeps:
+            lidar_ego = self._ego(lidar_sd).world_from_ego
+            world_from_key = lidar_ego @ _pose(lid_cal, f"calibrated_sensor {lid_cal['token']}")
+            points = self._accumulate(lidar_sd, points, world_from_key, sweeps)
         lidar = LidarSweep(
             LIDAR,
             int(lidar_sd["timestamp"]),
