@@ -4,7 +4,8 @@ Run: ``make bench-shards`` (``python benchmarks/bench_shards.py``). Synthesises 
 scenes (10 s, full-size camera, camera at 2 Hz), then measures: build-shards key frames/s
 with 1 worker (source reading, every feature stage, validation, Parquet writing), bytes
 per record, ShardDataset samples/s decoded to tensors (sequential, num_workers=0), and
-random single-record latency (each access in a different row group, cold cache).
+random single-record latency (files open, as in a worker; the row group cold: read,
+decompressed and decoded for that one access).
 """
 
 from __future__ import annotations
@@ -48,17 +49,21 @@ def main() -> None:
         rates.append(len(ds) / (time.perf_counter() - t))
     seq = statistics.median(rates)
     latencies = []
+    ds = ShardDataset(tmp / "ds")
+    for k in range(len(ds.shards.shards)):  # files are kept open per worker, as in training
+        ds.shards.file(k)
     for i in random.Random(0).sample(range(len(ds)), min(30, len(ds))):
-        fresh = ShardDataset(tmp / "ds")  # cold: no open file, no cached row group
-        fresh.shards.file(0)
+        ds.shards._cache.clear()  # cold row group: read, decompress and decode it
         t = time.perf_counter()
-        fresh[i]
+        ds[i]
         latencies.append((time.perf_counter() - t) * 1e3)
     rows = {
         "build-shards key frames/s (1 worker, end to end)": result.records / build_s,
         "bytes per record": result.bytes / result.records,
         "ShardDataset samples/s to tensors (1 core)": seq,
-        "random single-record latency, cold row group (ms, median)": statistics.median(latencies),
+        "random single-record latency, files open, cold row group (ms, median)": statistics.median(
+            latencies
+        ),
     }
     print(f"| measure ({os.cpu_count()} CPUs) | value |\n| --- | ---: |")
     for name, value in rows.items():

@@ -84,7 +84,11 @@ def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
     }
     for src, dst in pairs.items():
         if src in record:
-            out[dst] = torch.from_numpy(np.array(record[src]))  # a copy: batch arrays stay shared
+            value = record[src]
+            # Writable arrays (the unpacked bit-planes) are shared read-only with no copy;
+            # read-only views into Arrow buffers are copied.
+            value = value if value.flags.writeable else np.array(value)
+            out[dst] = torch.from_numpy(value)
     for src, dst in (("goal_token_ids", "goal_ids"), ("rationale_token_ids", "rationale_ids")):
         if src in record:
             out[dst] = torch.from_numpy(np.asarray(record[src], np.int64))

@@ -18,6 +18,7 @@ import numpy as np
 
 from nova_data import __version__
 from nova_data.contract import check_record, load_contract
+from nova_data.contract.image_headers import jpeg_size
 from nova_data.errors import SourceError
 from nova_data.features.context import RationaleTokenizer, agents_in_ego, occupancy, rationale_text
 from nova_data.features.depth import (
@@ -83,20 +84,39 @@ def _pose7(pose: SE3) -> np.ndarray:
     return np.concatenate([pose.translation, pose.quaternion])
 
 
-def _load_image(frame: Frame) -> np.ndarray:
+def _load_image(frame: Frame, target_wh: tuple[int, int]) -> np.ndarray:
+    """RGB image of the frame's camera, decoded at the smallest JPEG scale (1, 1/2, 1/4,
+    1/8) that still covers ``target_wh``: the record only keeps the resized image."""
     cam = frame.camera
     if cam.image_rgb is not None:
         return np.asarray(cam.image_rgb)
-    bgr = cv2.imread(str(cam.image_path), cv2.IMREAD_COLOR)
-    if bgr is None:
+    try:
+        data = Path(cam.image_path).read_bytes()
+        size = jpeg_size(data)[:2]
+    except (OSError, ValueError):
+        size = None
+    if size is None:
         raise SourceError(
             f"{cam.image_path}: missing or not a decodable image (sample_data {cam.token})"
         )
-    if (bgr.shape[1], bgr.shape[0]) != (cam.width_px, cam.height_px):
+    if size != (cam.width_px, cam.height_px):
         raise SourceError(
-            f"{cam.image_path}: image is {bgr.shape[1]}x{bgr.shape[0]}, "
+            f"{cam.image_path}: image is {size[0]}x{size[1]}, "
             f"the table says {cam.width_px}x{cam.height_px}"
         )
+    scale = 1
+    for s in (2, 4, 8):
+        if -(-size[0] // s) >= target_wh[0] and -(-size[1] // s) >= target_wh[1]:
+            scale = s
+    flag = {
+        1: cv2.IMREAD_COLOR,
+        2: cv2.IMREAD_REDUCED_COLOR_2,
+        4: cv2.IMREAD_REDUCED_COLOR_4,
+        8: cv2.IMREAD_REDUCED_COLOR_8,
+    }[scale]
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+    if bgr is None:
+        raise SourceError(f"{cam.image_path}: corrupt JPEG (sample_data {cam.token})")
     return bgr[..., ::-1]
 
 
@@ -127,7 +147,7 @@ def scene_records(
         pose = frame.ego_pose.world_from_ego
         x, y, yaw = float(pose.translation[0]), float(pose.translation[1]), pose.yaw_rad
         record_id = f"{scene.dataset}/{scene.log_id}/{episode}/{frame.index:06d}"
-        rgb = _load_image(frame)
+        rgb = _load_image(frame, cfg.image_size)
         cam = frame.camera
         small = cv2.resize(rgb, cfg.image_size, interpolation=cv2.INTER_AREA)
         jpeg = cv2.imencode(".jpg", small[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])[

@@ -228,7 +228,11 @@ def decode_columns(
                 bits = np.unpackbits(raw, axis=1, count=count, bitorder="little")
                 out[name] = bits.view(bool).reshape(n, *shape)
         elif spec.kind == "vector":
-            flat = column.flatten().to_numpy(zero_copy_only=False)
+            size = column.type.list_size
+            # .values + slice, not .flatten(): flatten is ~100x slower on bool lists.
+            flat = column.values.slice(column.offset * size, n * size).to_numpy(
+                zero_copy_only=False
+            )
             out[name] = flat.astype(spec.dtype).reshape(n, *shape)
         elif spec.kind == "scalar":
             out[name] = column.to_numpy(zero_copy_only=False)
