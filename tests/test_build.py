@@ -312,3 +312,16 @@ def test_duckdb_reads_the_shards_with_the_documented_columns(built_dataset):
         f"SELECT record_id, goal_prompt, speed_mps FROM read_parquet('{glob}') ORDER BY record_id"
     ).fetchall()
     assert len(rows) == 21 and rows[0][1].startswith("<goal> east=")
+
+
+def test_hugging_face_datasets_loads_the_shards(built_dataset, tmp_path, monkeypatch):
+    monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    import datasets
+
+    files = sorted(str(p) for p in built_dataset.glob("*/*/*.parquet"))
+    ds = datasets.load_dataset(
+        "parquet", data_files=files, split="train", cache_dir=str(tmp_path / "hf")
+    )
+    assert ds.num_rows == 21 and "goal_token_ids" in ds.column_names
+    assert ds[0]["goal_prompt"].startswith("<goal> east=")
