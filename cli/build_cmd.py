@@ -48,7 +48,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 @click.command("build-shards")
 @click.option(
     "--source",
-    type=click.Choice(["nuscenes", "town"]),
+    type=click.Choice(["nuscenes", "waymo", "town"]),
     default=None,
     help="Input kind [default: nuscenes with --root, else the synthetic town].",
 )
@@ -56,7 +56,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     "--root",
     type=click.Path(path_type=Path, exists=True, file_okay=False),
     default=None,
-    help="nuScenes dataroot (holds the version folder, maps/, can_bus/).",
+    help="Dataset root: nuScenes dataroot (version folder, maps/, can_bus/) or Waymo v2 root.",
 )
 @click.option(
     "--out", type=click.Path(path_type=Path), required=True, help="Dataset folder to build."
@@ -105,6 +105,11 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     show_default=True,
     help="Preceding LiDAR sweeps accumulated (motion-compensated) into each key frame.",
 )
+@click.option(
+    "--allow-empty-map",
+    is_flag=True,
+    help="Waymo: build segments that have no TFRecord map (records say map_available=false).",
+)
 @click.option("--on-error", type=click.Choice(["skip", "fail"]), default="skip", show_default=True)
 @click.option(
     "--max-error-rate",
@@ -136,6 +141,7 @@ def build_shards_cmd(
     val_fraction,
     fmt,
     sweeps,
+    allow_empty_map,
     on_error,
     max_error_rate,
     town_scenes,
@@ -162,6 +168,7 @@ def build_shards_cmd(
             val_fraction=val_fraction,
             format=fmt,
             sweeps=sweeps,
+            allow_empty_map=allow_empty_map,
             split_file=split_file,
             record=record,
             town_scenes=town_scenes,

@@ -35,6 +35,7 @@ __all__ = ["BuildConfig", "BuildResult", "build_shards"]
 log = logging.getLogger(__name__)
 MANIFEST = "manifest.json"
 SPLITS = ("train", "val", "test")
+WAYMO_SPLITS = {"training": "train", "validation": "val", "testing": "test"}  # Waymo's own folders
 
 
 @dataclass(frozen=True)
@@ -54,16 +55,17 @@ class BuildConfig:
     row_group_size: int = 16
     format: str = "parquet"  # parquet | mcap | both
     sweeps: int = 0  # preceding LiDAR sweeps accumulated into each key frame
+    allow_empty_map: bool = False  # Waymo: build segments without a TFRecord map
     record: RecordConfig = field(default_factory=RecordConfig)
     town_scenes: int = 2
     town_seed: int = 0
     town_duration_s: float = 20.0
 
     def __post_init__(self) -> None:
-        if self.source not in ("nuscenes", "town"):
-            raise ConfigError(f"source: {self.source!r} is not nuscenes or town")
-        if self.source == "nuscenes" and self.root is None:
-            raise ConfigError("source nuscenes needs --root (the nuScenes dataroot)")
+        if self.source not in ("nuscenes", "waymo", "town"):
+            raise ConfigError(f"source: {self.source!r} is not nuscenes, waymo or town")
+        if self.source in ("nuscenes", "waymo") and self.root is None:
+            raise ConfigError(f"source {self.source} needs --root (the dataset root)")
         if self.format not in ("parquet", "mcap", "both"):
             raise ConfigError(f"format: {self.format!r} is not parquet, mcap or both")
         if self.on_error not in ("skip", "fail"):
@@ -121,7 +123,7 @@ def _read_split_file(path: Path | None) -> dict[str, str]:
 
 
 def _dataroot(cfg: BuildConfig) -> Path:
-    if cfg.source == "nuscenes":
+    if cfg.source in ("nuscenes", "waymo"):
         return Path(cfg.root)
     from dataclasses import replace
 
@@ -139,9 +141,13 @@ def _dataroot(cfg: BuildConfig) -> Path:
 
 
 def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
-    source = NuScenesSource(
-        root, cfg.version, dataset="synthetic" if cfg.source == "town" else "nuscenes"
-    )
+    if cfg.source == "waymo":
+        from nova_data.sources.waymo.source import WaymoSource
+
+        source = WaymoSource(root, allow_empty_map=cfg.allow_empty_map)
+    else:
+        label = "synthetic" if cfg.source == "town" else "nuscenes"
+        source = NuScenesSource(root, cfg.version, dataset=label)
     return {
         "cfg": cfg,
         "source": source,
@@ -169,9 +175,8 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     }
     try:
         log_rec = source.log_of(name)
-        split = ctx["assigned"].get(name) or split_of_log(
-            log_rec["logfile"], cfg.val_fraction, ctx["assigned"]
-        )
+        split = ctx["assigned"].get(name) or WAYMO_SPLITS.get(log_rec.get("split", ""))
+        split = split or split_of_log(log_rec["logfile"], cfg.val_fraction, ctx["assigned"])
         scene = source.load(name, sweeps=cfg.sweeps)
         records = scene_records(scene, cfg.record, split=split)
         meta = {
@@ -296,7 +301,7 @@ def _manifest(
         "source": {
             "kind": cfg.source,
             "version": cfg.version,
-            "root": str(root) if cfg.source == "nuscenes" else str(Path(root).relative_to(cfg.out)),
+            "root": str(root) if cfg.source != "town" else str(Path(root).relative_to(cfg.out)),
         },
         "shards": [
             dict(s, scene=r["scene"], split=r["split"], log_id=r["log_id"])

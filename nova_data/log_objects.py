@@ -86,7 +86,8 @@ class EgoPose:
 class CameraFrame:
     """One camera image with its calibration.
 
-    Exactly one of ``image_path`` (a JPEG/PNG file) or ``image_rgb`` (pixels) is set.
+    Exactly one of ``image_path`` (a JPEG/PNG file), ``image_jpeg`` (encoded bytes, as
+    Waymo stores them) or ``image_rgb`` (pixels) is set.
 
     Attributes:
         channel: sensor name (CAM_FRONT, FRONT).
@@ -98,6 +99,8 @@ class CameraFrame:
         image_path: file holding the image.
         image_rgb: (height, width, 3) uint8 RGB pixels.
         token: source token of the image (for error messages), if any.
+        image_jpeg: encoded image bytes.
+        distortion: (5,) OpenCV k1, k2, p1, p2, k3 of the image (zeros: already undistorted).
     """
 
     channel: str
@@ -110,17 +113,27 @@ class CameraFrame:
     image_path: Path | None = None
     image_rgb: NDArray[np.uint8] | None = None
     token: str = ""
+    image_jpeg: bytes | None = None
+    distortion: NDArray[np.float64] = field(default_factory=lambda: np.zeros(5))
 
     def __post_init__(self) -> None:
         owner = f"CameraFrame({self.channel} {self.token or self.timestamp_us})"
+        object.__setattr__(
+            self,
+            "distortion",
+            _frozen_array(owner, "distortion", self.distortion, np.float64, (5,)),
+        )
         _check_int(owner, "timestamp_us", self.timestamp_us)
         object.__setattr__(
             self,
             "intrinsics",
             _frozen_array(owner, "intrinsics", self.intrinsics, np.float64, (3, 3)),
         )
-        if (self.image_path is None) == (self.image_rgb is None):
-            raise SourceError(f"{owner}: exactly one of image_path and image_rgb must be set")
+        given = [v is not None for v in (self.image_path, self.image_rgb, self.image_jpeg)]
+        if sum(given) != 1:
+            raise SourceError(
+                f"{owner}: exactly one of image_path, image_rgb, image_jpeg must be set"
+            )
         if self.image_rgb is not None:
             rgb = _frozen_array(
                 owner, "image_rgb", self.image_rgb, np.uint8, (self.height_px, self.width_px, 3)

@@ -90,22 +90,21 @@ def _load_image(frame: Frame, target_wh: tuple[int, int]) -> np.ndarray:
     cam = frame.camera
     if cam.image_rgb is not None:
         return np.asarray(cam.image_rgb)
+    where = cam.image_path if cam.image_path is not None else f"{cam.channel} image"
     try:
-        data = Path(cam.image_path).read_bytes()
+        data = Path(cam.image_path).read_bytes() if cam.image_jpeg is None else cam.image_jpeg
         size = jpeg_size(data)[:2]
     except (OSError, ValueError):
         size = None
     if size is None:
-        raise SourceError(
-            f"{cam.image_path}: missing or not a decodable image (sample_data {cam.token})"
-        )
+        raise SourceError(f"{where}: missing or not a decodable image ({cam.token})")
     if size != (cam.width_px, cam.height_px):
         raise SourceError(
-            f"{cam.image_path}: image is {size[0]}x{size[1]}, "
-            f"the table says {cam.width_px}x{cam.height_px}"
+            f"{where}: image is {size[0]}x{size[1]}, the table says {cam.width_px}x{cam.height_px}"
         )
     scale = 1
-    for s in (2, 4, 8):
+    distorted = bool(np.any(cam.distortion))
+    for s in (1,) if distorted else (2, 4, 8):  # undistortion needs the full-size image
         if -(-size[0] // s) >= target_wh[0] and -(-size[1] // s) >= target_wh[1]:
             scale = s
     flag = {
@@ -116,7 +115,9 @@ def _load_image(frame: Frame, target_wh: tuple[int, int]) -> np.ndarray:
     }[scale]
     bgr = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
     if bgr is None:
-        raise SourceError(f"{cam.image_path}: corrupt JPEG (sample_data {cam.token})")
+        raise SourceError(f"{where}: corrupt JPEG ({cam.token})")
+    if distorted:  # records are pinhole: undistort to the same K (Waymo's cameras)
+        bgr = cv2.undistort(bgr, cam.intrinsics, cam.distortion)
     return bgr[..., ::-1]
 
 

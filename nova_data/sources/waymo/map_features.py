@@ -1,0 +1,131 @@
+"""Waymo v1 map features (TFRecord ``Frame.map_features``) to a :class:`VectorMap`.
+
+Field numbers follow waymo_open_dataset's dataset.proto / map.proto (see town/waymo_map.py).
+Map points are in the map frame: world = map point - map_pose_offset.
+
+Layer mapping (Waymo has polylines, nuScenes-style layers are areas):
+- lane centre lines -> ``lane`` (buffered by half of ``LANE_WIDTH_M``); drivable area =
+  the faces enclosed by road edges that contain a lane, else the union of lane areas;
+- road lines: yellow types -> ``road_divider``, white types -> ``lane_divider``;
+- crosswalks -> ``ped_crossing``; driveways -> ``carpark_area``; speed bumps -> their own
+  ``speed_bump`` layer (no raster layer draws it by default);
+- stop signs -> ``traffic_control`` (1 m discs). Waymo has no stop lines: ``stop_line`` is empty.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from nova_data.errors import SourceError
+from nova_data.formats.protobuf_wire import decode_fields
+from nova_data.formats.tfrecord import read_records
+from nova_data.log_objects import VectorMap
+
+__all__ = ["LANE_WIDTH_M", "read_map"]
+
+LANE_WIDTH_M = 3.5
+YELLOW = {4, 5, 6, 7, 8}
+
+
+def _fields(data, where: str) -> dict[int, list]:
+    out: dict[int, list] = {}
+    for number, _, value in decode_fields(data, where):
+        out.setdefault(number, []).append(value)
+    return out
+
+
+def _point(data, where: str) -> tuple[float, float]:
+    f = _fields(data, where)
+    x = struct.unpack("<d", f[1][0])[0] if 1 in f else 0.0
+    y = struct.unpack("<d", f[2][0])[0] if 2 in f else 0.0
+    return x, y
+
+
+def _polyline(values, offset, where) -> np.ndarray:
+    return np.array([_point(v, where) for v in values]) - offset[:2]
+
+
+def read_map(path: Path, segment: str) -> VectorMap | None:
+    """The segment's vector map, or None when no frame carries map features."""
+    offset, features = None, None
+    for k, record in enumerate(read_records(path)):
+        f = _fields(record, f"{path}#{k}")
+        if 11 in f and offset is None:
+            o = _fields(f[11][0], f"{path}#{k} map_pose_offset")
+            offset = np.array(
+                [struct.unpack("<d", o[i][0])[0] if i in o else 0.0 for i in (1, 2, 3)]
+            )
+        if 10 in f:
+            features = f[10]
+            break
+    if features is None:
+        return None
+    if offset is None:
+        raise SourceError(f"{path}: segment {segment} has map features but no map_pose_offset")
+    lanes, dividers, edges, crossings, driveways, bumps, stops = [], [], [], [], [], [], []
+    for i, feat in enumerate(features):
+        where = f"{path} map feature {i}"
+        f = _fields(feat, where)
+        if 3 in f:
+            lane = _fields(f[3][0], where)
+            pts = _polyline(lane.get(8, []), offset, where)
+            if len(pts) >= 2:
+                lanes.append(shapely.LineString(pts))
+        elif 4 in f or 5 in f:
+            body = _fields((f.get(4) or f.get(5))[0], where)
+            kind = body[1][0] if 1 in body else 0
+            pts = _polyline(body.get(2, []), offset, where)
+            if len(pts) < 2:
+                continue
+            if 4 in f:
+                dividers.append((shapely.LineString(pts), kind in YELLOW))
+            else:
+                edges.append(shapely.LineString(pts))
+        elif 7 in f:
+            body = _fields(f[7][0], where)
+            if 2 in body:
+                x, y = _point(body[2][0], where)
+                stops.append(shapely.Point(x - offset[0], y - offset[1]).buffer(1.0))
+        elif 8 in f or 9 in f or 10 in f:
+            number = 8 if 8 in f else 9 if 9 in f else 10
+            body = _fields(f[number][0], where)
+            pts = _polyline(body.get(1, []), offset, where)
+            if len(pts) >= 3:
+                poly = shapely.make_valid(shapely.Polygon(pts))
+                {8: crossings, 9: bumps, 10: driveways}[number].append(poly)
+    lane_areas = [ln.buffer(LANE_WIDTH_M / 2, cap_style="flat") for ln in lanes]
+    drivable = _drivable(edges, lanes, lane_areas)
+    return VectorMap(
+        segment,
+        {
+            "drivable_area": tuple(getattr(drivable, "geoms", [drivable]))
+            if not drivable.is_empty
+            else (),
+            "lane": tuple(lane_areas),
+            "road_divider": tuple(ln for ln, y in dividers if y),
+            "lane_divider": tuple(ln for ln, y in dividers if not y),
+            "ped_crossing": tuple(crossings),
+            "carpark_area": tuple(driveways),
+            "speed_bump": tuple(bumps),
+            "traffic_control": tuple(stops),
+            "stop_line": (),
+            "walkway": (),
+        },
+    )
+
+
+def _drivable(edges, lanes, lane_areas):
+    if edges:
+        faces = list(shapely.polygonize(edges).geoms)
+        keep = [
+            face
+            for face in faces
+            if any(face.contains(ln.interpolate(0.5, normalized=True)) for ln in lanes)
+        ]
+        if keep:
+            return shapely.union_all(keep)
+    return shapely.union_all(lane_areas) if lane_areas else shapely.Polygon()
