@@ -132,7 +132,8 @@ def _dataroot(cfg: BuildConfig) -> Path:
 
     root = Path(cfg.out) / "_source" / f"town-seed{cfg.town_seed}"
     if not (root / cfg.version).is_dir():
-        town = replace(TownConfig(), scene_duration_s=cfg.town_duration_s)
+        # Records use key frames only, so the town renders its camera at the 2 Hz key rate.
+        town = replace(TownConfig(), scene_duration_s=cfg.town_duration_s, camera_hz=2.0)
         log.info("synthesising %d town scenes into %s", cfg.town_scenes, root)
         export_nuscenes(
             root, town, cfg.town_seed, cfg.town_scenes, version=cfg.version, workers=cfg.workers

@@ -41,8 +41,24 @@ def test_lidar_sweep_checks_shape_and_freezes():
 
 def test_camera_frame_needs_exactly_one_image_source():
     k = np.diag([1000.0, 1000.0, 1.0])
-    with pytest.raises(SourceError, match="exactly one of image_path and image_rgb"):
+    with pytest.raises(SourceError, match="exactly one of image_path, image_rgb, image_jpeg"):
         CameraFrame("CAM_FRONT", 1, k, 16, 9, SE3.identity(), POSE, token="tok9")
+    with pytest.raises(SourceError, match="exactly one of"):
+        CameraFrame(
+            "CAM_FRONT",
+            1,
+            k,
+            16,
+            9,
+            SE3.identity(),
+            POSE,
+            image_path=Path("x.jpg"),
+            image_jpeg=b"x",
+        )
+    with pytest.raises(SourceError, match=r"distortion: expected shape \(5,\)"):
+        CameraFrame(
+            "CAM_FRONT", 1, k, 16, 9, SE3.identity(), POSE, image_jpeg=b"x", distortion=np.zeros(4)
+        )
     with pytest.raises(SourceError, match=r"tok9\)\.image_rgb: expected shape \(9, 16, 3\)"):
         CameraFrame(
             "CAM_FRONT",

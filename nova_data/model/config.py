@@ -1,0 +1,102 @@
+"""Model configuration and presets (tiny, small, paper) and the paper's Table II ablations."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from nova_data.errors import ConfigError
+
+__all__ = ["ABLATIONS", "PRESETS", "ModelConfig", "apply_ablation"]
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of every component. ``image_size`` / ``map_size``: encoder inputs (px)."""
+
+    d_model: int = 64
+    heads: int = 4
+    image_size: int = 64
+    vit_layers: int = 2
+    map_size: int = 64
+    map_layers: int = 8
+    swin_dims: tuple[int, ...] = (16, 32)
+    swin_depths: tuple[int, ...] = (2, 2)
+    swin_window: int = 4
+    map_grid: int = 8
+    depth_grid: int = 16
+    goal_k: int = 8
+    goal_vocab: int = 847
+    backbone_layers: int = 2
+    trainable_top: int = 2  # top backbone layers that train; the rest are frozen
+    rationale_k: int = 16
+    rationale_vocab: int = 122
+    fusion: str = "cross"  # cross | concat
+    use_goal: bool = True
+    use_map: bool = True
+    coarse_map: bool = False  # map resampled to 0.4 m/px (125 px) and back (nearest)
+    wheelbase_m: float = 2.588
+    v_max_mps: float = 15.0
+
+    def __post_init__(self) -> None:
+        if self.fusion not in ("cross", "concat"):
+            raise ConfigError(f"fusion: {self.fusion!r} is not cross or concat")
+        if not 0 <= self.trainable_top <= self.backbone_layers:
+            raise ConfigError("trainable_top: must be between 0 and backbone_layers")
+
+
+PRESETS = {
+    "tiny": ModelConfig(),
+    "small": ModelConfig(
+        d_model=256,
+        heads=8,
+        image_size=224,
+        vit_layers=6,
+        map_size=256,
+        swin_dims=(48, 96, 192, 384),
+        swin_depths=(2, 2, 2, 2),
+        swin_window=8,
+        backbone_layers=6,
+        trainable_top=6,
+    ),
+    # The paper: ViT-H/14 (32 layers, 1280 wide, 16 heads; 224 px -> the 16x16 grid),
+    # Swin-T (patch 4, window 7, 96-192-384-768, depths 2-2-6-2) to an 8x8 grid, d = 1024,
+    # an 11B-class backbone stood in for by 40 layers of width 1024 with the top 15 trainable.
+    "paper": ModelConfig(
+        d_model=1024,
+        heads=16,
+        image_size=224,
+        vit_layers=32,
+        map_size=256,
+        swin_dims=(96, 192, 384, 768),
+        swin_depths=(2, 2, 6, 2),
+        swin_window=7,
+        backbone_layers=40,
+        trainable_top=15,
+    ),
+}
+
+ABLATIONS = (
+    "no-goal-tokens",
+    "no-map-tokens",
+    "concat-fusion",
+    "frozen-backbone",
+    "coarse-map",
+    "data-fraction-0.25",
+    "no-smoothness",
+)
+
+
+def apply_ablation(cfg: ModelConfig, name: str | None) -> ModelConfig:
+    """The model side of an ablation (data fraction and smoothness live in training)."""
+    if name in (None, "", "data-fraction-0.25", "no-smoothness"):
+        return cfg
+    changes = {
+        "no-goal-tokens": {"use_goal": False},
+        "no-map-tokens": {"use_map": False},
+        "concat-fusion": {"fusion": "concat"},
+        "frozen-backbone": {"trainable_top": 0},
+        "coarse-map": {"coarse_map": True},
+    }
+    if name not in changes:
+        raise ConfigError(f"ablation: {name!r} is not one of {ABLATIONS}")
+    return replace(cfg, **changes[name])

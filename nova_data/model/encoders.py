@@ -1,0 +1,145 @@
+"""Encoders: ViT for the camera, a Swin-style map encoder, depth-token MLP, goal embedding.
+
+Shapes (B = batch, d = d_model): image (B, 3, S, S) uint8 -> (B, 256, d) on the 16x16
+patch grid; map (B, L, M, M) bool -> (B, 64, d) on an 8x8 grid; depth tokens and coverage
+(B, 16, 16) -> (B, 256, d); goal ids (B, k) -> (B, k, d).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from nova_data.model.config import ModelConfig
+
+__all__ = ["DepthTokens", "GoalEmbedding", "SwinMapEncoder", "ViTEncoder"]
+
+
+def _layer(d: int, heads: int) -> nn.TransformerEncoderLayer:
+    return nn.TransformerEncoderLayer(
+        d, heads, 4 * d, dropout=0.0, batch_first=True, norm_first=True
+    )
+
+
+class ViTEncoder(nn.Module):
+    """Patch embedding to a 16x16 grid (patch = image_size / 16), then transformer layers."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        patch = cfg.image_size // 16
+        self.size = cfg.image_size
+        self.embed = nn.Conv2d(3, cfg.d_model, patch, stride=patch)
+        self.pos = nn.Parameter(torch.zeros(1, 256, cfg.d_model))
+        self.layers = nn.ModuleList(_layer(cfg.d_model, cfg.heads) for _ in range(cfg.vit_layers))
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        x = image.float() / 255.0
+        if x.shape[-1] != self.size or x.shape[-2] != self.size:
+            x = F.interpolate(x, size=(self.size, self.size), mode="bilinear", align_corners=False)
+        x = self.embed(x).flatten(2).transpose(1, 2) + self.pos
+        for layer in self.layers:
+            x = layer(x)
+        return x
+
+
+class _WindowBlock(nn.Module):
+    """Self-attention inside (shifted) windows, padded to a multiple of the window."""
+
+    def __init__(self, dim: int, heads: int, window: int, shift: bool) -> None:
+        super().__init__()
+        self.window, self.shift = window, shift
+        self.norm1, self.norm2 = nn.LayerNorm(dim), nn.LayerNorm(dim)
+        self.attn = nn.MultiheadAttention(dim, heads, batch_first=True)
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, H, W, C)
+        B, H, W, C = x.shape
+        w = self.window
+        h = self.norm1(x)
+        if self.shift:
+            h = torch.roll(h, (-(w // 2), -(w // 2)), dims=(1, 2))
+        ph, pw = (-H) % w, (-W) % w
+        h = F.pad(h, (0, 0, 0, pw, 0, ph))
+        Hp, Wp = H + ph, W + pw
+        win = h.view(B, Hp // w, w, Wp // w, w, C).permute(0, 1, 3, 2, 4, 5).reshape(-1, w * w, C)
+        win, _ = self.attn(win, win, win, need_weights=False)
+        h = (
+            win.view(B, Hp // w, Wp // w, w, w, C)
+            .permute(0, 1, 3, 2, 4, 5)
+            .reshape(B, Hp, Wp, C)[:, :H, :W]
+        )
+        if self.shift:
+            h = torch.roll(h, (w // 2, w // 2), dims=(1, 2))
+        x = x + h
+        return x + self.mlp(self.norm2(x))
+
+
+class SwinMapEncoder(nn.Module):
+    """Patch-4 embedding, stages of (shifted-)window blocks with patch merging, then an
+    adaptive pool to ``map_grid`` x ``map_grid`` tokens projected to d_model."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.size, self.coarse = cfg.map_size, cfg.coarse_map
+        self.embed = nn.Conv2d(cfg.map_layers, cfg.swin_dims[0], 4, stride=4)
+        self.stages = nn.ModuleList()
+        self.merges = nn.ModuleList()
+        for s, (dim, depth) in enumerate(zip(cfg.swin_dims, cfg.swin_depths)):
+            heads = max(1, dim // 32)
+            self.stages.append(
+                nn.ModuleList(
+                    _WindowBlock(dim, heads, cfg.swin_window, k % 2 == 1) for k in range(depth)
+                )
+            )
+            if s + 1 < len(cfg.swin_dims):
+                self.merges.append(nn.Linear(4 * dim, cfg.swin_dims[s + 1]))
+        self.grid = cfg.map_grid
+        self.proj = nn.Linear(cfg.swin_dims[-1], cfg.d_model)
+
+    def forward(self, bits: torch.Tensor) -> torch.Tensor:
+        x = bits.float()
+        if self.coarse:  # the paper's coarse ablation: 0.4 m/px (125 px), upsampled nearest
+            x = F.interpolate(
+                F.interpolate(x, size=(125, 125), mode="nearest"), size=x.shape[-2:], mode="nearest"
+            )
+        if x.shape[-1] != self.size:
+            x = F.interpolate(x, size=(self.size, self.size), mode="nearest")
+        x = self.embed(x).permute(0, 2, 3, 1)  # (B, H, W, C)
+        for s, blocks in enumerate(self.stages):
+            for block in blocks:
+                x = block(x)
+            if s < len(self.merges):
+                _, H, W, _ = x.shape
+                x = x[:, : H // 2 * 2, : W // 2 * 2]
+                x = torch.cat(
+                    [x[:, 0::2, 0::2], x[:, 1::2, 0::2], x[:, 0::2, 1::2], x[:, 1::2, 1::2]], -1
+                )
+                x = self.merges[s](x)
+        x = F.adaptive_avg_pool2d(x.permute(0, 3, 1, 2), self.grid).flatten(2).transpose(1, 2)
+        return self.proj(x)
+
+
+class DepthTokens(nn.Module):
+    """Per-patch (mean depth / 80 m, coverage) through a small MLP to d_model."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.mlp = nn.Sequential(
+            nn.Linear(2, cfg.d_model), nn.GELU(), nn.Linear(cfg.d_model, cfg.d_model)
+        )
+        self.pos = nn.Parameter(torch.zeros(1, cfg.depth_grid**2, cfg.d_model))
+
+    def forward(self, tokens: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:
+        x = torch.stack([tokens.flatten(1) / 80.0, coverage.flatten(1)], -1)
+        return self.mlp(x) + self.pos
+
+
+class GoalEmbedding(nn.Module):
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.embed = nn.Embedding(cfg.goal_vocab, cfg.d_model, padding_idx=0)
+        self.pos = nn.Parameter(torch.zeros(1, cfg.goal_k, cfg.d_model))
+
+    def forward(self, ids: torch.Tensor) -> torch.Tensor:
+        return self.embed(ids) + self.pos

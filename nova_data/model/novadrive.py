@@ -1,0 +1,74 @@
+"""NovaDrive: goal-conditioned two-stage cross-attention fusion over camera, depth, map.
+
+forward(batch) -> {"action": (B, 2) steer rad / speed_norm, "rationale_logits":
+(B, k_r, V_r)}. Tokens: goal (k), vision (256), depth (256), map (64), <act>, <reason>.
+Stage 1: goal queries attend over [vision; map]; stage 2: the refined goals attend over
+[vision; depth]. The backbone runs over [goal; vision; depth; map; <act>; <reason>].
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from nova_data.model.config import ModelConfig
+from nova_data.model.encoders import DepthTokens, GoalEmbedding, SwinMapEncoder, ViTEncoder, _layer
+
+__all__ = ["NovaDrive"]
+
+
+class NovaDrive(nn.Module):
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.vision = ViTEncoder(cfg)
+        self.map = SwinMapEncoder(cfg)
+        self.depth = DepthTokens(cfg)
+        self.goal = GoalEmbedding(cfg)
+        self.goal_constant = nn.Parameter(torch.zeros(1, cfg.goal_k, d))  # no-goal-tokens queries
+        self.stage1 = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
+        self.stage2 = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
+        self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
+        self.special = nn.Parameter(torch.zeros(1, 2, d))  # <act>, <reason>
+        self.type_embed = nn.Embedding(6, d)
+        self.backbone = nn.ModuleList(_layer(d, cfg.heads) for _ in range(cfg.backbone_layers))
+        self.action_head = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 2))
+        self.rationale_head = nn.Linear(d, cfg.rationale_k * cfg.rationale_vocab)
+        self.freeze_lower_layers()
+
+    def freeze_lower_layers(self) -> None:
+        """Only the top ``trainable_top`` backbone layers train (the paper freezes the rest)."""
+        frozen = self.cfg.backbone_layers - self.cfg.trainable_top
+        for i, layer in enumerate(self.backbone):
+            for p in layer.parameters():
+                p.requires_grad_(i >= frozen)
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        cfg = self.cfg
+        v = self.vision(batch["image"])
+        dep = self.depth(batch["depth_tokens"], batch["depth_coverage"])
+        B = v.shape[0]
+        m = self.map(batch["map"]) if cfg.use_map else v.new_zeros(B, 0, cfg.d_model)
+        g = self.goal(batch["goal_ids"]) if cfg.use_goal else self.goal_constant.expand(B, -1, -1)
+        if cfg.fusion == "cross":
+            kv = torch.cat([v, m], 1)
+            g = self.norm1(g + self.stage1(g, kv, kv, need_weights=False)[0])
+            fine = torch.cat([v, dep], 1)
+            g = self.norm2(g + self.stage2(g, fine, fine, need_weights=False)[0])
+        parts = [g, v, dep, m, self.special.expand(B, -1, -1)]
+        types = [0, 1, 2, 3, 4]
+        x = torch.cat(parts, 1)
+        type_ids = torch.cat(
+            [
+                torch.full((p.shape[1],), t, dtype=torch.long, device=x.device)
+                for p, t in zip(parts, types)
+            ]
+        )
+        type_ids[-1] = 5
+        x = x + self.type_embed(type_ids)[None]
+        for layer in self.backbone:
+            x = layer(x)
+        act, reason = x[:, -2], x[:, -1]
+        logits = self.rationale_head(reason).view(B, cfg.rationale_k, cfg.rationale_vocab)
+        return {"action": self.action_head(act), "rationale_logits": logits}

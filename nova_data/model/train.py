@@ -1,0 +1,270 @@
+"""``nova-data train``: seeded, resumable training of NovaDrive on nova-data shards.
+
+Adam (paper: lr 2e-4, batch 32). Each epoch's order is a permutation drawn from (seed,
+epoch), so a resumed run skips exactly the batches already seen. Checkpoints hold plain
+state dicts (no pickled objects) and load with ``torch.load(weights_only=True)``. On a GPU:
+bfloat16 autocast, and data parallel under torchrun (WORLD_SIZE > 1).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Sampler
+
+from nova_data.dataset import ShardDataset, collate
+from nova_data.errors import ConfigError
+from nova_data.model.config import PRESETS, ModelConfig, apply_ablation
+from nova_data.model.losses import LossWeights, total_loss
+from nova_data.model.novadrive import NovaDrive
+
+__all__ = ["TrainConfig", "model_config_for", "train"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    data: Path
+    out: Path
+    preset: str = "tiny"
+    epochs: int | None = None
+    steps: int | None = None
+    batch_size: int = 32
+    lr: float = 2e-4
+    ablation: str | None = None
+    device: str = "auto"
+    resume: bool = False
+    init: Path | None = None
+    seed: int = 0
+    num_workers: int = 0
+    val_every: int = 100  # steps between validations (and at the end)
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ConfigError(f"preset: {self.preset!r} is not one of {sorted(PRESETS)}")
+        if self.epochs is None and self.steps is None:
+            object.__setattr__(self, "epochs", 10)
+
+
+class _EpochSampler(Sampler):
+    """A permutation per (seed, epoch), starting ``skip`` samples in (for resume)."""
+
+    def __init__(
+        self, n: int, seed: int, epoch: int, skip: int = 0, rank: int = 0, world: int = 1
+    ) -> None:
+        self.order = np.random.default_rng([seed, epoch]).permutation(n)[rank::world][skip:]
+
+    def __iter__(self):
+        return iter(int(i) for i in self.order)
+
+    def __len__(self) -> int:
+        return len(self.order)
+
+
+def model_config_for(preset: str, manifest: dict, ablation: str | None) -> ModelConfig:
+    dims = manifest["dims"]
+    base = replace(
+        PRESETS[preset],
+        goal_k=dims["goal_k"],
+        rationale_k=dims["rationale_k"],
+        map_layers=dims["map_layers"],
+        depth_grid=dims["depth_grid"],
+        v_max_mps=manifest["normalisation"]["v_max_mps"],
+    )
+    return apply_ablation(base, ablation)
+
+
+def _to(batch: dict, device) -> dict:
+    return {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+
+
+def _subset_fraction(ds: ShardDataset, fraction: float) -> list[int]:
+    """Indices of a deterministic ``fraction`` of the episodes (by hash of the episode id)."""
+    ids = ShardDataset(ds.shards.root, split="train", columns=["episode_id"], transform=None)
+    keep = []
+    for i in range(len(ids)):
+        ep = ids[i]["episode_id"]
+        if int(hashlib.sha256(ep.encode()).hexdigest()[:8], 16) / 0xFFFFFFFF < fraction:
+            keep.append(i)
+    return keep or [0]
+
+
+def evaluate(
+    model: NovaDrive, loader, device, weights: LossWeights, baseline: torch.Tensor
+) -> dict[str, float]:
+    """Validation loss parts and the constant-prediction baseline's action MSE."""
+    model.eval()
+    sums: dict[str, float] = {}
+    n = 0
+    with torch.no_grad():
+        for _prev, cur in loader:
+            cur = _to(cur, device)
+            out = model(cur)
+            _, parts = total_loss(
+                out,
+                cur,
+                weights,
+                prev_out=None,
+                v_max_mps=model.cfg.v_max_mps,
+                wheelbase_m=model.cfg.wheelbase_m,
+            )
+            b = cur["action"].shape[0]
+            for k, v in parts.items():
+                sums[k] = sums.get(k, 0.0) + v * b
+            sums["baseline_action"] = (
+                sums.get("baseline_action", 0.0)
+                + float(((cur["action"] - baseline.to(device)) ** 2).mean()) * b
+            )
+            n += b
+    model.train()
+    return {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
+
+
+def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> dict:
+    """Train (or resume) a run in ``cfg.out``; returns the final summary (also summary.json)."""
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    world, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
+    device = torch.device(
+        "cuda"
+        if cfg.device == "auto" and torch.cuda.is_available()
+        else ("cpu" if cfg.device == "auto" else cfg.device)
+    )
+    if world > 1:
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    torch.manual_seed(cfg.seed)
+    if device.type == "cpu":
+        torch.use_deterministic_algorithms(True)
+    train_ds = ShardDataset(cfg.data, split="train", pairs=True)
+    manifest = train_ds.shards.manifest
+    mcfg = model_config_for(cfg.preset, manifest, cfg.ablation)
+    weights = LossWeights(smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1)
+    indices = (
+        _subset_fraction(train_ds, 0.25)
+        if cfg.ablation == "data-fraction-0.25"
+        else list(range(len(train_ds)))
+    )
+    try:
+        val_ds = ShardDataset(cfg.data, split="val", pairs=True)
+        val_note = "val split"
+    except Exception:  # no val shards: validate on train, and say so in the summary
+        val_ds, val_note = train_ds, "train split (the dataset has no val split)"
+    actions = torch.stack([train_ds[i][1]["action"] for i in indices])
+    baseline = actions.mean(0)
+    model = NovaDrive(mcfg).to(device)
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
+    ckpt_path = out / "checkpoint.pt"
+    step, epoch, skip = 0, 0, 0
+    if cfg.init is not None:
+        state = torch.load(cfg.init, map_location=device, weights_only=True)
+        model.load_state_dict(state["model"])
+    if cfg.resume and ckpt_path.is_file():
+        state = torch.load(ckpt_path, map_location=device, weights_only=True)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        step, epoch, skip = int(state["step"]), int(state["epoch"]), int(state["samples_in_epoch"])
+    ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    (out / "config.json").write_text(
+        json.dumps({"train": asdict(cfg), "model": asdict(mcfg)}, default=str, indent=1)
+    )
+    per_epoch = math.ceil(len(indices) / world / cfg.batch_size)
+    total_steps = cfg.steps if cfg.steps is not None else cfg.epochs * per_epoch
+    metrics = open(out / "metrics.jsonl", "a" if cfg.resume else "w")  # noqa: SIM115 - closed below
+    val_loader = DataLoader(
+        val_ds, batch_size=cfg.batch_size, collate_fn=collate, num_workers=cfg.num_workers
+    )
+    start, seen = time.perf_counter(), 0
+    while step < total_steps:
+        sampler = _EpochSampler(len(indices), cfg.seed, epoch, skip, rank, world)
+        loader = DataLoader(
+            train_ds,
+            batch_size=cfg.batch_size,
+            sampler=[indices[i] for i in sampler],
+            collate_fn=collate,
+            num_workers=cfg.num_workers,
+        )
+        in_epoch = skip
+        for prev, cur in loader:
+            prev, cur = _to(prev, device), _to(cur, device)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda"):
+                out_cur = ddp(cur)
+                with torch.no_grad():
+                    out_prev = ddp(prev) if weights.smoothness else None
+                loss, parts = total_loss(
+                    out_cur,
+                    cur,
+                    weights,
+                    prev_out=out_prev,
+                    v_max_mps=mcfg.v_max_mps,
+                    wheelbase_m=mcfg.wheelbase_m,
+                )
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step += 1
+            in_epoch += cur["action"].shape[0]
+            seen += cur["action"].shape[0]
+            row = {
+                "step": step,
+                "epoch": epoch,
+                "loss": float(loss.detach()),
+                **parts,
+                "samples_per_s": seen / max(time.perf_counter() - start, 1e-9),
+            }
+            if rank == 0:
+                metrics.write(json.dumps(row) + "\n")
+                torch.save(
+                    {
+                        "model": model.state_dict(),
+                        "optimizer": opt.state_dict(),
+                        "step": step,
+                        "epoch": epoch,
+                        "samples_in_epoch": in_epoch,
+                    },
+                    ckpt_path,
+                )
+            if rank == 0 and step % cfg.val_every == 0:
+                metrics.write(
+                    json.dumps(
+                        {
+                            "step": step,
+                            "epoch": epoch,
+                            **evaluate(model, val_loader, device, weights, baseline),
+                        }
+                    )
+                    + "\n"
+                )
+            if progress is not None:
+                progress(dict(row, total_steps=total_steps))
+            if step >= total_steps:
+                break
+        else:
+            epoch, skip = epoch + 1, 0
+            continue
+        break
+    final = evaluate(model, val_loader, device, weights, baseline)
+    summary = {
+        "steps": step,
+        "epochs_done": epoch,
+        "validated_on": val_note,
+        **final,
+        "model_val_action_mse": final.get("val_action"),
+        "constant_baseline_val_action_mse": final.get("val_baseline_action"),
+        "samples_per_s": seen / max(time.perf_counter() - start, 1e-9),
+    }
+    if rank == 0:
+        metrics.write(json.dumps({"step": step, "final": True, **final}) + "\n")
+        metrics.close()
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
+        from nova_data.model.plots import loss_curve
+
+        loss_curve(out / "metrics.jsonl", out / "loss.png")
+    return summary
