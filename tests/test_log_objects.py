@@ -55,7 +55,7 @@ def test_camera_frame_needs_exactly_one_image_source():
             image_path=Path("x.jpg"),
             image_jpeg=b"x",
         )
-    with pytest.raises(SourceError, match=r"distortion: expected shape \(5,\)"):
+    with pytest.raises(SourceError, match=r"distortion: expected shape \(5\)"):
         CameraFrame(
             "CAM_FRONT", 1, k, 16, 9, SE3.identity(), POSE, image_jpeg=b"x", distortion=np.zeros(4)
         )
