@@ -9,6 +9,7 @@ import click
 from nova_data_cli.build_cmd import build_shards_cmd, inspect_cmd, validate_cmd
 from nova_data_cli.schema_cmd import schema
 from nova_data_cli.synth_cmd import synth
+from nova_data_cli.train_cmd import train_cmd
 
 from nova_data import __version__
 from nova_data.logging_setup import LOG_LEVELS, configure_logging
@@ -33,6 +34,7 @@ cli.add_command(synth)
 cli.add_command(build_shards_cmd)
 cli.add_command(validate_cmd)
 cli.add_command(inspect_cmd)
+cli.add_command(train_cmd)
 
 
 def main() -> None:

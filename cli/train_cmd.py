@@ -1,0 +1,93 @@
+"""``nova-data train``: train the reference NovaDrive model on shards."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from nova_data.errors import NovaDataError
+from nova_data.model.config import ABLATIONS, PRESETS
+
+
+@click.command("train")
+@click.option(
+    "--data",
+    type=click.Path(path_type=Path, exists=True, file_okay=False),
+    required=True,
+    help="Dataset folder from build-shards.",
+)
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Run folder.")
+@click.option("--preset", type=click.Choice(sorted(PRESETS)), default="tiny", show_default=True)
+@click.option(
+    "--epochs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Epochs [default: 10 unless --steps].",
+)
+@click.option(
+    "--steps", type=click.IntRange(min=1), default=None, help="Optimiser steps (instead of epochs)."
+)
+@click.option("--batch-size", type=click.IntRange(min=1), default=32, show_default=True)
+@click.option("--lr", type=float, default=2e-4, show_default=True)
+@click.option("--ablation", type=click.Choice(ABLATIONS), default=None, help="A Table II ablation.")
+@click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, cuda:1, ...")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
+@click.option(
+    "--init",
+    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    default=None,
+    help="Start from this checkpoint's weights (e.g. fine-tune the top layers).",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--val-every", type=click.IntRange(min=1), default=100, show_default=True)
+def train_cmd(
+    data,
+    out,
+    preset,
+    epochs,
+    steps,
+    batch_size,
+    lr,
+    ablation,
+    device,
+    resume,
+    init,
+    seed,
+    val_every,
+) -> None:
+    """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
+    from nova_data.model.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        data=data,
+        out=out,
+        preset=preset,
+        epochs=epochs,
+        steps=steps,
+        batch_size=batch_size,
+        lr=lr,
+        ablation=ablation,
+        device=device,
+        resume=resume,
+        init=init,
+        seed=seed,
+        val_every=val_every,
+    )
+    with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
+
+        def progress(row: dict) -> None:
+            bar.length = row["total_steps"]
+            bar.label = f"train loss {row['loss']:.4f} ({row['samples_per_s']:.1f} samples/s)"
+            bar.update(1)
+
+        try:
+            summary = train(cfg, progress)
+        except NovaDataError as exc:
+            raise click.ClickException(str(exc)) from exc
+    click.echo(
+        f"steps {summary['steps']}; val action MSE {summary['model_val_action_mse']:.5f} "
+        f"vs constant baseline {summary['constant_baseline_val_action_mse']:.5f} (validated on the "
+        f"{summary['validated_on']}); run in {out}"
+    )

@@ -1,0 +1,83 @@
+"""Inference: load a trained run and get steering, speed, rationale and the safety flag."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from nova_data.dataset import collate
+from nova_data.errors import ConfigError
+from nova_data.features.context import RationaleTokenizer
+from nova_data.model.config import ModelConfig
+from nova_data.model.novadrive import NovaDrive
+from nova_data.model.safety import safety_check
+
+__all__ = ["Policy"]
+
+
+class Policy:
+    """A trained NovaDrive. ``brake_override``: the safety monitor sets speed 0 when flagged."""
+
+    def __init__(
+        self, model: NovaDrive, *, brake_override: bool = False, map_radius_m: float = 25.0
+    ) -> None:
+        self.model = model.eval()
+        self.brake_override = brake_override
+        self.radius = map_radius_m
+        self.words = RationaleTokenizer(model.cfg.rationale_k)
+
+    @classmethod
+    def load(cls, run: Path, *, device: str = "cpu", **kwargs) -> Policy:
+        """From a run folder (config.json + checkpoint.pt) written by ``nova-data train``."""
+        run = Path(run)
+        if not (run / "config.json").is_file() or not (run / "checkpoint.pt").is_file():
+            raise ConfigError(f"{run}: not a training run (needs config.json and checkpoint.pt)")
+        raw = json.loads((run / "config.json").read_text())["model"]
+        names = {f.name: f for f in fields(ModelConfig)}
+        cfg = ModelConfig(
+            **{k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items() if k in names}
+        )
+        model = NovaDrive(cfg)
+        state = torch.load(run / "checkpoint.pt", map_location=device, weights_only=True)
+        model.load_state_dict(state["model"])
+        return cls(model.to(device), **kwargs)
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, Any] | list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """Per sample: steer_rad, speed_mps, rationale (text), unsafe (safety flag)."""
+        if isinstance(batch, list):
+            batch = collate(batch)
+        elif batch["goal_ids"].dim() == 1:  # one sample from ShardDataset
+            batch = collate([batch])
+        device = next(self.model.parameters()).device
+        batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+        out = self.model(batch)
+        action = out["action"]
+        cfg = self.model.cfg
+        unsafe = safety_check(
+            action,
+            batch["occupancy"],
+            batch["map"][:, 0],
+            cfg.v_max_mps,
+            cfg.wheelbase_m,
+            self.radius,
+        )
+        ids = out["rationale_logits"].argmax(-1)
+        results = []
+        for i in range(action.shape[0]):
+            speed = float(action[i, 1].clamp(0, 1)) * cfg.v_max_mps
+            if self.brake_override and bool(unsafe[i]):
+                speed = 0.0
+            results.append(
+                {
+                    "steer_rad": float(action[i, 0]),
+                    "speed_mps": speed,
+                    "rationale": self.words.decode(ids[i].tolist()),
+                    "unsafe": bool(unsafe[i]),
+                }
+            )
+        return results

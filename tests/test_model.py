@@ -1,0 +1,156 @@
+"""The reference model: shapes per preset, freezing, ablations, losses, checkpoints, training."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+import torch
+from click.testing import CliRunner
+from nova_data_cli.main import cli
+
+from nova_data import ShardDataset, collate
+from nova_data.model.config import ABLATIONS, PRESETS, apply_ablation
+from nova_data.model.inference import Policy
+from nova_data.model.losses import smoothness_loss
+from nova_data.model.novadrive import NovaDrive
+from nova_data.model.safety import collision_penalty, safety_check
+
+
+def _batch(b: int = 2, image: int = 64, grid: int = 256, k: int = 8) -> dict:
+    g = torch.Generator().manual_seed(0)
+    return {
+        "image": torch.randint(0, 255, (b, 3, image, image), dtype=torch.uint8, generator=g),
+        "depth_tokens": torch.rand(b, 16, 16, generator=g) * 40,
+        "depth_coverage": torch.rand(b, 16, 16, generator=g),
+        "map": torch.rand(b, 8, grid, grid, generator=g) > 0.5,
+        "occupancy": torch.zeros(b, 2, grid, grid, dtype=torch.bool),
+        "goal_ids": torch.randint(1, 800, (b, k), generator=g),
+        "action": torch.zeros(b, 2),
+        "rationale_ids": torch.randint(0, 100, (b, 16), generator=g),
+    }
+
+
+def test_tiny_shapes_and_small_paper_on_the_meta_device():
+    out = NovaDrive(PRESETS["tiny"])(_batch())
+    assert out["action"].shape == (2, 2) and out["rationale_logits"].shape == (2, 16, 122)
+    for name in ("small", "paper"):
+        with torch.device("meta"):
+            model = NovaDrive(PRESETS[name])
+            batch = {k: v.to("meta") for k, v in _batch(image=224).items()}
+            out = model(batch)
+        assert out["action"].shape == (2, 2), name
+    with torch.device("meta"):
+        paper = NovaDrive(PRESETS["paper"])
+    trainable = [
+        i for i, layer in enumerate(paper.backbone) if next(layer.parameters()).requires_grad
+    ]
+    assert trainable == list(range(25, 40))  # the top 15 of 40
+
+
+def test_frozen_lower_layers_get_no_gradient():
+    model = NovaDrive(replace(PRESETS["tiny"], backbone_layers=3, trainable_top=1))
+    model(_batch())["action"].sum().backward()
+    assert all(p.grad is None for layer in model.backbone[:2] for p in layer.parameters())
+    assert all(p.grad is not None for p in model.backbone[2].parameters())
+    frozen = NovaDrive(apply_ablation(PRESETS["tiny"], "frozen-backbone"))
+    frozen(_batch())["action"].sum().backward()
+    assert all(p.grad is None for p in frozen.backbone.parameters())
+
+
+def test_no_goal_tokens_ignores_the_goal_and_no_map_ignores_the_map():
+    torch.manual_seed(0)
+    model = NovaDrive(apply_ablation(PRESETS["tiny"], "no-goal-tokens")).eval()
+    a, b = _batch(), _batch()
+    b["goal_ids"] = torch.randint(1, 800, (2, 8))
+    assert torch.equal(model(a)["action"], model(b)["action"])
+    full = NovaDrive(PRESETS["tiny"]).eval()
+    assert not torch.equal(full(a)["action"], full(b)["action"])
+    nomap = NovaDrive(apply_ablation(PRESETS["tiny"], "no-map-tokens")).eval()
+    c = _batch()
+    c["map"] = ~c["map"]
+    assert torch.equal(nomap(a)["action"], nomap(c)["action"])
+    for name in ABLATIONS:
+        apply_ablation(PRESETS["tiny"], name)  # every name is known
+
+
+def test_smoothness_and_collision_losses_have_the_right_sign():
+    a = torch.tensor([[0.1, 0.5], [0.0, 0.3]])
+    assert smoothness_loss(a, a) == 0 and smoothness_loss(a, a + 0.1) > 0
+    occ = torch.zeros(2, 2, 256, 256, dtype=torch.bool)
+    occ[:, 0, 81:96, 120:136] = True  # a car 6-9 m ahead of the ego
+    fast = torch.tensor([[0.0, 0.4], [0.0, 0.4]], requires_grad=True)
+    stop = torch.tensor([[0.0, 0.0], [0.0, 0.0]])
+    assert (
+        collision_penalty(fast, occ, 15.0, 2.588).mean()
+        > collision_penalty(stop, occ, 15.0, 2.588).mean()
+    )
+    collision_penalty(fast, occ, 15.0, 2.588).mean().backward()
+    assert fast.grad[:, 1].abs().sum() > 0  # it pushes the speed
+    road = torch.ones(2, 256, 256, dtype=torch.bool)
+    assert (
+        safety_check(fast, occ, road, 15.0, 2.588).all()
+        and not safety_check(stop, occ, road, 15.0, 2.588).any()
+    )
+
+
+def test_train_resume_checkpoint_and_inference(built_dataset, tmp_path):
+    out = tmp_path / "run"
+    args = [
+        "train",
+        "--data",
+        str(built_dataset),
+        "--out",
+        str(out),
+        "--steps",
+        "3",
+        "--batch-size",
+        "4",
+        "--val-every",
+        "2",
+    ]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert "constant baseline" in result.output
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
+    assert state["step"] == 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert (
+        summary["constant_baseline_val_action_mse"] >= 0 and (out / "loss.png").stat().st_size > 0
+    )
+    again = CliRunner().invoke(cli, [*args[:5], "--steps", "5", "--batch-size", "4", "--resume"])
+    assert again.exit_code == 0, again.output
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows if "loss" in r] == [1, 2, 3, 4, 5]
+    policy = Policy.load(out)
+    ds = ShardDataset(built_dataset)
+    preds = policy.predict([ds[0], ds[1]])
+    assert len(preds) == 2 and {"steer_rad", "speed_mps", "rationale", "unsafe"} <= set(preds[0])
+    assert policy.predict(ds[0])[0]["speed_mps"] >= 0
+    assert collate([ds[0]])["image"].shape[0] == 1
+
+
+def test_training_is_deterministic_on_cpu(built_dataset, tmp_path):
+    from nova_data.model.train import TrainConfig, train
+
+    a = train(TrainConfig(data=built_dataset, out=tmp_path / "a", steps=2, batch_size=4))
+    b = train(TrainConfig(data=built_dataset, out=tmp_path / "b", steps=2, batch_size=4))
+    assert a["val_action"] == b["val_action"]
+    sa = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)["model"]
+    sb = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)["model"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+@pytest.mark.parametrize(
+    "ablation", ["data-fraction-0.25", "no-smoothness", "coarse-map", "concat-fusion"]
+)
+def test_ablations_train(built_dataset, tmp_path, ablation):
+    from nova_data.model.train import TrainConfig, train
+
+    summary = train(
+        TrainConfig(
+            data=built_dataset, out=tmp_path / ablation, steps=1, batch_size=4, ablation=ablation
+        )
+    )
+    assert summary["steps"] == 1
