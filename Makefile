@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo clean
+.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -59,6 +59,9 @@ bench: install
 
 bench-shards: install
 	$(PY) benchmarks/bench_shards.py
+
+bench-model: install
+	$(PY) benchmarks/bench_model.py
 
 bench-waymo: install
 	$(PY) benchmarks/bench_waymo.py
