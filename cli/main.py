@@ -8,6 +8,7 @@ from __future__ import annotations
 import click
 from nova_data_cli.build_cmd import build_shards_cmd, inspect_cmd, validate_cmd
 from nova_data_cli.schema_cmd import schema
+from nova_data_cli.score_cmd import score_cmd
 from nova_data_cli.synth_cmd import synth
 from nova_data_cli.train_cmd import train_cmd
 
@@ -35,6 +36,7 @@ cli.add_command(build_shards_cmd)
 cli.add_command(validate_cmd)
 cli.add_command(inspect_cmd)
 cli.add_command(train_cmd)
+cli.add_command(score_cmd)
 
 
 def main() -> None:

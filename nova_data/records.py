@@ -121,6 +121,71 @@ def _load_image(frame: Frame, target_wh: tuple[int, int]) -> np.ndarray:
     return bgr[..., ::-1]
 
 
+def frame_features(
+    frame: Frame,
+    cfg: RecordConfig,
+    raster: SceneRaster | None,
+    path_xy: np.ndarray,
+    s_ego_m: float,
+    goal_tok: GoalTokenizer,
+) -> dict[str, Any]:
+    """The sensor, map, goal and context fields of one frame: the part of a record that
+    build-shards and the closed-loop scorer compute the same way.
+
+    ``path_xy`` (M, 2): the route the goal waypoints lie on; ``s_ego_m``: the ego's arc
+    length along it.
+    """
+    pose = frame.ego_pose.world_from_ego
+    x, y, yaw = float(pose.translation[0]), float(pose.translation[1]), pose.yaw_rad
+    cam = frame.camera
+    rgb = _load_image(frame, cfg.image_size)
+    small = cv2.resize(rgb, cfg.image_size, interpolation=cv2.INTER_AREA)
+    jpeg = cv2.imencode(".jpg", small[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])[
+        1
+    ].tobytes()
+    K_small = intrinsics_after_resize(cam.intrinsics, (cam.width_px, cam.height_px), cfg.image_size)
+    K_depth = intrinsics_after_resize(
+        cam.intrinsics, (cam.width_px, cam.height_px), (cfg.depth.width, cfg.depth.height)
+    )
+    pts_cam = lidar_in_camera(
+        frame.lidar.points,
+        frame.lidar.ego_from_lidar,
+        frame.lidar.ego_pose.world_from_ego,
+        cam.ego_pose.world_from_ego,
+        cam.ego_from_camera,
+    )
+    sparse, _ = project_sparse(pts_cam, K_depth, cfg.depth.width, cfg.depth.height)
+    dense, valid = complete_depth(sparse, cfg.depth)
+    tokens, coverage = depth_tokens(dense, valid, cfg.depth.grid)
+    n = cfg.map.size_px
+    tile = (
+        raster.tile(x, y, yaw)
+        if raster is not None
+        else np.zeros((len(cfg.map.layers), n, n), bool)
+    )
+    east, north, gyaw = next_goal(path_xy, s_ego_m, (x, y), yaw, cfg.goal)
+    prompt = goal_prompt(east, north, gyaw)
+    agents = agents_in_ego(frame.agents, pose)
+    points_ego = frame.lidar.ego_from_lidar.apply(frame.lidar.points[:, :3].astype(np.float64))
+    return {
+        "camera_jpeg": jpeg,
+        "camera_intrinsics": K_small.astype(np.float32).ravel(),
+        "depth_m": dense,
+        "depth_intrinsics": K_depth.astype(np.float32).ravel(),
+        "depth_valid": valid,
+        "depth_tokens": tokens,
+        "depth_coverage": coverage,
+        "map_bits": tile,
+        "goal_east_m": east,
+        "goal_north_m": north,
+        "goal_yaw_deg": gyaw,
+        "goal_prompt": prompt,
+        "goal_token_ids": goal_tok.encode(prompt),
+        "agents": agents,
+        "occupancy_bits": occupancy(agents, points_ego, cfg.map),
+    }
+
+
 def scene_records(
     scene: Scene, cfg: RecordConfig, *, split: str, episode_id: str | None = None
 ) -> list[dict]:
@@ -146,35 +211,7 @@ def scene_records(
     records, prev_id = [], None
     for frame in scene.frames:
         pose = frame.ego_pose.world_from_ego
-        x, y, yaw = float(pose.translation[0]), float(pose.translation[1]), pose.yaw_rad
         record_id = f"{scene.dataset}/{scene.log_id}/{episode}/{frame.index:06d}"
-        rgb = _load_image(frame, cfg.image_size)
-        cam = frame.camera
-        small = cv2.resize(rgb, cfg.image_size, interpolation=cv2.INTER_AREA)
-        jpeg = cv2.imencode(".jpg", small[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])[
-            1
-        ].tobytes()
-        K_small = intrinsics_after_resize(
-            cam.intrinsics, (cam.width_px, cam.height_px), cfg.image_size
-        )
-        K_depth = intrinsics_after_resize(
-            cam.intrinsics, (cam.width_px, cam.height_px), (cfg.depth.width, cfg.depth.height)
-        )
-        pts_cam = lidar_in_camera(
-            frame.lidar.points,
-            frame.lidar.ego_from_lidar,
-            frame.lidar.ego_pose.world_from_ego,
-            cam.ego_pose.world_from_ego,
-            cam.ego_from_camera,
-        )
-        sparse, _ = project_sparse(pts_cam, K_depth, cfg.depth.width, cfg.depth.height)
-        dense, valid = complete_depth(sparse, cfg.depth)
-        tokens, coverage = depth_tokens(dense, valid, cfg.depth.grid)
-        tile = (
-            raster.tile(x, y, yaw)
-            if raster is not None
-            else np.zeros((len(cfg.map.layers), cfg.map.size_px, cfg.map.size_px), bool)
-        )
         s_ego = float(
             np.interp(
                 (frame.timestamp_us - kin.t0_us) / 1e6,
@@ -182,14 +219,18 @@ def scene_records(
                 s_path,
             )
         )
-        east, north, gyaw = next_goal(path, s_ego, (x, y), yaw, cfg.goal)
-        prompt = goal_prompt(east, north, gyaw)
+        f = frame_features(frame, cfg, raster, path, s_ego, goal_tok)
+        cam, agents = frame.camera, f["agents"]
         steer, speed = kin.at(frame.timestamp_us)
         accel = float(np.interp((frame.timestamp_us - kin.t0_us) / 1e6, kin.t_s, speeds_all))
         future, future_ok = future_trajectory(kin, frame.timestamp_us, cfg.motion)
-        agents = agents_in_ego(frame.agents, pose)
-        points_ego = frame.lidar.ego_from_lidar.apply(frame.lidar.points[:, :3].astype(np.float64))
         why = rationale_text(agents, speed, accel, steer)
+        east, north, gyaw, prompt = (
+            f["goal_east_m"],
+            f["goal_north_m"],
+            f["goal_yaw_deg"],
+            f["goal_prompt"],
+        )
         record = {
             "record_id": record_id,
             "dataset": scene.dataset,
@@ -203,24 +244,24 @@ def scene_records(
             "converter_version": __version__,
             "config_hash": cfg.config_hash,
             "ego_pose": _pose7(pose),
-            "camera_jpeg": jpeg,
-            "camera_intrinsics": K_small.astype(np.float32).ravel(),
+            "camera_jpeg": f["camera_jpeg"],
+            "camera_intrinsics": f["camera_intrinsics"],
             "camera_size_original": np.array([cam.width_px, cam.height_px], np.int32),
             "camera_timestamp_us": cam.timestamp_us,
             "camera_from_ego": _pose7(cam.ego_from_camera.inverse()),
-            "depth_u16": depth_png16(dense),
-            "depth_intrinsics": K_depth.astype(np.float32).ravel(),
-            "depth_valid": valid,
-            "depth_tokens": tokens,
-            "depth_coverage": coverage,
-            "map_bits": tile,
+            "depth_u16": depth_png16(f["depth_m"]),
+            "depth_intrinsics": f["depth_intrinsics"],
+            "depth_valid": f["depth_valid"],
+            "depth_tokens": f["depth_tokens"],
+            "depth_coverage": f["depth_coverage"],
+            "map_bits": f["map_bits"],
             "map_resolution_m": np.float32(cfg.map.resolution_m),
             "map_available": raster is not None,
             "goal_east_m": np.float32(east),
             "goal_north_m": np.float32(north),
             "goal_yaw_deg": np.float32(gyaw),
             "goal_prompt": prompt,
-            "goal_token_ids": goal_tok.encode(prompt),
+            "goal_token_ids": f["goal_token_ids"],
             "steer_rad": np.float32(steer),
             "steer_can_rad": None
             if frame.can is None
@@ -230,7 +271,7 @@ def scene_records(
             "future_xyyaw": future,
             "future_valid": future_ok,
             "agents": agents,
-            "occupancy_bits": occupancy(agents, points_ego, cfg.map),
+            "occupancy_bits": f["occupancy_bits"],
             "episode_goal_pose": goal_pose,
             "route_length_m": np.float32(route_length),
             "is_first": frame is scene.frames[0],

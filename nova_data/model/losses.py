@@ -3,7 +3,7 @@
 Paper weights by default: MSE(steer, speed_norm) + 0.1 x smoothness (squared change of the
 predicted action between consecutive frames) + 0.05 x collision (occupancy under the 1 s
 rolled-out footprint); the rationale cross-entropy (our addition: the paper decodes a
-rationale but gives no weight) defaults to 0.1.
+rationale but gives no weight) defaults to 0.01, small enough not to crowd out the action.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ class LossWeights:
     action: float = 1.0
     smoothness: float = 0.1
     collision: float = 0.05
-    rationale: float = 0.1
+    rationale: float = 0.01
 
 
 def smoothness_loss(action: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:

@@ -173,7 +173,14 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         step, epoch, skip = int(state["step"]), int(state["epoch"]), int(state["samples_in_epoch"])
     ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     (out / "config.json").write_text(
-        json.dumps({"train": asdict(cfg), "model": asdict(mcfg)}, default=str, indent=1)
+        json.dumps(
+            {
+                "train": {**asdict(cfg), "data": str(Path(cfg.data).resolve())},
+                "model": asdict(mcfg),
+            },
+            default=str,
+            indent=1,
+        )
     )
     per_epoch = math.ceil(len(indices) / world / cfg.batch_size)
     total_steps = cfg.steps if cfg.steps is not None else cfg.epochs * per_epoch

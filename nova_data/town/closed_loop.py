@@ -23,7 +23,7 @@ from nova_data.town.boxes import footprint, footprints_overlap
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import SIM_DT_S
 from nova_data.town.layout import CAR_SIZE_LWH
-from nova_data.town.polyline import heading_at
+from nova_data.town.polyline import heading_at, point_at
 from nova_data.town.sensors import SensorRig
 from nova_data.town.texture import paint_ground
 from nova_data.town.world import Town, World
@@ -151,7 +151,7 @@ class ClosedLoopTown:
         self.status = EpisodeStatus(route.length_m, limit)
         self._goal = route.points[-1].copy()
         self._near_stop: dict[str, float] = {}
-        self._inside_stop: set[str] = set()
+        self._last_along: dict[str, float] = {}
         return self.observe()
 
     def expert_action(self) -> tuple[float, float]:
@@ -205,33 +205,44 @@ class ClosedLoopTown:
             st.reached_goal = True
 
     def _check_stop_lines(self, ego) -> None:
+        """A violation is the front bumper crossing a stop line (its downstream edge, in the
+        approach's direction) on red, or at a stop sign without having slowed below
+        ``STOP_SPEED_MPS`` within ``STOP_ZONE_M`` before it."""
         heading = np.array([math.cos(ego.state.yaw_rad), math.sin(ego.state.yaw_rad)])
         front = np.array([ego.state.x_m, ego.state.y_m]) + ego.params.front_m * heading
-        point = shapely.Point(front)
         for sid, stop in self.town.network.stop_lines.items():
-            dist = stop.polygon.distance(point)
-            if dist > STOP_ZONE_M:
-                self._near_stop.pop(sid, None)
-                self._inside_stop.discard(sid)
-                continue
             lane_id = next(iter(stop.stop_s_m))
             lane = self.town.network.lanes[lane_id]
             s = stop.stop_s_m[lane_id]
             h = float(heading_at(lane.centerline, s))
-            if heading @ np.array([math.cos(h), math.sin(h)]) < 0.5:
-                continue  # not travelling in this approach's direction
+            direction = np.array([math.cos(h), math.sin(h)])
+            rel = front - point_at(lane.centerline, s)
+            along = float(rel @ direction)
+            across = abs(float(rel[0] * direction[1] - rel[1] * direction[0]))
+            half_width = lane.width_m * len(stop.stop_s_m)
+            if (
+                across > half_width + lane.width_m
+                or heading @ direction < 0.5
+                or along < -STOP_ZONE_M
+                or along > 3.0
+            ):
+                self._near_stop.pop(sid, None)
+                self._last_along.pop(sid, None)
+                continue
             self._near_stop[sid] = min(self._near_stop.get(sid, math.inf), ego.state.speed_mps)
-            if dist == 0.0 and sid not in self._inside_stop:
-                self._inside_stop.add(sid)
-                if (
-                    stop.kind == "TRAFFIC_LIGHT"
-                    and self.world.light_state(sid, self.world.t_s) == "RED"
-                ):
-                    self.status.ran_red_light = True
-                    self.status.events.append(f"{self.world.t_s:.2f}s: ran the red light at {sid}")
-                if stop.kind == "STOP_SIGN" and self._near_stop[sid] > STOP_SPEED_MPS:
-                    self.status.ran_stop_sign = True
-                    self.status.events.append(f"{self.world.t_s:.2f}s: ran the stop sign at {sid}")
+            before = self._last_along.get(sid)
+            self._last_along[sid] = along
+            if before is None or not (before < 0.0 <= along):
+                continue
+            if (
+                stop.kind == "TRAFFIC_LIGHT"
+                and self.world.light_state(sid, self.world.t_s) == "RED"
+            ):
+                self.status.ran_red_light = True
+                self.status.events.append(f"{self.world.t_s:.2f}s: ran the red light at {sid}")
+            if stop.kind == "STOP_SIGN" and self._near_stop[sid] > STOP_SPEED_MPS:
+                self.status.ran_stop_sign = True
+                self.status.events.append(f"{self.world.t_s:.2f}s: ran the stop sign at {sid}")
 
     def observe(self) -> Observation:
         ego = self.world.ego

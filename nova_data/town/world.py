@@ -169,21 +169,33 @@ class World:
     # ---- rules ----------------------------------------------------------------------------
     def light_state(self, line_id: str, t_s: float) -> str:
         """GREEN / YELLOW / RED of the light at ``line_id`` at scene time ``t_s``."""
+        return self.light_phase(line_id, t_s)[0]
+
+    def light_phase(self, line_id: str, t_s: float) -> tuple[str, float]:
+        """(state, seconds until it changes) of the light at ``line_id`` at ``t_s``."""
         line = self.net.stop_lines[line_id]
         junction = self.net.junctions[line.junction_id]
         period = GREEN_S + YELLOW_S + ALL_RED_S
-        tc = (t_s + junction.phase_offset_s) % (period * junction.degree)
-        if int(tc // period) != line.approach:
-            return "RED"
-        within = tc % period
-        return "GREEN" if within < GREEN_S else "YELLOW" if within < GREEN_S + YELLOW_S else "RED"
+        cycle = period * junction.degree
+        tc = (t_s + junction.phase_offset_s) % cycle
+        start = line.approach * period
+        within = (tc - start) % cycle
+        if within < GREEN_S:
+            return "GREEN", GREEN_S - within
+        if within < GREEN_S + YELLOW_S:
+            return "YELLOW", GREEN_S + YELLOW_S - within
+        return "RED", cycle - within
 
     def may_pass(self, vehicle: Vehicle, line_id: str, gap_m: float, t_s: float) -> bool:
         line = self.net.stop_lines[line_id]
         if line.kind == "TRAFFIC_LIGHT":
-            state = self.light_state(line_id, t_s)
+            state, left_s = self.light_phase(line_id, t_s)
             v = vehicle.state.speed_mps
-            return state == "GREEN" or (state == "YELLOW" and gap_m < v * v / 5.0 + 1.0)
+            # Yellow: go only if the front crosses the line before red, or if even hard
+            # braking (6 m/s^2) could not stop in time.
+            return state == "GREEN" or (
+                state == "YELLOW" and (gap_m + 0.5 < v * left_s or gap_m < v * v / 12.0)
+            )
         jid = line.junction_id
         waiting = self.arrivals.setdefault(jid, {})
         if vehicle.state.speed_mps < 0.2 and gap_m < 2.5:

@@ -1,0 +1,130 @@
+"""Drivers for the closed loop: the expert, baselines, and a trained model.
+
+Each controller is ``reset(env)`` then ``act(env, obs) -> (steer_rad, speed_mps)``. The model
+controller turns each observation into record fields with ``records.frame_features`` (the
+code build-shards uses) and then into tensors with ``dataset.to_tensors``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nova_data.features.goals import GoalTokenizer, path_arclength
+from nova_data.features.map_raster import SceneRaster
+from nova_data.log_objects import AgentBox, CameraFrame, EgoPose, Frame, LidarSweep
+from nova_data.records import RecordConfig, frame_features
+from nova_data.town.closed_loop import ClosedLoopTown, Observation
+from nova_data.town.driver import Vehicle
+from nova_data.town.polyline import project_to_polyline
+from nova_data.town.route import Route
+
+__all__ = ["ConstantVelocity", "Expert", "LaneFollower", "ModelDriver"]
+
+
+class Expert:
+    name = "expert"
+
+    def reset(self, env: ClosedLoopTown) -> None:
+        pass
+
+    def act(self, env: ClosedLoopTown, obs: Observation) -> tuple[float, float]:
+        return env.expert_action()
+
+
+class ConstantVelocity:
+    """Keeps the wheel straight at a fixed speed (a model that drives straight)."""
+
+    name = "constant-velocity"
+
+    def __init__(self, speed_mps: float = 8.0) -> None:
+        self.speed = speed_mps
+
+    def reset(self, env: ClosedLoopTown) -> None:
+        pass
+
+    def act(self, env, obs) -> tuple[float, float]:
+        return 0.0, self.speed
+
+
+class LaneFollower:
+    """The expert's driving along its lanes, always taking the first successor: it obeys
+    the rules and traffic but ignores the goal."""
+
+    name = "lane-following (no goal)"
+
+    def reset(self, env: ClosedLoopTown) -> None:
+        ego = env.world.ego
+        lanes, total = [ego.route.lane_ids[0]], 0.0
+        while total < 600.0 and env.town.network.successors[lanes[-1]]:
+            lanes.append(env.town.network.successors[lanes[-1]][0])
+            total += env.town.network.lanes[lanes[-1]].length_m
+        line = env.town.network.lanes[lanes[0]].centerline
+        s0, _ = project_to_polyline(line, np.array([[ego.state.x_m, ego.state.y_m]]))
+        route = Route(env.town.network, lanes, float(s0[0]))
+        self.driver = Vehicle("ego", route, ego.state, ego.speed_limit, ego.params)
+
+    def act(self, env, obs) -> tuple[float, float]:
+        d = self.driver
+        d.s_m = d.route.locate(np.array([d.state.x_m, d.state.y_m]), d.s_m)
+        steer, accel = d.plan(env.world.t_s, env.world.obstacle_samples()[1:], env.world)
+        return steer, max(d.state.speed_mps + accel * env.dt_s, 0.0)
+
+
+class ModelDriver:
+    """A trained :class:`nova_data.model.inference.Policy` driving from rendered sensors."""
+
+    name = "NovaDrive (model)"
+
+    def __init__(self, policy, record_cfg: RecordConfig) -> None:
+        self.policy, self.cfg = policy, record_cfg
+        self.goal_tok = GoalTokenizer(record_cfg.goal_k)
+
+    def reset(self, env: ClosedLoopTown) -> None:
+        route = env.world.ego.route.points
+        pad = self.cfg.map.radius_m * 1.5 + 2.0
+        lo, hi = route.min(0) - pad - 60.0, route.max(0) + pad + 60.0
+        self.raster = SceneRaster(env.vector_map, (lo[0], lo[1], hi[0], hi[1]), self.cfg.map)
+        self.route, self.s_route = route, path_arclength(route)
+
+    def frame(self, env: ClosedLoopTown, obs: Observation) -> Frame:
+        rig, t_us = env.rig, round(obs.t_s * 1e6)
+        ego = EgoPose(t_us, obs.world_from_ego)
+        h, w = obs.camera_rgb.shape[:2]
+        cam = CameraFrame(
+            "CAM_FRONT", t_us, rig.K, w, h, rig.ego_from_camera, ego, image_rgb=obs.camera_rgb
+        )
+        lidar = LidarSweep("LIDAR_TOP", t_us, obs.lidar_points, rig.ego_from_lidar, ego)
+        agents = tuple(
+            AgentBox(
+                a.actor_id,
+                "vehicle.car" if a.kind != "pedestrian" else "human.pedestrian.adult",
+                np.array(a.center),
+                np.array(a.size_lwh),
+                a.yaw_rad,
+                np.array(a.velocity),
+            )
+            for a in env.world.actor_boxes()
+        )
+        return Frame(0, t_us, "closed-loop", ego, cam, lidar, agents)
+
+    def act(self, env: ClosedLoopTown, obs: Observation) -> tuple[float, float]:
+        from nova_data.dataset import to_tensors
+
+        xy = obs.world_from_ego.translation[:2]
+        s = float(self.s_route[int(np.argmin(np.linalg.norm(self.route - xy, axis=1)))])
+        f = frame_features(
+            self.frame(env, obs), self.cfg, self.raster, self.route, s, self.goal_tok
+        )
+        sample = to_tensors(
+            {
+                **f,
+                "record_id": "closed-loop",
+                "future_xyyaw": np.zeros((8, 3), np.float32),
+                "future_valid": np.zeros(8, bool),
+                "steer_rad": 0.0,
+                "speed_norm": 0.0,
+                "rationale_token_ids": np.zeros(self.cfg.rationale_k, np.int32),
+            }
+        )
+        pred = self.policy.predict(sample)[0]
+        return pred["steer_rad"], pred["speed_mps"]

@@ -1,0 +1,89 @@
+"""Scoring: metric definitions, baselines, determinism, reports and open-loop metrics."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+from nova_data_cli.main import cli
+
+from nova_data.scoring.closed_loop import EpisodeResult, bootstrap_ci, run_episodes, summarize
+from nova_data.scoring.controllers import ConstantVelocity, Expert
+from nova_data.scoring.report import table_markdown
+from nova_data.town.closed_loop import EpisodeStatus
+
+
+def test_spl_of_a_detour_and_failures():
+    detour = EpisodeStatus(
+        optimal_length_m=100.0, time_limit_s=100.0, t_s=50.0, path_length_m=125.0, reached_goal=True
+    )
+    assert detour.success and detour.spl == pytest.approx(0.8)
+    crash = EpisodeStatus(
+        100.0, 100.0, t_s=20.0, path_length_m=100.0, reached_goal=True, collided_with="car-1"
+    )
+    assert not crash.success and crash.spl == 0.0
+    red = EpisodeStatus(
+        100.0, 100.0, t_s=20.0, path_length_m=100.0, reached_goal=True, ran_red_light=True
+    )
+    assert red.violation and not red.success
+    late = EpisodeStatus(100.0, 100.0, t_s=120.0, path_length_m=100.0, reached_goal=True)
+    assert not late.success
+
+
+def test_summary_counts_violations_as_collisions_with_intervals():
+    results = [
+        EpisodeResult("m", 0, True, 1.0, False, 100, 100, 30, "success"),
+        EpisodeResult("m", 1, False, 0.0, True, 20, 100, 5, "ran a red light"),
+    ]
+    s = summarize(results)
+    assert s["SR"] == 0.5 and s["collision"] == 0.5 and s["SPL"] == 0.5
+    lo, hi = s["SR_ci"]
+    assert 0.0 <= lo <= 0.5 <= hi <= 1.0
+    assert bootstrap_ci([1, 1, 1]) == (1.0, 1.0)
+    md = table_markdown([s])
+    assert "| m | 2 | 50%" in md and "ran a red light" in md
+
+
+def test_expert_beats_driving_straight_and_is_deterministic():
+    expert = run_episodes(Expert(), 1)
+    assert expert[0].success and expert[0].spl > 0.98 and not expert[0].collision
+    assert run_episodes(Expert(), 1) == expert
+    straight = run_episodes(ConstantVelocity(), 1)
+    assert not straight[0].success and straight[0].collision
+
+
+def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
+    run = tmp_path / "run"
+    result = CliRunner().invoke(
+        cli,
+        [
+            "train",
+            "--data",
+            str(built_dataset),
+            "--out",
+            str(run),
+            "--steps",
+            "2",
+            "--batch-size",
+            "4",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    out = tmp_path / "score"
+    result = CliRunner().invoke(
+        cli, ["score", "--checkpoint", str(run), "--data", str(built_dataset), "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((out / "open_loop.json").read_text())
+    assert metrics["all"]["records"] == 21 and metrics["all"]["l2_1s_m"] >= 0
+    assert set(metrics["by_split"]) == {"train"} and len(metrics["by_scene"]) == 3
+    result = CliRunner().invoke(cli, ["score", "--town", "--episodes", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    rows = json.loads((out / "table1.json").read_text())
+    assert [r["method"] for r in rows] == [
+        "expert",
+        "constant-velocity",
+        "lane-following (no goal)",
+    ]
+    assert rows[0]["SR"] == 1.0 and rows[1]["SR"] == 0.0
