@@ -110,6 +110,13 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     is_flag=True,
     help="Waymo: build segments that have no TFRecord map (records say map_available=false).",
 )
+@click.option(
+    "--max-shard-mb",
+    type=click.FloatRange(min=0.001),
+    default=512.0,
+    show_default=True,
+    help="Shard size: a new shard starts once the current one holds this many MB.",
+)
 @click.option("--on-error", type=click.Choice(["skip", "fail"]), default="skip", show_default=True)
 @click.option(
     "--max-error-rate",
@@ -142,6 +149,7 @@ def build_shards_cmd(
     fmt,
     sweeps,
     allow_empty_map,
+    max_shard_mb,
     on_error,
     max_error_rate,
     town_scenes,
@@ -169,6 +177,7 @@ def build_shards_cmd(
             format=fmt,
             sweeps=sweeps,
             allow_empty_map=allow_empty_map,
+            max_shard_mb=max_shard_mb,
             split_file=split_file,
             record=record,
             town_scenes=town_scenes,

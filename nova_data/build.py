@@ -26,7 +26,7 @@ from nova_data.contract import load_contract
 from nova_data.engine import map_scenes
 from nova_data.errors import ConfigError, NovaDataError
 from nova_data.records import RecordConfig, scene_records
-from nova_data.sinks.mcap_sink import write_mcap_shard
+from nova_data.sinks.packer import pack, parts_digest
 from nova_data.sinks.parquet import write_parquet_shard
 from nova_data.sources.nuscenes.source import NuScenesSource
 
@@ -53,6 +53,7 @@ class BuildConfig:
     val_fraction: float = 0.2
     split_file: Path | None = None
     row_group_size: int = 16
+    max_shard_mb: float = 512.0  # a new shard starts once the current one holds this much
     format: str = "parquet"  # parquet | mcap | both
     sweeps: int = 0  # preceding LiDAR sweeps accumulated into each key frame
     allow_empty_map: bool = False  # Waymo: build segments without a TFRecord map
@@ -171,7 +172,6 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     result: dict[str, Any] = {
         "scene": name,
         "config_hash": cfg.config_hash,
-        "shards": [],
         "error": None,
     }
     try:
@@ -185,36 +185,22 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
             "nova_data.v_max_mps": str(cfg.record.motion.v_max_mps),
             "nova_data.config_hash": cfg.config_hash,
         }
-        base = Path(cfg.out) / split / scene.log_id / name
-        infos = []
-        if cfg.format in ("parquet", "both"):
-            info = write_parquet_shard(
-                records,
-                base.with_suffix(".parquet"),
-                Path(cfg.out),
-                ctx["contract"],
-                cfg.record.dims,
-                meta,
-                cfg.row_group_size,
-            )
-            infos.append(dict(asdict(info), format="parquet"))
-        if cfg.format in ("mcap", "both"):
-            info = write_mcap_shard(
-                records,
-                base.with_suffix(".mcap"),
-                Path(cfg.out),
-                ctx["contract"],
-                cfg.record.dims,
-                meta,
-            )
-            infos.append(dict(asdict(info), format="mcap"))
+        part = write_parquet_shard(
+            records,
+            Path(cfg.out) / ".state" / "parts" / f"{name}.part",
+            Path(cfg.out),
+            ctx["contract"],
+            cfg.record.dims,
+            meta,
+            cfg.row_group_size,
+        )
         speeds = np.array([float(r["speed_mps"]) for r in records])
         steers = np.array([float(r["steer_rad"]) for r in records])
         result.update(
             {
                 "split": split,
                 "log_id": scene.log_id,
-                "shards": infos,
+                "part": asdict(part),
                 "episode": {
                     "episode_id": records[0]["episode_id"],
                     "records": len(records),
@@ -255,7 +241,31 @@ def build_shards(
         if progress is not None:
             progress(i + 1, sum(r.get("stats", {}).get("n", 0) for r in results), len(names))
     errors = [{"scene": r["scene"], "reason": r["error"]} for r in results if r.get("error")]
-    manifest = _manifest(cfg, root, results, errors)
+    ok = [r for r in results if not r.get("error")]
+    settings = {
+        "config_hash": cfg.config_hash,
+        "format": cfg.format,
+        "max_shard_mb": cfg.max_shard_mb,
+    }
+    digest = parts_digest(ok, settings)
+    shards = _reuse(out, digest)
+    if shards is None:
+        meta = {
+            "nova_data.map_layers": json.dumps(list(cfg.record.map.layers)),
+            "nova_data.v_max_mps": str(cfg.record.motion.v_max_mps),
+            "nova_data.config_hash": cfg.config_hash,
+        }
+        shards = pack(
+            out,
+            ok,
+            load_contract(),
+            cfg.record.dims,
+            meta,
+            max_shard_bytes=int(cfg.max_shard_mb * 1e6),
+            row_group_size=cfg.row_group_size,
+            fmt=cfg.format,
+        )
+    manifest = _manifest(cfg, root, results, errors, shards, digest)
     path = out / MANIFEST
     text = json.dumps(manifest, indent=1, sort_keys=True)
     if not path.is_file() or path.read_text() != text:
@@ -264,11 +274,10 @@ def build_shards(
         os.replace(tmp, path)
     rate = len(errors) / max(len(names), 1)
     failed = bool(errors) and (cfg.on_error == "fail" or rate > cfg.max_error_rate)
-    shards = [s for r in results for s in r.get("shards", [])]
     return BuildResult(
         path,
-        sum(s["rows"] for s in shards),
-        len(shards),
+        sum(r["stats"]["n"] for r in ok),
+        len({Path(s["path"]).with_suffix("") for s in shards}),
         sum(s["bytes"] for s in shards),
         errors,
         sum(1 for r in results if r.get("resumed")),
@@ -276,8 +285,30 @@ def build_shards(
     )
 
 
+def _reuse(out: Path, digest: str) -> list[dict] | None:
+    """The shards of an existing manifest built from the same parts, if all are intact."""
+    path = out / MANIFEST
+    if not path.is_file():
+        return None
+    manifest = json.loads(path.read_text())
+    if manifest.get("parts_digest") != digest:
+        return None
+    shards = manifest["shards"]
+    if all(
+        (out / s["path"]).is_file() and (out / s["path"]).stat().st_size == s["bytes"]
+        for s in shards
+    ):
+        return shards
+    return None
+
+
 def _manifest(
-    cfg: BuildConfig, root: Path, results: list[dict], errors: list[dict]
+    cfg: BuildConfig,
+    root: Path,
+    results: list[dict],
+    errors: list[dict],
+    shards: list[dict],
+    digest: str,
 ) -> dict[str, Any]:
     contract = load_contract()
     ok = [r for r in results if not r.get("error")]
@@ -304,11 +335,8 @@ def _manifest(
             "version": cfg.version,
             "root": str(root) if cfg.source != "town" else str(Path(root).relative_to(cfg.out)),
         },
-        "shards": [
-            dict(s, scene=r["scene"], split=r["split"], log_id=r["log_id"])
-            for r in ok
-            for s in r["shards"]
-        ],
+        "shards": shards,
+        "parts_digest": digest,
         "episodes": [r["episode"] for r in ok],
         "splits": {
             split: sorted({r["log_id"] for r in ok if r["split"] == split}) for split in SPLITS

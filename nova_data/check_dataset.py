@@ -62,7 +62,7 @@ def validate_dataset(root: Path, *, records: bool = True) -> list[str]:
             )
         if records:
             problems.extend(f"{rel}: {p}" for p in validate_table(pf.read(), contract))
-    for file in sorted([*root.glob("*/*/*.parquet"), *root.glob("*/*/*.mcap")]):
+    for file in sorted([*root.glob("*/*.parquet"), *root.glob("*/*.mcap")]):
         rel = str(file.relative_to(root))
         if rel not in listed and not rel.startswith("_source"):
             problems.append(f"{rel}: shard on disk is not in the manifest")

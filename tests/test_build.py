@@ -33,13 +33,16 @@ def _digest(root: Path) -> dict[str, str]:
 
 def test_shards_manifest_and_layout(built_dataset):
     manifest = json.loads((built_dataset / "manifest.json").read_text())
-    assert manifest["schema_version"] == 1 and len(manifest["shards"]) == 3
+    assert manifest["schema_version"] == 1 and len(manifest["shards"]) == 1
     for shard in manifest["shards"]:
-        split, log_id, name = shard["path"].split("/")
-        assert split == shard["split"] == "train" and log_id == shard["log_id"]
-        assert name == f"{shard['scene']}.parquet"
+        split, name = shard["path"].split("/")
+        assert split == shard["split"] == "train" and name == "shard-00000.parquet"
+        assert (
+            shard["scenes"] == ["scene-0001", "scene-0002", "scene-0003"]
+            and len(shard["logs"]) == 3
+        )
         pf = pq.ParquetFile(built_dataset / shard["path"])
-        assert pf.metadata.num_rows == shard["rows"] == 7 and pf.metadata.num_row_groups == 3
+        assert pf.metadata.num_rows == shard["rows"] == 21 and pf.metadata.num_row_groups == 7
         cols = {
             pf.metadata.row_group(0).column(i).path_in_schema: pf.metadata.row_group(0)
             .column(i)
@@ -62,10 +65,13 @@ def test_parquet_round_trip_gives_back_the_record(
     scene = NuScenesSource(nuscenes_root3, "v1.0-mini").load("scene-0002")
     fresh = scene_records(scene, small_record_config, split="train")
     manifest = json.loads((built_dataset / "manifest.json").read_text())
-    shard = next(s for s in manifest["shards"] if s["scene"] == "scene-0002")
-    back = table_to_records(
-        pq.read_table(built_dataset / shard["path"]), load_contract(), small_record_config.dims
-    )
+    (shard,) = manifest["shards"]
+    table = pq.read_table(built_dataset / shard["path"])
+    back = [
+        r
+        for r in table_to_records(table, load_contract(), small_record_config.dims)
+        if r["scene_id"] == "scene-0002"
+    ]
     assert len(back) == len(fresh)
     for a, b in zip(fresh, back):
         for key, value in a.items():
@@ -97,17 +103,22 @@ def test_same_bytes_for_one_and_two_workers_and_rerun_does_nothing(
     build(tmp_path / "a", 1)
     build(tmp_path / "b", 2)
     assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
-    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "a").rglob("*.parquet")}
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "a").rglob("*") if p.is_file()}
     again = build(tmp_path / "a", 1)
     assert again.skipped_done == 2
-    assert before == {p: p.stat().st_mtime_ns for p in (tmp_path / "a").rglob("*.parquet")}
+    assert before == {p: p.stat().st_mtime_ns for p in (tmp_path / "a").rglob("*") if p.is_file()}
 
 
 def test_validate_catches_a_flipped_byte_and_a_missing_shard(built_dataset, tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(built_dataset, copy)
     manifest = json.loads((copy / "manifest.json").read_text())
-    first, second = manifest["shards"][0]["path"], manifest["shards"][1]["path"]
+    (only,) = manifest["shards"]
+    first = only["path"]
+    second = "train/shard-00001.parquet"  # listed below as a second shard, then removed
+    shutil.copy(copy / first, copy / second)
+    manifest["shards"].append(dict(only, path=second))
+    (copy / "manifest.json").write_text(json.dumps(manifest))
     raw = bytearray((copy / first).read_bytes())
     raw[len(raw) // 2] ^= 0x01
     (copy / first).write_bytes(bytes(raw))
@@ -136,7 +147,7 @@ def test_a_bad_scene_is_reported_and_the_rest_goes_on(
     )
     result = build_shards(cfg)
     assert len(result.errors) == 1 and "truncated" in result.errors[0]["reason"]
-    assert result.shards == 2 and not result.failed
+    assert result.shards == 1 and result.records == 14 and not result.failed
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert manifest["errors"][0]["scene"] == result.errors[0]["scene"]
     strict = build_shards(
@@ -270,7 +281,7 @@ def test_mcap_mirror_reads_back_with_foxglove_schemas_and_losslessly(
         )
     )
     assert validate_dataset(out) == []
-    (mcap_path,) = list(out.glob("*/*/*.mcap"))
+    (mcap_path,) = list(out.glob("*/*.mcap"))
     topics, schemas = {}, {}
     with open(mcap_path, "rb") as fh:
         for schema, channel, message in make_reader(fh).iter_messages():
@@ -307,7 +318,7 @@ def test_mcap_mirror_reads_back_with_foxglove_schemas_and_losslessly(
 def test_duckdb_reads_the_shards_with_the_documented_columns(built_dataset):
     import duckdb
 
-    glob = str(built_dataset / "*" / "*" / "*.parquet")
+    glob = str(built_dataset / "*" / "*.parquet")
     rows = duckdb.sql(
         f"SELECT record_id, goal_prompt, speed_mps FROM read_parquet('{glob}') ORDER BY record_id"
     ).fetchall()
@@ -319,9 +330,27 @@ def test_hugging_face_datasets_loads_the_shards(built_dataset, tmp_path, monkeyp
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     import datasets
 
-    files = sorted(str(p) for p in built_dataset.glob("*/*/*.parquet"))
+    files = sorted(str(p) for p in built_dataset.glob("*/*.parquet"))
     ds = datasets.load_dataset(
         "parquet", data_files=files, split="train", cache_dir=str(tmp_path / "hf")
     )
     assert ds.num_rows == 21 and "goal_token_ids" in ds.column_names
     assert ds[0]["goal_prompt"].startswith("<goal> east=")
+
+
+def test_shards_are_sized_by_bytes(nuscenes_root3, small_record_config, tmp_path):
+    result = build_shards(
+        BuildConfig(
+            out=tmp_path / "ds",
+            source="nuscenes",
+            root=nuscenes_root3,
+            record=small_record_config,
+            max_shard_mb=0.05,
+        )
+    )
+    manifest = json.loads((tmp_path / "ds" / "manifest.json").read_text())
+    assert result.shards == len(manifest["shards"]) > 1
+    assert sum(s["rows"] for s in manifest["shards"]) == 21
+    scenes = [scene for s in manifest["shards"] for scene in s["scenes"]]
+    assert sorted(scenes) == ["scene-0001", "scene-0002", "scene-0003"]  # each scene in one shard
+    assert validate_dataset(tmp_path / "ds") == []

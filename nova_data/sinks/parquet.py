@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 
 from nova_data.contract import Contract, records_to_table
 
-__all__ = ["ShardInfo", "sha256_of", "write_parquet_shard"]
+__all__ = ["ShardInfo", "sha256_of", "write_parquet_shard", "write_parquet_table"]
 
 UNCOMPRESSED = ("camera_jpeg", "depth_u16")  # already compressed (JPEG / PNG)
 
@@ -41,17 +41,10 @@ def sha256_of(path: Path) -> str:
     return digest.hexdigest()
 
 
-def write_parquet_shard(
-    records: list[Mapping[str, Any]],
-    path: Path,
-    root: Path,
-    contract: Contract,
-    dims: Mapping[str, int],
-    metadata: Mapping[str, str],
-    row_group_size: int = 16,
+def write_parquet_table(
+    table, path: Path, root: Path, contract: Contract, row_group_size: int = 16
 ) -> ShardInfo:
-    """Write ``records`` to ``path`` (atomic) and describe the result."""
-    table = records_to_table(records, contract, dims, metadata)
+    """Write an Arrow table in the contract's schema to ``path`` (atomic) and describe it."""
     compression = {
         name: ("NONE" if name in UNCOMPRESSED else "ZSTD") for name in table.column_names
     }
@@ -78,3 +71,17 @@ def write_parquet_shard(
         sha256_of(path),
         meta.num_row_groups,
     )
+
+
+def write_parquet_shard(
+    records: list[Mapping[str, Any]],
+    path: Path,
+    root: Path,
+    contract: Contract,
+    dims: Mapping[str, int],
+    metadata: Mapping[str, str],
+    row_group_size: int = 16,
+) -> ShardInfo:
+    """Write ``records`` to ``path`` (atomic) and describe the result."""
+    table = records_to_table(records, contract, dims, metadata)
+    return write_parquet_table(table, path, root, contract, row_group_size)
