@@ -28,12 +28,15 @@ $(DEVKIT_VENV)/.installed: tests/devkit/requirements.txt
 devkit: $(DEVKIT_VENV)/.installed
 
 # The main job on the built-in default: drive the synthetic town (2 scenes, nuScenes
-# layout), convert it to token-ready Parquet shards, and validate them. Rerunning resumes.
+# layout), convert it to token-ready shards and validate them, train the tiny NovaDrive
+# for a few minutes, and score it in closed loop next to the expert and the baselines.
+# A rerun resumes every step instead of redoing it.
 demo: install
 	$(VENV)/bin/nova-data build-shards --out $(OUT)/shards
 	$(VENV)/bin/nova-data validate $(OUT)/shards
-	@echo "demo: shards and manifest in $(OUT)/shards (the town's nuScenes logs in $(OUT)/shards/_source)."
-	@echo "demo: train and score are not built yet; nothing else was run."
+	$(VENV)/bin/nova-data train --data $(OUT)/shards --out $(OUT)/run --preset tiny --steps 100 --batch-size 16 --lr 1e-3 --resume
+	$(VENV)/bin/nova-data score --checkpoint $(OUT)/run --town --episodes 3 --out $(OUT)/score
+	@echo "demo: shards in $(OUT)/shards, model run in $(OUT)/run, Table I in $(OUT)/score/table1.md"
 
 test: install devkit
 	$(VENV)/bin/ruff check .
