@@ -30,6 +30,7 @@ from nova_data.geometry import intrinsics_after_resize
 from nova_data.records import RecordConfig, scene_records
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.town.config import TownConfig
+from nova_data.town.depth_eval import completion_quality
 from nova_data.town.nuscenes_export import export_nuscenes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,45 +43,6 @@ def _ms(fn, repeats: int = 5) -> float:
         fn()
         times.append((time.perf_counter() - t) * 1e3)
     return statistics.median(times)
-
-
-def depth_quality() -> dict[str, float]:
-    """Held-out evaluation (random 15 % + every 4th ring) and agreement with exact depth."""
-    import numpy as np
-
-    from nova_data.town.drive import record_drive
-    from nova_data.town.sensors import SensorRig
-    from nova_data.town.texture import paint_ground
-    from nova_data.town.world import Town, World
-
-    cfg = TownConfig(image_size=(1280, 720), vehicles=20)
-    town = Town.generate(cfg, 1)
-    rig = SensorRig(town, paint_ground(town.layout, town.network), cfg)
-    log = record_drive(World(town, scene_seed=0), 3.0)
-    pose, actors = log.world_from_ego(2.0), log.boxes(2.0)
-    exact, scan = rig.camera(pose, actors).depth_m, rig.lidar(pose, actors).points_lidar
-    held = (np.random.default_rng(0).random(len(scan)) < 0.15) | (scan[:, 4] % 4 == 0)
-
-    def sparse_of(pts):
-        pc = lidar_in_camera(pts, rig.ego_from_lidar, pose, pose, rig.ego_from_camera)
-        return project_sparse(pc, rig.K, 1280, 720)[0]
-
-    dense, valid = complete_depth(sparse_of(scan[~held]), DepthConfig())
-    truth = sparse_of(scan[held])
-    m = (truth > 0) & valid
-    err = np.abs(dense[m] - truth[m])
-    on = valid & (exact > 0)
-    rel_exact = np.abs(dense[on] - exact[on]) / exact[on]
-    return {
-        "held-out points scored": int(m.sum()),
-        "held-out points in coverage %": 100 * m.sum() / (truth > 0).sum(),
-        "MAE m": float(err.mean()),
-        "RMSE m": float(np.sqrt((err**2).mean())),
-        "median abs error m": float(np.median(err)),
-        "within 5 % (%)": float(100 * np.mean(err / truth[m] < 0.05)),
-        "vs exact depth: median rel error %": float(100 * np.median(rel_exact)),
-        "vs exact depth: within 5 % (%)": float(100 * np.mean(rel_exact < 0.05)),
-    }
 
 
 def main() -> None:
@@ -170,7 +132,7 @@ def main() -> None:
     print(f"| depth completion 1280x720 | {completion:.1f} | - | - |")
     print(f"| whole record per key frame (JPEG decode included) | {per_frame:.1f} | - | - |")
     print("\n| depth completion quality (town, 1280x720) | value |\n| --- | ---: |")
-    for name, value in depth_quality().items():
+    for name, value in completion_quality().items():
         print(f"| {name} | {value:.3f} |")
     print(
         f"\nscene raster build (once per scene): {scene_raster_ms:.0f} ms; map elements (lanes + "

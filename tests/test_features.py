@@ -13,11 +13,7 @@ import pytest
 
 from nova_data.contract import load_contract, validate_record
 from nova_data.features.depth import (
-    DepthConfig,
-    complete_depth,
-    depth_tokens,
     lidar_in_camera,
-    project_sparse,
 )
 from nova_data.features.goals import GoalConfig, GoalTokenizer, goal_prompt, next_goal
 from nova_data.features.map_raster import MapRasterConfig, SceneRaster, rasterize_vector
@@ -180,36 +176,14 @@ def test_path_steering_matches_the_expert_steering(nuscenes_root, records):
 
 
 def test_depth_completion_on_held_out_points_is_bounded_by_exact_depth():
-    from nova_data.town.config import TownConfig
-    from nova_data.town.drive import record_drive
-    from nova_data.town.sensors import SensorRig
-    from nova_data.town.texture import paint_ground
-    from nova_data.town.world import Town, World
+    from nova_data.town.depth_eval import completion_quality
 
-    cfg = TownConfig(image_size=(1280, 720), vehicles=20)
-    town = Town.generate(cfg, 1)
-    rig = SensorRig(town, paint_ground(town.layout, town.network), cfg)
-    log = record_drive(World(town, scene_seed=0), 3.0)
-    pose, actors = log.world_from_ego(2.0), log.boxes(2.0)
-    exact, scan = rig.camera(pose, actors).depth_m, rig.lidar(pose, actors).points_lidar
-    held = (np.random.default_rng(0).random(len(scan)) < 0.15) | (scan[:, 4] % 4 == 0)
-
-    def sparse_of(pts):
-        pc = lidar_in_camera(pts, rig.ego_from_lidar, pose, pose, rig.ego_from_camera)
-        return project_sparse(pc, rig.K, 1280, 720)[0]
-
-    dense, valid = complete_depth(sparse_of(scan[~held]), DepthConfig())
-    truth = sparse_of(scan[held])
-    m = (truth > 0) & valid
-    rel = np.abs(dense[m] - truth[m]) / truth[m]
-    assert m.sum() > 200
-    assert np.median(np.abs(dense[m] - truth[m])) < 0.1 and np.mean(rel < 0.05) > 0.9
-    on = valid & (exact > 0)
-    rel_exact = np.abs(dense[on] - exact[on]) / exact[on]
-    assert np.median(rel_exact) < 0.03 and np.mean(rel_exact < 0.05) > 0.7
-    assert (valid & (exact == 0)).mean() < 0.01  # sky is not covered
-    tokens, coverage = depth_tokens(dense, valid, 16)
-    assert tokens.shape == coverage.shape == (16, 16) and 0 < coverage.mean() < 1
+    q = completion_quality()
+    assert q["held-out points scored"] > 200
+    assert q["median abs error m"] < 0.1 and q["within 5 % (%)"] > 90
+    assert q["vs exact depth: median rel error %"] < 3 and q["vs exact depth: within 5 % (%)"] > 70
+    assert q["covered but sky %"] < 1  # completion never invents depth in the sky
+    assert 0 < q["mean patch coverage %"] < 100
 
 
 def test_a_line_that_leaves_and_reenters_the_tile_is_drawn():

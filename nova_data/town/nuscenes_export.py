@@ -28,6 +28,7 @@ import numpy as np
 
 from nova_data.engine import map_scenes
 from nova_data.errors import ConfigError
+from nova_data.sources.nuscenes.tables import TABLES
 from nova_data.town.can_bus import can_messages
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import record_drive
@@ -40,21 +41,8 @@ from nova_data.town.world import Town, World
 
 __all__ = ["NUSCENES_TABLES", "export_nuscenes"]
 
-NUSCENES_TABLES = (
-    "attribute",
-    "calibrated_sensor",
-    "category",
-    "ego_pose",
-    "instance",
-    "log",
-    "map",
-    "sample",
-    "sample_annotation",
-    "sample_data",
-    "scene",
-    "sensor",
-    "visibility",
-)
+# The 13 tables, as the reader expects them (one list for writer and reader).
+NUSCENES_TABLES = TABLES
 # 2018-08-01 19:26:43.547590 UTC: scenes start an hour apart from here.
 BASE_TIMESTAMP_US = 1533151603547590
 CATEGORIES = {
