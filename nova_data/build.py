@@ -165,7 +165,11 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     marker = Path(cfg.out) / ".state" / f"{name}.json"
     if marker.is_file():
         done = json.loads(marker.read_text())
-        if done.get("config_hash") == cfg.config_hash:
+        # Reuse finished scenes only: failed ones are retried (the input may have been
+        # fixed), and a part that went missing is rebuilt.
+        part = done.get("part")
+        intact = part is not None and (Path(cfg.out) / part["path"]).is_file()
+        if done.get("config_hash") == cfg.config_hash and not done.get("error") and intact:
             done["resumed"] = True
             return done
     source: NuScenesSource = ctx["source"]

@@ -150,6 +150,12 @@ def test_a_bad_scene_is_reported_and_the_rest_goes_on(
     assert result.shards == 1 and result.records == 14 and not result.failed
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert manifest["errors"][0]["scene"] == result.errors[0]["scene"]
+    # Fixing the input and rerunning retries the failed scene only.
+    shutil.copy(nuscenes_root3 / victim["filename"], root / victim["filename"])
+    fixed = build_shards(cfg)
+    assert not fixed.errors and fixed.records == 21 and fixed.skipped_done == 2
+    assert validate_dataset(tmp_path / "out") == []  # no stale shard left behind
+    (root / victim["filename"]).write_bytes(b"\x00" * 13)
     strict = build_shards(
         BuildConfig(
             out=tmp_path / "out2",

@@ -56,6 +56,11 @@ def pack(
             if group and (r is None or size >= max_shard_bytes):
                 shards += _write(out, split, k, group, contract, dims, meta, row_group_size, fmt)
                 group, size, k = [], 0, k + 1
+    # Shards of an earlier build that this packing did not rewrite would be stale.
+    keep = {s["path"] for s in shards}
+    for old in [*Path(out).glob("*/shard-*.parquet"), *Path(out).glob("*/shard-*.mcap")]:
+        if str(old.relative_to(out)) not in keep:
+            old.unlink()
     return shards
 
 
