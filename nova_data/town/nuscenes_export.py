@@ -17,8 +17,6 @@ a reader never sees half a dataset.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -27,8 +25,8 @@ import cv2
 import numpy as np
 
 from nova_data.engine import map_scenes
-from nova_data.errors import ConfigError
 from nova_data.sources.nuscenes.tables import TABLES
+from nova_data.town.atomic_dir import finish_output, start_output
 from nova_data.town.can_bus import can_messages
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import record_drive
@@ -88,13 +86,7 @@ def export_nuscenes(
     ``progress(n)`` is called after each scene with the number of scenes finished.
     """
     out_dir = Path(out_dir)
-    if out_dir.exists() and any(out_dir.iterdir()):
-        raise ConfigError(f"{out_dir}: already exists and is not empty; choose a new --out")
-    if scenes < 1:
-        raise ConfigError(f"scenes: must be at least 1, got {scenes}")
-    tmp = out_dir.with_name(out_dir.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    tmp = start_output(out_dir, scenes)
     tok = Tokens(f"nuscenes/{seed}/{config.location}")
     town = Town.generate(config, seed)
     tables: dict[str, list[dict[str, Any]]] = {name: [] for name in NUSCENES_TABLES}
@@ -121,10 +113,7 @@ def export_nuscenes(
     )
     for name, rows in tables.items():
         _write_json(tmp / version / f"{name}.json", rows)
-    if out_dir.exists():
-        out_dir.rmdir()
-    os.replace(tmp, out_dir)
-    return out_dir
+    return finish_output(tmp, out_dir)
 
 
 def _setup(config: TownConfig, seed: int, root: Path) -> dict[str, Any]:

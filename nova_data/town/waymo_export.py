@@ -10,8 +10,6 @@ map features in the first. Only FRONT and TOP are synthesised.
 from __future__ import annotations
 
 import math
-import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -21,10 +19,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from nova_data.engine import map_scenes
-from nova_data.errors import ConfigError
 from nova_data.formats.protobuf_wire import Message
 from nova_data.formats.tfrecord import write_records
 from nova_data.geometry import SE3
+from nova_data.town.atomic_dir import finish_output, start_output
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import DriveLog, record_drive
 from nova_data.town.sensors import SensorRig
@@ -80,22 +78,13 @@ def export_waymo(
 ) -> Path:
     """Synthesise ``scenes`` segments of the town of ``seed`` into ``out_dir`` (atomic)."""
     out_dir = Path(out_dir)
-    if out_dir.exists() and any(out_dir.iterdir()):
-        raise ConfigError(f"{out_dir}: already exists and is not empty; choose a new --out")
-    if scenes < 1:
-        raise ConfigError(f"scenes: must be at least 1, got {scenes}")
-    tmp = out_dir.with_name(out_dir.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    tmp = start_output(out_dir, scenes)
     for i, _ in enumerate(
         map_scenes(_setup, (config, seed, tmp, split), _segment_job, scenes, workers)
     ):
         if progress is not None:
             progress(i + 1)
-    if out_dir.exists():
-        out_dir.rmdir()
-    os.replace(tmp, out_dir)
-    return out_dir
+    return finish_output(tmp, out_dir)
 
 
 def _setup(config: TownConfig, seed: int, root: Path, split: str) -> dict:
