@@ -30,7 +30,7 @@ devkit: $(DEVKIT_VENV)/.installed
 # The main job on the built-in default: drive the synthetic town (2 scenes, nuScenes
 # layout), convert it to token-ready shards and validate them, train the tiny NovaDrive
 # for a few minutes, and score it in closed loop next to the expert and the baselines.
-# A rerun resumes every step instead of redoing it.
+# A rerun resumes the build and the training; scoring runs again.
 demo: install
 	$(VENV)/bin/nova-data build-shards --out $(OUT)/shards
 	$(VENV)/bin/nova-data validate $(OUT)/shards
