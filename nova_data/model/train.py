@@ -22,7 +22,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from nova_data.dataset import ShardDataset, collate
-from nova_data.errors import ConfigError
+from nova_data.errors import ConfigError, ShardError
 from nova_data.model.config import PRESETS, ModelConfig, apply_ablation
 from nova_data.model.losses import LossWeights, total_loss
 from nova_data.model.novadrive import NovaDrive
@@ -155,7 +155,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     try:
         val_ds = ShardDataset(cfg.data, split="val", pairs=True)
         val_note = "val split"
-    except Exception:  # no val shards: validate on train, and say so in the summary
+    except ShardError:  # no val shards: validate on train, and say so in the summary
         val_ds, val_note = train_ds, "train split (the dataset has no val split)"
     actions = torch.stack([train_ds[i][1]["action"] for i in indices])
     baseline = actions.mean(0)
