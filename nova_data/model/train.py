@@ -157,7 +157,13 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         val_note = "val split"
     except ShardError:  # no val shards: validate on train, and say so in the summary
         val_ds, val_note = train_ds, "train split (the dataset has no val split)"
-    actions = torch.stack([train_ds[i][1]["action"] for i in indices])
+    # The constant baseline predicts the mean training action; read just those columns.
+    cols = ShardDataset(
+        cfg.data, split="train", columns=["steer_rad", "speed_norm"], transform=None
+    )
+    actions = torch.tensor(
+        [[float(cols[i]["steer_rad"]), float(cols[i]["speed_norm"])] for i in indices]
+    )
     baseline = actions.mean(0)
     model = NovaDrive(mcfg).to(device)
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from nova_data.dataset import MODEL_COLUMNS, ShardDataset, collate
+from nova_data.dataset import MODEL_COLUMNS, ShardDataset, collate, to_tensors
 from nova_data.model.safety import _sample, rollout_footprint
 
 __all__ = ["score_open_loop"]
@@ -34,15 +34,15 @@ def score_open_loop(policy, root: Path, batch_size: int = 32) -> dict:
     """Metrics over every record of the shards at ``root`` (all splits)."""
     ds = ShardDataset(
         root,
+        transform=None,
         columns=[*MODEL_COLUMNS, "scene_id", "split", "speed_mps", "future_xyyaw", "future_valid"],
     )
     cfg = policy.model.cfg
     rows = []
     with torch.no_grad():
         for start in range(0, len(ds), batch_size):
-            items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
-            raw = [ds._record(i) for i in range(start, min(start + batch_size, len(ds)))]
-            batch = collate(items)
+            raw = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
+            batch = collate([to_tensors(r) for r in raw])  # one decode per record
             out = policy.model(batch)
             action = out["action"]
             pts = rollout_footprint(

@@ -98,21 +98,12 @@ class EpisodeStatus:
 
 
 def town_vector_map(town: Town) -> VectorMap:
-    """The town's layers under nuScenes layer names (lane includes junction connectors)."""
-    lay, net = town.layout, town.network
-    return VectorMap(
-        town.config.location,
-        {
-            "drivable_area": tuple(getattr(lay.drivable_area, "geoms", [lay.drivable_area])),
-            "lane": tuple(lay.lane_polygons[k] for k in sorted(lay.lane_polygons)),
-            "ped_crossing": tuple(p for _, p, _ in lay.ped_crossings),
-            "walkway": tuple(lay.walkways),
-            "stop_line": tuple(s.polygon for s in net.stop_lines.values()),
-            "carpark_area": tuple(p for p, _, _ in lay.carparks),
-            "road_divider": tuple(line for line, _ in lay.road_dividers),
-            "lane_divider": tuple(lay.lane_dividers),
-        },
-    )
+    """The town's map as the nuScenes source reads it from the town's own map expansion,
+    so closed-loop observations carry exactly the layers the training shards carry."""
+    from nova_data.sources.nuscenes.map_expansion import vector_map_from_expansion
+    from nova_data.town.nuscenes_map import build_map_expansion
+
+    return vector_map_from_expansion(build_map_expansion(town), town.config.location)
 
 
 class ClosedLoopTown:

@@ -19,7 +19,7 @@ from nova_data.errors import SourceError
 from nova_data.log_objects import VectorMap
 from nova_data.sources.nuscenes.tables import read_json
 
-__all__ = ["MIN_MAP_VERSION", "load_vector_map"]
+__all__ = ["MIN_MAP_VERSION", "load_vector_map", "vector_map_from_expansion"]
 
 log = logging.getLogger(__name__)
 MIN_MAP_VERSION = (1, 3)
@@ -45,10 +45,17 @@ def _version(text: str) -> tuple[int, ...]:
 
 
 def load_vector_map(path: Path) -> VectorMap:
+    """The vector map of a map-expansion file; errors name the file."""
     path = Path(path)
-    data = read_json(path)
+    return vector_map_from_expansion(read_json(path), path.stem, where=str(path))
+
+
+def vector_map_from_expansion(
+    data: dict, location: str, *, where: str = "map expansion"
+) -> VectorMap:
+    """The vector map of a map-expansion document (already parsed JSON)."""
     if _version(data.get("version", "0")) < MIN_MAP_VERSION:
-        raise SourceError(f"{path}: map version {data.get('version')!r} is below 1.3")
+        raise SourceError(f"{where}: map version {data.get('version')!r} is below 1.3")
     nodes = {n["token"]: (n["x"], n["y"]) for n in data.get("node", [])}
     repairs: list[str] = []
 
@@ -56,7 +63,7 @@ def load_vector_map(path: Path) -> VectorMap:
         try:
             return [nodes[t] for t in tokens]
         except KeyError as exc:
-            raise SourceError(f"{path}: {owner} refers to missing node {exc.args[0]!r}") from None
+            raise SourceError(f"{where}: {owner} refers to missing node {exc.args[0]!r}") from None
 
     polygons = {}
     for p in data.get("polygon", []):
@@ -69,7 +76,7 @@ def load_vector_map(path: Path) -> VectorMap:
 
     def polygon(token: str, owner: str) -> list[shapely.Geometry]:
         if token not in polygons:
-            raise SourceError(f"{path}: {owner} refers to missing polygon {token!r}")
+            raise SourceError(f"{where}: {owner} refers to missing polygon {token!r}")
         shell, holes = polygons[token]
         geom = shapely.Polygon(shell, holes) if len(shell) >= 3 else shapely.Polygon()
         if geom.is_valid and not geom.is_empty:
@@ -80,7 +87,7 @@ def load_vector_map(path: Path) -> VectorMap:
         ]
         if not parts:
             raise SourceError(
-                f"{path}: {owner} polygon {token} is invalid and has no area to repair"
+                f"{where}: {owner} polygon {token} is invalid and has no area to repair"
             )
         repairs.append(f"{owner} polygon {token}: repaired into {len(parts)} polygon(s)")
         return parts
@@ -98,7 +105,7 @@ def load_vector_map(path: Path) -> VectorMap:
         for rec in data.get(name, []):
             if rec["line_token"] not in lines:
                 raise SourceError(
-                    f"{path}: {name} {rec['token']} refers to missing line {rec['line_token']!r}"
+                    f"{where}: {name} {rec['token']} refers to missing line {rec['line_token']!r}"
                 )
             pts = lines[rec["line_token"]]
             if len(pts) >= 2:
@@ -113,7 +120,7 @@ def load_vector_map(path: Path) -> VectorMap:
     control += [line.buffer(0.5) for line in layers["traffic_light"]]
     layers["traffic_control"] = control
     for message in repairs:
-        log.warning("%s: %s", path, message)
-    vmap = VectorMap(path.stem, {k: tuple(v) for k, v in layers.items()})
+        log.warning("%s: %s", where, message)
+    vmap = VectorMap(location, {k: tuple(v) for k, v in layers.items()})
     vmap.repairs = tuple(repairs)
     return vmap
