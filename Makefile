@@ -5,14 +5,14 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model clean
+.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
 	# The CPU build first: a bare `torch` requirement would pull a CUDA build of several GB.
 	$(PY) -m pip install torch==2.13.0
-	$(PY) -m pip install -e '.[dev]'
+	$(PY) -m pip install -e '.[dev,ray]'
 	touch $@
 
 install: $(VENV)/.installed
@@ -65,6 +65,9 @@ bench-shards: install
 
 bench-model: install
 	$(PY) benchmarks/bench_model.py
+
+bench-scale: install
+	$(PY) benchmarks/bench_scale.py
 
 bench-waymo: install
 	$(PY) benchmarks/bench_waymo.py

@@ -17,6 +17,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from nova_data.build import BuildConfig, build_shards
 from nova_data.check_dataset import validate_dataset
+from nova_data.engine import EngineConfig
 from nova_data.errors import ConfigError, NovaDataError
 from nova_data.records import RecordConfig
 
@@ -59,7 +60,9 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     help="Dataset root: nuScenes dataroot (version folder, maps/, can_bus/) or Waymo v2 root.",
 )
 @click.option(
-    "--out", type=click.Path(path_type=Path), required=True, help="Dataset folder to build."
+    "--out",
+    required=True,
+    help="Dataset folder to build, or a filesystem URI (s3://, gs://, hdfs://, fsspec URIs).",
 )
 @click.option(
     "--version", "version", default="v1.0-mini", show_default=True, help="nuScenes version folder."
@@ -136,6 +139,33 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 @click.option(
     "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."
 )
+@click.option(
+    "--engine",
+    type=click.Choice(["local", "ray"]),
+    default="local",
+    show_default=True,
+    help="Run scene tasks in local worker processes or as Ray tasks (nova-data[ray]).",
+)
+@click.option(
+    "--address",
+    default=None,
+    help="Ray cluster to join (auto, HOST:PORT, ray://HOST:10001) [default: a private "
+    "local Ray instance with --workers CPUs].",
+)
+@click.option(
+    "--task-memory-mb",
+    type=click.FloatRange(min=1),
+    default=1536.0,
+    show_default=True,
+    help="Ray: memory reserved per scene task.",
+)
+@click.option(
+    "--max-retries",
+    type=click.IntRange(min=0),
+    default=3,
+    show_default=True,
+    help="Ray: reruns of a scene task whose worker died.",
+)
 def build_shards_cmd(
     source,
     root,
@@ -155,6 +185,10 @@ def build_shards_cmd(
     town_scenes,
     town_duration,
     seed,
+    engine,
+    address,
+    task_memory_mb,
+    max_retries,
 ) -> None:
     """Convert driving logs into validated Parquet shards plus a manifest (resumable)."""
     source = source or ("nuscenes" if root else "town")
@@ -183,6 +217,9 @@ def build_shards_cmd(
             town_scenes=town_scenes,
             town_seed=seed,
             town_duration_s=town_duration,
+            engine=EngineConfig(
+                kind=engine, address=address, memory_mb=task_memory_mb, max_retries=max_retries
+            ),
         )
         start = time.perf_counter()
         with click.progressbar(
@@ -203,6 +240,8 @@ def build_shards_cmd(
         f"built {result.records} records in {result.shards} shard(s), {result.bytes / 1e6:.1f} MB, "
         f"{len(result.errors)} failed scene(s), {result.skipped_done} already done, {took:.1f} s"
     )
+    if result.peak_worker_rss_mb:
+        click.echo(f"peak worker memory: {result.peak_worker_rss_mb:.0f} MB RSS")
     click.echo(f"manifest: {result.manifest_path}")
     for err in result.errors:
         click.echo(f"  failed {err['scene']}: {err['reason']}", err=True)
@@ -211,11 +250,17 @@ def build_shards_cmd(
 
 
 @click.command("validate")
-@click.argument("root", type=click.Path(path_type=Path, exists=True, file_okay=False))
+@click.argument("root")
 @click.option("--no-records", is_flag=True, help="Check files and checksums only (fast).")
-def validate_cmd(root: Path, no_records: bool) -> None:
-    """Check every shard against the manifest and every record against the contract."""
-    problems = validate_dataset(root, records=not no_records)
+def validate_cmd(root: str, no_records: bool) -> None:
+    """Check every shard against the manifest and every record against the contract.
+
+    ROOT is a dataset folder or a filesystem URI (as build-shards' --out).
+    """
+    try:
+        problems = validate_dataset(root, records=not no_records)
+    except NovaDataError as exc:
+        raise click.ClickException(str(exc)) from exc
     for p in problems:
         click.echo(p)
     if problems:

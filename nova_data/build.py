@@ -1,11 +1,14 @@
 """build-shards: scenes -> validated records -> Parquet shards + manifest, resumable.
 
-One task per scene (the local engine spreads them over spawned worker processes). A
-task writes its shard ``<out>/<split>/<log_id>/<scene>.parquet`` atomically, then a done
-marker ``<out>/.state/<scene>.json`` carrying the config hash; a rerun skips scenes whose
-marker matches, so a killed build redoes only unfinished scenes. The manifest is written
-last, in scene order, with no wall-clock content: the same inputs and config give the same
-bytes whatever the worker count. Splits are by log (never by frame).
+One task per scene (the local engine spreads them over spawned worker processes, the
+Ray engine over a cluster). A task writes its part ``<out>/.state/parts/<scene>.part``,
+published whole, then a done marker ``<out>/.state/<scene>.json`` carrying the config
+hash; a rerun skips scenes whose marker matches, so a killed build (driver or worker)
+redoes only unfinished scenes. The driver then packs the parts into byte-sized shards by a
+deterministic plan (:mod:`nova_data.sinks.packer`) and writes the manifest last, with no
+wall-clock content: the same inputs and config give the same bytes whatever the engine
+or worker count. ``out`` is a local folder or a filesystem URI (:mod:`nova_data.store`).
+Splits are by log (never by frame).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import hashlib
 import json
 import logging
 import os
+import resource
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -23,12 +27,13 @@ import numpy as np
 
 from nova_data import __version__
 from nova_data.contract import load_contract
-from nova_data.engine import map_scenes
+from nova_data.engine import EngineConfig, run_scenes
 from nova_data.errors import ConfigError, NovaDataError
 from nova_data.records import RecordConfig, scene_records
 from nova_data.sinks.packer import pack, parts_digest
 from nova_data.sinks.parquet import write_parquet_shard
 from nova_data.sources.nuscenes.source import NuScenesSource
+from nova_data.store import Store
 
 __all__ = ["BuildConfig", "BuildResult", "build_shards"]
 
@@ -42,7 +47,7 @@ WAYMO_SPLITS = {"training": "train", "validation": "val", "testing": "test"}  # 
 class BuildConfig:
     """What build-shards does. ``source``: nuscenes, or town (the synthetic default)."""
 
-    out: Path
+    out: Path | str  # a local folder or a filesystem URI (s3://..., gs://..., memory://...)
     source: str = "town"
     root: Path | None = None
     version: str = "v1.0-mini"
@@ -61,6 +66,7 @@ class BuildConfig:
     town_scenes: int = 2
     town_seed: int = 0
     town_duration_s: float = 20.0
+    engine: EngineConfig = field(default_factory=EngineConfig)
 
     def __post_init__(self) -> None:
         if self.source not in ("nuscenes", "waymo", "town"):
@@ -77,7 +83,7 @@ class BuildConfig:
         keep = {
             k: v
             for k, v in asdict(self).items()
-            if k not in ("out", "root", "workers", "split_file")
+            if k not in ("out", "root", "workers", "split_file", "engine")
         }
         keep["scenes"] = list(self.scenes) if self.scenes else None
         keep["split_file_sha256"] = _file_sha(self.split_file)
@@ -91,13 +97,14 @@ class BuildConfig:
 
 @dataclass
 class BuildResult:
-    manifest_path: Path
+    manifest_path: str  # in the output filesystem
     records: int
     shards: int
     bytes: int
     errors: list[dict[str, str]]
     skipped_done: int
     failed: bool
+    peak_worker_rss_mb: float = 0.0  # the largest peak RSS of a process that built scenes
 
 
 def _file_sha(path: Path | None) -> str | None:
@@ -123,7 +130,7 @@ def _read_split_file(path: Path | None) -> dict[str, str]:
     return {name: split for split, names in data.items() for name in names}
 
 
-def _dataroot(cfg: BuildConfig) -> Path:
+def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     if cfg.source in ("nuscenes", "waymo"):
         return Path(cfg.root)
     from dataclasses import replace
@@ -131,7 +138,14 @@ def _dataroot(cfg: BuildConfig) -> Path:
     from nova_data.town.config import TownConfig
     from nova_data.town.nuscenes_export import export_nuscenes
 
-    root = Path(cfg.out) / "_source" / f"town-seed{cfg.town_seed}"
+    if store.local is not None:
+        root = store.local / "_source" / f"town-seed{cfg.town_seed}"
+    else:
+        # The town is read by every worker from a local path: beside a remote output it
+        # lives in the user's cache (on a cluster, use --root on shared storage instead).
+        cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "nova-data"
+        name = f"town-seed{cfg.town_seed}-{cfg.town_scenes}x{cfg.town_duration_s:g}s"
+        root = cache / name
     if not (root / cfg.version).is_dir():
         # Records use key frames only, so the town renders its camera at the 2 Hz key rate.
         town = replace(TownConfig(), scene_duration_s=cfg.town_duration_s, camera_hz=2.0)
@@ -152,6 +166,7 @@ def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
         source = NuScenesSource(root, cfg.version, dataset=label)
     return {
         "cfg": cfg,
+        "store": Store(cfg.out),
         "source": source,
         "names": source.scene_names(cfg.scenes),
         "assigned": _read_split_file(cfg.split_file),
@@ -162,13 +177,14 @@ def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
 def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     cfg: BuildConfig = ctx["cfg"]
     name = ctx["names"][index]
-    marker = Path(cfg.out) / ".state" / f"{name}.json"
-    if marker.is_file():
-        done = json.loads(marker.read_text())
+    store: Store = ctx["store"]
+    marker = f".state/{name}.json"
+    if store.exists(marker):
+        done = json.loads(store.read_text(marker))
         # Reuse finished scenes only: failed ones are retried (the input may have been
         # fixed), and a part that went missing is rebuilt.
         part = done.get("part")
-        intact = part is not None and (Path(cfg.out) / part["path"]).is_file()
+        intact = part is not None and store.size(part["path"]) == part["bytes"]
         if done.get("config_hash") == cfg.config_hash and not done.get("error") and intact:
             done["resumed"] = True
             return done
@@ -191,8 +207,8 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
         }
         part = write_parquet_shard(
             records,
-            Path(cfg.out) / ".state" / "parts" / f"{name}.part",
-            Path(cfg.out),
+            f".state/parts/{name}.part",
+            store,
             ctx["contract"],
             cfg.record.dims,
             meta,
@@ -223,27 +239,33 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     except NovaDataError as exc:
         log.error("scene %s failed: %s", name, exc)
         result["error"] = f"{type(exc).__name__}: {exc}"
-    marker.parent.mkdir(parents=True, exist_ok=True)
-    tmp = marker.with_name(marker.name + ".partial")
-    tmp.write_text(json.dumps(result, sort_keys=True))
-    os.replace(tmp, marker)
+    # Peak RSS of this worker process so far (Linux reports KiB): what a task needs.
+    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    store.write_text(marker, json.dumps(result, sort_keys=True))
     return result
 
 
 def build_shards(
-    cfg: BuildConfig, progress: Callable[[int, int], None] | None = None
+    cfg: BuildConfig, progress: Callable[[int, int, int], None] | None = None
 ) -> BuildResult:
-    """Build (or finish building) the dataset at ``cfg.out``; returns the summary."""
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    root = _dataroot(cfg)
-    ctx = _setup(cfg, root)
-    names = ctx["names"]
-    results = []
-    for i, res in enumerate(map_scenes(_setup, (cfg, root), _scene_job, len(names), cfg.workers)):
-        results.append(res)
+    """Build (or finish building) the dataset at ``cfg.out``; returns the summary.
+
+    ``progress(scenes_done, records_done, scenes_total)`` is called as each scene finishes.
+    """
+    store = Store(cfg.out)
+    if store.local is not None:
+        store.local.mkdir(parents=True, exist_ok=True)
+    root = _dataroot(cfg, store)
+    names = _setup(cfg, root)["names"]
+    by_index: dict[int, dict] = {}
+    records = 0
+    jobs = run_scenes(_setup, (cfg, root), _scene_job, len(names), cfg.workers, cfg.engine)
+    for i, res in jobs:
+        by_index[i] = res
+        records += res.get("stats", {}).get("n", 0)
         if progress is not None:
-            progress(i + 1, sum(r.get("stats", {}).get("n", 0) for r in results), len(names))
+            progress(len(by_index), records, len(names))
+    results = [by_index[i] for i in range(len(names))]
     errors = [{"scene": r["scene"], "reason": r["error"]} for r in results if r.get("error")]
     ok = [r for r in results if not r.get("error")]
     settings = {
@@ -252,7 +274,7 @@ def build_shards(
         "max_shard_mb": cfg.max_shard_mb,
     }
     digest = parts_digest(ok, settings)
-    shards = _reuse(out, digest)
+    shards = _reuse(store, digest)
     if shards is None:
         meta = {
             "nova_data.map_layers": json.dumps(list(cfg.record.map.layers)),
@@ -260,7 +282,7 @@ def build_shards(
             "nova_data.config_hash": cfg.config_hash,
         }
         shards = pack(
-            out,
+            store,
             ok,
             load_contract(),
             cfg.record.dims,
@@ -269,45 +291,44 @@ def build_shards(
             row_group_size=cfg.row_group_size,
             fmt=cfg.format,
         )
-    manifest = _manifest(cfg, root, results, errors, shards, digest)
-    path = out / MANIFEST
+    manifest = _manifest(cfg, store, root, results, errors, shards, digest)
     text = json.dumps(manifest, indent=1, sort_keys=True)
-    if not path.is_file() or path.read_text() != text:
-        tmp = path.with_name(MANIFEST + ".partial")
-        tmp.write_text(text)
-        os.replace(tmp, path)
+    if not store.exists(MANIFEST) or store.read_text(MANIFEST) != text:
+        store.write_text(MANIFEST, text)
+    # Every task of this build has ended: a .partial left now is from a killed writer.
+    for folder in (".state", ".state/parts", *store.dirs()):
+        store.remove_partials(folder)
     rate = len(errors) / max(len(names), 1)
     failed = bool(errors) and (cfg.on_error == "fail" or rate > cfg.max_error_rate)
+    fresh = [r["peak_rss_mb"] for r in results if not r.get("resumed") and "peak_rss_mb" in r]
     return BuildResult(
-        path,
+        store.path(MANIFEST),
         sum(r["stats"]["n"] for r in ok),
         len({Path(s["path"]).with_suffix("") for s in shards}),
         sum(s["bytes"] for s in shards),
         errors,
         sum(1 for r in results if r.get("resumed")),
         failed,
+        max(fresh, default=0.0),
     )
 
 
-def _reuse(out: Path, digest: str) -> list[dict] | None:
+def _reuse(store: Store, digest: str) -> list[dict] | None:
     """The shards of an existing manifest built from the same parts, if all are intact."""
-    path = out / MANIFEST
-    if not path.is_file():
+    if not store.exists(MANIFEST):
         return None
-    manifest = json.loads(path.read_text())
+    manifest = json.loads(store.read_text(MANIFEST))
     if manifest.get("parts_digest") != digest:
         return None
     shards = manifest["shards"]
-    if all(
-        (out / s["path"]).is_file() and (out / s["path"]).stat().st_size == s["bytes"]
-        for s in shards
-    ):
+    if all(store.size(s["path"]) == s["bytes"] for s in shards):
         return shards
     return None
 
 
 def _manifest(
     cfg: BuildConfig,
+    store: Store,
     root: Path,
     results: list[dict],
     errors: list[dict],
@@ -337,7 +358,7 @@ def _manifest(
         "source": {
             "kind": cfg.source,
             "version": cfg.version,
-            "root": str(root) if cfg.source != "town" else str(Path(root).relative_to(cfg.out)),
+            "root": _source_root(cfg, store, root),
         },
         "shards": shards,
         "parts_digest": digest,
@@ -353,3 +374,10 @@ def _manifest(
         },
         "errors": errors,
     }
+
+
+def _source_root(cfg: BuildConfig, store: Store, root: Path) -> str:
+    """The source as the manifest names it: the town inside a local output is relative."""
+    if cfg.source == "town" and store.local is not None:
+        return Path(root).relative_to(store.local).as_posix()
+    return str(root)

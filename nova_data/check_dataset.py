@@ -3,25 +3,28 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
+import os
 
 import pyarrow.parquet as pq
 
 from nova_data.contract import load_contract, validate_table
 from nova_data.contract.arrow import METADATA_VERSION_KEY
-from nova_data.sinks.parquet import sha256_of
+from nova_data.store import Store
 
 __all__ = ["validate_dataset"]
 
 
-def validate_dataset(root: Path, *, records: bool = True) -> list[str]:
-    """Every problem found, each naming the shard (empty = the dataset is sound)."""
-    root = Path(root)
-    path = root / "manifest.json"
-    if not path.is_file():
+def validate_dataset(root: str | os.PathLike, *, records: bool = True) -> list[str]:
+    """Every problem found, each naming the shard (empty = the dataset is sound).
+
+    ``root``: a local dataset folder or a filesystem URI, as build-shards' ``--out``.
+    """
+    store = Store(root)
+    path = store.path("manifest.json")
+    if not store.exists("manifest.json"):
         return [f"{path}: no manifest (the build did not finish)"]
     try:
-        manifest = json.loads(path.read_text())
+        manifest = json.loads(store.read_text("manifest.json"))
     except json.JSONDecodeError as exc:
         return [f"{path}: not valid JSON ({exc.msg})"]
     contract = load_contract(manifest.get("schema_version", 1))
@@ -30,20 +33,20 @@ def validate_dataset(root: Path, *, records: bool = True) -> list[str]:
     for shard in manifest["shards"]:
         rel = shard["path"]
         listed.add(rel)
-        file = root / rel
-        if not file.is_file():
+        size = store.size(rel)
+        if size < 0:
             problems.append(f"{rel}: shard listed in the manifest is missing")
             continue
-        if file.stat().st_size != shard["bytes"]:
-            problems.append(f"{rel}: {file.stat().st_size} bytes, manifest says {shard['bytes']}")
-        if sha256_of(file) != shard["sha256"]:
+        if size != shard["bytes"]:
+            problems.append(f"{rel}: {size} bytes, manifest says {shard['bytes']}")
+        if store.sha256(rel) != shard["sha256"]:
             problems.append(f"{rel}: sha256 differs from the manifest (corrupted or replaced)")
             continue
         if shard.get("format") == "mcap":
-            problems.extend(_check_mcap(file, rel, shard, contract, records))
+            problems.extend(_check_mcap(store, rel, shard, contract, records))
             continue
         try:
-            pf = pq.ParquetFile(file)
+            pf = pq.ParquetFile(store.open_input(rel))
         except Exception as exc:  # pyarrow raises several types for a damaged file
             problems.append(f"{rel}: unreadable Parquet ({exc})")
             continue
@@ -62,18 +65,25 @@ def validate_dataset(root: Path, *, records: bool = True) -> list[str]:
             )
         if records:
             problems.extend(f"{rel}: {p}" for p in validate_table(pf.read(), contract))
-    for file in sorted([*root.glob("*/*.parquet"), *root.glob("*/*.mcap")]):
-        rel = str(file.relative_to(root))
-        if rel not in listed and not rel.startswith("_source"):
+    on_disk = [
+        rel
+        for folder in store.dirs()
+        if folder not in ("_source", ".state")
+        for rel in store.files(folder)
+        if rel.endswith((".parquet", ".mcap"))
+    ]
+    for rel in on_disk:
+        if rel not in listed:
             problems.append(f"{rel}: shard on disk is not in the manifest")
     return problems
 
 
-def _check_mcap(file: Path, rel: str, shard: dict, contract, records: bool) -> list[str]:
+def _check_mcap(store: Store, rel: str, shard: dict, contract, records: bool) -> list[str]:
     from nova_data.sinks.mcap_sink import read_mcap_tables
 
     try:
-        table = read_mcap_tables(file)
+        with store.open_input(rel) as fh:
+            table = read_mcap_tables(fh, name=rel)
     except Exception as exc:  # the mcap reader raises several types for a damaged file
         return [f"{rel}: unreadable MCAP ({exc})"]
     problems = []

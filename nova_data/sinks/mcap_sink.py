@@ -14,10 +14,9 @@ from __future__ import annotations
 import base64
 import io
 import json
-import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import cv2
 import numpy as np
@@ -28,7 +27,8 @@ from mcap.writer import CompressionType, Writer
 from nova_data.contract import Contract, arrow_schema, records_to_table
 from nova_data.errors import ShardError
 from nova_data.sinks.foxglove_schemas import SCHEMAS, schema_bytes
-from nova_data.sinks.parquet import ShardInfo, sha256_of
+from nova_data.sinks.parquet import ShardInfo, describe_local
+from nova_data.store import Store
 
 __all__ = ["RECORD_TOPIC", "read_mcap_tables", "write_mcap_shard"]
 
@@ -203,58 +203,56 @@ def _frame_messages(rec: Mapping[str, Any]) -> list[tuple[str, dict]]:
 
 
 def write_mcap_shard(
-    records: list[Mapping[str, Any]],
-    path: Path,
-    root: Path,
+    records: Iterable[Mapping[str, Any]],
+    rel: str,
+    store: Store,
     contract: Contract,
     dims: Mapping[str, int],
     metadata: Mapping[str, str],
 ) -> ShardInfo:
-    """Write the MCAP mirror of ``records`` to ``path`` (atomic)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
+    """Write the MCAP mirror of ``records`` (streamed once) to ``rel`` (published whole)."""
     schema = arrow_schema(contract, dims, metadata)
-    with open(tmp, "wb") as fh:
-        writer = Writer(fh, compression=CompressionType.ZSTD)
-        writer.start(profile="", library="nova-data")
-        ids = {
-            name: writer.register_schema(name, "jsonschema", schema_bytes(name)) for name in SCHEMAS
-        }
-        channels = {
-            topic: writer.register_channel(topic, "json", ids[name])
-            for topic, name in _TOPICS.items()
-        }
-        record_channel = writer.register_channel(
-            RECORD_TOPIC, RECORD_ENCODING, 0, {"contract_version": str(contract.version)}
-        )
-        for seq, rec in enumerate(records):
-            t_ns = int(rec["timestamp_us"]) * 1000
-            for topic, msg in _frame_messages(rec):
-                data = json.dumps(msg, sort_keys=True).encode()
-                writer.add_message(channels[topic], t_ns, data, t_ns, seq)
-            sink = io.BytesIO()
-            with pa.ipc.new_stream(sink, schema) as ipc:
-                ipc.write_table(records_to_table([rec], contract, dims, metadata))
-            writer.add_message(record_channel, t_ns, sink.getvalue(), t_ns, seq)
-        writer.finish()
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    return ShardInfo(
-        str(path.relative_to(root)), len(records), path.stat().st_size, sha256_of(path), 0
-    )
+    rows = 0
+    with store.writing(rel) as tmp:
+        with open(tmp, "wb") as fh:
+            writer = Writer(fh, compression=CompressionType.ZSTD)
+            writer.start(profile="", library="nova-data")
+            ids = {
+                name: writer.register_schema(name, "jsonschema", schema_bytes(name))
+                for name in SCHEMAS
+            }
+            channels = {
+                topic: writer.register_channel(topic, "json", ids[name])
+                for topic, name in _TOPICS.items()
+            }
+            record_channel = writer.register_channel(
+                RECORD_TOPIC, RECORD_ENCODING, 0, {"contract_version": str(contract.version)}
+            )
+            for seq, rec in enumerate(records):
+                t_ns = int(rec["timestamp_us"]) * 1000
+                for topic, msg in _frame_messages(rec):
+                    data = json.dumps(msg, sort_keys=True).encode()
+                    writer.add_message(channels[topic], t_ns, data, t_ns, seq)
+                sink = io.BytesIO()
+                with pa.ipc.new_stream(sink, schema) as ipc:
+                    ipc.write_table(records_to_table([rec], contract, dims, metadata))
+                writer.add_message(record_channel, t_ns, sink.getvalue(), t_ns, seq)
+                rows += 1
+            writer.finish()
+        return describe_local(tmp, rel, rows, 0)
 
 
-def read_mcap_tables(path: Path) -> pa.Table:
-    """The records of an MCAP shard as one Arrow table (contract schema)."""
+def read_mcap_tables(source: Path | BinaryIO, *, name: str | None = None) -> pa.Table:
+    """The records of an MCAP shard (a path or a seekable binary file) as one Arrow table."""
+    if isinstance(source, str | Path):
+        with open(source, "rb") as fh:
+            return read_mcap_tables(fh, name=str(source))
+    name = name or getattr(source, "name", "MCAP shard")
     tables = []
-    with open(path, "rb") as fh:
-        for _, channel, message in make_reader(fh).iter_messages(topics=[RECORD_TOPIC]):
-            if channel.message_encoding != RECORD_ENCODING:
-                raise ShardError(
-                    f"{path}: {RECORD_TOPIC} has encoding {channel.message_encoding!r}"
-                )
-            tables.append(pa.ipc.open_stream(message.data).read_all())
+    for _, channel, message in make_reader(source).iter_messages(topics=[RECORD_TOPIC]):
+        if channel.message_encoding != RECORD_ENCODING:
+            raise ShardError(f"{name}: {RECORD_TOPIC} has encoding {channel.message_encoding!r}")
+        tables.append(pa.ipc.open_stream(message.data).read_all())
     if not tables:
-        raise ShardError(f"{path}: no {RECORD_TOPIC} messages")
+        raise ShardError(f"{name}: no {RECORD_TOPIC} messages")
     return pa.concat_tables(tables)

@@ -4,16 +4,17 @@ Scene tasks write ``<out>/.state/parts/<scene>.part`` (Parquet under an extensio
 ``*.parquet`` glob picks up); once every scene is done the parts of
 each split, sorted by (log, scene), are concatenated into ``<out>/<split>/shard-NNNNN``
 files, a new shard starting once the current one holds ``max_shard_bytes`` of parts. The
-packing is a pure function of the parts, so a resumed build packs to the same bytes, and
-a rerun whose parts did not change reuses the shards without rewriting them.
+packing is a pure function of the parts, so a resumed build packs to the same bytes
+whatever engine or worker wrote them, and a rerun whose parts did not change reuses the
+shards without rewriting them. Parts are streamed: packing holds one part at a time.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterator
 from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
@@ -21,9 +22,10 @@ import pyarrow.parquet as pq
 
 from nova_data.contract import Contract, table_to_records
 from nova_data.sinks.mcap_sink import write_mcap_shard
-from nova_data.sinks.parquet import write_parquet_table
+from nova_data.sinks.parquet import write_parquet_tables
+from nova_data.store import Store
 
-__all__ = ["pack", "parts_digest"]
+__all__ = ["pack", "parts_digest", "plan_shards"]
 
 
 def parts_digest(results: list[dict], settings: dict) -> str:
@@ -32,7 +34,7 @@ def parts_digest(results: list[dict], settings: dict) -> str:
 
 
 def pack(
-    out: Path,
+    store: Store,
     results: list[dict],
     contract: Contract,
     dims: dict,
@@ -47,27 +49,50 @@ def pack(
     by_split: dict[str, list[dict]] = {}
     for r in sorted(results, key=lambda r: (r["log_id"], r["scene"])):
         by_split.setdefault(r["split"], []).append(r)
-    for split in sorted(by_split):
-        group, size, k = [], 0, 0
-        for r in by_split[split] + [None]:
-            if r is not None:
-                group.append(r)
-                size += r["part"]["bytes"]
-            if group and (r is None or size >= max_shard_bytes):
-                shards += _write(out, split, k, group, contract, dims, meta, row_group_size, fmt)
-                group, size, k = [], 0, k + 1
+    counts: dict[str, int] = {}
+    for split, group in plan_shards(by_split, max_shard_bytes):
+        k = counts[split] = counts.get(split, -1) + 1
+        shards += _write(store, split, k, group, contract, dims, meta, row_group_size, fmt)
     # Shards of an earlier build that this packing did not rewrite would be stale.
     keep = {s["path"] for s in shards}
-    for old in [*Path(out).glob("*/shard-*.parquet"), *Path(out).glob("*/shard-*.mcap")]:
-        if str(old.relative_to(out)) not in keep:
-            old.unlink()
+    for folder in store.dirs():
+        for old in store.files(folder):
+            name = old.rsplit("/", 1)[-1]
+            stale = name.startswith("shard-") and name.endswith((".parquet", ".mcap"))
+            if stale and old not in keep:
+                store.delete(old)
     return shards
 
 
-def _write(out, split, k, group, contract, dims, meta, row_group_size, fmt) -> list[dict[str, Any]]:
-    tables = [pq.read_table(Path(out) / r["part"]["path"]) for r in group]
-    table = pa.concat_tables(tables)
-    base = Path(out) / split / f"shard-{k:05d}"
+def plan_shards(
+    by_split: dict[str, list[dict]], max_shard_bytes: int
+) -> list[tuple[str, list[dict]]]:
+    """(split, scene results) per shard: parts in (log, scene) order, cut by bytes.
+
+    A new shard starts once the current one holds ``max_shard_bytes`` of parts; the plan
+    depends only on the parts, never on which worker or engine wrote them.
+    """
+    plan = []
+    for split in sorted(by_split):
+        group, size = [], 0
+        for r in by_split[split]:
+            group.append(r)
+            size += r["part"]["bytes"]
+            if size >= max_shard_bytes:
+                plan.append((split, group))
+                group, size = [], 0
+        if group:
+            plan.append((split, group))
+    return plan
+
+
+def _part_tables(store: Store, group: list[dict]) -> Iterator[pa.Table]:
+    for r in group:
+        yield pq.read_table(store.open_input(r["part"]["path"]))
+
+
+def _write(store, split, k, group, contract, dims, meta, row_group_size, fmt) -> list[dict]:
+    base = f"{split}/shard-{k:05d}"
     extra = {
         "split": split,
         "scenes": [r["scene"] for r in group],
@@ -75,12 +100,17 @@ def _write(out, split, k, group, contract, dims, meta, row_group_size, fmt) -> l
     }
     written = []
     if fmt in ("parquet", "both"):
-        info = write_parquet_table(
-            table, base.with_suffix(".parquet"), Path(out), contract, row_group_size
+        schema = pq.read_schema(store.open_input(group[0]["part"]["path"]))
+        info = write_parquet_tables(
+            _part_tables(store, group), schema, base + ".parquet", store, contract, row_group_size
         )
         written.append({**asdict(info), **extra, "format": "parquet"})
     if fmt in ("mcap", "both"):
-        records = table_to_records(table, contract, dims)
-        info = write_mcap_shard(records, base.with_suffix(".mcap"), Path(out), contract, dims, meta)
+        records = (
+            rec
+            for table in _part_tables(store, group)
+            for rec in table_to_records(table, contract, dims)
+        )
+        info = write_mcap_shard(records, base + ".mcap", store, contract, dims, meta)
         written.append({**asdict(info), **extra, "format": "mcap"})
     return written

@@ -2,86 +2,95 @@
 
 Row groups of ``row_group_size`` records (default 16); tensors and bit-planes are
 fixed-size binary with shape / dtype in field metadata (nova_data.contract.arrow); the
-contract, its version and the dims ride in the file's schema metadata. A shard is
-written to ``<name>.partial`` and renamed, so a reader never sees half a file.
+contract, its version and the dims ride in the file's schema metadata. Files are
+published whole through :class:`nova_data.store.Store`, so a reader never sees half one.
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from nova_data.contract import Contract, records_to_table
+from nova_data.store import Store, sha256_of
 
-__all__ = ["ShardInfo", "sha256_of", "write_parquet_shard", "write_parquet_table"]
+__all__ = [
+    "ShardInfo",
+    "describe_local",
+    "sha256_of",
+    "write_parquet_shard",
+    "write_parquet_tables",
+]
 
 UNCOMPRESSED = ("camera_jpeg", "depth_u16")  # already compressed (JPEG / PNG)
 
 
 @dataclass(frozen=True)
 class ShardInfo:
-    path: str  # relative to the dataset root
+    path: str  # relative to the dataset root, POSIX
     rows: int
     bytes: int
     sha256: str
     row_groups: int
 
 
-def sha256_of(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+def describe_local(path: Path, rel: str, rows: int, row_groups: int) -> ShardInfo:
+    return ShardInfo(rel, rows, path.stat().st_size, sha256_of(path), row_groups)
 
 
-def write_parquet_table(
-    table, path: Path, root: Path, contract: Contract, row_group_size: int = 16
-) -> ShardInfo:
-    """Write an Arrow table in the contract's schema to ``path`` (atomic) and describe it."""
-    compression = {
-        name: ("NONE" if name in UNCOMPRESSED else "ZSTD") for name in table.column_names
+def _options(schema: pa.Schema, contract: Contract) -> dict[str, Any]:
+    compression = {name: ("NONE" if name in UNCOMPRESSED else "ZSTD") for name in schema.names}
+    return {
+        "compression": compression,
+        "compression_level": {n: 1 for n, c in compression.items() if c == "ZSTD"},
+        "use_dictionary": [s.name for s in contract.fields if s.dictionary],
+        "write_statistics": False,
     }
-    dictionary = [s.name for s in contract.fields if s.dictionary]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    pq.write_table(
-        table,
-        tmp,
-        row_group_size=row_group_size,
-        compression=compression,
-        compression_level={n: 1 for n, c in compression.items() if c == "ZSTD"},
-        use_dictionary=dictionary,
-        write_statistics=False,
-    )
-    with open(tmp, "rb+") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    meta = pq.read_metadata(path)
-    return ShardInfo(
-        str(path.relative_to(root)),
-        meta.num_rows,
-        path.stat().st_size,
-        sha256_of(path),
-        meta.num_row_groups,
-    )
+
+
+def write_parquet_tables(
+    tables: Iterable[pa.Table],
+    schema: pa.Schema,
+    rel: str,
+    store: Store,
+    contract: Contract,
+    row_group_size: int = 16,
+) -> ShardInfo:
+    """Write the rows of ``tables`` (in order) to ``rel`` in full row groups; describe it.
+
+    Tables are streamed: at most one table plus one unfinished row group is held, so a
+    512 MB shard packed from many scene parts needs memory for one part, not the shard.
+    The row-group layout is that of writing the concatenation in one call.
+    """
+    with store.writing(rel) as tmp:
+        with pq.ParquetWriter(tmp, schema, **_options(schema, contract)) as writer:
+            pending = schema.empty_table()
+            for table in tables:
+                pending = pa.concat_tables([pending, table])
+                full = (pending.num_rows // row_group_size) * row_group_size
+                if full:
+                    writer.write_table(pending.slice(0, full), row_group_size=row_group_size)
+                    pending = pending.slice(full)
+            if pending.num_rows:
+                writer.write_table(pending, row_group_size=row_group_size)
+        meta = pq.read_metadata(tmp)
+        return describe_local(tmp, rel, meta.num_rows, meta.num_row_groups)
 
 
 def write_parquet_shard(
     records: list[Mapping[str, Any]],
-    path: Path,
-    root: Path,
+    rel: str,
+    store: Store,
     contract: Contract,
     dims: Mapping[str, int],
     metadata: Mapping[str, str],
     row_group_size: int = 16,
 ) -> ShardInfo:
-    """Write ``records`` to ``path`` (atomic) and describe the result."""
+    """Write ``records`` to ``rel`` in ``store`` (published whole) and describe the result."""
     table = records_to_table(records, contract, dims, metadata)
-    return write_parquet_table(table, path, root, contract, row_group_size)
+    return write_parquet_tables([table], table.schema, rel, store, contract, row_group_size)

@@ -1,0 +1,83 @@
+"""Scene jobs as Ray tasks: the ``--engine ray`` of build-shards (``pip install nova-data[ray]``).
+
+The task function is the local engine's job, unchanged; each Ray worker process builds the
+job's context once (keyed by the setup arguments) and reuses it for every scene it runs.
+A task whose worker dies (killed, OOM, lost node) is rerun up to ``max_retries`` times;
+jobs publish whole files and are idempotent, so a rerun gives the same bytes. Errors a
+job raises are not retried: they are bugs, and stop the build with Ray's traceback.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import pickle
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from nova_data.engine import EngineConfig, limit_threads
+from nova_data.errors import ConfigError
+
+__all__ = ["run_ray"]
+
+log = logging.getLogger(__name__)
+_WORKER: dict[str, Any] = {}
+
+
+def _scene_task(setup: Callable[..., Any], setup_args: tuple, job: Callable, index: int) -> Any:
+    key = hashlib.sha256(pickle.dumps((setup.__module__, setup.__qualname__, setup_args)))
+    if _WORKER.get("key") != key.hexdigest():
+        limit_threads()
+        _WORKER["ctx"] = setup(*setup_args)
+        _WORKER["key"] = key.hexdigest()
+    return job(_WORKER["ctx"], index)
+
+
+def _import_ray():
+    try:
+        import ray
+    except ModuleNotFoundError as exc:
+        raise ConfigError(
+            "--engine ray needs Ray: pip install 'nova-data[ray]' (or pip install ray)"
+        ) from exc
+    return ray
+
+
+def run_ray(
+    setup: Callable[..., Any],
+    setup_args: tuple,
+    job: Callable[[Any, int], Any],
+    scenes: int,
+    workers: int,
+    engine: EngineConfig,
+) -> Iterator[tuple[int, Any]]:
+    """Yield ``(i, result)`` as Ray tasks finish; see :func:`nova_data.engine.run_scenes`."""
+    ray = _import_ray()
+    owned = not ray.is_initialized()
+    if owned:
+        if engine.address:
+            log.info("connecting to the Ray cluster at %s", engine.address)
+            ray.init(address=engine.address)
+        else:
+            # A private instance sized like the local engine: --workers CPUs.
+            ray.init(num_cpus=max(workers, 1), include_dashboard=False)
+    task = ray.remote(_scene_task).options(
+        num_cpus=engine.cpus_per_task,
+        memory=int(engine.memory_mb * 2**20),
+        max_retries=engine.max_retries,
+        retry_exceptions=False,
+        name="nova-data-scene",
+    )
+    refs = {task.remote(setup, setup_args, job, i): i for i in range(scenes)}
+    pending = list(refs)
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                yield refs[ref], ray.get(ref)
+    finally:
+        # Reached early on an error or when the caller stops: do not leave tasks running.
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if owned:
+            ray.shutdown()

@@ -1,0 +1,134 @@
+"""The Ray engine: same bytes as the local engine, a killed worker retried, resume."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from nova_data.build import BuildConfig, build_shards
+from nova_data.engine import EngineConfig
+from tests.test_build import _digest
+
+ray = pytest.importorskip("ray")
+TASK_TITLE = "ray::nova-data-scene"  # Ray names a busy worker process after its task
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ray_head():
+    """A local Ray head on 127.0.0.1 with 2 CPUs, as `ray start` runs it on a cluster node."""
+    ray_cli = str(Path(sys.executable).parent / "ray")
+    port = _free_port()
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    subprocess.run(
+        [
+            ray_cli,
+            "start",
+            "--head",
+            "--node-ip-address=127.0.0.1",
+            f"--port={port}",
+            "--num-cpus=2",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+        ],
+        check=True,
+        env=env,
+        capture_output=True,
+    )
+    yield f"127.0.0.1:{port}"
+    subprocess.run([ray_cli, "stop", "--force"], env=env, capture_output=True)
+
+
+def _busy_workers() -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                title = (entry / "cmdline").read_bytes().split(b"\0")[0].decode()
+            except OSError:
+                continue
+            if title.startswith(TASK_TITLE):
+                pids.append(int(entry.name))
+    return pids
+
+
+def _config(out: Path, root: Path, record, engine: EngineConfig, workers: int = 2) -> BuildConfig:
+    return BuildConfig(
+        out=out, source="nuscenes", root=root, workers=workers, record=record, engine=engine
+    )
+
+
+def test_ray_build_with_a_killed_worker_equals_the_local_build(
+    ray_head, nuscenes_root3, small_record_config, tmp_path
+):
+    build_shards(_config(tmp_path / "local", nuscenes_root3, small_record_config, EngineConfig()))
+    out = tmp_path / "ray"
+    engine = EngineConfig(kind="ray", address=ray_head, max_retries=3)
+    outcome: dict = {}
+
+    def run() -> None:
+        try:
+            outcome["result"] = build_shards(
+                _config(out, nuscenes_root3, small_record_config, engine)
+            )
+        except BaseException as exc:  # handed to the test thread below
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    killed = None
+    deadline = time.time() + 240
+    while thread.is_alive() and killed is None and time.time() < deadline:
+        busy = _busy_workers()
+        if busy:
+            killed = busy[0]
+            os.kill(killed, signal.SIGKILL)  # mid-task: Ray must rerun that scene elsewhere
+        time.sleep(0.02)
+    thread.join(300)
+    assert "error" not in outcome, outcome.get("error")
+    assert killed is not None, "no Ray worker was seen running a scene task"
+    result = outcome["result"]
+    assert result.records == 21 and not result.errors and not result.failed
+    assert result.peak_worker_rss_mb > 0
+    assert _digest(out) == _digest(tmp_path / "local")
+
+
+def test_ray_build_resumes_after_a_killed_driver(ray_head, nuscenes_root3, tmp_path):
+    config = tmp_path / "small.toml"
+    config.write_text(
+        "[record]\nimage_size = [64, 64]\n[depth]\nwidth = 320\nheight = 180\n[map]\nsize_px = 64\n"
+    )
+    cmd = [sys.executable, "-m", "nova_data_cli.main", "build-shards"]
+    args = ["--root", str(nuscenes_root3), "--config", str(config), "--workers", "1"]
+    local = subprocess.run(
+        [*cmd, "--out", str(tmp_path / "local"), *args], capture_output=True, text=True
+    )
+    assert local.returncode == 0, local.stderr
+    out = tmp_path / "ray"
+    ray_args = [*args, "--engine", "ray", "--address", ray_head]
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(out), *ray_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.time() + 240
+    while time.time() < deadline and not list(out.glob(".state/*.json")):
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "manifest.json").exists()
+    resumed = subprocess.run([*cmd, "--out", str(out), *ray_args], capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "already done" in resumed.stdout and "peak worker memory" in resumed.stdout
+    assert _digest(out) == _digest(tmp_path / "local")
