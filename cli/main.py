@@ -6,6 +6,7 @@ Commands only parse arguments into config objects and call the library.
 from __future__ import annotations
 
 import click
+from nova_data_cli.ablate_cmd import ablate_cmd
 from nova_data_cli.build_cmd import build_shards_cmd, inspect_cmd, validate_cmd
 from nova_data_cli.schema_cmd import schema
 from nova_data_cli.score_cmd import score_cmd
@@ -37,6 +38,7 @@ cli.add_command(validate_cmd)
 cli.add_command(inspect_cmd)
 cli.add_command(train_cmd)
 cli.add_command(score_cmd)
+cli.add_command(ablate_cmd)
 
 
 def main() -> None:

@@ -36,81 +36,68 @@ import click
     show_default=True,
     help="Also score the expert, constant velocity and goal-ignoring lane following.",
 )
-def score_cmd(run, town, data, episodes, seed, out, baselines) -> None:
+@click.option(
+    "--plots/--no-plots",
+    default=True,
+    show_default=True,
+    help="Closed loop: write spl_hist.png and episodes.png (paths over the map).",
+)
+@click.option("--mcap", is_flag=True, help="Closed loop: also write episodes.mcap for Foxglove.")
+@click.option(
+    "--max-episode-s",
+    type=click.FloatRange(min=1.0),
+    default=None,
+    help="Cap every episode's time limit (smoke runs; SR then means reached within the cap).",
+)
+def score_cmd(run, town, data, episodes, seed, out, baselines, plots, mcap, max_episode_s) -> None:
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards."""
-    from nova_data.model.inference import Policy
-
-    policy = Policy.load(run) if run else None
     if data is not None:
-        if policy is None:
+        from nova_data.model.inference import Policy
+
+        if run is None:
             raise click.UsageError("open-loop scoring (--data) needs --checkpoint")
         from nova_data.scoring.open_loop import score_open_loop
 
-        result = score_open_loop(policy, data)
+        result = score_open_loop(Policy.load(run), data)
         out.mkdir(parents=True, exist_ok=True)
         (out / "open_loop.json").write_text(json.dumps(result, indent=1))
         click.echo(json.dumps(result["all"], indent=1))
         return
-    from nova_data.scoring.closed_loop import run_episodes, summarize
-    from nova_data.scoring.controllers import ConstantVelocity, Expert, LaneFollower, ModelDriver
+    from nova_data.scoring.closed_loop import run_episodes, score_run, summarize
+    from nova_data.scoring.controllers import ConstantVelocity, Expert, LaneFollower
     from nova_data.scoring.report import write_report
-    from nova_data.town.config import TownConfig
 
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []
-    with click.progressbar(length=len(controllers) + (policy is not None), label="scoring") as bar:
+    with click.progressbar(length=len(controllers) + (run is not None), label="scoring") as bar:
         for controller in controllers:
-            rows.append(summarize(run_episodes(controller, episodes, seed=seed)))
+            results = run_episodes(controller, episodes, seed=seed, max_episode_s=max_episode_s)
+            rows.append(summarize(results))
             bar.update(1)
-        if policy is not None:
-            manifest = json.loads(
-                (
-                    Path(json.loads((run / "config.json").read_text())["train"]["data"])
-                    / "manifest.json"
-                ).read_text()
-            )
-            rcfg = _record_config(manifest)
-            driver = ModelDriver(policy, rcfg)
-            rows.append(
-                summarize(
-                    run_episodes(
-                        driver,
-                        episodes,
-                        seed=seed,
-                        render=True,
-                        config=TownConfig(image_size=(400, 225)),
-                    )
-                )
-            )
+        if run is not None:
+            rows.append(score_run(run, episodes, seed=seed, max_episode_s=max_episode_s))
             bar.update(1)
+    if not rows:
+        raise click.UsageError("nothing to score: give --checkpoint or keep --baselines")
     click.echo(write_report(rows, out))
+    for line in write_figures(rows, out, seed=seed, plots=plots, mcap=mcap):
+        click.echo(line)
 
 
-def _record_config(manifest: dict):
-    """The record config the model was trained on (from the shards' manifest)."""
-    from dataclasses import fields
+def write_figures(rows: list[dict], out: Path, *, seed: int, plots: bool, mcap: bool) -> list[str]:
+    """The PNG plots and the optional episode MCAP beside the tables; what was written."""
+    from nova_data.scoring.episode_mcap import write_episode_mcap
+    from nova_data.scoring.plots import episode_maps, spl_histogram
+    from nova_data.town.config import TownConfig
+    from nova_data.town.world import Town
 
-    from nova_data.features.depth import DepthConfig
-    from nova_data.features.goals import GoalConfig
-    from nova_data.features.map_raster import MapRasterConfig
-    from nova_data.features.motion import MotionConfig
-    from nova_data.records import RecordConfig
-
-    raw = manifest["config"]["record"]
-    parts = {
-        "depth": DepthConfig,
-        "map": MapRasterConfig,
-        "goal": GoalConfig,
-        "motion": MotionConfig,
-    }
-    kwargs = {}
-    for f in fields(RecordConfig):
-        value = raw.get(f.name)
-        if f.name in parts:
-            value = parts[f.name](
-                **{k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items()}
-            )
-        elif isinstance(value, list):
-            value = tuple(value)
-        kwargs[f.name] = value
-    return RecordConfig(**kwargs)
+    written = []
+    if plots:
+        spl_histogram(rows, out / "spl_hist.png")
+        drivable = Town.generate(TownConfig(), seed).layout.drivable_area
+        episode_maps(drivable, rows, out / "episodes.png")
+        written.append(f"plots: {out / 'spl_hist.png'}, {out / 'episodes.png'}")
+    if mcap:
+        count = write_episode_mcap(rows, out / "episodes.mcap")
+        written.append(f"episodes for Foxglove: {out / 'episodes.mcap'} ({count} messages)")
+    return written

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +57,25 @@ class RecordConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, raw: dict[str, Any]) -> RecordConfig:
+        """The inverse of :meth:`to_dict` (e.g. a manifest's ``config.record``)."""
+        parts = {"depth": DepthConfig, "map": MapRasterConfig, "goal": GoalConfig}
+        parts["motion"] = MotionConfig
+
+        def tuples(value: Any) -> Any:
+            return tuple(value) if isinstance(value, list) else value
+
+        kwargs: dict[str, Any] = {}
+        for f in fields(cls):
+            if f.name not in raw:
+                continue
+            value = raw[f.name]
+            if f.name in parts:
+                value = parts[f.name](**{k: tuples(v) for k, v in value.items()})
+            kwargs[f.name] = tuples(value)
+        return cls(**kwargs)
 
     @property
     def config_hash(self) -> str:

@@ -87,3 +87,74 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
         "lane-following (no goal)",
     ]
     assert rows[0]["SR"] == 1.0 and rows[1]["SR"] == 0.0
+
+
+def test_paired_delta_and_table2():
+    from nova_data.scoring.report import paired_delta, table2_markdown, table2_rows
+
+    same = paired_delta([1, 0, 1, 1], [1, 0, 1, 1])
+    assert same["delta"] == 0.0 and same["ci"] == (0.0, 0.0) and not same["significant"]
+    better = paired_delta([1] * 20, [0] * 20)
+    assert better["delta"] == 1.0 and better["significant"]
+    noisy = paired_delta([1, 0, 1, 0], [0, 1, 0, 1])  # as many wins as losses
+    assert noisy["delta"] == 0.0 and noisy["ci"][0] < 0 < noisy["ci"][1]
+    with pytest.raises(ValueError):
+        paired_delta([1, 0], [1])
+
+    def row(name, successes):
+        results = [
+            EpisodeResult(name, i, bool(s), float(s), False, 100, 100, 30, "x")
+            for i, s in enumerate(successes)
+        ]
+        return {**summarize(results), "ablation": name}
+
+    rows = table2_rows([row("full", [1, 1, 1, 1, 1, 1]), row("no-goal-tokens", [0] * 6)])
+    md = table2_markdown(rows)
+    assert "| full | 6 | 100%" in md and "+0 pt" in md
+    assert "| no-goal-tokens | 6 | 0%" in md and "-100 pt" in md and md.rstrip().endswith("yes |")
+
+
+def test_ablate_trains_and_scores_each_variant_with_plots_and_mcap(built_dataset, tmp_path):
+    from dataclasses import replace
+
+    from mcap.reader import make_reader
+
+    from nova_data.scoring.ablate import AblationConfig, run_ablations
+    from nova_data.scoring.closed_loop import MODEL_TOWN
+    from nova_data.scoring.episode_mcap import write_episode_mcap
+    from nova_data.scoring.plots import episode_maps, spl_histogram
+    from nova_data.scoring.report import write_table2
+    from nova_data.town.world import Town
+
+    cfg = AblationConfig(
+        data=built_dataset,
+        out=tmp_path / "abl",
+        variants=("no-goal-tokens", "full"),
+        steps=2,
+        batch_size=4,
+        episodes=1,
+        max_episode_s=4.0,
+        town=replace(MODEL_TOWN, image_size=(160, 90)),
+    )
+    rows = run_ablations(cfg)
+    assert [r["ablation"] for r in rows] == ["full", "no-goal-tokens"]  # reference first
+    for r in rows:
+        assert (tmp_path / "abl" / r["ablation"] / "checkpoint.pt").is_file()
+        e = r["episodes_detail"][0]
+        assert e["time_s"] <= 4.0 + 0.1 + 1e-6 and len(e["trajectory"]) >= 2 and e["route_xy"]
+    md = write_table2(rows, tmp_path / "abl")
+    assert "| no-goal-tokens | 1 |" in md and (tmp_path / "abl" / "table2.json").is_file()
+    # The same rows feed score's figures: SPL histogram, paths over the map, episode MCAP.
+    spl_histogram(rows, tmp_path / "spl.png")
+    episode_maps(Town.generate(MODEL_TOWN, 0).layout.drivable_area, rows, tmp_path / "ep.png")
+    import cv2
+
+    assert cv2.imread(str(tmp_path / "spl.png")).shape[:2] == (360, 720)
+    assert cv2.imread(str(tmp_path / "ep.png")).shape[1] == 420
+    count = write_episode_mcap(rows, tmp_path / "ep.mcap")
+    with open(tmp_path / "ep.mcap", "rb") as fh:
+        reader = make_reader(fh)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        n = sum(1 for _ in reader.iter_messages())
+    assert {"/tf", "/route", "/outcome", "/full/path", "/no-goal-tokens/path"} <= topics
+    assert n == count

@@ -16,9 +16,20 @@ import numpy as np
 from nova_data.town.closed_loop import ClosedLoopTown
 from nova_data.town.config import TownConfig
 
-__all__ = ["EPISODE_SEED_BASE", "EpisodeResult", "bootstrap_ci", "run_episodes", "summarize"]
+__all__ = [
+    "EPISODE_SEED_BASE",
+    "MODEL_TOWN",
+    "EpisodeResult",
+    "bootstrap_ci",
+    "run_episodes",
+    "score_run",
+    "summarize",
+]
 
 EPISODE_SEED_BASE = 10_000
+# The model's episodes render the camera at 400x225 (the record resizes it to the model's
+# input anyway): a quarter of the pixels of the default town camera, the same world.
+MODEL_TOWN = TownConfig(image_size=(400, 225))
 
 
 @dataclass(frozen=True)
@@ -32,6 +43,11 @@ class EpisodeResult:
     optimal_length_m: float
     time_s: float
     reason: str
+    # For plots and the episode MCAP: the ego (x, y, yaw) in the town's world frame (m,
+    # rad) at every control step from the start, the planned route (x, y) and the goal.
+    trajectory: tuple[tuple[float, float, float], ...] = ()
+    route_xy: tuple[tuple[float, float], ...] = ()
+    goal_xy: tuple[float, float] = (0.0, 0.0)
 
 
 def _reason(st) -> str:
@@ -57,15 +73,21 @@ def run_episodes(
     seed: int = 0,
     config: TownConfig | None = None,
     render: bool = False,
+    max_episode_s: float | None = None,
 ) -> list[EpisodeResult]:
-    """Drive ``controller`` through ``episodes`` episodes of the town of ``seed``."""
-    env = ClosedLoopTown(config or TownConfig(), seed, render=render)
+    """Drive ``controller`` through ``episodes`` episodes of the town of ``seed``.
+
+    ``max_episode_s`` caps each episode's time limit (L_opt / 3 m/s + 60 s otherwise).
+    """
+    env = ClosedLoopTown(config or TownConfig(), seed, render=render, max_episode_s=max_episode_s)
     out = []
     for i in range(episodes):
         obs = env.reset(EPISODE_SEED_BASE + i)
         controller.reset(env)
+        path = [_pose(env)]
         while not env.status.done:
             obs, st = env.step(*controller.act(env, obs))
+            path.append(_pose(env))
         st = env.status
         violation = st.collided or st.violation
         out.append(
@@ -79,9 +101,17 @@ def run_episodes(
                 st.optimal_length_m,
                 st.t_s,
                 _reason(st),
+                tuple(path),
+                tuple((round(float(x), 2), round(float(y), 2)) for x, y in obs.route_world[::5]),
+                (round(float(obs.goal_world[0]), 2), round(float(obs.goal_world[1]), 2)),
             )
         )
     return out
+
+
+def _pose(env: ClosedLoopTown) -> tuple[float, float, float]:
+    st = env.world.ego.state
+    return (round(float(st.x_m), 2), round(float(st.y_m), 2), round(float(st.yaw_rad), 4))
 
 
 def bootstrap_ci(values, n: int = 2000, seed: int = 0) -> tuple[float, float]:
@@ -109,3 +139,22 @@ def summarize(results: list[EpisodeResult]) -> dict:
         "collision_ci": bootstrap_ci(col),
         "episodes_detail": [asdict(r) for r in results],
     }
+
+
+def score_run(
+    run,
+    episodes: int,
+    *,
+    seed: int = 0,
+    name: str | None = None,
+    town: TownConfig = MODEL_TOWN,
+    max_episode_s: float | None = None,
+) -> dict:
+    """Closed-loop summary of the model of a training run folder (rendered sensors)."""
+    from nova_data.scoring.controllers import ModelDriver
+
+    driver = ModelDriver.from_run(run, name)
+    results = run_episodes(
+        driver, episodes, seed=seed, render=True, config=town, max_episode_s=max_episode_s
+    )
+    return summarize(results)

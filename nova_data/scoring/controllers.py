@@ -7,6 +7,9 @@ code build-shards uses) and then into tensors with ``dataset.to_tensors``.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
 from nova_data.features.goals import GoalTokenizer, path_arclength
@@ -75,9 +78,21 @@ class ModelDriver:
 
     name = "NovaDrive (model)"
 
-    def __init__(self, policy, record_cfg: RecordConfig) -> None:
+    def __init__(self, policy, record_cfg: RecordConfig, name: str | None = None) -> None:
         self.policy, self.cfg = policy, record_cfg
         self.goal_tok = GoalTokenizer(record_cfg.goal_k)
+        self.name = name or self.name
+
+    @classmethod
+    def from_run(cls, run: Path, name: str | None = None) -> ModelDriver:
+        """The model of a ``nova-data train`` run folder, fed records built with the
+        record config of the shards it was trained on (from their manifest)."""
+        from nova_data.model.inference import Policy
+
+        policy = Policy.load(run)
+        data = Path(json.loads((Path(run) / "config.json").read_text())["train"]["data"])
+        manifest = json.loads((data / "manifest.json").read_text())
+        return cls(policy, RecordConfig.from_dict(manifest["config"]["record"]), name)
 
     def reset(self, env: ClosedLoopTown) -> None:
         route = env.world.ego.route.points

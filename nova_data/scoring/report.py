@@ -1,11 +1,20 @@
-"""Table I-style reports (Markdown + JSON) from closed-loop summaries."""
+"""Table I and Table II-style reports (Markdown + JSON) from closed-loop summaries."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-__all__ = ["table_markdown", "write_report"]
+import numpy as np
+
+__all__ = [
+    "paired_delta",
+    "table2_markdown",
+    "table2_rows",
+    "table_markdown",
+    "write_report",
+    "write_table2",
+]
 
 
 def _pct(x: float) -> str:
@@ -44,4 +53,63 @@ def write_report(rows: list[dict], out: Path) -> str:
     md = table_markdown(rows)
     (out / "table1.md").write_text(md)
     (out / "table1.json").write_text(json.dumps(rows, indent=1))
+    return md
+
+
+def paired_delta(a: list[float], b: list[float], n: int = 2000, seed: int = 0) -> dict:
+    """mean(a) - mean(b) over the same episodes, with a paired bootstrap 95 % interval.
+
+    Episodes are resampled together for both methods (same start, goal and traffic), so
+    the interval reflects the difference rather than each method's own spread; the delta
+    is ``significant`` when the interval excludes 0.
+    """
+    x, y = np.asarray(a, float), np.asarray(b, float)
+    if x.shape != y.shape or x.size == 0:
+        raise ValueError(f"paired_delta: need the same episodes ({x.size} vs {y.size})")
+    idx = np.random.default_rng(seed).integers(0, x.size, (n, x.size))
+    deltas = (x[idx] - y[idx]).mean(1)
+    lo, hi = float(np.percentile(deltas, 2.5)), float(np.percentile(deltas, 97.5))
+    return {"delta": float(x.mean() - y.mean()), "ci": (lo, hi), "significant": lo > 0 or hi < 0}
+
+
+def table2_rows(rows: list[dict], reference: str = "full") -> list[dict]:
+    """Table II rows: each variant's SR and SPL and its delta SR against ``reference``."""
+    base = next(r for r in rows if r["ablation"] == reference)
+    base_success = [e["success"] for e in base["episodes_detail"]]
+    out = []
+    for r in rows:
+        success = [e["success"] for e in r["episodes_detail"]]
+        out.append({**r, "delta_SR": paired_delta(success, base_success)})
+    return out
+
+
+def table2_markdown(rows: list[dict]) -> str:
+    """Table II shape: ablation, SR, SPL, delta SR (paired 95 % CI, significance)."""
+    lines = [
+        "| ablation | episodes | SR (95% CI) | SPL (95% CI) | delta SR (95% CI) | significant |",
+        "| --- | ---: | --- | --- | --- | --- |",
+    ]
+    spl = "{:.2f}".format
+
+    def signed(x: float) -> str:
+        return f"{100 * x:+.0f} pt"
+
+    for r in rows:
+        d = r["delta_SR"]
+        lines.append(
+            f"| {r['ablation']} | {r['episodes']} | {_ci(r['SR'], r['SR_ci'], _pct)} | "
+            f"{_ci(r['SPL'], r['SPL_ci'], spl)} | {signed(d['delta'])} "
+            f"({signed(d['ci'][0])} to {signed(d['ci'][1])}) | "
+            f"{'yes' if d['significant'] else 'no'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_table2(rows: list[dict], out: Path) -> str:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = table2_rows(rows)
+    md = table2_markdown(rows)
+    (out / "table2.md").write_text(md)
+    (out / "table2.json").write_text(json.dumps(rows, indent=1))
     return md

@@ -117,8 +117,11 @@ class ClosedLoopTown:
         render: bool = True,
         dt_s: float = 0.1,
         goal_radius_m: float = 2.5,
+        max_episode_s: float | None = None,
     ) -> None:
+        """``max_episode_s`` caps every episode's time limit (quick smoke runs)."""
         self.config = config
+        self.max_episode_s = max_episode_s
         self.town = Town.generate(config, seed)
         self.dt_s = dt_s
         self.goal_radius_m = goal_radius_m
@@ -139,6 +142,8 @@ class ClosedLoopTown:
         self.world = World(self.town, scene_seed=episode)
         route = self.world.ego.route
         limit = route.length_m / 3.0 + 60.0
+        if self.max_episode_s is not None:
+            limit = min(limit, self.max_episode_s)
         self.status = EpisodeStatus(route.length_m, limit)
         self._goal = route.points[-1].copy()
         self._near_stop: dict[str, float] = {}

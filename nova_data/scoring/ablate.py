@@ -1,0 +1,89 @@
+"""``nova-data ablate``: train and score every Table II variant with the same seeds and budget.
+
+Each variant is trained into ``<out>/<variant>`` with the same data, preset, steps, batch
+size, learning rate and seed (``full`` is the unablated model), then driven in the same
+closed-loop episodes. Table II reports each variant's SR and SPL and its SR difference
+from ``full`` with a paired bootstrap interval over episodes
+(:func:`nova_data.scoring.report.paired_delta`). A rerun resumes: finished trainings are
+not repeated (their checkpoints are at the step budget).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from nova_data.errors import ConfigError
+from nova_data.model.config import ABLATIONS
+from nova_data.model.train import TrainConfig, train
+from nova_data.scoring.closed_loop import MODEL_TOWN, score_run
+from nova_data.town.config import TownConfig
+
+__all__ = ["VARIANTS", "AblationConfig", "run_ablations"]
+
+VARIANTS = ("full", *ABLATIONS)
+
+
+@dataclass(frozen=True)
+class AblationConfig:
+    data: Path
+    out: Path
+    variants: tuple[str, ...] = VARIANTS
+    preset: str = "tiny"
+    steps: int = 100
+    batch_size: int = 16
+    lr: float = 1e-3
+    episodes: int = 10
+    seed: int = 0
+    town: TownConfig = MODEL_TOWN
+    max_episode_s: float | None = None  # caps episode time limits (smoke runs)
+
+    def __post_init__(self) -> None:
+        unknown = [v for v in self.variants if v not in VARIANTS]
+        if unknown:
+            raise ConfigError(f"ablate: unknown variant(s) {unknown}; known {list(VARIANTS)}")
+        if "full" not in self.variants:
+            raise ConfigError("ablate: the variants must include full (the reference row)")
+
+
+def run_ablations(
+    cfg: AblationConfig, progress: Callable[[str, str], None] | None = None
+) -> list[dict]:
+    """Train and score each variant; closed-loop summaries with an ``ablation`` key."""
+    rows = []
+    for variant in _ordered(cfg.variants):
+        run = Path(cfg.out) / variant
+        if progress:
+            progress(variant, "training")
+        train(
+            TrainConfig(
+                data=Path(cfg.data),
+                out=run,
+                preset=cfg.preset,
+                steps=cfg.steps,
+                batch_size=cfg.batch_size,
+                lr=cfg.lr,
+                ablation=None if variant == "full" else variant,
+                seed=cfg.seed,
+                resume=(run / "checkpoint.pt").is_file(),
+                val_every=max(cfg.steps, 1),
+            )
+        )
+        if progress:
+            progress(variant, "scoring")
+        row = score_run(
+            run,
+            cfg.episodes,
+            seed=cfg.seed,
+            name=variant,
+            town=cfg.town,
+            max_episode_s=cfg.max_episode_s,
+        )
+        rows.append({**row, "ablation": variant})
+    return rows
+
+
+def _ordered(variants: Sequence[str]) -> list[str]:
+    """``full`` first, then the rest in Table II order."""
+    return [v for v in VARIANTS if v in variants]
