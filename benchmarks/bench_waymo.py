@@ -2,12 +2,15 @@
 
 Run: ``make bench-waymo`` (``python benchmarks/bench_waymo.py``). Synthesises one 5 s
 town segment (FRONT 1920x1280, TOP 64 x 2650 range images, ~160k points per frame), then
-times WaymoSource.load and scene_records and reports frames/s.
+times WaymoSource.load and scene_records and reports frames/s; then reads the same segment
+from its v1 TFRecord alone (full v1 frames: zlib range images, protobuf decoding) and
+reports the v1 read rate against the v2 read of the same command.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -40,6 +43,18 @@ def main() -> None:
     print(f"| segment read (Parquet + range images -> points), frames/s | {n / load_s:.1f} |")
     print(f"| features + records, frames/s | {n / rec_s:.1f} |")
     print(f"| end to end, frames/s | {n / (load_s + rec_s):.1f} |")
+    v1_root = tmp / "v1" / "training"
+    v1_root.mkdir(parents=True)
+    for path in (root / "tfrecord").rglob("*.tfrecord"):
+        shutil.copy(path, v1_root / path.name)
+    v1 = WaymoSource(v1_root.parent)
+    t = time.perf_counter()
+    v1.load(name)
+    v1_s = time.perf_counter() - t
+    print(
+        f"| v1 TFRecord segment read, frames/s (vs v2 read) | {n / v1_s:.1f} "
+        f"({load_s / v1_s:.2f}x) |"
+    )
 
 
 if __name__ == "__main__":

@@ -210,3 +210,80 @@ def test_empty_range_image_is_named_and_the_build_goes_on(
     assert result.shards == 1 and result.records == 30
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert manifest["errors"] and math.isfinite(manifest["normalisation"]["speed_mps"]["mean"])
+
+
+@pytest.fixture
+def v1_only(waymo_root, tmp_path):
+    """The same segment as a v1 download has it: only its TFRecord, under training/."""
+    (src,) = list((waymo_root / "tfrecord").rglob("*.tfrecord"))
+    dst = tmp_path / "v1" / "training_0000" / src.name
+    dst.parent.mkdir(parents=True)
+    shutil.copy(src, dst)
+    return tmp_path / "v1"
+
+
+def test_v1_tfrecord_alone_gives_the_same_records_as_v2(
+    v1_only, waymo_scene, small_record_config, tmp_path
+):
+    src = WaymoSource(v1_only)
+    (name,) = src.scene_names()
+    assert src.segments[name].v1 and src.segments[name].split == "training"
+    ours = scene_records(src.load(name), small_record_config, split="train")
+    ref = scene_records(waymo_scene, small_record_config, split="train")
+    assert len(ours) == len(ref) == 30
+    for a, b in zip(ours, ref):
+        assert a["source_file"].endswith("_with_camera_labels.tfrecord")
+        for key in a.keys() - {"source_file"}:
+            same = (
+                np.array_equal(a[key], b[key])
+                if isinstance(a[key], np.ndarray)
+                else a[key] == b[key]
+            )
+            assert same, key
+    result = build_shards(
+        BuildConfig(out=tmp_path / "out", source="waymo", root=v1_only, record=small_record_config)
+    )
+    assert result.records == 30 and not result.errors
+
+
+def _rewrite_frame(path, index, edit):
+    """Re-serialise frame ``index`` of a TFRecord with ``edit(fields) -> fields``."""
+    from nova_data.formats.protobuf_wire import decode_fields, varint
+    from nova_data.formats.tfrecord import read_records, write_records
+
+    records = list(read_records(path))
+    fields = edit(list(decode_fields(records[index])))
+    out = bytearray()
+    for number, wire, value in fields:
+        out += varint(number << 3 | wire)
+        if wire == 0:
+            out += varint(value)
+        elif wire == 2:
+            out += varint(len(value)) + bytes(value)
+        else:
+            out += bytes(value)
+    records[index] = bytes(out)
+    write_records(path, records)
+
+
+def test_bad_v1_frames_are_named(v1_only):
+    (path,) = list(v1_only.rglob("*.tfrecord"))
+    name = WaymoSource(v1_only).scene_names()[0]
+    original = path.read_bytes()
+    _rewrite_frame(path, 4, lambda fields: [f for f in fields if f[0] != 5])  # no lasers
+    with pytest.raises(SourceError, match=f"segment {name}: frame .* lacks a FRONT image or a TOP"):
+        WaymoSource(v1_only).load(name)
+
+    def corrupt_range_image(fields):
+        from nova_data.formats.protobuf_wire import Message
+
+        laser = Message().int(1, 1).message(2, Message().bytes(2, b"not zlib"))
+        return [f for f in fields if f[0] != 5] + [(5, 2, laser.serialize())]
+
+    path.write_bytes(original)
+    _rewrite_frame(path, 2, corrupt_range_image)
+    with pytest.raises(SourceError, match=rf"{path.name} segment {name} frame 2 TOP.*not zlib"):
+        WaymoSource(v1_only).load(name)
+    path.write_bytes(original[: len(original) // 3])
+    with pytest.raises(SourceError, match=r"truncated"):
+        WaymoSource(v1_only).load(name)

@@ -11,7 +11,7 @@ from collections.abc import Iterator
 
 from nova_data.errors import SourceError
 
-__all__ = ["Message", "decode_fields", "packed_doubles", "varint"]
+__all__ = ["Message", "decode_fields", "packed_doubles", "packed_varints", "varint"]
 
 
 def varint(value: int) -> bytes:
@@ -128,3 +128,13 @@ def packed_doubles(value: object) -> list[float]:
     """Doubles of a packed (length-delimited) or single fixed64 field value."""
     raw = bytes(value)  # type: ignore[arg-type]
     return list(struct.unpack(f"<{len(raw) // 8}d", raw))
+
+
+def packed_varints(value: object, where: str = "protobuf") -> list[int]:
+    """Integers of a packed (length-delimited) run of varints."""
+    view = memoryview(bytes(value))  # type: ignore[arg-type]
+    out, pos = [], 0
+    while pos < len(view):
+        number, pos = _read_varint(view, pos, where)
+        out.append(number)
+    return out

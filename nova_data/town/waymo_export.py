@@ -3,8 +3,9 @@
 ``<out>/<split>/<component>/<segment>.parquet`` for camera_image, camera_calibration,
 lidar, lidar_calibration, lidar_pose, vehicle_pose, lidar_box and stats, with Waymo's
 column names; ``<out>/tfrecord/<split>/segment-<segment>_with_camera_labels.tfrecord``
-holds one v1 ``Frame`` per frame (context name, timestamp, pose, map_pose_offset) and the
-map features in the first. Only FRONT and TOP are synthesised.
+holds the same segment as v1 ``Frame`` messages (calibrations, FRONT image, TOP range
+images with per-pixel poses, laser labels, map_pose_offset; the map features in the first;
+nova_data/town/waymo_v1.py), as a v1 download has it. Only FRONT and TOP are synthesised.
 """
 
 from __future__ import annotations
@@ -19,16 +20,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from nova_data.engine import map_scenes
-from nova_data.formats.protobuf_wire import Message
-from nova_data.formats.tfrecord import write_records
 from nova_data.geometry import SE3
 from nova_data.town.atomic_dir import finish_output, start_output
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import DriveLog, record_drive
 from nova_data.town.sensors import SensorRig
 from nova_data.town.texture import paint_ground
-from nova_data.town.waymo_map import map_feature_messages
 from nova_data.town.waymo_sensors import RANGE_IMAGE_SHAPE, WaymoRig
+from nova_data.town.waymo_v1 import write_v1_segment
 from nova_data.town.world import Town, World
 
 __all__ = ["COMPONENTS", "export_waymo"]
@@ -250,7 +249,24 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
     )
     _write(root, split, "lidar_box", segment, _box_columns(segment, boxes))
     _write(root, split, "stats", segment, _stats_columns(segment, ts, boxes))
-    _write_tfrecord(root, split, segment, ts, mats, town)
+    v1 = [
+        {
+            "ts": t,
+            "pose": m,
+            "jpeg": jpeg,
+            "velocity": v,
+            "yaw_rate": w,
+            "ri": r.reshape(*RANGE_IMAGE_SHAPE, 4),
+            "ri2": r2.reshape(*RANGE_IMAGE_SHAPE, 4),
+            "pixel_pose": p.reshape(*RANGE_IMAGE_SHAPE, 6),
+            "boxes": b,
+        }
+        for t, m, jpeg, v, w, r, r2, p, b in zip(
+            ts, mats, images, vel, ang, ranges, ranges2, pose_px, boxes
+        )
+    ]
+    path = root / "tfrecord" / split / f"segment-{segment}_with_camera_labels.tfrecord"
+    write_v1_segment(path, segment, v1, rig, town, MAP_POSE_OFFSET)
 
 
 def _boxes(actors, actor_px, pose: SE3, t, start_us) -> list[dict]:
@@ -325,27 +341,3 @@ def _stats_columns(segment: str, ts: list[int], per_frame: list[list[dict]]) -> 
         S + "lidar_object_counts.types": pa.array(types, pa.list_(pa.int8())),
         S + "lidar_object_counts.counts": pa.array(counts, pa.list_(pa.int32())),
     }
-
-
-def _write_tfrecord(root: Path, split: str, segment: str, ts, mats, town) -> None:
-    """v1 Frames: context.name (1.1), timestamp_micros (2), pose (3: Transform.transform 1),
-    map_features (10, first frame only), map_pose_offset (11: Vector3d x 1, y 2, z 3)."""
-    offset = (
-        Message()
-        .double(1, MAP_POSE_OFFSET[0])
-        .double(2, MAP_POSE_OFFSET[1])
-        .double(3, MAP_POSE_OFFSET[2])
-    )
-    features = map_feature_messages(town, MAP_POSE_OFFSET)
-    records = []
-    for k, (t, m) in enumerate(zip(ts, mats)):
-        frame = Message().message(1, Message().string(1, segment)).int(2, t)
-        frame.message(3, Message().packed_doubles(1, m.ravel().tolist()))
-        if k == 0:
-            for feature in features:
-                frame.message(10, feature)
-        frame.message(11, offset)
-        records.append(frame.serialize())
-    path = root / "tfrecord" / split / f"segment-{segment}_with_camera_labels.tfrecord"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_records(path, records)

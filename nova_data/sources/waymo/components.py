@@ -1,11 +1,16 @@
-"""Discovery and reading of Waymo v2 Parquet components (pyarrow only).
+"""Discovery and reading of Waymo segments: v2 Parquet components or v1 TFRecords.
 
-Layout: ``<root>/<split>/<component>/<segment>.parquet``. Columns are selected by name and
-cast defensively (real files mix float32 and float64); unknown columns are ignored.
+v2 layout: ``<root>/<split>/<component>/<segment>.parquet``. v1: ``segment-<name>*.tfrecord``
+anywhere under the root (the split is the nearest training / validation / testing folder).
+A TFRecord whose name contains a v2 segment's name gives that segment its map; a TFRecord
+with no v2 components is a full v1 segment, decoded into the same component tables
+(:mod:`nova_data.sources.waymo.v1_frames`). Columns are selected by name and cast
+defensively (real files mix float32 and float64); unknown columns are ignored.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,12 +26,28 @@ REQUIRED = ("camera_image", "camera_calibration", "lidar", "lidar_calibration", 
 OPTIONAL = ("lidar_pose", "lidar_box", "stats")
 
 
+V1_NAME = re.compile(r"segment-(?P<name>.+?)(_with_camera_labels)?\.tfrecord")
+V1_SPLITS = ("training", "validation", "testing")
+
+
 @dataclass
 class Segment:
+    """One segment. ``v1``: its sensors come from ``tfrecord`` (no v2 components)."""
+
     name: str
     split: str
     components: dict[str, Path] = field(default_factory=dict)
     tfrecord: Path | None = None
+    v1: bool = False
+    _v1_tables: dict[str, pa.Table] | None = field(default=None, repr=False)
+
+    def file(self, component: str) -> Path | None:
+        """The file a component is read from (the TFRecord for a v1 segment), for errors."""
+        return self.tfrecord if self.v1 else self.components.get(component)
+
+    def release(self) -> None:
+        """Drop decoded v1 tables (memory is per segment, not per dataset)."""
+        self._v1_tables = None
 
 
 def discover(root: Path) -> dict[str, Segment]:
@@ -37,10 +58,15 @@ def discover(root: Path) -> dict[str, Segment]:
         split, component = path.parent.parent.name, path.parent.name
         seg = segments.setdefault(path.stem, Segment(path.stem, split))
         seg.components[component] = path
+    v2 = set(segments)
     for path in sorted(root.rglob("*.tfrecord*")):
-        for name, seg in segments.items():
-            if name in path.name:
-                seg.tfrecord = path
+        matched = [segments[name] for name in v2 if name in path.name]
+        for seg in matched:
+            seg.tfrecord = path
+        m = V1_NAME.fullmatch(path.name)
+        if not matched and m:
+            split = next((p for p in reversed(path.parts) if p.split("_")[0] in V1_SPLITS), "")
+            segments[m["name"]] = Segment(m["name"], split.split("_")[0], tfrecord=path, v1=True)
     return segments
 
 
@@ -51,22 +77,32 @@ def read_columns(
 
     Raises SourceError naming the file and segment for a missing file or column.
     """
-    path = seg.components.get(component)
-    if path is None:
-        if not required:
-            return None
-        raise SourceError(
-            f"segment {seg.name}: component {component} is missing (expected "
-            f"{seg.split}/{component}/{seg.name}.parquet)"
-        )
-    try:
-        schema = pq.read_schema(path)
-    except (OSError, pa.ArrowInvalid) as exc:
-        raise SourceError(f"{path}: unreadable Parquet for segment {seg.name} ({exc})") from exc
-    missing = [c for c in columns if c not in schema.names]
+    if seg.v1:
+        from nova_data.sources.waymo.v1_frames import read_v1_components
+
+        if seg._v1_tables is None:
+            seg._v1_tables = read_v1_components(seg.tfrecord, seg.name)
+        path, table = seg.tfrecord, seg._v1_tables[component]
+        if required and table.num_rows == 0 and component != "lidar_box":
+            raise SourceError(f"{path}: segment {seg.name} has no {component} data")
+        names = table.schema.names
+    else:
+        path = seg.components.get(component)
+        if path is None:
+            if not required:
+                return None
+            raise SourceError(
+                f"segment {seg.name}: component {component} is missing (expected "
+                f"{seg.split}/{component}/{seg.name}.parquet)"
+            )
+        try:
+            names = pq.read_schema(path).names
+        except (OSError, pa.ArrowInvalid) as exc:
+            raise SourceError(f"{path}: unreadable Parquet for segment {seg.name} ({exc})") from exc
+    missing = [c for c in columns if c not in names]
     if missing:
         raise SourceError(f"{path}: segment {seg.name} lacks column(s) {', '.join(missing)}")
-    table = pq.read_table(path, columns=list(columns))
+    table = table.select(list(columns)) if seg.v1 else pq.read_table(path, columns=list(columns))
     out = {}
     for name, cast in columns.items():
         col = table.column(name)

@@ -110,7 +110,8 @@ class WaymoSource:
         self.segments = discover(self.root)
         if not self.segments:
             raise SourceError(
-                f"{self.root}: no Waymo v2 components (<split>/<component>/<segment>.parquet)"
+                f"{self.root}: no Waymo v2 components (<split>/<component>/<segment>.parquet) "
+                "and no v1 segment TFRecords (segment-<name>*.tfrecord)"
             )
         self.allow_empty_map = allow_empty_map
         self.dataset = dataset
@@ -132,6 +133,13 @@ class WaymoSource:
         if sweeps:
             raise SourceError("sweeps: accumulating range images is not supported for Waymo")
         seg: Segment = self.segments[name]
+        try:
+            return self._load(seg, with_map)
+        finally:
+            seg.release()
+
+    def _load(self, seg: Segment, with_map: bool) -> Scene:
+        name = seg.name
         vmap = None
         if with_map:
             vmap = read_map(seg.tfrecord, name) if seg.tfrecord is not None else None
@@ -149,7 +157,7 @@ class WaymoSource:
             },
         )
         frame_pose = {
-            t: as_matrix(m, f"{seg.components['vehicle_pose']} at {t}")
+            t: as_matrix(m, f"{seg.file('vehicle_pose')} at {t}")
             for t, m in zip(
                 poses["key.frame_timestamp_micros"],
                 poses["[VehiclePoseComponent].world_from_vehicle.transform"],
@@ -166,7 +174,12 @@ class WaymoSource:
                 )
             ego = EgoPose(int(t), SE3.from_matrix(frame_pose[t], name=f"vehicle_pose {t}"))
             lidar_sweep = LidarSweep(
-                "TOP", int(t), lidar[t], SE3.identity(), ego, source_path=seg.components["lidar"]
+                "TOP",
+                int(t),
+                lidar[t],
+                SE3.identity(),
+                ego,
+                source_path=seg.file("lidar"),
             )
             frames.append(
                 Frame(index, int(t), f"{name}/{t}", ego, camera[t], lidar_sweep, boxes.get(t, ()))
@@ -205,8 +218,7 @@ class WaymoSource:
             i = cal["key.camera_name"].index(FRONT)
         except ValueError:
             raise SourceError(
-                f"{seg.components['camera_calibration']}: segment {seg.name} "
-                "has no FRONT calibration"
+                f"{seg.file('camera_calibration')}: segment {seg.name} has no FRONT calibration"
             ) from None
         g = {k.split(".")[-1]: v[i] for k, v in cal.items()}
         K = np.array(
@@ -282,7 +294,7 @@ class WaymoSource:
         for t, laser, vals, shape in zip(*rows.values()):
             if laser != TOP:
                 continue
-            where = f"{seg.components['lidar']} segment {seg.name} frame {t}"
+            where = f"{seg.file('lidar')} segment {seg.name} frame {t}"
             if vals is None or not len(vals) or shape is None or int(np.prod(shape)) != len(vals):
                 raise SourceError(f"{where}: empty or misshaped TOP range image")
             H = int(shape[0])

@@ -1,0 +1,250 @@
+"""Waymo v1 TFRecord segments as the v2 components the source reads (no TensorFlow).
+
+v2 is a columnar re-encoding of v1's ``Frame`` protos, so a v1 segment is decoded frame
+by frame (CRC-checked TFRecord framing, the project's own wire-format decoder; field
+numbers in nova_data/town/waymo_v1.py) into Arrow tables with v2's component and column
+names: ``vehicle_pose``, ``camera_calibration``, ``camera_image`` (FRONT), ``lidar`` and
+``lidar_pose`` (TOP, first return's range image and per-pixel poses, zlib MatrixFloat),
+``lidar_calibration`` and ``lidar_box`` (laser labels). Everything downstream — geometry,
+features, records — is the v2 code, unchanged. Only FRONT and TOP are decoded (what
+records use); proto2 repeated scalars are accepted packed or unpacked.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from nova_data.errors import SourceError
+from nova_data.formats.protobuf_wire import decode_fields, packed_doubles, packed_varints
+from nova_data.formats.tfrecord import read_records
+
+__all__ = ["read_v1_components"]
+
+FRONT, TOP = 1, 1
+INTRINSICS = ("f_u", "f_v", "c_u", "c_v", "k1", "k2", "p1", "p2", "k3")
+CAM, LID = "[CameraImageComponent].", "[LiDARComponent]."
+CAL, LCAL = "[CameraCalibrationComponent].", "[LiDARCalibrationComponent]."
+BOX = "[LiDARBoxComponent]."
+
+
+def _fields(data, where: str) -> dict[int, list]:
+    out: dict[int, list] = {}
+    for number, _, value in decode_fields(data, where):
+        out.setdefault(number, []).append(value)
+    return out
+
+
+def _doubles(values: list) -> list[float]:
+    return [d for v in values for d in packed_doubles(v)]
+
+
+def _double(f: dict, number: int, default: float = 0.0) -> float:
+    return struct.unpack("<d", f[number][0])[0] if number in f else default
+
+
+def _float(f: dict, number: int) -> float:
+    return struct.unpack("<f", f[number][0])[0] if number in f else 0.0
+
+
+def _ints(values: list, where: str) -> list[int]:
+    """A proto2 repeated int field: unpacked varints (ints) or packed runs (bytes)."""
+    out: list[int] = []
+    for v in values:
+        out += [v] if isinstance(v, int) else packed_varints(v, where)
+    return out
+
+
+def _transform(data, where: str) -> list[float]:
+    m = _doubles(_fields(data, where).get(1, []))
+    if len(m) != 16:
+        raise SourceError(f"{where}: Transform has {len(m)} values, not 16")
+    return m
+
+
+def _matrix(data, where: str) -> tuple[np.ndarray, list[int]]:
+    """A zlib-compressed MatrixFloat -> (flat float32 values, shape)."""
+    try:
+        raw = zlib.decompress(bytes(data))
+    except zlib.error as exc:
+        raise SourceError(f"{where}: range image is not zlib data ({exc})") from exc
+    f = _fields(raw, where)
+    values = np.concatenate(
+        [np.frombuffer(bytes(v), "<f4") for v in f.get(1, [])] or [np.zeros(0, "<f4")]
+    )
+    shape = _ints(_fields(f[2][0], where).get(1, []), where) if 2 in f else []
+    return values, shape
+
+
+def read_v1_components(path: Path, segment: str) -> dict[str, pa.Table]:
+    """The v2-shaped component tables of the v1 segment ``segment`` in ``path``."""
+    poses, images, lidar, lidar_pose, boxes = [], [], [], [], []
+    calibration: dict | None = None
+    for k, record in enumerate(read_records(path)):
+        where = f"{path} segment {segment} frame {k}"
+        f = _fields(record, where)
+        ctx = _fields(f[1][0], where) if 1 in f else {}
+        name = bytes(ctx[1][0]).decode() if 1 in ctx else ""
+        if name != segment:
+            raise SourceError(f"{where}: context name {name!r}, expected {segment!r}")
+        if 2 not in f or 3 not in f:
+            raise SourceError(f"{where}: Frame lacks timestamp_micros or pose")
+        t = f[2][0]
+        poses.append((t, _transform(f[3][0], f"{where} pose")))
+        if calibration is None:
+            calibration = _calibrations(ctx, where)
+        for img in f.get(4, []):
+            g = _fields(img, f"{where} image")
+            if g.get(1, [0])[0] == FRONT:
+                images.append((t, bytes(g[2][0]), _transform(g[3][0], where), _double(g, 5)))
+        for laser in f.get(5, []):
+            g = _fields(laser, f"{where} laser")
+            if g.get(1, [0])[0] != TOP:
+                continue
+            r1 = _fields(g[2][0], f"{where} TOP ri_return1") if 2 in g else {}
+            values, shape = _matrix(r1[2][0], f"{where} TOP") if 2 in r1 else (None, None)
+            lidar.append((t, values, shape))
+            if 4 in r1:
+                lidar_pose.append((t, _matrix(r1[4][0], f"{where} TOP pixel poses")[0]))
+        for label in f.get(6, []):
+            boxes.append((t, _label(label, f"{where} label")))
+    if calibration is None:
+        raise SourceError(f"{path}: segment {segment} has no frames")
+    return _tables(segment, poses, images, lidar, lidar_pose, boxes, calibration)
+
+
+def _calibrations(ctx: dict, where: str) -> dict:
+    cams = [_fields(c, f"{where} camera calibration") for c in ctx.get(2, [])]
+    lasers = [_fields(c, f"{where} laser calibration") for c in ctx.get(3, [])]
+    out: dict = {"camera": {}, "laser": {}}
+    for c in cams:
+        intrinsic = _doubles(c.get(2, []))
+        if len(intrinsic) != 9:
+            raise SourceError(f"{where}: camera intrinsic has {len(intrinsic)} values, not 9")
+        out["camera"][c.get(1, [0])[0]] = {
+            "intrinsic": intrinsic,
+            "extrinsic": _transform(c[3][0], where),
+            "width": c.get(4, [0])[0],
+            "height": c.get(5, [0])[0],
+        }
+    for c in lasers:
+        out["laser"][c.get(1, [0])[0]] = {
+            "inclinations": _doubles(c.get(2, [])),
+            "min": _double(c, 3),
+            "max": _double(c, 4),
+            "extrinsic": _transform(c[5][0], where),
+        }
+    return out
+
+
+def _label(data, where: str) -> dict:
+    f = _fields(data, where)
+    box = _fields(f[1][0], where) if 1 in f else {}
+    meta = _fields(f[2][0], where) if 2 in f else {}
+    return {
+        "id": bytes(f[4][0]).decode() if 4 in f else "",
+        "center": [_double(box, i) for i in (1, 2, 3)],
+        "size": [_double(box, 5), _double(box, 4), _double(box, 6)],  # v2: x=length, y=width
+        "heading": _double(box, 7),
+        "type": f.get(3, [0])[0],
+        "speed": [_double(meta, 1), _double(meta, 2)],
+    }
+
+
+def _f64(values) -> pa.Array:
+    return pa.array(values, pa.float64())
+
+
+def _transforms(mats: list[list[float]]) -> pa.Array:
+    return pa.FixedSizeListArray.from_arrays(_f64([v for m in mats for v in m]), 16)
+
+
+def _tables(segment, poses, images, lidar, lidar_pose, boxes, cal) -> dict[str, pa.Table]:
+    tables = {
+        "vehicle_pose": pa.table(
+            {
+                "key.frame_timestamp_micros": pa.array([t for t, _ in poses], pa.int64()),
+                "[VehiclePoseComponent].world_from_vehicle.transform": _transforms(
+                    [m for _, m in poses]
+                ),
+            }
+        ),
+        "camera_image": pa.table(
+            {
+                "key.frame_timestamp_micros": pa.array([i[0] for i in images], pa.int64()),
+                "key.camera_name": pa.array([FRONT] * len(images), pa.int8()),
+                CAM + "image": pa.array([i[1] for i in images], pa.binary()),
+                CAM + "pose.transform": _transforms([i[2] for i in images]),
+                CAM + "pose_timestamp": _f64([i[3] for i in images]),
+            }
+        ),
+        "lidar": pa.table(
+            {
+                "key.frame_timestamp_micros": pa.array([x[0] for x in lidar], pa.int64()),
+                "key.laser_name": pa.array([TOP] * len(lidar), pa.int8()),
+                LID + "range_image_return1.values": pa.array(
+                    [x[1] for x in lidar], pa.list_(pa.float32())
+                ),
+                LID + "range_image_return1.shape": pa.array(
+                    [x[2] for x in lidar], pa.list_(pa.int32())
+                ),
+            }
+        ),
+        "lidar_pose": pa.table(
+            {
+                "key.frame_timestamp_micros": pa.array([x[0] for x in lidar_pose], pa.int64()),
+                "[LiDARPoseComponent].range_image_return1.values": pa.array(
+                    [x[1] for x in lidar_pose], pa.list_(pa.float32())
+                ),
+            }
+        ),
+        "lidar_box": _box_table(boxes),
+    }
+    cams = sorted(cal["camera"])
+    tables["camera_calibration"] = pa.table(
+        {
+            "key.camera_name": pa.array(cams, pa.int8()),
+            **{
+                CAL + f"intrinsic.{k}": _f64([cal["camera"][c]["intrinsic"][j] for c in cams])
+                for j, k in enumerate(INTRINSICS)
+            },
+            CAL + "extrinsic.transform": _transforms([cal["camera"][c]["extrinsic"] for c in cams]),
+            CAL + "width": pa.array([cal["camera"][c]["width"] for c in cams], pa.int32()),
+            CAL + "height": pa.array([cal["camera"][c]["height"] for c in cams], pa.int32()),
+        }
+    )
+    lasers = sorted(cal["laser"])
+    tables["lidar_calibration"] = pa.table(
+        {
+            "key.laser_name": pa.array(lasers, pa.int8()),
+            LCAL + "extrinsic.transform": _transforms(
+                [cal["laser"][c]["extrinsic"] for c in lasers]
+            ),
+            LCAL + "beam_inclination.min": _f64([cal["laser"][c]["min"] for c in lasers]),
+            LCAL + "beam_inclination.max": _f64([cal["laser"][c]["max"] for c in lasers]),
+            LCAL + "beam_inclination.values": pa.array(
+                [cal["laser"][c]["inclinations"] for c in lasers], pa.list_(pa.float64())
+            ),
+        }
+    )
+    return tables
+
+
+def _box_table(boxes: list[tuple[int, dict]]) -> pa.Table:
+    cols = {
+        "key.frame_timestamp_micros": pa.array([t for t, _ in boxes], pa.int64()),
+        "key.laser_object_id": pa.array([b["id"] for _, b in boxes], pa.string()),
+    }
+    for i, axis in enumerate("xyz"):
+        cols[BOX + f"box.center.{axis}"] = _f64([b["center"][i] for _, b in boxes])
+    for i, axis in enumerate("xyz"):
+        cols[BOX + f"box.size.{axis}"] = _f64([b["size"][i] for _, b in boxes])
+    cols[BOX + "box.heading"] = _f64([b["heading"] for _, b in boxes])
+    cols[BOX + "type"] = pa.array([b["type"] for _, b in boxes], pa.int8())
+    cols[BOX + "speed.x"] = _f64([b["speed"][0] for _, b in boxes])
+    cols[BOX + "speed.y"] = _f64([b["speed"][1] for _, b in boxes])
+    return pa.table(cols)
