@@ -225,10 +225,14 @@ def build_shards_cmd(
         with click.progressbar(
             length=1, label="scenes", file=sys.stderr, show_pos=True, show_eta=True
         ) as bar:
+            tasks_started = [start]
 
             def progress(done: int, records: int, total: int) -> None:
                 bar.length = total  # known once the scenes are listed; gives the ETA
-                rate = records / max(time.perf_counter() - start, 1e-6)
+                if done == 0:  # conversion starts now: frames/s excludes town synthesis
+                    tasks_started[0] = time.perf_counter()
+                    return
+                rate = records / max(time.perf_counter() - tasks_started[0], 1e-6)
                 bar.label = f"scenes ({records} records, {rate:.1f} frames/s)"
                 bar.update(1)
 

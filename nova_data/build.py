@@ -250,7 +250,9 @@ def build_shards(
 ) -> BuildResult:
     """Build (or finish building) the dataset at ``cfg.out``; returns the summary.
 
-    ``progress(scenes_done, records_done, scenes_total)`` is called as each scene finishes.
+    ``progress(scenes_done, records_done, scenes_total)`` is called once with 0 done when
+    the scene tasks start (after the synthetic town, if any, is written), then as each
+    scene finishes.
     """
     store = Store(cfg.out)
     if store.local is not None:
@@ -259,6 +261,8 @@ def build_shards(
     names = _setup(cfg, root)["names"]
     by_index: dict[int, dict] = {}
     records = 0
+    if progress is not None:
+        progress(0, 0, len(names))  # the source is ready (the town synthesised): tasks start
     jobs = run_scenes(_setup, (cfg, root), _scene_job, len(names), cfg.workers, cfg.engine)
     for i, res in jobs:
         by_index[i] = res

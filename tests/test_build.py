@@ -2,15 +2,9 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import shutil
-import signal
 import subprocess
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -21,14 +15,8 @@ from nova_data_cli.main import cli
 from nova_data.build import BuildConfig, build_shards
 from nova_data.check_dataset import validate_dataset
 from nova_data.contract import load_contract, table_to_records
-
-
-def _digest(root: Path) -> dict[str, str]:
-    return {
-        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(root.rglob("*"))
-        if p.is_file() and ".state" not in p.parts
-    }
+from tests.build_helpers import BUILD, kill_after_first_scene_then_resume
+from tests.build_helpers import tree_digest as _digest
 
 
 def test_shards_manifest_and_layout(built_dataset):
@@ -179,22 +167,12 @@ def test_killed_build_resumes_to_identical_output(nuscenes_root3, tmp_path):
         "--val-fraction",
         "0",
     ]
-    cmd = [sys.executable, "-m", "nova_data_cli.main", "build-shards"]
     whole = subprocess.run(
-        [*cmd, "--out", str(tmp_path / "whole"), *args], capture_output=True, text=True
+        [*BUILD, "--out", str(tmp_path / "whole"), *args], capture_output=True, text=True
     )
     assert whole.returncode == 0, whole.stderr
     out = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [*cmd, "--out", str(out), *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    deadline = time.time() + 300
-    while time.time() < deadline and not list(out.glob(".state/*.json")):
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert not (out / "manifest.json").exists()
-    resumed = subprocess.run([*cmd, "--out", str(out), *args], capture_output=True, text=True)
+    resumed = kill_after_first_scene_then_resume(out, args)
     assert resumed.returncode == 0, resumed.stderr
     assert "already done" in resumed.stdout
     assert _digest(out) == _digest(tmp_path / "whole")

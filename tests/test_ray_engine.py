@@ -15,7 +15,7 @@ import pytest
 
 from nova_data.build import BuildConfig, build_shards
 from nova_data.engine import EngineConfig
-from tests.test_build import _digest
+from tests.build_helpers import BUILD, kill_after_first_scene_then_resume, tree_digest
 
 ray = pytest.importorskip("ray")
 TASK_TITLE = "ray::nova-data-scene"  # Ray names a busy worker process after its task
@@ -103,7 +103,7 @@ def test_ray_build_with_a_killed_worker_equals_the_local_build(
     result = outcome["result"]
     assert result.records == 21 and not result.errors and not result.failed
     assert result.peak_worker_rss_mb > 0
-    assert _digest(out) == _digest(tmp_path / "local")
+    assert tree_digest(out) == tree_digest(tmp_path / "local")
 
 
 def test_ray_build_resumes_after_a_killed_driver(ray_head, nuscenes_root3, tmp_path):
@@ -111,24 +111,15 @@ def test_ray_build_resumes_after_a_killed_driver(ray_head, nuscenes_root3, tmp_p
     config.write_text(
         "[record]\nimage_size = [64, 64]\n[depth]\nwidth = 320\nheight = 180\n[map]\nsize_px = 64\n"
     )
-    cmd = [sys.executable, "-m", "nova_data_cli.main", "build-shards"]
     args = ["--root", str(nuscenes_root3), "--config", str(config), "--workers", "1"]
     local = subprocess.run(
-        [*cmd, "--out", str(tmp_path / "local"), *args], capture_output=True, text=True
+        [*BUILD, "--out", str(tmp_path / "local"), *args], capture_output=True, text=True
     )
     assert local.returncode == 0, local.stderr
     out = tmp_path / "ray"
-    ray_args = [*args, "--engine", "ray", "--address", ray_head]
-    proc = subprocess.Popen(
-        [*cmd, "--out", str(out), *ray_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    resumed = kill_after_first_scene_then_resume(
+        out, [*args, "--engine", "ray", "--address", ray_head]
     )
-    deadline = time.time() + 240
-    while time.time() < deadline and not list(out.glob(".state/*.json")):
-        time.sleep(0.02)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert not (out / "manifest.json").exists()
-    resumed = subprocess.run([*cmd, "--out", str(out), *ray_args], capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr
     assert "already done" in resumed.stdout and "peak worker memory" in resumed.stdout
-    assert _digest(out) == _digest(tmp_path / "local")
+    assert tree_digest(out) == tree_digest(tmp_path / "local")
