@@ -17,7 +17,6 @@ import hashlib
 import json
 import logging
 import os
-import resource
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -27,7 +26,7 @@ import numpy as np
 
 from nova_data import __version__
 from nova_data.contract import load_contract
-from nova_data.engine import EngineConfig, run_scenes
+from nova_data.engine import EngineConfig, peak_rss_mb, run_scenes
 from nova_data.errors import ConfigError, NovaDataError
 from nova_data.records import RecordConfig, scene_records
 from nova_data.sinks.packer import pack, parts_digest
@@ -239,8 +238,7 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     except NovaDataError as exc:
         log.error("scene %s failed: %s", name, exc)
         result["error"] = f"{type(exc).__name__}: {exc}"
-    # Peak RSS of this worker process so far (Linux reports KiB): what a task needs.
-    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    result["peak_rss_mb"] = peak_rss_mb()  # of this worker process so far: what a task needs
     store.write_text(marker, json.dumps(result, sort_keys=True))
     return result
 

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import resource
+import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -25,7 +27,7 @@ from typing import Any
 
 from nova_data.errors import ConfigError
 
-__all__ = ["EngineConfig", "limit_threads", "map_scenes", "run_scenes"]
+__all__ = ["EngineConfig", "limit_threads", "map_scenes", "peak_rss_mb", "run_scenes"]
 
 _STATE: dict[str, Any] = {}
 
@@ -64,6 +66,24 @@ def limit_threads() -> None:
     import cv2
 
     cv2.setNumThreads(1)
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far, MB.
+
+    Linux: ``VmHWM`` of /proc/self/status, the high-water mark of this process's own
+    address space. Not ``ru_maxrss``: Linux carries that over fork and exec, so a worker
+    spawned by a large parent would report the parent's peak.
+    """
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024  # kB
+    except OSError:
+        pass
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2**20 if sys.platform == "darwin" else peak / 1024  # bytes on macOS
 
 
 def _init(setup: Callable[..., Any], args: tuple) -> None:
