@@ -18,7 +18,7 @@ import json
 import logging
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -132,8 +132,6 @@ def _read_split_file(path: Path | None) -> dict[str, str]:
 def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     if cfg.source in ("nuscenes", "waymo"):
         return Path(cfg.root)
-    from dataclasses import replace
-
     from nova_data.town.config import TownConfig
     from nova_data.town.nuscenes_export import export_nuscenes
 
@@ -252,6 +250,7 @@ def build_shards(
     the scene tasks start (after the synthetic town, if any, is written), then as each
     scene finishes.
     """
+    cfg = _absolute_paths(cfg)
     store = Store(cfg.out)
     if store.local is not None:
         store.local.mkdir(parents=True, exist_ok=True)
@@ -312,6 +311,17 @@ def build_shards(
         sum(1 for r in results if r.get("resumed")),
         failed,
         max(fresh, default=0.0),
+    )
+
+
+def _absolute_paths(cfg: BuildConfig) -> BuildConfig:
+    """Local paths made absolute: Ray workers do not run in the driver's directory."""
+    out = cfg.out if "://" in str(cfg.out) else Path(cfg.out).absolute()
+    return replace(
+        cfg,
+        out=out,
+        root=None if cfg.root is None else Path(cfg.root).absolute(),
+        split_file=None if cfg.split_file is None else Path(cfg.split_file).absolute(),
     )
 
 

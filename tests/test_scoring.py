@@ -115,35 +115,26 @@ def test_paired_delta_and_table2():
 
 
 def test_ablate_trains_and_scores_each_variant_with_plots_and_mcap(built_dataset, tmp_path):
-    from dataclasses import replace
-
     from mcap.reader import make_reader
 
-    from nova_data.scoring.ablate import AblationConfig, run_ablations
     from nova_data.scoring.closed_loop import MODEL_TOWN
     from nova_data.scoring.episode_mcap import write_episode_mcap
     from nova_data.scoring.plots import episode_maps, spl_histogram
-    from nova_data.scoring.report import write_table2
     from nova_data.town.world import Town
 
-    cfg = AblationConfig(
-        data=built_dataset,
-        out=tmp_path / "abl",
-        variants=("no-goal-tokens", "full"),
-        steps=2,
-        batch_size=4,
-        episodes=1,
-        max_episode_s=4.0,
-        town=replace(MODEL_TOWN, image_size=(160, 90)),
-    )
-    rows = run_ablations(cfg)
+    out = tmp_path / "abl"
+    args = ["ablate", "--data", str(built_dataset), "--out", str(out)]
+    args += ["--variants", "no-goal-tokens,full", "--steps", "2", "--episodes", "1"]
+    result = CliRunner().invoke(cli, [*args, "--max-episode-s", "4"])
+    assert result.exit_code == 0, result.output
+    assert "| no-goal-tokens | 1 |" in result.output
+    rows = json.loads((out / "table2.json").read_text())
     assert [r["ablation"] for r in rows] == ["full", "no-goal-tokens"]  # reference first
     for r in rows:
-        assert (tmp_path / "abl" / r["ablation"] / "checkpoint.pt").is_file()
+        assert (out / r["ablation"] / "checkpoint.pt").is_file()
         e = r["episodes_detail"][0]
         assert e["time_s"] <= 4.0 + 0.1 + 1e-6 and len(e["trajectory"]) >= 2 and e["route_xy"]
-    md = write_table2(rows, tmp_path / "abl")
-    assert "| no-goal-tokens | 1 |" in md and (tmp_path / "abl" / "table2.json").is_file()
+        assert set(r["delta_SR"]) == {"delta", "ci", "significant"}
     # The same rows feed score's figures: SPL histogram, paths over the map, episode MCAP.
     spl_histogram(rows, tmp_path / "spl.png")
     episode_maps(Town.generate(MODEL_TOWN, 0).layout.drivable_area, rows, tmp_path / "ep.png")
