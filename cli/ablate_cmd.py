@@ -42,7 +42,7 @@ def ablate_cmd(
     """Train and score every Table II variant with the same seeds and budget."""
     from nova_data.errors import NovaDataError
     from nova_data.scoring.ablate import AblationConfig, run_ablations
-    from nova_data.scoring.report import write_table2
+    from nova_data.scoring.report import write_figures, write_table2
 
     try:
         cfg = AblationConfig(
@@ -62,3 +62,5 @@ def ablate_cmd(
         raise click.ClickException(str(exc)) from exc
     click.echo(write_table2(rows, out))
     click.echo(f"Table II: {out / 'table2.md'} (and table2.json)")
+    for line in write_figures(rows, out, seed=seed):
+        click.echo(line)

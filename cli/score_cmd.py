@@ -65,7 +65,7 @@ def score_cmd(run, town, data, episodes, seed, out, baselines, plots, mcap, max_
         return
     from nova_data.scoring.closed_loop import run_episodes, score_run, summarize
     from nova_data.scoring.controllers import ConstantVelocity, Expert, LaneFollower
-    from nova_data.scoring.report import write_report
+    from nova_data.scoring.report import write_figures, write_report
 
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []
@@ -82,22 +82,3 @@ def score_cmd(run, town, data, episodes, seed, out, baselines, plots, mcap, max_
     click.echo(write_report(rows, out))
     for line in write_figures(rows, out, seed=seed, plots=plots, mcap=mcap):
         click.echo(line)
-
-
-def write_figures(rows: list[dict], out: Path, *, seed: int, plots: bool, mcap: bool) -> list[str]:
-    """The PNG plots and the optional episode MCAP beside the tables; what was written."""
-    from nova_data.scoring.episode_mcap import write_episode_mcap
-    from nova_data.scoring.plots import episode_maps, spl_histogram
-    from nova_data.town.config import TownConfig
-    from nova_data.town.world import Town
-
-    written = []
-    if plots:
-        spl_histogram(rows, out / "spl_hist.png")
-        drivable = Town.generate(TownConfig(), seed).layout.drivable_area
-        episode_maps(drivable, rows, out / "episodes.png")
-        written.append(f"plots: {out / 'spl_hist.png'}, {out / 'episodes.png'}")
-    if mcap:
-        count = write_episode_mcap(rows, out / "episodes.mcap")
-        written.append(f"episodes for Foxglove: {out / 'episodes.mcap'} ({count} messages)")
-    return written

@@ -24,12 +24,14 @@ log = logging.getLogger(__name__)
 _WORKER: dict[str, Any] = {}
 
 
-def _scene_task(setup: Callable[..., Any], setup_args: tuple, job: Callable, index: int) -> Any:
-    key = hashlib.sha256(pickle.dumps((setup.__module__, setup.__qualname__, setup_args)))
-    if _WORKER.get("key") != key.hexdigest():
+def _scene_task(
+    key: str, setup: Callable[..., Any], setup_args: tuple, job: Callable, index: int
+) -> Any:
+    """Run one job; ``key`` names the context, built once per worker process and build."""
+    if _WORKER.get("key") != key:
         limit_threads()
         _WORKER["ctx"] = setup(*setup_args)
-        _WORKER["key"] = key.hexdigest()
+        _WORKER["key"] = key
     return job(_WORKER["ctx"], index)
 
 
@@ -68,7 +70,8 @@ def run_ray(
         retry_exceptions=False,
         name="nova-data-scene",
     )
-    refs = {task.remote(setup, setup_args, job, i): i for i in range(scenes)}
+    key = hashlib.sha256(pickle.dumps((setup.__module__, setup.__qualname__, setup_args)))
+    refs = {task.remote(key.hexdigest(), setup, setup_args, job, i): i for i in range(scenes)}
     pending = list(refs)
     try:
         while pending:

@@ -36,13 +36,17 @@ __all__ = ["Store", "sha256_of"]
 _BLOCK = 1 << 20
 
 
+def _sha256_stream(fh) -> str:
+    digest = hashlib.sha256()
+    for block in iter(lambda: fh.read(_BLOCK), b""):
+        digest.update(block)
+    return digest.hexdigest()
+
+
 def sha256_of(path: Path) -> str:
     """Hex SHA-256 of a local file, read in 1 MiB blocks."""
-    digest = hashlib.sha256()
     with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(_BLOCK), b""):
-            digest.update(block)
-    return digest.hexdigest()
+        return _sha256_stream(fh)
 
 
 def _filesystem(uri: str) -> tuple[pafs.FileSystem, str]:
@@ -184,8 +188,5 @@ class Store:
         self.write_bytes(rel, text.encode())
 
     def sha256(self, rel: str) -> str:
-        digest = hashlib.sha256()
         with self.fs.open_input_stream(self.path(rel)) as fh:
-            for block in iter(lambda: fh.read(_BLOCK), b""):
-                digest.update(block)
-        return digest.hexdigest()
+            return _sha256_stream(fh)

@@ -117,10 +117,7 @@ def test_paired_delta_and_table2():
 def test_ablate_trains_and_scores_each_variant_with_plots_and_mcap(built_dataset, tmp_path):
     from mcap.reader import make_reader
 
-    from nova_data.scoring.closed_loop import MODEL_TOWN
     from nova_data.scoring.episode_mcap import write_episode_mcap
-    from nova_data.scoring.plots import episode_maps, spl_histogram
-    from nova_data.town.world import Town
 
     out = tmp_path / "abl"
     args = ["ablate", "--data", str(built_dataset), "--out", str(out)]
@@ -135,13 +132,11 @@ def test_ablate_trains_and_scores_each_variant_with_plots_and_mcap(built_dataset
         e = r["episodes_detail"][0]
         assert e["time_s"] <= 4.0 + 0.1 + 1e-6 and len(e["trajectory"]) >= 2 and e["route_xy"]
         assert set(r["delta_SR"]) == {"delta", "ci", "significant"}
-    # The same rows feed score's figures: SPL histogram, paths over the map, episode MCAP.
-    spl_histogram(rows, tmp_path / "spl.png")
-    episode_maps(Town.generate(MODEL_TOWN, 0).layout.drivable_area, rows, tmp_path / "ep.png")
+    # ablate writes score's figures for its variants: SPL histogram, paths over the map.
     import cv2
 
-    assert cv2.imread(str(tmp_path / "spl.png")).shape[:2] == (360, 720)
-    assert cv2.imread(str(tmp_path / "ep.png")).shape[1] == 420
+    assert cv2.imread(str(out / "spl_hist.png")).shape[:2] == (360, 720)
+    assert cv2.imread(str(out / "episodes.png")).shape[1] == 420  # one 420 px panel
     count = write_episode_mcap(rows, tmp_path / "ep.mcap")
     with open(tmp_path / "ep.mcap", "rb") as fh:
         reader = make_reader(fh)

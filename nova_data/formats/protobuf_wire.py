@@ -11,7 +11,15 @@ from collections.abc import Iterator
 
 from nova_data.errors import SourceError
 
-__all__ = ["Message", "decode_fields", "packed_doubles", "packed_varints", "varint"]
+__all__ = [
+    "Message",
+    "decode_fields",
+    "double_field",
+    "fields_by_number",
+    "packed_doubles",
+    "packed_varints",
+    "varint",
+]
 
 
 def varint(value: int) -> bytes:
@@ -122,6 +130,19 @@ def decode_fields(
         if pos > len(view):
             raise SourceError(f"{where}: field {field} truncated")
         yield field, wire, value
+
+
+def fields_by_number(data: bytes | memoryview, where: str = "protobuf") -> dict[int, list]:
+    """The values of one message grouped by field number, in wire order."""
+    out: dict[int, list] = {}
+    for number, _, value in decode_fields(data, where):
+        out.setdefault(number, []).append(value)
+    return out
+
+
+def double_field(fields: dict[int, list], number: int, default: float = 0.0) -> float:
+    """The first value of a double (fixed64) field of :func:`fields_by_number`'s result."""
+    return struct.unpack("<d", fields[number][0])[0] if number in fields else default
 
 
 def packed_doubles(value: object) -> list[float]:

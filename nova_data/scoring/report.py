@@ -12,6 +12,7 @@ __all__ = [
     "table2_markdown",
     "table2_rows",
     "table_markdown",
+    "write_figures",
     "write_report",
     "write_table2",
 ]
@@ -113,3 +114,28 @@ def write_table2(rows: list[dict], out: Path) -> str:
     (out / "table2.md").write_text(md)
     (out / "table2.json").write_text(json.dumps(rows, indent=1))
     return md
+
+
+def write_figures(
+    rows: list[dict], out: Path, *, seed: int, plots: bool = True, mcap: bool = False
+) -> list[str]:
+    """The PNG plots and the optional episode MCAP beside the tables; what was written.
+
+    ``seed``: the town the episodes were driven in (its drivable area is drawn).
+    """
+    from nova_data.scoring.episode_mcap import write_episode_mcap
+    from nova_data.scoring.plots import episode_maps, spl_histogram
+    from nova_data.town.config import TownConfig
+    from nova_data.town.world import Town
+
+    out = Path(out)
+    written = []
+    if plots:
+        spl_histogram(rows, out / "spl_hist.png")
+        drivable = Town.generate(TownConfig(), seed).layout.drivable_area
+        episode_maps(drivable, rows, out / "episodes.png")
+        written.append(f"plots: {out / 'spl_hist.png'}, {out / 'episodes.png'}")
+    if mcap:
+        count = write_episode_mcap(rows, out / "episodes.mcap")
+        written.append(f"episodes for Foxglove: {out / 'episodes.mcap'} ({count} messages)")
+    return written

@@ -22,6 +22,12 @@ from nova_data.errors import SourceError
 
 __all__ = ["REQUIRED", "Segment", "discover", "read_columns"]
 
+# Column-name prefixes of the v2 components, and the sensors records use.
+CAM, LID = "[CameraImageComponent].", "[LiDARComponent]."
+CAL, LCAL = "[CameraCalibrationComponent].", "[LiDARCalibrationComponent]."
+BOX = "[LiDARBoxComponent]."
+FRONT, TOP = 1, 1  # CameraName.FRONT, LaserName.TOP
+INTRINSICS = ("f_u", "f_v", "c_u", "c_v", "k1", "k2", "p1", "p2", "k3")
 REQUIRED = ("camera_image", "camera_calibration", "lidar", "lidar_calibration", "vehicle_pose")
 OPTIONAL = ("lidar_pose", "lidar_box", "stats")
 

@@ -14,14 +14,14 @@ Layer mapping (Waymo has polylines, nuScenes-style layers are areas):
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 import numpy as np
 import shapely
 
 from nova_data.errors import SourceError
-from nova_data.formats.protobuf_wire import decode_fields
+from nova_data.formats.protobuf_wire import double_field
+from nova_data.formats.protobuf_wire import fields_by_number as _fields
 from nova_data.formats.tfrecord import read_records
 from nova_data.log_objects import VectorMap
 
@@ -31,18 +31,9 @@ LANE_WIDTH_M = 3.5
 YELLOW = {4, 5, 6, 7, 8}
 
 
-def _fields(data, where: str) -> dict[int, list]:
-    out: dict[int, list] = {}
-    for number, _, value in decode_fields(data, where):
-        out.setdefault(number, []).append(value)
-    return out
-
-
 def _point(data, where: str) -> tuple[float, float]:
     f = _fields(data, where)
-    x = struct.unpack("<d", f[1][0])[0] if 1 in f else 0.0
-    y = struct.unpack("<d", f[2][0])[0] if 2 in f else 0.0
-    return x, y
+    return double_field(f, 1), double_field(f, 2)
 
 
 def _polyline(values, offset, where) -> np.ndarray:
@@ -56,9 +47,7 @@ def read_map(path: Path, segment: str) -> VectorMap | None:
         f = _fields(record, f"{path}#{k}")
         if 11 in f and offset is None:
             o = _fields(f[11][0], f"{path}#{k} map_pose_offset")
-            offset = np.array(
-                [struct.unpack("<d", o[i][0])[0] if i in o else 0.0 for i in (1, 2, 3)]
-            )
+            offset = np.array([double_field(o, i) for i in (1, 2, 3)])
         if 10 in f:
             features = f[10]
             break

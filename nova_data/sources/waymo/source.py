@@ -27,16 +27,25 @@ from nova_data.log_objects import (
     PoseTrack,
     Scene,
 )
-from nova_data.sources.waymo.components import Segment, as_matrix, discover, read_columns
+from nova_data.sources.waymo.components import (
+    BOX,
+    CAL,
+    CAM,
+    FRONT,
+    INTRINSICS,
+    LCAL,
+    LID,
+    TOP,
+    Segment,
+    as_matrix,
+    discover,
+    read_columns,
+)
 from nova_data.sources.waymo.map_features import read_map
 
 __all__ = ["WAYMO_WHEELBASE_M", "WaymoSource", "range_image_to_points"]
 
 WAYMO_WHEELBASE_M = 2.99  # Jaguar I-PACE
-FRONT, TOP = 1, 1
-CAM, LID = "[CameraImageComponent].", "[LiDARComponent]."
-CAL, LCAL = "[CameraCalibrationComponent].", "[LiDARCalibrationComponent]."
-BOX = "[LiDARBoxComponent]."
 CATEGORY = {
     1: "vehicle.car",
     2: "human.pedestrian.adult",
@@ -205,10 +214,7 @@ class WaymoSource:
             "camera_calibration",
             {
                 "key.camera_name": pa.int8(),
-                **{
-                    CAL + f"intrinsic.{k}": F64
-                    for k in ("f_u", "f_v", "c_u", "c_v", "k1", "k2", "p1", "p2", "k3")
-                },
+                **{CAL + f"intrinsic.{k}": F64 for k in INTRINSICS},
                 CAL + "extrinsic.transform": None,
                 CAL + "width": pa.int32(),
                 CAL + "height": pa.int32(),

@@ -12,7 +12,6 @@ records use); proto2 repeated scalars are accepted packed or unpacked.
 
 from __future__ import annotations
 
-import struct
 import zlib
 from pathlib import Path
 
@@ -20,35 +19,26 @@ import numpy as np
 import pyarrow as pa
 
 from nova_data.errors import SourceError
-from nova_data.formats.protobuf_wire import decode_fields, packed_doubles, packed_varints
+from nova_data.formats.protobuf_wire import double_field as _double
+from nova_data.formats.protobuf_wire import fields_by_number as _fields
+from nova_data.formats.protobuf_wire import packed_doubles, packed_varints
 from nova_data.formats.tfrecord import read_records
+from nova_data.sources.waymo.components import (
+    BOX,
+    CAL,
+    CAM,
+    FRONT,
+    INTRINSICS,
+    LCAL,
+    LID,
+    TOP,
+)
 
 __all__ = ["read_v1_components"]
-
-FRONT, TOP = 1, 1
-INTRINSICS = ("f_u", "f_v", "c_u", "c_v", "k1", "k2", "p1", "p2", "k3")
-CAM, LID = "[CameraImageComponent].", "[LiDARComponent]."
-CAL, LCAL = "[CameraCalibrationComponent].", "[LiDARCalibrationComponent]."
-BOX = "[LiDARBoxComponent]."
-
-
-def _fields(data, where: str) -> dict[int, list]:
-    out: dict[int, list] = {}
-    for number, _, value in decode_fields(data, where):
-        out.setdefault(number, []).append(value)
-    return out
 
 
 def _doubles(values: list) -> list[float]:
     return [d for v in values for d in packed_doubles(v)]
-
-
-def _double(f: dict, number: int, default: float = 0.0) -> float:
-    return struct.unpack("<d", f[number][0])[0] if number in f else default
-
-
-def _float(f: dict, number: int) -> float:
-    return struct.unpack("<f", f[number][0])[0] if number in f else 0.0
 
 
 def _ints(values: list, where: str) -> list[int]:
