@@ -6,8 +6,9 @@ from pathlib import Path
 
 import click
 
-from nova_data.model.config import PRESETS
-from nova_data.scoring.ablate import VARIANTS
+# Torch-free imports only at module level: every command (and every worker that build-shards
+# spawns from the CLI) imports this module.
+from nova_data.model.config import PRESETS, VARIANTS
 
 
 @click.command("ablate")

@@ -17,18 +17,16 @@ import hashlib
 import json
 import logging
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from nova_data import __version__
 from nova_data.contract import load_contract
 from nova_data.engine import EngineConfig, peak_rss_mb, run_scenes
-from nova_data.errors import ConfigError, NovaDataError
-from nova_data.records import RecordConfig, scene_records
+from nova_data.errors import ConfigError, NovaDataError, SourceError
+from nova_data.records import RecordConfig, iter_scene_records
 from nova_data.sinks.packer import pack, parts_digest
 from nova_data.sinks.parquet import write_parquet_shard
 from nova_data.sources.nuscenes.source import NuScenesSource
@@ -171,6 +169,31 @@ def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
     }
 
 
+class _SceneSummary:
+    """What the manifest keeps of a scene's records, gathered while they stream past."""
+
+    def __init__(self) -> None:
+        self.episode: dict[str, Any] = {}
+        self.stats = {"n": 0, "speed_sum": 0.0, "speed_sq": 0.0, "steer_sum": 0.0, "steer_sq": 0.0}
+
+    def watch(self, records: Iterator[dict]) -> Iterator[dict]:
+        for record in records:
+            if not self.episode:
+                self.episode = {
+                    "episode_id": record["episode_id"],
+                    "route_length_m": float(record["route_length_m"]),
+                }
+            speed, steer = float(record["speed_mps"]), float(record["steer_rad"])
+            s = self.stats
+            s["n"] += 1
+            s["speed_sum"] += speed
+            s["speed_sq"] += speed**2
+            s["steer_sum"] += steer
+            s["steer_sq"] += steer**2
+            self.episode["records"] = s["n"]
+            yield record
+
+
 def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     cfg: BuildConfig = ctx["cfg"]
     name = ctx["names"][index]
@@ -196,14 +219,18 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
         split = ctx["assigned"].get(name) or WAYMO_SPLITS.get(log_rec.get("split", ""))
         split = split or split_of_log(log_rec["logfile"], cfg.val_fraction, ctx["assigned"])
         scene = source.load(name, sweeps=cfg.sweeps)
-        records = scene_records(scene, cfg.record, split=split)
+        if not scene.frames:
+            raise SourceError(f"scene {name}: no key frames")
         meta = {
             "nova_data.map_layers": json.dumps(list(cfg.record.map.layers)),
             "nova_data.v_max_mps": str(cfg.record.motion.v_max_mps),
             "nova_data.config_hash": cfg.config_hash,
         }
+        summary = _SceneSummary()
+        # Records stream into the part one row group at a time: a worker holds one frame's
+        # sensor data and one row group, however long the scene (Waymo: 200 frames).
         part = write_parquet_shard(
-            records,
+            summary.watch(iter_scene_records(scene, cfg.record, split=split)),
             f".state/parts/{name}.part",
             store,
             ctx["contract"],
@@ -211,26 +238,13 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
             meta,
             cfg.row_group_size,
         )
-        speeds = np.array([float(r["speed_mps"]) for r in records])
-        steers = np.array([float(r["steer_rad"]) for r in records])
         result.update(
             {
                 "split": split,
                 "log_id": scene.log_id,
                 "part": asdict(part),
-                "episode": {
-                    "episode_id": records[0]["episode_id"],
-                    "records": len(records),
-                    "route_length_m": float(records[0]["route_length_m"]),
-                    "split": split,
-                },
-                "stats": {
-                    "n": len(records),
-                    "speed_sum": float(speeds.sum()),
-                    "speed_sq": float((speeds**2).sum()),
-                    "steer_sum": float(steers.sum()),
-                    "steer_sq": float((steers**2).sum()),
-                },
+                "episode": {**summary.episode, "split": split},
+                "stats": summary.stats,
             }
         )
     except NovaDataError as exc:

@@ -7,10 +7,10 @@ arrays are made read-only so that no stage can change another's input.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import shapely
@@ -24,6 +24,7 @@ __all__ = [
     "AgentBox",
     "CameraFrame",
     "CanState",
+    "Deferred",
     "EgoPose",
     "Frame",
     "LidarSweep",
@@ -56,6 +57,30 @@ def _frozen_array(
         raise SourceError(f"{owner}.{name}: contains NaN or infinite values")
     array.setflags(write=False)
     return array
+
+
+T = TypeVar("T")
+
+
+class Deferred(Generic[T]):
+    """A sensor payload read when it is used, and read again each time (never cached).
+
+    Sources whose logs hold large per-frame payloads (Waymo range images) defer them, so
+    that a scene's frames can all exist while only the frame being converted has its
+    points and image in memory. ``what`` names the payload (file, segment, frame) in errors.
+    """
+
+    __slots__ = ("_read", "what")
+
+    def __init__(self, read: Callable[[], T], what: str) -> None:
+        self._read = read
+        self.what = what
+
+    def get(self) -> T:
+        return self._read()
+
+    def __repr__(self) -> str:
+        return f"Deferred({self.what})"
 
 
 def _check_int(owner: str, name: str, value: Any) -> int:
@@ -99,7 +124,8 @@ class CameraFrame:
         image_path: file holding the image.
         image_rgb: (height, width, 3) uint8 RGB pixels.
         token: source token of the image (for error messages), if any.
-        image_jpeg: encoded image bytes.
+        image_jpeg: encoded image bytes, or a :class:`Deferred` read of them
+            (:meth:`load_jpeg`).
         distortion: (5,) OpenCV k1, k2, p1, p2, k3 of the image (zeros: already undistorted).
     """
 
@@ -113,7 +139,7 @@ class CameraFrame:
     image_path: Path | None = None
     image_rgb: NDArray[np.uint8] | None = None
     token: str = ""
-    image_jpeg: bytes | None = None
+    image_jpeg: bytes | Deferred[bytes] | None = None
     distortion: NDArray[np.float64] = field(default_factory=lambda: np.zeros(5))
 
     def __post_init__(self) -> None:
@@ -144,6 +170,12 @@ class CameraFrame:
                 f"{owner}: image size must be positive, got {self.width_px}x{self.height_px}"
             )
 
+    def load_jpeg(self) -> bytes | None:
+        """The encoded image bytes (read now when deferred), or None without ``image_jpeg``."""
+        if isinstance(self.image_jpeg, Deferred):
+            return self.image_jpeg.get()
+        return self.image_jpeg
+
 
 @dataclass(frozen=True)
 class LidarSweep:
@@ -153,7 +185,8 @@ class LidarSweep:
         channel: sensor name (LIDAR_TOP, TOP).
         timestamp_us: sweep time, Unix microseconds.
         points: (N, C) float32, C >= 3: x, y, z in the LiDAR frame (m), then extra
-            channels (nuScenes: intensity, ring index).
+            channels (nuScenes: intensity, ring index); or a :class:`Deferred` read of
+            them. Use :meth:`load_points`, which works for both.
         ego_from_lidar: SE3 from the LiDAR frame to the ego frame.
         ego_pose: ego pose at ``timestamp_us``.
         source_path: file the points came from, if any.
@@ -161,18 +194,32 @@ class LidarSweep:
 
     channel: str
     timestamp_us: int
-    points: NDArray[np.float32]
+    points: NDArray[np.float32] | Deferred[NDArray[np.float32]]
     ego_from_lidar: SE3
     ego_pose: EgoPose
     source_path: Path | None = None
 
     def __post_init__(self) -> None:
-        owner = f"LidarSweep({self.channel} {self.source_path or self.timestamp_us})"
-        _check_int(owner, "timestamp_us", self.timestamp_us)
-        points = _frozen_array(owner, "points", self.points, np.float32, (None, None))
+        _check_int(self._owner(), "timestamp_us", self.timestamp_us)
+        if not isinstance(self.points, Deferred):
+            object.__setattr__(self, "points", self._checked(self.points))
+
+    def _owner(self) -> str:
+        return f"LidarSweep({self.channel} {self.source_path or self.timestamp_us})"
+
+    def _checked(self, points: Any) -> NDArray[np.float32]:
+        owner = self._owner()
+        points = _frozen_array(owner, "points", points, np.float32, (None, None))
         if points.shape[1] < 3:
             raise SourceError(f"{owner}.points: expected at least 3 columns, got {points.shape[1]}")
-        object.__setattr__(self, "points", points)
+        return points
+
+    def load_points(self) -> NDArray[np.float32]:
+        """The (N, C) float32 points; a deferred sweep reads (and checks) them on each call,
+        so bind the result once per use."""
+        if isinstance(self.points, Deferred):
+            return self._checked(self.points.get())
+        return self.points
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -41,7 +42,7 @@ from nova_data.features.motion import MotionConfig, future_trajectory, track_kin
 from nova_data.geometry import SE3, intrinsics_after_resize
 from nova_data.log_objects import Frame, Scene
 
-__all__ = ["RecordConfig", "scene_records"]
+__all__ = ["RecordConfig", "iter_scene_records", "scene_records"]
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,7 @@ def _load_image(frame: Frame, target_wh: tuple[int, int]) -> np.ndarray:
         return np.asarray(cam.image_rgb)
     where = cam.image_path if cam.image_path is not None else f"{cam.channel} image"
     try:
-        data = Path(cam.image_path).read_bytes() if cam.image_jpeg is None else cam.image_jpeg
+        data = Path(cam.image_path).read_bytes() if cam.image_jpeg is None else cam.load_jpeg()
         size = jpeg_size(data)[:2]
     except (OSError, ValueError):
         size = None
@@ -166,8 +167,9 @@ def frame_features(
     K_depth = intrinsics_after_resize(
         cam.intrinsics, (cam.width_px, cam.height_px), (cfg.depth.width, cfg.depth.height)
     )
+    points = frame.lidar.load_points()  # deferred sweeps read here: bind once
     pts_cam = lidar_in_camera(
-        frame.lidar.points,
+        points,
         frame.lidar.ego_from_lidar,
         frame.lidar.ego_pose.world_from_ego,
         cam.ego_pose.world_from_ego,
@@ -185,7 +187,7 @@ def frame_features(
     east, north, gyaw = next_goal(path_xy, s_ego_m, (x, y), yaw, cfg.goal)
     prompt = goal_prompt(east, north, gyaw)
     agents = agents_in_ego(frame.agents, pose)
-    points_ego = frame.lidar.ego_from_lidar.apply(frame.lidar.points[:, :3].astype(np.float64))
+    points_ego = frame.lidar.ego_from_lidar.apply(points[:, :3].astype(np.float64))
     return {
         "camera_jpeg": jpeg,
         "camera_intrinsics": K_small.astype(np.float32).ravel(),
@@ -209,6 +211,15 @@ def scene_records(
     scene: Scene, cfg: RecordConfig, *, split: str, episode_id: str | None = None
 ) -> list[dict]:
     """Validated records, one per key frame of ``scene``; SourceError names the bad input."""
+    return list(iter_scene_records(scene, cfg, split=split, episode_id=episode_id))
+
+
+def iter_scene_records(
+    scene: Scene, cfg: RecordConfig, *, split: str, episode_id: str | None = None
+) -> Iterator[dict]:
+    """:func:`scene_records` one at a time, in frame order: a frame's sensor data (read
+    now when the source defers it) is only held while its record is built, so a consumer
+    that writes records as they come holds one frame and one row group, not a scene."""
     contract = load_contract()
     kin = track_kinematics(scene.ego_track, scene.wheelbase_m, cfg.motion)
     t_first, t_last = scene.frames[0].timestamp_us, scene.frames[-1].timestamp_us
@@ -227,8 +238,8 @@ def scene_records(
     episode = episode_id or scene.scene_id
     goal_tok, why_tok = GoalTokenizer(cfg.goal_k), RationaleTokenizer(cfg.rationale_k)
     speeds_all = np.gradient(kin.speed, kin.t_s) if len(kin.t_s) > 2 else np.zeros(len(kin.t_s))
-    records, prev_id = [], None
-    for frame in scene.frames:
+    prev_id, last = None, len(scene.frames) - 1
+    for position, frame in enumerate(scene.frames):
         pose = frame.ego_pose.world_from_ego
         record_id = f"{scene.dataset}/{scene.log_id}/{episode}/{frame.index:06d}"
         s_ego = float(
@@ -293,17 +304,16 @@ def scene_records(
             "occupancy_bits": f["occupancy_bits"],
             "episode_goal_pose": goal_pose,
             "route_length_m": np.float32(route_length),
-            "is_first": frame is scene.frames[0],
-            "is_last": frame is scene.frames[-1],
+            "is_first": position == 0,
+            "is_last": position == last,
             "prev_record_id": prev_id,
             "rationale": why,
             "rationale_templated": True,
             "rationale_token_ids": why_tok.encode(why),
         }
         check_record(record, contract, cfg.dims)
-        records.append(record)
+        yield record
         prev_id = record_id
-    return records
 
 
 def _relative(path: Path | None, root: Path | None) -> str:

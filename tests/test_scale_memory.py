@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -48,3 +50,61 @@ def test_peak_worker_rss_is_flat_as_scenes_grow(large_town, small_record_config,
     assert 0 < peaks[8] <= BUDGET_MB
     # Four times the scenes per worker, the same peak (allocator noise aside).
     assert peaks[8] <= peaks[2] * 1.10 + 32, peaks
+
+
+@pytest.fixture(scope="module")
+def waymo_segments(tmp_path_factory) -> dict[int, Path]:
+    """Town Waymo segments of 1.5 s and 6 s (16 and 61 frames) with real-size TOP scans
+    (64 x 2650 range images with per-pixel poses, ~160,000 points per frame; the camera
+    is reduced)."""
+    from nova_data.town.waymo_export import export_waymo
+
+    roots = {}
+    for seconds in (1.5, 6.0):
+        config = TownConfig(scene_duration_s=seconds, waymo_image_size=(480, 320))
+        out = tmp_path_factory.mktemp(f"waymo{seconds}") / "waymo"
+        roots[seconds] = export_waymo(out, config, 0, 1)
+    return roots
+
+
+# One segment is converted in the calling process, so each build runs in a fresh one.
+BUILD_ONE = """
+import json, sys
+from pathlib import Path
+from nova_data.build import BuildConfig, build_shards
+from nova_data.features.depth import DepthConfig
+from nova_data.features.map_raster import MapRasterConfig
+from nova_data.records import RecordConfig
+record = RecordConfig(
+    image_size=(64, 64), depth=DepthConfig(width=320, height=180), map=MapRasterConfig(size_px=64)
+)
+r = build_shards(BuildConfig(out=Path(sys.argv[2]), source="waymo", root=Path(sys.argv[1]),
+                             record=record))
+print(json.dumps({"records": r.records, "errors": r.errors, "peak": r.peak_worker_rss_mb}))
+"""
+
+
+@pytest.mark.parametrize("layout", ["v2", "v1"])
+def test_waymo_worker_memory_does_not_grow_with_segment_length(waymo_segments, tmp_path, layout):
+    # Holding a segment's range images, pixel poses and points costs ~20 MB per frame:
+    # 45 more frames would add ~900 MB. Read frame by frame, the peak stays put.
+    peaks, frames = {}, {}
+    for seconds, root in waymo_segments.items():
+        if layout == "v1":  # the same segment as a v1 download: only its TFRecord
+            (record,) = list((root / "tfrecord").rglob("*.tfrecord"))
+            root = tmp_path / f"v1-{seconds}" / "training"
+            root.mkdir(parents=True)
+            (root / record.name).write_bytes(record.read_bytes())
+            root = root.parent
+        run = subprocess.run(
+            [sys.executable, "-c", BUILD_ONE, str(root), str(tmp_path / f"out{seconds}")],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        result = json.loads(run.stdout.strip().splitlines()[-1])
+        assert not result["errors"] and result["records"] >= 10 * seconds
+        peaks[seconds], frames[seconds] = result["peak"], result["records"]
+    assert 0 < peaks[6.0] <= BUDGET_MB
+    added = frames[6.0] - frames[1.5]
+    assert peaks[6.0] - peaks[1.5] < 1.5 * added, peaks  # < 1.5 MB per added frame

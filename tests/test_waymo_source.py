@@ -62,7 +62,9 @@ def test_points_match_the_town_ray_cast_within_1_cm(waymo_scene, truth):
         pose = log.world_from_ego(t)
         hits, _ = rig.base.cast(pose @ rig.vehicle_from_top, rig._dirs, log.boxes(t), 75.0)
         expected = hits.points_world[np.isfinite(hits.range_m)]
-        got = frame.ego_pose.world_from_ego.apply(frame.lidar.points[:, :3].astype(np.float64))
+        got = frame.ego_pose.world_from_ego.apply(
+            frame.lidar.load_points()[:, :3].astype(np.float64)
+        )
         assert got.shape == expected.shape
         assert np.abs(got - expected).max() < 0.01
 
@@ -79,7 +81,9 @@ def test_projected_lidar_lands_on_the_right_objects(waymo_scene, truth):
             (rig.range_image(log.world_from_ego(t), actors)[0][..., 0] > 0).ravel()
         ]
         cam = frame.camera
-        p = (cam.ego_from_camera.inverse()).apply(frame.lidar.points[:, :3].astype(np.float64))
+        p = (cam.ego_from_camera.inverse()).apply(
+            frame.lidar.load_points()[:, :3].astype(np.float64)
+        )
         front = p[:, 2] > 1.0
         uv = (
             p[:, :2] / p[:, 2:3] @ np.diag([cam.intrinsics[0, 0], cam.intrinsics[1, 1]])
@@ -187,8 +191,10 @@ def test_empty_range_image_is_named_and_the_build_goes_on(
         table.schema.get_field_index(col), col, pa.array(values, table.schema.field(col).type)
     )
     pq.write_table(table, path)
+    # Range images are read frame by frame, when the frame's record is built.
+    scene = WaymoSource(broken).load(name)
     with pytest.raises(SourceError, match=f"segment {name} frame .*empty"):
-        WaymoSource(broken).load(name)
+        scene_records(scene, small_record_config, split="train")
     # A second, healthy segment (the original files under another name): the build reports
     # the bad one and converts the other.
     for comp in (waymo_root / "training").iterdir():
@@ -266,7 +272,7 @@ def _rewrite_frame(path, index, edit):
     write_records(path, records)
 
 
-def test_bad_v1_frames_are_named(v1_only):
+def test_bad_v1_frames_are_named(v1_only, small_record_config):
     (path,) = list(v1_only.rglob("*.tfrecord"))
     name = WaymoSource(v1_only).scene_names()[0]
     original = path.read_bytes()
@@ -282,8 +288,9 @@ def test_bad_v1_frames_are_named(v1_only):
 
     path.write_bytes(original)
     _rewrite_frame(path, 2, corrupt_range_image)
+    scene = WaymoSource(v1_only).load(name)  # range images are decoded frame by frame
     with pytest.raises(SourceError, match=rf"{path.name} segment {name} frame 2 TOP.*not zlib"):
-        WaymoSource(v1_only).load(name)
+        scene_records(scene, small_record_config, split="train")
     path.write_bytes(original[: len(original) // 3])
     with pytest.raises(SourceError, match=r"truncated"):
         WaymoSource(v1_only).load(name)

@@ -9,10 +9,18 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 from nova_data.errors import SourceError
 
-__all__ = ["crc32c", "masked_crc32c", "read_records", "write_records"]
+__all__ = [
+    "crc32c",
+    "iter_records",
+    "masked_crc32c",
+    "read_record_at",
+    "read_records",
+    "write_records",
+]
 
 
 def _table() -> list[int]:
@@ -59,24 +67,49 @@ def write_records(path: Path, records: list[bytes]) -> None:
 
 def read_records(path: Path, *, verify: bool = True) -> Iterator[bytes]:
     """Yield each record's payload; a bad length or CRC raises SourceError naming the offset."""
+    for _, data in iter_records(path, verify=verify):
+        yield data
+
+
+def iter_records(path: Path, *, verify: bool = True) -> Iterator[tuple[int, bytes]]:
+    """Yield ``(byte offset, payload)`` of each record (offsets for :func:`read_record_at`)."""
     path = Path(path)
     with open(path, "rb") as fh:
         offset = 0
         while True:
-            head = fh.read(12)
-            if not head:
+            data = _read_one(fh, path, offset, verify)
+            if data is None:
                 return
-            if len(head) < 12:
-                raise SourceError(f"{path}: truncated record header at byte {offset}")
-            length_bytes, (length_crc,) = head[:8], struct.unpack("<I", head[8:])
-            if verify and masked_crc32c(length_bytes) != length_crc:
-                raise SourceError(f"{path}: bad length CRC at byte {offset}")
-            (length,) = struct.unpack("<Q", length_bytes)
-            data = fh.read(length)
-            tail = fh.read(4)
-            if len(data) < length or len(tail) < 4:
-                raise SourceError(f"{path}: truncated record at byte {offset}")
-            if verify and masked_crc32c(data) != struct.unpack("<I", tail)[0]:
-                raise SourceError(f"{path}: bad data CRC in the record at byte {offset}")
-            yield data
-            offset += 16 + length
+            yield offset, data
+            offset += 16 + len(data)
+
+
+def read_record_at(path: Path, offset: int, *, verify: bool = True) -> bytes:
+    """The payload of the record that starts at byte ``offset`` of ``path``."""
+    path = Path(path)
+    with open(path, "rb") as fh:
+        fh.seek(offset)
+        data = _read_one(fh, path, offset, verify)
+    if data is None:
+        raise SourceError(f"{path}: no record at byte {offset}")
+    return data
+
+
+def _read_one(fh: BinaryIO, path: Path, offset: int, verify: bool) -> bytes | None:
+    """The next record's payload, or None at the end of the file."""
+    head = fh.read(12)
+    if not head:
+        return None
+    if len(head) < 12:
+        raise SourceError(f"{path}: truncated record header at byte {offset}")
+    length_bytes, (length_crc,) = head[:8], struct.unpack("<I", head[8:])
+    if verify and masked_crc32c(length_bytes) != length_crc:
+        raise SourceError(f"{path}: bad length CRC at byte {offset}")
+    (length,) = struct.unpack("<Q", length_bytes)
+    data = fh.read(length)
+    tail = fh.read(4)
+    if len(data) < length or len(tail) < 4:
+        raise SourceError(f"{path}: truncated record at byte {offset}")
+    if verify and masked_crc32c(data) != struct.unpack("<I", tail)[0]:
+        raise SourceError(f"{path}: bad data CRC in the record at byte {offset}")
+    return data

@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 
 from nova_data.errors import ConfigError
 
-__all__ = ["ABLATIONS", "PRESETS", "ModelConfig", "apply_ablation"]
+__all__ = ["ABLATIONS", "PRESETS", "VARIANTS", "ModelConfig", "apply_ablation"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,8 @@ ABLATIONS = (
     "data-fraction-0.25",
     "no-smoothness",
 )
+# Table II rows: the full model (no ablation) first, the reference of every delta.
+VARIANTS = ("full", *ABLATIONS)
 
 
 def apply_ablation(cfg: ModelConfig, name: str | None) -> ModelConfig:

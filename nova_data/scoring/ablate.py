@@ -15,14 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from nova_data.errors import ConfigError
-from nova_data.model.config import ABLATIONS
+from nova_data.model.config import VARIANTS
 from nova_data.model.train import TrainConfig, train
 from nova_data.scoring.closed_loop import MODEL_TOWN, score_run
 from nova_data.town.config import TownConfig
 
 __all__ = ["VARIANTS", "AblationConfig", "run_ablations"]
-
-VARIANTS = ("full", *ABLATIONS)
 
 
 @dataclass(frozen=True)

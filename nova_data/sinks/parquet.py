@@ -8,7 +8,7 @@ published whole through :class:`nova_data.store.Store`, so a reader never sees h
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,7 +16,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from nova_data.contract import Contract, records_to_table
+from nova_data.contract import Contract, arrow_schema, records_to_table
 from nova_data.store import Store, sha256_of
 
 __all__ = [
@@ -83,7 +83,7 @@ def write_parquet_tables(
 
 
 def write_parquet_shard(
-    records: list[Mapping[str, Any]],
+    records: Iterable[Mapping[str, Any]],
     rel: str,
     store: Store,
     contract: Contract,
@@ -91,6 +91,21 @@ def write_parquet_shard(
     metadata: Mapping[str, str],
     row_group_size: int = 16,
 ) -> ShardInfo:
-    """Write ``records`` to ``rel`` in ``store`` (published whole) and describe the result."""
-    table = records_to_table(records, contract, dims, metadata)
-    return write_parquet_tables([table], table.schema, rel, store, contract, row_group_size)
+    """Write ``records`` to ``rel`` in ``store`` (published whole) and describe the result.
+
+    Records are consumed as they come, one row group at a time (a generator of records is
+    never held whole); if it raises, nothing is published.
+    """
+    schema = arrow_schema(contract, dims, metadata)
+
+    def tables() -> Iterator[pa.Table]:
+        batch: list[Mapping[str, Any]] = []
+        for record in records:
+            batch.append(record)
+            if len(batch) == row_group_size:
+                yield records_to_table(batch, contract, dims, metadata)
+                batch = []
+        if batch:
+            yield records_to_table(batch, contract, dims, metadata)
+
+    return write_parquet_tables(tables(), schema, rel, store, contract, row_group_size)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
@@ -20,7 +21,10 @@ import pyarrow.parquet as pq
 
 from nova_data.errors import SourceError
 
-__all__ = ["REQUIRED", "Segment", "discover", "read_columns"]
+if TYPE_CHECKING:
+    from nova_data.sources.waymo.v1_frames import V1Index
+
+__all__ = ["REQUIRED", "Segment", "TopScan", "component_columns", "discover", "read_columns"]
 
 # Column-name prefixes of the v2 components, and the sensors records use.
 CAM, LID = "[CameraImageComponent].", "[LiDARComponent]."
@@ -28,6 +32,9 @@ CAL, LCAL = "[CameraCalibrationComponent].", "[LiDARCalibrationComponent]."
 BOX = "[LiDARBoxComponent]."
 FRONT, TOP = 1, 1  # CameraName.FRONT, LaserName.TOP
 INTRINSICS = ("f_u", "f_v", "c_u", "c_v", "k1", "k2", "p1", "p2", "k3")
+# One TOP return as read: (flat float32 range-image values, shape [H, W, C], flat float32
+# per-pixel poses), each None when absent.
+TopScan = tuple[np.ndarray | None, list[int] | None, np.ndarray | None]
 REQUIRED = ("camera_image", "camera_calibration", "lidar", "lidar_calibration", "vehicle_pose")
 OPTIONAL = ("lidar_pose", "lidar_box", "stats")
 
@@ -45,15 +52,23 @@ class Segment:
     components: dict[str, Path] = field(default_factory=dict)
     tfrecord: Path | None = None
     v1: bool = False
-    _v1_tables: dict[str, pa.Table] | None = field(default=None, repr=False)
+    _v1_index: V1Index | None = field(default=None, repr=False)
 
     def file(self, component: str) -> Path | None:
         """The file a component is read from (the TFRecord for a v1 segment), for errors."""
         return self.tfrecord if self.v1 else self.components.get(component)
 
+    def v1_index(self) -> V1Index:
+        """The v1 segment's index (read once, on first use)."""
+        from nova_data.sources.waymo.v1_frames import read_v1_index
+
+        if self._v1_index is None:
+            self._v1_index = read_v1_index(self.tfrecord, self.name)
+        return self._v1_index
+
     def release(self) -> None:
-        """Drop decoded v1 tables (memory is per segment, not per dataset)."""
-        self._v1_tables = None
+        """Drop the v1 index (memory is per segment, not per dataset)."""
+        self._v1_index = None
 
 
 def discover(root: Path) -> dict[str, Segment]:
@@ -76,6 +91,19 @@ def discover(root: Path) -> dict[str, Segment]:
     return segments
 
 
+def component_columns(seg: Segment, component: str) -> list[str] | None:
+    """Column names of one component, or None when the segment has no such file."""
+    if seg.v1:
+        return seg.v1_index().tables[component].schema.names
+    path = seg.components.get(component)
+    if path is None:
+        return None
+    try:
+        return pq.read_schema(path).names
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise SourceError(f"{path}: unreadable Parquet for segment {seg.name} ({exc})") from exc
+
+
 def read_columns(
     seg: Segment, component: str, columns: dict[str, pa.DataType | None], *, required: bool = True
 ) -> dict[str, list] | None:
@@ -84,27 +112,20 @@ def read_columns(
     Raises SourceError naming the file and segment for a missing file or column.
     """
     if seg.v1:
-        from nova_data.sources.waymo.v1_frames import read_v1_components
-
-        if seg._v1_tables is None:
-            seg._v1_tables = read_v1_components(seg.tfrecord, seg.name)
-        path, table = seg.tfrecord, seg._v1_tables[component]
+        path, table = seg.tfrecord, seg.v1_index().tables[component]
         if required and table.num_rows == 0 and component != "lidar_box":
             raise SourceError(f"{path}: segment {seg.name} has no {component} data")
         names = table.schema.names
     else:
         path = seg.components.get(component)
-        if path is None:
+        names = component_columns(seg, component)
+        if names is None:
             if not required:
                 return None
             raise SourceError(
                 f"segment {seg.name}: component {component} is missing (expected "
                 f"{seg.split}/{component}/{seg.name}.parquet)"
             )
-        try:
-            names = pq.read_schema(path).names
-        except (OSError, pa.ArrowInvalid) as exc:
-            raise SourceError(f"{path}: unreadable Parquet for segment {seg.name} ({exc})") from exc
     missing = [c for c in columns if c not in names]
     if missing:
         raise SourceError(f"{path}: segment {seg.name} lacks column(s) {', '.join(missing)}")
@@ -114,21 +135,8 @@ def read_columns(
         col = table.column(name)
         if cast is not None and not col.type.equals(cast):
             col = col.cast(cast)
-        out[name] = _list_arrays(col) if _is_big_list(col.type) else col.to_pylist()
+        out[name] = col.to_pylist()
     return out
-
-
-def _is_big_list(t: pa.DataType) -> bool:
-    """Variable-length float lists (range images, pixel poses): kept as numpy, not lists."""
-    return pa.types.is_list(t) and pa.types.is_floating(t.value_type)
-
-
-def _list_arrays(col: pa.ChunkedArray) -> list[np.ndarray | None]:
-    arr = col.combine_chunks()
-    values = arr.values.to_numpy(zero_copy_only=False)
-    offsets = arr.offsets.to_numpy()
-    valid = arr.is_valid().to_numpy(zero_copy_only=False)
-    return [values[offsets[i] : offsets[i + 1]] if valid[i] else None for i in range(len(arr))]
 
 
 def as_matrix(values, where: str) -> np.ndarray:

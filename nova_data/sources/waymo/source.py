@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +23,7 @@ from nova_data.geometry import SE3
 from nova_data.log_objects import (
     AgentBox,
     CameraFrame,
+    Deferred,
     EgoPose,
     Frame,
     LidarSweep,
@@ -34,14 +37,15 @@ from nova_data.sources.waymo.components import (
     FRONT,
     INTRINSICS,
     LCAL,
-    LID,
     TOP,
     Segment,
     as_matrix,
+    component_columns,
     discover,
     read_columns,
 )
 from nova_data.sources.waymo.map_features import read_map
+from nova_data.sources.waymo.payloads import open_payloads
 
 __all__ = ["WAYMO_WHEELBASE_M", "WaymoSource", "range_image_to_points"]
 
@@ -172,26 +176,43 @@ class WaymoSource:
                 poses["[VehiclePoseComponent].world_from_vehicle.transform"],
             )
         }
-        camera = self._camera(seg)
-        lidar = self._lidar(seg, frame_pose)
+        # Small columns now; each frame's JPEG and TOP scan when its record is built.
+        images = self._front_images(seg)
+        top_rows = _rows_of(seg, "lidar", "key.laser_name", TOP)
+        pose_rows = _rows_of(seg, "lidar_pose", "key.laser_name", TOP, required=False)
+        payloads = open_payloads(
+            seg,
+            image_rows={t: row for t, (row, _) in images.items()},
+            lidar_rows=top_rows,
+            pose_rows=pose_rows,
+        )
+        camera = self._front_camera(seg)
+        top = self._top_calibration(seg)
         boxes = self._boxes(seg, frame_pose)
         frames = []
         for index, t in enumerate(sorted(frame_pose)):
-            if t not in camera or t not in lidar:
+            if t not in images or t not in top_rows:
                 raise SourceError(
                     f"segment {name}: frame {t} lacks a FRONT image or a TOP range image"
                 )
             ego = EgoPose(int(t), SE3.from_matrix(frame_pose[t], name=f"vehicle_pose {t}"))
+            jpeg = Deferred(partial(payloads.front_jpeg, t), f"{seg.file('camera_image')} {t}")
+            cam = replace(
+                camera,
+                timestamp_us=images[t][1].timestamp_us,
+                ego_pose=images[t][1],
+                token=f"{name} FRONT {t}",
+                image_jpeg=jpeg,
+            )
+            points = Deferred(
+                partial(_top_points, payloads, seg, t, top, frame_pose[t]),
+                f"{seg.file('lidar')} segment {name} frame {t} TOP",
+            )
             lidar_sweep = LidarSweep(
-                "TOP",
-                int(t),
-                lidar[t],
-                SE3.identity(),
-                ego,
-                source_path=seg.file("lidar"),
+                "TOP", int(t), points, SE3.identity(), ego, source_path=seg.file("lidar")
             )
             frames.append(
-                Frame(index, int(t), f"{name}/{t}", ego, camera[t], lidar_sweep, boxes.get(t, ()))
+                Frame(index, int(t), f"{name}/{t}", ego, cam, lidar_sweep, boxes.get(t, ()))
             )
         times = np.array(sorted(frame_pose), np.int64)
         xyz = np.array([frame_pose[t][:3, 3] for t in times])
@@ -208,7 +229,8 @@ class WaymoSource:
             self.root,
         )
 
-    def _camera(self, seg: Segment) -> dict[int, CameraFrame]:
+    def _front_camera(self, seg: Segment) -> CameraFrame:
+        """The FRONT camera's calibration as a CameraFrame template (pose and image unset)."""
         cal = read_columns(
             seg,
             "camera_calibration",
@@ -220,12 +242,7 @@ class WaymoSource:
                 CAL + "height": pa.int32(),
             },
         )
-        try:
-            i = cal["key.camera_name"].index(FRONT)
-        except ValueError:
-            raise SourceError(
-                f"{seg.file('camera_calibration')}: segment {seg.name} has no FRONT calibration"
-            ) from None
+        i = _calibration_row(seg, "camera_calibration", cal["key.camera_name"], FRONT, "FRONT")
         g = {k.split(".")[-1]: v[i] for k, v in cal.items()}
         K = np.array(
             [[g["f_u"], 0.0, g["c_u"] - 0.5], [0.0, g["f_v"], g["c_v"] - 0.5], [0.0, 0.0, 1.0]]
@@ -234,37 +251,39 @@ class WaymoSource:
             as_matrix(cal[CAL + "extrinsic.transform"][i], "FRONT extrinsic") @ WAYMO_FROM_OPENCV
         )
         dist = np.array([g["k1"], g["k2"], g["p1"], g["p2"], g["k3"]])
+        return CameraFrame(
+            "FRONT",
+            0,
+            K,
+            int(g["width"]),
+            int(g["height"]),
+            ego_from_cam,
+            EgoPose(0, SE3.identity()),
+            image_jpeg=b"",
+            distortion=dist,
+        )
+
+    def _front_images(self, seg: Segment) -> dict[int, tuple[int, EgoPose]]:
+        """Frame timestamp -> (row of its FRONT image in camera_image, pose at capture)."""
         img = read_columns(
             seg,
             "camera_image",
             {
                 "key.frame_timestamp_micros": pa.int64(),
                 "key.camera_name": pa.int8(),
-                CAM + "image": None,
                 CAM + "pose.transform": None,
                 CAM + "pose_timestamp": F64,
             },
         )
         out = {}
-        for t, cam, jpeg, pose, pose_t in zip(*img.values()):
-            if cam != FRONT:
-                continue
-            ego = EgoPose(round(pose_t * 1e6), SE3.from_matrix(as_matrix(pose, f"camera pose {t}")))
-            out[t] = CameraFrame(
-                "FRONT",
-                ego.timestamp_us,
-                K,
-                int(g["width"]),
-                int(g["height"]),
-                ego_from_cam,
-                ego,
-                token=f"{seg.name} FRONT {t}",
-                image_jpeg=jpeg,
-                distortion=dist,
-            )
+        for row, (t, cam, pose, pose_t) in enumerate(zip(*img.values())):
+            if cam == FRONT:
+                m = as_matrix(pose, f"camera pose {t}")
+                out[t] = (row, EgoPose(round(pose_t * 1e6), SE3.from_matrix(m)))
         return out
 
-    def _lidar(self, seg: Segment, frame_pose: dict) -> dict[int, np.ndarray]:
+    def _top_calibration(self, seg: Segment) -> tuple[np.ndarray, list | None, float, float]:
+        """TOP (lidar -> vehicle extrinsic, inclination values or None, min, max)."""
         cal = read_columns(
             seg,
             "lidar_calibration",
@@ -276,49 +295,11 @@ class WaymoSource:
                 LCAL + "beam_inclination.values": None,
             },
         )
-        i = cal["key.laser_name"].index(TOP)
+        i = _calibration_row(seg, "lidar_calibration", cal["key.laser_name"], TOP, "TOP")
         extrinsic = as_matrix(cal[LCAL + "extrinsic.transform"][i], "TOP extrinsic")
         values = cal[LCAL + "beam_inclination.values"][i]
-        ri_cols = {
-            "key.frame_timestamp_micros": pa.int64(),
-            "key.laser_name": pa.int8(),
-            LID + "range_image_return1.values": pa.list_(pa.float32()),
-            LID + "range_image_return1.shape": None,
-        }
-        rows = read_columns(seg, "lidar", ri_cols)
-        pose_rows = read_columns(
-            seg,
-            "lidar_pose",
-            {
-                "key.frame_timestamp_micros": pa.int64(),
-                "[LiDARPoseComponent].range_image_return1.values": pa.list_(pa.float32()),
-            },
-            required=False,
-        )
-        pixel_poses = {} if pose_rows is None else dict(zip(*pose_rows.values()))
-        out = {}
-        for t, laser, vals, shape in zip(*rows.values()):
-            if laser != TOP:
-                continue
-            where = f"{seg.file('lidar')} segment {seg.name} frame {t}"
-            if vals is None or not len(vals) or shape is None or int(np.prod(shape)) != len(vals):
-                raise SourceError(f"{where}: empty or misshaped TOP range image")
-            H = int(shape[0])
-            incl = (
-                np.asarray(values)
-                if values is not None and len(values)
-                else np.linspace(
-                    cal[LCAL + "beam_inclination.min"][i], cal[LCAL + "beam_inclination.max"][i], H
-                )
-            )
-            ri = np.asarray(vals, np.float32).reshape(shape)
-            pp = pixel_poses.get(t)
-            pp = None if pp is None else np.asarray(pp, np.float32).reshape(H, int(shape[1]), 6)
-            pts, extra = range_image_to_points(ri, extrinsic, incl, frame_pose.get(t), pp)
-            if not len(pts):
-                raise SourceError(f"{where}: TOP range image has no returns")
-            out[t] = np.column_stack([pts, extra]).astype(np.float32)
-        return out
+        lo, hi = cal[LCAL + "beam_inclination.min"][i], cal[LCAL + "beam_inclination.max"][i]
+        return extrinsic, values if values else None, lo, hi
 
     def _boxes(self, seg: Segment, frame_pose: dict) -> dict[int, tuple[AgentBox, ...]]:
         cols = {
@@ -346,3 +327,63 @@ class WaymoSource:
                 AgentBox(oid, CATEGORY[kind], center, np.array([sx, sy, sz]), yaw, velocity)
             )
         return {t: tuple(v) for t, v in out.items()}
+
+
+def _calibration_row(seg: Segment, component: str, names: list, wanted: int, label: str) -> int:
+    """Index of the sensor ``wanted`` in a calibration component's name column."""
+    try:
+        return names.index(wanted)
+    except ValueError:
+        raise SourceError(
+            f"{seg.file(component)}: segment {seg.name} has no {label} calibration"
+        ) from None
+
+
+def _rows_of(
+    seg: Segment, component: str, key: str, value: int, *, required: bool = True
+) -> dict[int, int]:
+    """Frame timestamp -> row number of the rows of ``component`` whose ``key`` is ``value``
+    (every row when the file has no such key column)."""
+    names = component_columns(seg, component)
+    if names is None:
+        if required:
+            read_columns(seg, component, {})  # raises: names the missing file
+        return {}
+    cols = {"key.frame_timestamp_micros": pa.int64()}
+    if key in names:
+        cols[key] = pa.int8()
+    rows = read_columns(seg, component, cols)
+    keys = rows.get(key) or [value] * len(rows["key.frame_timestamp_micros"])
+    return {
+        t: row
+        for row, (t, k) in enumerate(zip(rows["key.frame_timestamp_micros"], keys))
+        if k == value
+    }
+
+
+def _top_points(payloads, seg: Segment, t: int, top: tuple, frame_pose: np.ndarray) -> np.ndarray:
+    """(N, 5) float32 vehicle-frame points of frame ``t``'s TOP first return: x, y, z,
+    intensity, row. Reads the frame's range image and pixel poses now."""
+    extrinsic, values, lo, hi = top
+    ri_values, shape, pp_values = payloads.top(t)
+    where = f"{seg.file('lidar')} segment {seg.name} frame {t}"
+    if (
+        ri_values is None
+        or not len(ri_values)
+        or shape is None
+        or int(np.prod(shape)) != len(ri_values)
+    ):
+        raise SourceError(f"{where}: empty or misshaped TOP range image")
+    H, W = int(shape[0]), int(shape[1])
+    # Uniform beams (no values): row centres, as Waymo's compute_inclination.
+    incl = np.asarray(values) if values is not None else lo + (np.arange(H) + 0.5) / H * (hi - lo)
+    ri = ri_values.reshape(shape)
+    pp = None
+    if pp_values is not None:
+        if len(pp_values) != H * W * 6:
+            raise SourceError(f"{where}: TOP pixel poses are not {H}x{W}x6")
+        pp = pp_values.reshape(H, W, 6)
+    pts, extra = range_image_to_points(ri, extrinsic, incl, frame_pose, pp)
+    if not len(pts):
+        raise SourceError(f"{where}: TOP range image has no returns")
+    return np.column_stack([pts, extra]).astype(np.float32)

@@ -1,11 +1,13 @@
 """Waymo v1 TFRecord segments as the v2 components the source reads (no TensorFlow).
 
-v2 is a columnar re-encoding of v1's ``Frame`` protos, so a v1 segment is decoded frame
-by frame (CRC-checked TFRecord framing, the project's own wire-format decoder; field
-numbers in nova_data/town/waymo_v1.py) into Arrow tables with v2's component and column
-names: ``vehicle_pose``, ``camera_calibration``, ``camera_image`` (FRONT), ``lidar`` and
-``lidar_pose`` (TOP, first return's range image and per-pixel poses, zlib MatrixFloat),
-``lidar_calibration`` and ``lidar_box`` (laser labels). Everything downstream — geometry,
+v2 is a columnar re-encoding of v1's ``Frame`` protos, so a v1 segment is indexed in one
+pass (CRC-checked TFRecord framing, the project's own wire-format decoder; field numbers
+in nova_data/town/waymo_v1.py) into Arrow tables with v2's component and column names:
+``vehicle_pose``, ``camera_calibration``, ``camera_image`` (FRONT: keys and pose),
+``lidar`` and ``lidar_pose`` (TOP: keys), ``lidar_calibration`` and ``lidar_box`` (laser
+labels), plus each frame's byte offset. A frame's FRONT JPEG and TOP first return (range
+image and per-pixel poses, zlib MatrixFloat) are decoded from its record when its record
+is built (:mod:`nova_data.sources.waymo.payloads`). Everything downstream — geometry,
 features, records — is the v2 code, unchanged. Only FRONT and TOP are decoded (what
 records use); proto2 repeated scalars are accepted packed or unpacked.
 """
@@ -13,6 +15,7 @@ records use); proto2 repeated scalars are accepted packed or unpacked.
 from __future__ import annotations
 
 import zlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +25,7 @@ from nova_data.errors import SourceError
 from nova_data.formats.protobuf_wire import double_field as _double
 from nova_data.formats.protobuf_wire import fields_by_number as _fields
 from nova_data.formats.protobuf_wire import packed_doubles, packed_varints
-from nova_data.formats.tfrecord import read_records
+from nova_data.formats.tfrecord import iter_records
 from nova_data.sources.waymo.components import (
     BOX,
     CAL,
@@ -30,11 +33,10 @@ from nova_data.sources.waymo.components import (
     FRONT,
     INTRINSICS,
     LCAL,
-    LID,
     TOP,
 )
 
-__all__ = ["read_v1_components"]
+__all__ = ["V1Index", "front_jpeg", "read_v1_index", "top_scan"]
 
 
 def _doubles(values: list) -> list[float]:
@@ -70,11 +72,25 @@ def _matrix(data, where: str) -> tuple[np.ndarray, list[int]]:
     return values, shape
 
 
-def read_v1_components(path: Path, segment: str) -> dict[str, pa.Table]:
-    """The v2-shaped component tables of the v1 segment ``segment`` in ``path``."""
+@dataclass
+class V1Index:
+    """A v1 segment's small per-frame data as v2 tables, and where each frame's record is.
+
+    ``frames``: timestamp -> (byte offset of the frame's record, frame index). The large
+    payloads (FRONT JPEG, TOP range image and pixel poses) are not in ``tables``: they are
+    read per frame (:func:`front_jpeg`, :func:`top_scan`).
+    """
+
+    tables: dict[str, pa.Table]
+    frames: dict[int, tuple[int, int]]
+
+
+def read_v1_index(path: Path, segment: str) -> V1Index:
+    """Index the v1 segment ``segment`` in ``path`` (CRC-checked, one pass)."""
     poses, images, lidar, lidar_pose, boxes = [], [], [], [], []
+    frames: dict[int, tuple[int, int]] = {}
     calibration: dict | None = None
-    for k, record in enumerate(read_records(path)):
+    for k, (offset, record) in enumerate(iter_records(path)):
         where = f"{path} segment {segment} frame {k}"
         f = _fields(record, where)
         ctx = _fields(f[1][0], where) if 1 in f else {}
@@ -84,27 +100,54 @@ def read_v1_components(path: Path, segment: str) -> dict[str, pa.Table]:
         if 2 not in f or 3 not in f:
             raise SourceError(f"{where}: Frame lacks timestamp_micros or pose")
         t = f[2][0]
+        frames[t] = (offset, k)
         poses.append((t, _transform(f[3][0], f"{where} pose")))
         if calibration is None:
             calibration = _calibrations(ctx, where)
         for img in f.get(4, []):
             g = _fields(img, f"{where} image")
             if g.get(1, [0])[0] == FRONT:
-                images.append((t, bytes(g[2][0]), _transform(g[3][0], where), _double(g, 5)))
-        for laser in f.get(5, []):
-            g = _fields(laser, f"{where} laser")
-            if g.get(1, [0])[0] != TOP:
-                continue
-            r1 = _fields(g[2][0], f"{where} TOP ri_return1") if 2 in g else {}
-            values, shape = _matrix(r1[2][0], f"{where} TOP") if 2 in r1 else (None, None)
-            lidar.append((t, values, shape))
-            if 4 in r1:
-                lidar_pose.append((t, _matrix(r1[4][0], f"{where} TOP pixel poses")[0]))
+                images.append((t, _transform(g[3][0], where), _double(g, 5)))
+        top = _top_laser(f, where)
+        if top is not None:
+            lidar.append(t)
+            if 4 in top:
+                lidar_pose.append(t)
         for label in f.get(6, []):
             boxes.append((t, _label(label, f"{where} label")))
     if calibration is None:
         raise SourceError(f"{path}: segment {segment} has no frames")
-    return _tables(segment, poses, images, lidar, lidar_pose, boxes, calibration)
+    return V1Index(_tables(poses, images, lidar, lidar_pose, boxes, calibration), frames)
+
+
+def _top_laser(f: dict, where: str) -> dict | None:
+    """The fields of the TOP laser's first return (empty without one), or None: no TOP."""
+    for laser in f.get(5, []):
+        g = _fields(laser, f"{where} laser")
+        if g.get(1, [0])[0] == TOP:
+            return _fields(g[2][0], f"{where} TOP ri_return1") if 2 in g else {}
+    return None
+
+
+def front_jpeg(record: bytes, where: str) -> bytes:
+    """The FRONT camera's JPEG of one Frame record."""
+    for img in _fields(record, where).get(4, []):
+        g = _fields(img, f"{where} image")
+        if g.get(1, [0])[0] == FRONT:
+            return bytes(g[2][0])
+    raise SourceError(f"{where}: no FRONT image")
+
+
+def top_scan(
+    record: bytes, where: str
+) -> tuple[np.ndarray | None, list[int] | None, np.ndarray | None]:
+    """The TOP first return of one Frame record: (range-image values, shape, pixel poses)."""
+    r1 = _top_laser(_fields(record, where), where)
+    if r1 is None:
+        raise SourceError(f"{where}: no TOP laser")
+    values, shape = _matrix(r1[2][0], f"{where} TOP") if 2 in r1 else (None, None)
+    pp = _matrix(r1[4][0], f"{where} TOP pixel poses")[0] if 4 in r1 else None
+    return values, shape, pp
 
 
 def _calibrations(ctx: dict, where: str) -> dict:
@@ -153,7 +196,7 @@ def _transforms(mats: list[list[float]]) -> pa.Array:
     return pa.FixedSizeListArray.from_arrays(_f64([v for m in mats for v in m]), 16)
 
 
-def _tables(segment, poses, images, lidar, lidar_pose, boxes, cal) -> dict[str, pa.Table]:
+def _tables(poses, images, lidar, lidar_pose, boxes, cal) -> dict[str, pa.Table]:
     tables = {
         "vehicle_pose": pa.table(
             {
@@ -167,29 +210,20 @@ def _tables(segment, poses, images, lidar, lidar_pose, boxes, cal) -> dict[str, 
             {
                 "key.frame_timestamp_micros": pa.array([i[0] for i in images], pa.int64()),
                 "key.camera_name": pa.array([FRONT] * len(images), pa.int8()),
-                CAM + "image": pa.array([i[1] for i in images], pa.binary()),
-                CAM + "pose.transform": _transforms([i[2] for i in images]),
-                CAM + "pose_timestamp": _f64([i[3] for i in images]),
+                CAM + "pose.transform": _transforms([i[1] for i in images]),
+                CAM + "pose_timestamp": _f64([i[2] for i in images]),
             }
         ),
         "lidar": pa.table(
             {
-                "key.frame_timestamp_micros": pa.array([x[0] for x in lidar], pa.int64()),
+                "key.frame_timestamp_micros": pa.array(lidar, pa.int64()),
                 "key.laser_name": pa.array([TOP] * len(lidar), pa.int8()),
-                LID + "range_image_return1.values": pa.array(
-                    [x[1] for x in lidar], pa.list_(pa.float32())
-                ),
-                LID + "range_image_return1.shape": pa.array(
-                    [x[2] for x in lidar], pa.list_(pa.int32())
-                ),
             }
         ),
         "lidar_pose": pa.table(
             {
-                "key.frame_timestamp_micros": pa.array([x[0] for x in lidar_pose], pa.int64()),
-                "[LiDARPoseComponent].range_image_return1.values": pa.array(
-                    [x[1] for x in lidar_pose], pa.list_(pa.float32())
-                ),
+                "key.frame_timestamp_micros": pa.array(lidar_pose, pa.int64()),
+                "key.laser_name": pa.array([TOP] * len(lidar_pose), pa.int8()),
             }
         ),
         "lidar_box": _box_table(boxes),
