@@ -13,6 +13,7 @@ from nova_data.geometry import SE3
 from nova_data.log_objects import (
     AgentBox,
     CameraFrame,
+    Deferred,
     EgoPose,
     LidarSweep,
     PoseTrack,
@@ -37,6 +38,29 @@ def test_lidar_sweep_checks_shape_and_freezes():
         LidarSweep("LIDAR_TOP", 1, np.zeros((4, 2)), SE3.identity(), POSE, Path("a.pcd.bin"))
     with pytest.raises(SourceError, match="contains NaN"):
         LidarSweep("LIDAR_TOP", 1, np.full((4, 3), np.nan), SE3.identity(), POSE)
+
+
+def test_deferred_payloads_are_read_and_checked_on_each_use():
+    reads = []
+
+    def read():
+        reads.append(1)
+        return np.ones((6, 4)) if len(reads) == 1 else np.ones((6, 2))
+
+    sweep = LidarSweep("TOP", 1, Deferred(read, "seg frame 1"), SE3.identity(), POSE)
+    assert not reads  # nothing is read at construction
+    first = sweep.load_points()
+    assert first.shape == (6, 4) and first.dtype == np.float32 and not first.flags.writeable
+    with pytest.raises(SourceError, match=r"LidarSweep\(TOP 1\)\.points: expected at least 3"):
+        sweep.load_points()  # read again (never cached) and checked again
+    assert len(reads) == 2
+    k = np.diag([1000.0, 1000.0, 1.0])
+    cam = CameraFrame(
+        "FRONT", 1, k, 16, 9, SE3.identity(), POSE, image_jpeg=Deferred(lambda: b"jpeg", "x")
+    )
+    assert cam.load_jpeg() == b"jpeg"
+    eager = CameraFrame("FRONT", 1, k, 16, 9, SE3.identity(), POSE, image_jpeg=b"raw")
+    assert eager.load_jpeg() == b"raw"
 
 
 def test_camera_frame_needs_exactly_one_image_source():

@@ -294,3 +294,25 @@ def test_bad_v1_frames_are_named(v1_only, small_record_config):
     path.write_bytes(original[: len(original) // 3])
     with pytest.raises(SourceError, match=r"truncated"):
         WaymoSource(v1_only).load(name)
+
+
+def test_row_fetcher_reads_any_order_across_row_groups(tmp_path):
+    import pyarrow as pa
+
+    from nova_data.sources.waymo.payloads import RowFetcher
+
+    path = tmp_path / "rows.parquet"
+    values = [np.full(5, i, np.float32) for i in range(11)]
+    pq.write_table(
+        pa.table({"v": pa.array(values, pa.list_(pa.float32())), "i": list(range(11))}),
+        path,
+        row_group_size=3,
+    )
+    fetcher = RowFetcher(path, ["v", "i"], batch_rows=2)
+    # In order, then backwards, then skipping into a later row group, then the last row.
+    for row in [0, 1, 2, 3, 4, 1, 0, 9, 5, 10, 10, 6]:
+        batch = fetcher.row(row)
+        assert batch.num_rows == 1 and batch.column("i")[0].as_py() == row
+        assert batch.column("v")[0].as_py() == [float(row)] * 5
+    with pytest.raises(SourceError, match=r"rows\.parquet: no row 11"):
+        fetcher.row(11)
