@@ -53,7 +53,7 @@ def main() -> None:
     for k in range(len(ds.shards.shards)):  # files are kept open per worker, as in training
         ds.shards.file(k)
     for i in random.Random(0).sample(range(len(ds)), min(30, len(ds))):
-        ds.shards._cache.clear()  # cold row group: read, decompress and decode it
+        ds.shards._cache.clear()  # cold row group: read and decompress it, decode the record
         t = time.perf_counter()
         ds[i]
         latencies.append((time.perf_counter() - t) * 1e3)

@@ -22,6 +22,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
@@ -66,14 +67,17 @@ TENSOR_KEYS = (
 def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
     """Model-ready tensors of one decoded record (missing columns are left out).
 
-    image (3, H, W) uint8 RGB; depth_tokens / depth_coverage (G, G) float32; map (L, N, N)
-    and occupancy (2, N, N) bool; goal_ids / rationale_ids (k,) int64; action (2,) float32
-    = (steer_rad, speed_norm); future (T, 3) float32 and future_valid (T,) bool.
+    image (3, H, W) uint8 RGB (a channels-first view, not contiguous); depth_tokens /
+    depth_coverage (G, G) float32; map (L, N, N) and occupancy (2, N, N) bool; goal_ids /
+    rationale_ids (k,) int64; action (2,) float32 = (steer_rad, speed_norm); future (T, 3)
+    float32 and future_valid (T,) bool.
     """
     out: dict[str, Any] = {"record_id": record.get("record_id")}
     if "camera_jpeg" in record:
-        bgr = cv2.imdecode(np.frombuffer(record["camera_jpeg"], np.uint8), cv2.IMREAD_COLOR)
-        out["image"] = torch.from_numpy(np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1)))
+        rgb = cv2.imdecode(np.frombuffer(record["camera_jpeg"], np.uint8), cv2.IMREAD_COLOR_RGB)
+        # A (3, H, W) view of the decoded (H, W, 3) pixels: no copy here (collate's stack
+        # makes the batch contiguous); decoding to RGB directly saves the channel flip.
+        out["image"] = torch.from_numpy(rgb).permute(2, 0, 1)
     pairs = {
         "depth_tokens": "depth_tokens",
         "depth_coverage": "depth_coverage",
@@ -145,16 +149,21 @@ class _Shards:
         state.update(_pid=None, _files={}, _cache=OrderedDict())
         return state
 
-    def file(self, k: int) -> pq.ParquetFile:
+    def _own_process(self) -> None:
         if self._pid != os.getpid():  # a new (worker) process: never share file handles
             self._pid, self._files, self._cache = os.getpid(), {}, OrderedDict()
+
+    def file(self, k: int) -> pq.ParquetFile:
+        self._own_process()
         if k not in self._files:
             self._files[k] = pq.ParquetFile(self.root / self.shards[k]["path"])
         return self._files[k]
 
-    def rows(self, k: int, g: int, columns: list[str] | None) -> list[dict[str, Any]]:
+    def _group(self, k: int, g: int, columns: list[str] | None) -> _RowGroup:
+        """Row group ``g`` of shard ``k`` as read (the last four are kept)."""
+        self._own_process()
         key = (k, g)
-        if self._pid == os.getpid() and key in self._cache:
+        if key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
         if self.format == "mcap":
@@ -163,13 +172,47 @@ class _Shards:
             table = read_mcap_tables(self.root / self.shards[k]["path"])
             table = table.select(columns) if columns else table
         else:
-            table = self.file(k).read_row_group(g, columns=columns)
-        cols = decode_columns(table, self.contract, self.dims)
-        rows = [{name: values[i] for name, values in cols.items()} for i in range(table.num_rows)]
-        self._cache[key] = rows
+            # One thread: the DataLoader's workers are the parallelism (one core each).
+            table = self.file(k).read_row_group(g, columns=columns, use_threads=False)
+        group = self._cache[key] = _RowGroup(table)
         while len(self._cache) > 4:
             self._cache.popitem(last=False)
-        return rows
+        return group
+
+    def rows(self, k: int, g: int, columns: list[str] | None) -> list[dict[str, Any]]:
+        """Every decoded row of a row group."""
+        group = self._group(k, g, columns)
+        if group.rows is None:
+            group.rows = self._decode(group.table)
+        return group.rows
+
+    def row(self, k: int, g: int, i: int, columns: list[str] | None) -> dict[str, Any]:
+        """Row ``i`` of a row group. The first row asked of a freshly read group is decoded
+        alone (a random access decodes one row, not 16); the next one decodes the whole
+        group in one pass (sequential reading, where decoding columns at once is faster)."""
+        group = self._group(k, g, columns)
+        if group.rows is not None:
+            return group.rows[i]
+        if not group.touched:
+            group.touched = True
+            return self._decode(group.table.slice(i, 1))[0]
+        group.rows = self._decode(group.table)
+        return group.rows[i]
+
+    def _decode(self, table: pa.Table) -> list[dict[str, Any]]:
+        cols = decode_columns(table, self.contract, self.dims)
+        return [{name: values[i] for name, values in cols.items()} for i in range(table.num_rows)]
+
+
+class _RowGroup:
+    """A row group's Arrow table and, once decoded whole, its rows."""
+
+    __slots__ = ("rows", "table", "touched")
+
+    def __init__(self, table: pa.Table) -> None:
+        self.table = table
+        self.rows: list[dict[str, Any]] | None = None
+        self.touched = False
 
 
 class ShardDataset(Dataset):
@@ -204,7 +247,7 @@ class ShardDataset(Dataset):
             raise IndexError(index)
         u = int(np.searchsorted(self._starts, index, side="right") - 1)
         k, g, _ = self.shards.units[u]
-        return self.shards.rows(k, g, self.columns)[index - int(self._starts[u])]
+        return self.shards.row(k, g, index - int(self._starts[u]), self.columns)
 
     def index_of(self, record_id: str) -> int:
         if self._ids is None:
@@ -293,5 +336,5 @@ class ShardIterableDataset(IterableDataset):
             if ((pos - self.skip) // self.batch_size) % nw != wid:
                 continue
             k, g, r = order[pos]
-            rec = self.shards.rows(k, g, self.columns)[r]
+            rec = self.shards.row(k, g, r, self.columns)
             yield self.transform(rec) if self.transform else rec

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
@@ -64,3 +65,23 @@ def test_resume_mid_epoch_continues_with_the_remaining_records(built_dataset):
     state = ds.state_dict(samples_seen=8)
     rest = _epoch(built_dataset, 0, 1, 2, state=state)
     assert rest == full[8:]
+
+
+def test_random_access_decodes_the_same_record_as_sequential_reading(built_dataset):
+    # A row asked first of a freshly read row group is decoded alone; the next row of the
+    # group decodes it whole. Both paths must give identical records, whatever the order.
+    import random
+
+    sequential = ShardDataset(built_dataset, transform=None)
+    reference = [sequential[i] for i in range(len(sequential))]
+    shuffled = ShardDataset(built_dataset, transform=None)
+    for i in random.Random(0).sample(range(len(shuffled)), len(shuffled)):
+        shuffled.shards._cache.clear()  # every access a fresh row group: one-row decode
+        got = shuffled[i]
+        assert got.keys() == reference[i].keys()
+        for key, value in got.items():
+            want = reference[i][key]
+            same = np.array_equal(value, want) if isinstance(value, np.ndarray) else value == want
+            assert same, (i, key)
+    image = ShardDataset(built_dataset)[3]["image"]
+    assert image.shape[0] == 3 and image.dtype == torch.uint8
