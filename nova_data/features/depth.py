@@ -87,13 +87,18 @@ def project_sparse(
     return sparse.reshape(height, width), uv[inside]
 
 
-def _min_pool(sparse: NDArray[np.float32], s: int) -> NDArray[np.float32]:
-    """Nearest return per s x s block (0 where a block has none), from the few non-zeros."""
+def _min_pool(
+    sparse: NDArray[np.float32], s: int, returns: NDArray[np.intp]
+) -> NDArray[np.float32]:
+    """Nearest return per s x s block (0 where a block has none), from the few non-zeros
+    (``returns``: their flat indices, ascending)."""
     h, w = sparse.shape
     hs, ws = h // s, w // s
-    rows, cols = np.nonzero(sparse[: hs * s, : ws * s])
+    rows, cols = np.divmod(returns, w)
+    inside = (rows < hs * s) & (cols < ws * s)
+    rows, cols = rows[inside], cols[inside]
     pooled = np.full(hs * ws, np.inf, np.float32)
-    np.minimum.at(pooled, (rows // s) * ws + cols // s, sparse[rows, cols])
+    np.minimum.at(pooled, (rows // s) * ws + cols // s, sparse.ravel()[returns[inside]])
     pooled[~np.isfinite(pooled)] = 0.0
     return pooled.reshape(hs, ws)
 
@@ -104,7 +109,9 @@ def complete_depth(
     """Dense depth (H, W) float32 m (0 outside coverage) and the coverage mask (H, W) bool."""
     h, w = sparse.shape
     s = cfg.completion_scale
-    small = np.minimum(_min_pool(sparse, s), cfg.max_depth_m)
+    exact = sparse > 0
+    returns = np.flatnonzero(exact)  # ~30,000 of ~900,000 pixels: index them once
+    small = np.minimum(_min_pool(sparse, s, returns), cfg.max_depth_m)
     hit = small > 0.1
     # Invert so that near points win the max-based morphology (IP-Basic).
     inv = np.where(hit, cfg.max_depth_m + 1.0 - small, 0.0).astype(np.float32)
@@ -123,10 +130,11 @@ def complete_depth(
     dense = cv2.resize(dense_small, (w, h), interpolation=cv2.INTER_NEAREST)
     valid = cv2.resize(covered.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
     # Real returns are kept exactly at full resolution.
-    exact = sparse > 0
-    dense[exact] = np.minimum(sparse[exact], cfg.max_depth_m)
+    dense.ravel()[returns] = np.minimum(sparse.ravel()[returns], cfg.max_depth_m)
     valid |= exact
-    return np.where(valid, dense, 0.0).astype(np.float32), valid
+    # dense is already 0 wherever valid is False: both were resized with the same nearest
+    # mapping from dense_small / covered, and dense_small is 0 where covered is False.
+    return dense, valid
 
 
 def depth_tokens(
@@ -138,7 +146,9 @@ def depth_tokens(
     rows = np.linspace(0, h, grid + 1).round().astype(int)
     cols = np.linspace(0, w, grid + 1).round().astype(int)
     vsum = np.add.reduceat(np.add.reduceat(np.where(valid, dense, 0.0), rows[:-1], 0), cols[:-1], 1)
-    vcnt = np.add.reduceat(np.add.reduceat(valid.astype(np.float64), rows[:-1], 0), cols[:-1], 1)
+    # Integer counts (exact, as the float64 sums of 0 / 1 were), without a float64 copy.
+    counts = np.add.reduceat(valid.view(np.uint8), rows[:-1], 0, dtype=np.int32)
+    vcnt = np.add.reduceat(counts, cols[:-1], 1).astype(np.float64)
     area = np.outer(np.diff(rows), np.diff(cols))
     tokens = np.where(vcnt > 0, vsum / np.maximum(vcnt, 1), 0.0)
     return tokens.astype(np.float32), (vcnt / area).astype(np.float32)
@@ -146,7 +156,9 @@ def depth_tokens(
 
 def depth_png16(dense: NDArray[np.float32]) -> bytes:
     """KITTI convention: uint16 = round(depth_m * 256), 0 = invalid; lossless PNG."""
-    value = np.clip(np.round(dense.astype(np.float64) * 256.0), 0, 65535).astype(np.uint16)
+    # In float32: depth * 256 is exact (a power of two), so rounding matches float64's.
+    scaled = np.asarray(dense, np.float32) * np.float32(256.0)
+    value = np.clip(np.rint(scaled, out=scaled), 0, 65535, out=scaled).astype(np.uint16)
     # RLE strategy: as small as the default on depth maps at a fraction of the time.
     params = [
         cv2.IMWRITE_PNG_COMPRESSION,
