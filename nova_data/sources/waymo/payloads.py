@@ -24,7 +24,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from nova_data.errors import SourceError
+from nova_data.formats.tfrecord import read_record_at
 from nova_data.sources.waymo.components import CAM, LID, Segment, TopScan
+from nova_data.sources.waymo.v1_frames import front_jpeg, top_scan
 
 __all__ = ["RowFetcher", "TopScan", "V1Payloads", "V2Payloads", "open_payloads"]
 
@@ -143,8 +145,6 @@ class V1Payloads:
         self._last: tuple[int, bytes] | None = None
 
     def _record(self, t: int) -> tuple[bytes, str]:
-        from nova_data.formats.tfrecord import read_record_at
-
         offset, k = self._frames[t]
         if self._last is None or self._last[0] != offset:
             # The index pass checked the CRCs; the pure-Python CRC is too slow to redo.
@@ -152,13 +152,9 @@ class V1Payloads:
         return self._last[1], f"{self.seg.tfrecord} segment {self.seg.name} frame {k}"
 
     def front_jpeg(self, t: int) -> bytes:
-        from nova_data.sources.waymo.v1_frames import front_jpeg
-
         return front_jpeg(*self._record(t))
 
     def top(self, t: int) -> TopScan:
-        from nova_data.sources.waymo.v1_frames import top_scan
-
         return top_scan(*self._record(t))
 
 
