@@ -4,8 +4,9 @@ Per frame (10 Hz, every frame is a key frame): the FRONT camera (JPEG bytes, pos
 own timestamp, Waymo intrinsics / distortion converted to OpenCV), the TOP range image
 turned into vehicle-frame points with its per-pixel poses (:mod:`.range_image`), the
 lidar boxes as world-frame agents. The JPEG and the points are deferred: read when the
-frame is converted (:mod:`.payloads`), so memory is one frame's, not the segment's. Maps come from the segment's v1 TFRecord. Waymo
-has no CAN bus: steering and speed come from the poses (Jaguar I-PACE wheelbase 2.99 m).
+frame is converted (:mod:`.payloads`), so memory is one frame's, not the segment's.
+Maps come from the segment's v1 TFRecord. Waymo has no CAN bus: steering and speed come
+from the poses (Jaguar I-PACE wheelbase 2.99 m).
 """
 
 from __future__ import annotations
