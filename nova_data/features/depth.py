@@ -130,7 +130,7 @@ def complete_depth(
     dense = cv2.resize(dense_small, (w, h), interpolation=cv2.INTER_NEAREST)
     valid = cv2.resize(covered.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
     # Real returns are kept exactly at full resolution.
-    dense.ravel()[returns] = np.minimum(sparse.ravel()[returns], cfg.max_depth_m)
+    dense.flat[returns] = np.minimum(sparse.ravel()[returns], cfg.max_depth_m)
     valid |= exact
     # dense is already 0 wherever valid is False: both were resized with the same nearest
     # mapping from dense_small / covered, and dense_small is 0 where covered is False.

@@ -110,7 +110,6 @@ class V2Payloads:
         lidar_rows: dict[int, int],
         pose_rows: dict[int, int],
     ) -> None:
-        self.seg = seg
         self._rows = (image_rows, lidar_rows, pose_rows)
         self._images = RowFetcher(seg.components["camera_image"], [CAM + "image"])
         self._lidar = RowFetcher(seg.components["lidar"], [RI_VALUES, RI_SHAPE], batch_rows=2)

@@ -298,14 +298,12 @@ def _rows_of(
     """Frame timestamp -> row number of the rows of ``component`` whose ``key`` is ``value``
     (every row when the file has no such key column)."""
     names = component_columns(seg, component)
-    if names is None:
-        if required:
-            read_columns(seg, component, {})  # raises: names the missing file
+    if names is None and not required:
         return {}
     cols = {"key.frame_timestamp_micros": pa.int64()}
-    if key in names:
+    if names and key in names:
         cols[key] = pa.int8()
-    rows = read_columns(seg, component, cols)
+    rows = read_columns(seg, component, cols)  # a missing file: SourceError naming it
     keys = rows.get(key) or [value] * len(rows["key.frame_timestamp_micros"])
     return {
         t: row
