@@ -154,3 +154,44 @@ def test_ablations_train(built_dataset, tmp_path, ablation):
         )
     )
     assert summary["steps"] == 1
+
+
+def test_action_loss_is_standardised_per_dimension():
+    from nova_data.model.losses import LossWeights, total_loss
+
+    target = torch.tensor([[0.05, 0.5], [-0.05, 0.5]])
+    out = {"action": torch.tensor([[0.0, 0.5], [0.0, 0.5]])}  # steering ignored, speed exact
+    weights = LossWeights(smoothness=0.0, collision=0.0, rationale=0.0)
+    kw = {"prev_out": None, "v_max_mps": 15.0, "wheelbase_m": 2.588}
+    batch = {"action": target}
+    _, raw = total_loss(out, batch, weights, **kw)
+    _, scaled = total_loss(out, batch, weights, action_scale=torch.tensor([0.05, 0.2]), **kw)
+    # (0.05^2 + 0) / 2 raw; standardised, a steering miss of one std costs 1 / 2.
+    assert raw["action"] == pytest.approx(0.00125) and scaled["action"] == pytest.approx(0.5)
+
+
+def test_goal_value_code_makes_neighbouring_bins_alike():
+    from nova_data.features.goals import GoalTokenizer
+    from nova_data.model.encoders import GoalEmbedding, goal_value_code
+
+    tok = GoalTokenizer()
+    code = goal_value_code(tok.vocab_size, 4)
+    assert code.shape == (tok.vocab_size, 12) and not code[:4].any()  # specials carry nothing
+    assert goal_value_code(tok.vocab_size + 1, 4) is None  # a custom tokenizer: no code
+    yaw = {round(v): tok._bin("yaw", v) for v in (-30, 10, 11)}
+    assert torch.allclose(code[yaw[10], 4], torch.sin(torch.tensor(torch.pi * 10 / 180)))
+    embed = GoalEmbedding(PRESETS["tiny"])
+    e = embed(torch.tensor([[yaw[10], yaw[11], yaw[-30], 0, 0, 0, 0, 0]]))[0]
+    assert (e[0] - e[1]).norm() < 0.5 * (e[0] - e[2]).norm()
+
+
+def test_a_run_from_before_the_goal_value_code_still_loads(tmp_path):
+    cfg = replace(PRESETS["tiny"], goal_value_code=False)
+    model = NovaDrive(cfg)
+    raw = json.loads(json.dumps(cfg.__dict__, default=list))
+    del raw["goal_value_code"]  # config.json written by an older nova-data
+    (tmp_path / "config.json").write_text(json.dumps({"model": raw}))
+    torch.save({"model": model.state_dict()}, tmp_path / "checkpoint.pt")
+    policy = Policy.load(tmp_path)
+    assert policy.model.goal.value is None
+    assert len(policy.predict(_batch(1))) == 1

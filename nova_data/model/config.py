@@ -26,6 +26,7 @@ class ModelConfig:
     depth_grid: int = 16
     goal_k: int = 8
     goal_vocab: int = 847
+    goal_value_code: bool = True  # smooth code of the built-in vocabulary's bin values
     backbone_layers: int = 2
     trainable_top: int = 2  # top backbone layers that train; the rest are frozen
     rationale_k: int = 16

@@ -11,9 +11,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from nova_data.features.goals import GoalTokenizer
 from nova_data.model.config import ModelConfig
 
-__all__ = ["DepthTokens", "GoalEmbedding", "SwinMapEncoder", "ViTEncoder"]
+__all__ = ["DepthTokens", "GoalEmbedding", "SwinMapEncoder", "ViTEncoder", "goal_value_code"]
 
 
 def _layer(d: int, heads: int) -> nn.TransformerEncoderLayer:
@@ -136,10 +137,57 @@ class DepthTokens(nn.Module):
 
 
 class GoalEmbedding(nn.Module):
+    """Goal ids (B, k) -> (B, k, d): a learned embedding per id plus, for the built-in
+    tokenizer's value bins, a linear map of a smooth code of the bin's value.
+
+    A bare embedding learns every bin on its own: the yaw bin of a sharp bend is seen a few
+    times in a small dataset and keeps its random start, so the bearing to the waypoint (which
+    alone explains ~75 % of the steering's variance in the town) is lost. The value code
+    (field one-hot; u = value / range; sin and cos of pi u, 2 pi u, 3 pi u, 4 pi u) makes
+    neighbouring bins alike; yaw's sin(pi u) is the sine of the bearing.
+    """
+
+    CODE_FREQUENCIES = 4
+
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
+        code = (
+            goal_value_code(cfg.goal_vocab, self.CODE_FREQUENCIES) if cfg.goal_value_code else None
+        )
         self.embed = nn.Embedding(cfg.goal_vocab, cfg.d_model, padding_idx=0)
         self.pos = nn.Parameter(torch.zeros(1, cfg.goal_k, cfg.d_model))
+        self.value = None
+        if code is not None:
+            nn.init.normal_(self.embed.weight, std=0.02)  # the code carries the value
+            with torch.no_grad():
+                self.embed.weight[0].zero_()
+            self.register_buffer("code", code, persistent=False)  # rebuilt from the vocab
+            self.value = nn.Linear(code.shape[1], cfg.d_model)
 
     def forward(self, ids: torch.Tensor) -> torch.Tensor:
-        return self.embed(ids) + self.pos
+        x = self.embed(ids) + self.pos
+        if self.value is not None:
+            x = x + self.value(self.code[ids])
+        return x
+
+
+def goal_value_code(vocab: int, frequencies: int) -> torch.Tensor | None:
+    """(vocab, 4 + 2 * frequencies) float32 code of the built-in goal vocabulary (zeros for
+    the special ids), or None when ``vocab`` is not the built-in tokenizer's size (a custom
+    tokenizer's ids carry no known values)."""
+    tok = GoalTokenizer()
+    if vocab != tok.vocab_size:
+        return None
+    code = torch.zeros(vocab, 4 + 2 * frequencies)
+    for field, name in enumerate(("east", "north", "yaw")):
+        b = tok.bins[name]
+        n = round((b["max"] - b["min"]) / b["step"]) + 1
+        value = b["min"] + b["step"] * torch.arange(n, dtype=torch.float64)
+        u = value / max(abs(b["min"]), abs(b["max"]))
+        k = torch.arange(1, frequencies + 1, dtype=torch.float64)
+        rows = slice(tok.offsets[name], tok.offsets[name] + n)
+        code[rows, field] = 1.0
+        code[rows, 3] = u.float()
+        code[rows, 4 : 4 + frequencies] = torch.sin(torch.pi * u[:, None] * k).float()
+        code[rows, 4 + frequencies :] = torch.cos(torch.pi * u[:, None] * k).float()
+    return code

@@ -37,6 +37,7 @@ class Policy:
         if not (run / "config.json").is_file() or not (run / "checkpoint.pt").is_file():
             raise ConfigError(f"{run}: not a training run (needs config.json and checkpoint.pt)")
         raw = json.loads((run / "config.json").read_text())["model"]
+        raw.setdefault("goal_value_code", False)  # runs trained before the value code
         names = {f.name: f for f in fields(ModelConfig)}
         cfg = ModelConfig(
             **{k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items() if k in names}

@@ -4,6 +4,11 @@ Paper weights by default: MSE(steer, speed_norm) + 0.1 x smoothness (squared cha
 predicted action between consecutive frames) + 0.05 x collision (occupancy under the 1 s
 rolled-out footprint); the rationale cross-entropy (our addition: the paper decodes a
 rationale but gives no weight) defaults to 0.01, small enough not to crowd out the action.
+
+``action_scale`` (2,) standardises the action MSE per dimension (training divides by the
+training set's standard deviations): raw speed_norm varies ~3x more than steering in
+radians, so an unscaled MSE is ~90 % speed and a model can halve it while ignoring the
+steering (docs/model.md).
 """
 
 from __future__ import annotations
@@ -39,10 +44,16 @@ def total_loss(
     prev_out: dict | None,
     v_max_mps: float,
     wheelbase_m: float,
+    action_scale: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """The weighted sum and its parts (floats, for logging)."""
+    """The weighted sum and its parts (floats, for logging); ``action`` is the MSE of the
+    actions divided by ``action_scale`` (steer rad, speed_norm) when given."""
     action = out["action"]
-    parts = {"action": F.mse_loss(action, batch["action"])}
+    if action_scale is None:
+        parts = {"action": F.mse_loss(action, batch["action"])}
+    else:
+        scale = action_scale.to(action.device, action.dtype)
+        parts = {"action": F.mse_loss(action / scale, batch["action"] / scale)}
     if weights.smoothness and prev_out is not None:
         parts["smoothness"] = smoothness_loss(action, prev_out["action"])
     if weights.collision:

@@ -98,9 +98,15 @@ def _subset_fraction(ds: ShardDataset, fraction: float) -> list[int]:
 
 
 def evaluate(
-    model: NovaDrive, loader, device, weights: LossWeights, baseline: torch.Tensor
+    model: NovaDrive,
+    loader,
+    device,
+    weights: LossWeights,
+    baseline: torch.Tensor,
+    action_scale: torch.Tensor | None = None,
 ) -> dict[str, float]:
-    """Validation loss parts and the constant-prediction baseline's action MSE."""
+    """Validation loss parts, the model's raw action MSE (``action_mse``: steer rad and
+    speed_norm, unscaled) and the constant-prediction baseline's (``baseline_action``)."""
     model.eval()
     sums: dict[str, float] = {}
     n = 0
@@ -115,8 +121,10 @@ def evaluate(
                 prev_out=None,
                 v_max_mps=model.cfg.v_max_mps,
                 wheelbase_m=model.cfg.wheelbase_m,
+                action_scale=action_scale,
             )
             b = cur["action"].shape[0]
+            parts["action_mse"] = float(((out["action"] - cur["action"]) ** 2).mean())
             for k, v in parts.items():
                 sums[k] = sums.get(k, 0.0) + v * b
             sums["baseline_action"] = (
@@ -165,6 +173,8 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         [[float(cols[i]["steer_rad"]), float(cols[i]["speed_norm"])] for i in indices]
     )
     baseline = actions.mean(0)
+    # Per-dimension standardisation of the action loss (losses.py says why).
+    action_scale = actions.std(0).clamp_min(1e-3) if len(actions) > 1 else torch.ones(2)
     model = NovaDrive(mcfg).to(device)
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
     ckpt_path = out / "checkpoint.pt"
@@ -218,6 +228,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                     prev_out=out_prev,
                     v_max_mps=mcfg.v_max_mps,
                     wheelbase_m=mcfg.wheelbase_m,
+                    action_scale=action_scale,
                 )
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -250,7 +261,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                         {
                             "step": step,
                             "epoch": epoch,
-                            **evaluate(model, val_loader, device, weights, baseline),
+                            **evaluate(model, val_loader, device, weights, baseline, action_scale),
                         }
                     )
                     + "\n"
@@ -263,15 +274,16 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
             epoch, skip = epoch + 1, 0
             continue
         break
-    final = evaluate(model, val_loader, device, weights, baseline)
+    final = evaluate(model, val_loader, device, weights, baseline, action_scale)
     summary = {
         "steps": step,
         "epochs_done": epoch,
         "validated_on": val_note,
         **final,
-        "model_val_action_mse": final.get("val_action"),
+        "model_val_action_mse": final.get("val_action_mse"),
         "constant_baseline_val_action_mse": final.get("val_baseline_action"),
         "samples_per_s": seen / max(time.perf_counter() - start, 1e-9),
+        "action_scale": [float(v) for v in action_scale],
     }
     if rank == 0:
         metrics.write(json.dumps({"step": step, "final": True, **final}) + "\n")
