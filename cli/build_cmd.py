@@ -137,6 +137,13 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option("--town-duration", type=click.FloatRange(min=2.0), default=20.0, show_default=True)
 @click.option(
+    "--town-drift",
+    type=click.FloatRange(0.0, 2.0),
+    default=0.0,
+    show_default=True,
+    help="Synthetic default: largest sideways push of the ego, m (recovery data; 0 = none).",
+)
+@click.option(
     "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."
 )
 @click.option(
@@ -184,6 +191,7 @@ def build_shards_cmd(
     max_error_rate,
     town_scenes,
     town_duration,
+    town_drift,
     seed,
     engine,
     address,
@@ -217,6 +225,7 @@ def build_shards_cmd(
             town_scenes=town_scenes,
             town_seed=seed,
             town_duration_s=town_duration,
+            town_drift_m=town_drift,
             engine=EngineConfig(
                 kind=engine, address=address, memory_mb=task_memory_mb, max_retries=max_retries
             ),

@@ -63,6 +63,7 @@ class BuildConfig:
     town_scenes: int = 2
     town_seed: int = 0
     town_duration_s: float = 20.0
+    town_drift_m: float = 0.0  # recovery pushes of the synthetic ego (town.drift), m
     engine: EngineConfig = field(default_factory=EngineConfig)
 
     def __post_init__(self) -> None:
@@ -133,17 +134,25 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     from nova_data.town.config import TownConfig
     from nova_data.town.nuscenes_export import export_nuscenes
 
+    # Everything that shapes the town is in its folder's name, so a rebuild with other
+    # town options into the same output synthesises anew instead of reusing stale drives.
+    name = f"town-seed{cfg.town_seed}-{cfg.town_scenes}x{cfg.town_duration_s:g}s"
+    if cfg.town_drift_m:
+        name += f"-drift{cfg.town_drift_m:g}m"
     if store.local is not None:
-        root = store.local / "_source" / f"town-seed{cfg.town_seed}"
+        root = store.local / "_source" / name
     else:
         # The town is read by every worker from a local path: beside a remote output it
         # lives in the user's cache (on a cluster, use --root on shared storage instead).
-        cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "nova-data"
-        name = f"town-seed{cfg.town_seed}-{cfg.town_scenes}x{cfg.town_duration_s:g}s"
-        root = cache / name
+        root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "nova-data" / name
     if not (root / cfg.version).is_dir():
         # Records use key frames only, so the town renders its camera at the 2 Hz key rate.
-        town = replace(TownConfig(), scene_duration_s=cfg.town_duration_s, camera_hz=2.0)
+        town = replace(
+            TownConfig(),
+            scene_duration_s=cfg.town_duration_s,
+            camera_hz=2.0,
+            ego_drift_m=cfg.town_drift_m,
+        )
         log.info("synthesising %d town scenes into %s", cfg.town_scenes, root)
         export_nuscenes(
             root, town, cfg.town_seed, cfg.town_scenes, version=cfg.version, workers=cfg.workers

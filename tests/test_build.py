@@ -338,3 +338,31 @@ def test_shards_are_sized_by_bytes(nuscenes_root3, small_record_config, tmp_path
     scenes = [scene for s in manifest["shards"] for scene in s["scenes"]]
     assert sorted(scenes) == ["scene-0001", "scene-0002", "scene-0003"]  # each scene in one shard
     assert validate_dataset(tmp_path / "ds") == []
+
+
+def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
+    """A rebuild with other town options into the same output synthesises anew."""
+    import nova_data.town.nuscenes_export as export
+    from nova_data.build import _dataroot
+    from nova_data.store import Store
+
+    made = []
+
+    def fake_export(root, town, seed, scenes, **kwargs):
+        made.append((root.name, town.ego_drift_m, scenes))
+        (root / kwargs["version"]).mkdir(parents=True)
+
+    monkeypatch.setattr(export, "export_nuscenes", fake_export)
+    store = Store(tmp_path / "out")
+    for cfg in (
+        BuildConfig(out=tmp_path / "out", town_scenes=2),
+        BuildConfig(out=tmp_path / "out", town_scenes=3),
+        BuildConfig(out=tmp_path / "out", town_scenes=3, town_drift_m=1.5),
+        BuildConfig(out=tmp_path / "out", town_scenes=3, town_drift_m=1.5),  # reused
+    ):
+        _dataroot(cfg, store)
+    assert made == [
+        ("town-seed0-2x20s", 0.0, 2),
+        ("town-seed0-3x20s", 0.0, 3),
+        ("town-seed0-3x20s-drift1.5m", 1.5, 3),
+    ]

@@ -108,3 +108,33 @@ def test_heading_of_route_points_east_north(town):
     pts = world.ego.route.points
     d = pts[1] - pts[0]
     assert math.isclose(math.atan2(d[1], d[0]), world.ego.state.yaw_rad, abs_tol=0.05)
+
+
+def test_recovery_drift_pushes_the_ego_off_centre_and_the_expert_steers_back(town):
+    from dataclasses import replace
+
+    drifting = Town.generate(replace(CONFIG, ego_drift_m=1.5), seed=3)
+    still, pushed = (record_drive(World(t, scene_seed=1), 20.0) for t in (town, drifting))
+
+    def offsets(log):
+        """Signed distance of the rear axle from the route, m (left of it positive)."""
+        out = []
+        for p in log.ego[:, :2]:
+            i = min(int(np.argmin(np.linalg.norm(log.route_xy - p, axis=1))), len(log.route_xy) - 2)
+            t, r = log.route_xy[i + 1] - log.route_xy[i], p - log.route_xy[i]
+            out.append((t[0] * r[1] - t[1] * r[0]) / np.linalg.norm(t))
+        return np.array(out)
+
+    assert np.array_equal(still.route_xy, pushed.route_xy)  # same start, goal, traffic draws
+    assert np.abs(offsets(still)).max() < 0.4 and np.abs(offsets(pushed)).max() > 0.6
+    # A push slides the car without turning it: the bicycle relation between steering and
+    # yaw rate (what the records' steering labels come from) still holds throughout.
+    speed, steer, yaw_rate = pushed.ego[:, 3], pushed.ego[:, 4], pushed.ego[:, 6]
+    moving = speed > 2.0
+    assert np.allclose(speed * np.tan(steer) / pushed.wheelbase_m, yaw_rate, atol=0.02)
+    assert np.allclose(np.diff(pushed.ego[:, 2]) / np.diff(pushed.t_s), yaw_rate[1:], atol=0.05)
+    # The expert steers against the push: more right (negative) the further left it is.
+    off = offsets(pushed)
+    assert np.corrcoef(off[moving], steer[moving] - steer[moving].mean())[0, 1] < -0.3
+    with pytest.raises(ConfigError, match="ego_drift_m"):
+        TownConfig(ego_drift_m=3.0)

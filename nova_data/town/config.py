@@ -79,6 +79,8 @@ class TownConfig:
         camera_hz: camera rate (nuScenes CAM_FRONT runs at 12 Hz).
         lidar_hz: LiDAR rate (20 Hz for nuScenes).
         route_length_m: (min, max) length of the ego's planned route, m.
+        ego_drift_m: largest sideways push of the expert ego, m (0 = none): recovery data
+            for training policies (town.drift); the world's other draws stay the same.
     """
 
     grid: tuple[int, int] = (3, 3)
@@ -96,6 +98,7 @@ class TownConfig:
     lane_width_m: float = 3.5
     shoulder_m: float = 2.5
     speed_limit_mps: float = 11.0
+    ego_drift_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.location not in LOCATIONS:
@@ -108,6 +111,8 @@ class TownConfig:
             raise ConfigError("image_size: both sides must be at least 16 px")
         if self.vehicles < 0 or self.pedestrians < 0 or self.parked_per_road < 0:
             raise ConfigError("vehicles, pedestrians, parked_per_road: must not be negative")
+        if not 0.0 <= self.ego_drift_m <= 2.0:
+            raise ConfigError(f"ego_drift_m: must be in [0, 2] m, got {self.ego_drift_m}")
 
     @property
     def spec(self) -> LocationSpec:

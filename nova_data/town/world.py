@@ -14,6 +14,7 @@ import numpy as np
 
 from nova_data.errors import ConfigError
 from nova_data.town.config import TownConfig
+from nova_data.town.drift import EgoDrift
 from nova_data.town.driver import Vehicle, VehicleState
 from nova_data.town.layout import CAR_SIZE_LWH, PED_SIZE_LWH, TownLayout, build_layout
 from nova_data.town.network import JUNCTION_RADIUS_M, RoadNetwork, generate_network
@@ -73,6 +74,11 @@ class World:
             if npc is not None:
                 self.vehicles.append(npc)
         self.pedestrians = self._spawn_pedestrians()
+        self.drift = (
+            EgoDrift(np.random.default_rng([town.seed, scene_seed, 0xD21F]), self.cfg.ego_drift_m)
+            if self.cfg.ego_drift_m > 0
+            else None
+        )
 
     # ---- spawning -------------------------------------------------------------------------
     def _road_lanes(self) -> list[str]:
@@ -269,6 +275,11 @@ class World:
                 v.set_motion(float(ego_command[0]), max(float(ego_command[1]), 0.0), dt)
             else:
                 v.advance(plan[0], plan[1], dt)
+        if self.drift is not None and ego_command is None:
+            st = self.ego.state
+            lateral = self.drift.lateral_speed(self.t_s, st.speed_mps) * dt
+            st.x_m -= lateral * math.sin(st.yaw_rad)
+            st.y_m += lateral * math.cos(st.yaw_rad)
         for ped in self.pedestrians:
             ped.step(dt, self._road_busy(ped))
         self._release_junctions()
