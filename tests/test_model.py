@@ -119,6 +119,15 @@ def test_train_resume_checkpoint_and_inference(built_dataset, tmp_path):
     assert (
         summary["constant_baseline_val_action_mse"] >= 0 and (out / "loss.png").stat().st_size > 0
     )
+    # The raw action MSE (not the standardised loss) is what the summary compares, per
+    # dimension too; the constant's is the same mean over both dimensions.
+    assert summary["model_val_action_mse"] == pytest.approx(
+        (summary["val_steer_mse"] + summary["val_speed_norm_mse"]) / 2
+    )
+    assert summary["constant_baseline_val_action_mse"] == pytest.approx(
+        (summary["val_baseline_steer_mse"] + summary["val_baseline_speed_norm_mse"]) / 2
+    )
+    assert len(summary["action_scale"]) == 2 and min(summary["action_scale"]) > 0
     again = CliRunner().invoke(cli, [*args[:5], "--steps", "5", "--batch-size", "4", "--resume"])
     assert again.exit_code == 0, again.output
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]

@@ -12,7 +12,8 @@ __all__ = ["loss_curve"]
 
 
 def loss_curve(metrics_jsonl: Path, out_png: Path, size: tuple[int, int] = (640, 360)) -> None:
-    """Training loss (blue) and validation action loss (orange) against the step, log scale."""
+    """Training loss (blue) and the validation action loss (orange; standardised MSE) against
+    the step, log scale."""
     rows = [
         json.loads(line) for line in Path(metrics_jsonl).read_text().splitlines() if line.strip()
     ]
@@ -41,7 +42,7 @@ def loss_curve(metrics_jsonl: Path, out_png: Path, size: tuple[int, int] = (640,
                 cv2.circle(img, px(*series[0]), 4, colour, -1)
     cv2.putText(
         img,
-        "loss (blue: train, orange: val action MSE), log scale",
+        "loss (blue: train, orange: val action loss, standardised), log scale",
         (40, 20),
         cv2.FONT_HERSHEY_SIMPLEX,
         0.45,

@@ -106,7 +106,8 @@ def evaluate(
     action_scale: torch.Tensor | None = None,
 ) -> dict[str, float]:
     """Validation loss parts, the model's raw action MSE (``action_mse``: steer rad and
-    speed_norm, unscaled) and the constant-prediction baseline's (``baseline_action``)."""
+    speed_norm, unscaled; also ``steer_mse`` and ``speed_norm_mse``) and the constant
+    baseline's (``baseline_action``, ``baseline_steer_mse``, ``baseline_speed_norm_mse``)."""
     model.eval()
     sums: dict[str, float] = {}
     n = 0
@@ -124,13 +125,16 @@ def evaluate(
                 action_scale=action_scale,
             )
             b = cur["action"].shape[0]
-            parts["action_mse"] = float(((out["action"] - cur["action"]) ** 2).mean())
+            err = (out["action"] - cur["action"]) ** 2
+            base = (cur["action"] - baseline.to(device)) ** 2
+            parts["action_mse"] = float(err.mean())
+            parts["baseline_action"] = float(base.mean())
+            # Per dimension too: the combined MSE is mostly speed (losses.py).
+            for j, name in enumerate(("steer", "speed_norm")):
+                parts[f"{name}_mse"] = float(err[:, j].mean())
+                parts[f"baseline_{name}_mse"] = float(base[:, j].mean())
             for k, v in parts.items():
                 sums[k] = sums.get(k, 0.0) + v * b
-            sums["baseline_action"] = (
-                sums.get("baseline_action", 0.0)
-                + float(((cur["action"] - baseline.to(device)) ** 2).mean()) * b
-            )
             n += b
     model.train()
     return {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
