@@ -27,7 +27,8 @@ class EgoDrift:
     """Push schedule of one scene: ``lateral_speed(t, speed)`` -> m/s, left positive.
 
     ``peak_m``: the largest push (each push draws D from [0.4, 1] x peak_m, either side).
-    Draws come from their own generator, so turning drift on leaves the traffic unchanged.
+    Draws come from their own generator, so turning drift on leaves the start, goal and
+    traffic draws unchanged (the traffic still reacts to where the pushed ego is).
     """
 
     def __init__(self, rng: np.random.Generator, peak_m: float) -> None:
