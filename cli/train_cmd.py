@@ -42,6 +42,20 @@ from nova_data.model.config import ABLATIONS, PRESETS
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--val-every", type=click.IntRange(min=1), default=100, show_default=True)
+@click.option(
+    "--lr-schedule",
+    type=click.Choice(["constant", "cosine"]),
+    default="constant",
+    show_default=True,
+    help="cosine: from --lr down to --lr / 20 at the last step.",
+)
+@click.option(
+    "--balance-steer",
+    type=click.FloatRange(min=0.0, max=1.0),
+    default=0.0,
+    show_default=True,
+    help="Weight frames by inverse frequency of |steer| to this power (0 off, 1 balanced).",
+)
 def train_cmd(
     data,
     out,
@@ -56,6 +70,8 @@ def train_cmd(
     init,
     seed,
     val_every,
+    lr_schedule,
+    balance_steer,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
     from nova_data.model.train import TrainConfig, train
@@ -74,6 +90,8 @@ def train_cmd(
         init=init,
         seed=seed,
         val_every=val_every,
+        lr_schedule=lr_schedule,
+        balance_steer=balance_steer,
     )
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
 

@@ -11,6 +11,7 @@ from click.testing import CliRunner
 from nova_data_cli.main import cli
 
 from nova_data import ShardDataset, collate
+from nova_data.errors import ConfigError
 from nova_data.model.config import ABLATIONS, PRESETS, apply_ablation
 from nova_data.model.inference import Policy
 from nova_data.model.losses import smoothness_loss
@@ -204,3 +205,62 @@ def test_a_run_from_before_the_goal_value_code_still_loads(tmp_path):
     policy = Policy.load(tmp_path)
     assert policy.model.goal.value is None
     assert len(policy.predict(_batch(1))) == 1
+
+
+def test_steer_balance_weights_rare_sharp_frames_up_and_keeps_the_mean():
+    import numpy as np
+
+    from nova_data.model.balance import SteerBalance
+    from nova_data.model.losses import LossWeights, total_loss
+
+    steer = np.array([0.0] * 90 + [0.2] * 10)  # 90 % straight, 10 % sharp
+    flat = SteerBalance(steer, 0.0)
+    half, full = SteerBalance(steer, 0.5), SteerBalance(steer, 1.0)
+    s = torch.tensor(steer, dtype=torch.float32)
+    assert torch.allclose(flat(s), torch.ones(100))
+    for bal in (half, full):
+        assert bal(s).mean() == pytest.approx(1.0, rel=1e-5)  # the loss keeps its size
+    ratio = lambda bal: float(bal(torch.tensor([0.2]))[0] / bal(torch.tensor([0.0]))[0])  # noqa: E731
+    assert ratio(half) == pytest.approx(3.0, rel=1e-4) and ratio(full) == pytest.approx(9.0)
+    assert float(full(torch.tensor([-0.2]))[0]) == float(full(torch.tensor([0.2]))[0])
+    assert float(full(torch.tensor([5.0]))[0]) > 0  # beyond the top bin: the open last bin
+    with pytest.raises(ValueError):
+        SteerBalance(steer, -1.0)
+    # In the loss: a miss on the sharp frame costs 9x a miss on the straight one.
+    weights = LossWeights(smoothness=0.0, collision=0.0, rationale=0.0)
+    kw = {"prev_out": None, "v_max_mps": 15.0, "wheelbase_m": 2.588}
+    target = torch.tensor([[0.0, 0.0], [0.2, 0.0]])
+    w = full(target[:, 0])
+    miss_sharp = {"action": torch.tensor([[0.0, 0.0], [0.1, 0.0]])}
+    miss_straight = {"action": torch.tensor([[0.1, 0.0], [0.2, 0.0]])}
+    _, a = total_loss(miss_sharp, {"action": target}, weights, sample_weight=w, **kw)
+    _, b = total_loss(miss_straight, {"action": target}, weights, sample_weight=w, **kw)
+    assert a["action"] == pytest.approx(9.0 * b["action"], rel=1e-4)
+
+
+def test_cosine_schedule_runs_from_lr_to_a_twentieth_and_depends_on_the_step_only():
+    from nova_data.model.train import TrainConfig, learning_rate
+
+    cos = TrainConfig(data=".", out=".", lr=1e-3, steps=11, lr_schedule="cosine")
+    lrs = [learning_rate(cos, s, 11) for s in range(11)]
+    assert lrs[0] == pytest.approx(1e-3) and lrs[-1] == pytest.approx(5e-5)
+    assert lrs[5] == pytest.approx((1e-3 + 5e-5) / 2)
+    assert all(a > b for a, b in zip(lrs, lrs[1:]))
+    flat = TrainConfig(data=".", out=".", lr=1e-3, steps=11)
+    assert {learning_rate(flat, s, 11) for s in range(11)} == {1e-3}
+    with pytest.raises(ConfigError):
+        TrainConfig(data=".", out=".", lr_schedule="step")
+
+
+def test_balance_steer_option_trains_and_is_recorded(built_dataset, tmp_path):
+    out = tmp_path / "balanced"
+    args = ["train", "--data", str(built_dataset), "--out", str(out), "--steps", "2"]
+    extra = ["--batch-size", "4", "--balance-steer", "0.5", "--lr-schedule", "cosine"]
+    result = CliRunner().invoke(cli, [*args, *extra, "--lr", "1e-3"])
+    assert result.exit_code == 0, result.output
+    train_cfg = json.loads((out / "config.json").read_text())["train"]
+    assert train_cfg["balance_steer"] == 0.5 and train_cfg["lr_schedule"] == "cosine"
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["lr"] for r in rows if "lr" in r] == pytest.approx([1e-3, 5e-5])
+    bad = CliRunner().invoke(cli, [*args, "--balance-steer", "2"])
+    assert bad.exit_code != 0 and "balance-steer" in bad.output

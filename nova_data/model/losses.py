@@ -45,15 +45,20 @@ def total_loss(
     v_max_mps: float,
     wheelbase_m: float,
     action_scale: torch.Tensor | None = None,
+    sample_weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """The weighted sum and its parts (floats, for logging); ``action`` is the MSE of the
-    actions divided by ``action_scale`` (steer rad, speed_norm) when given."""
+    actions divided by ``action_scale`` (steer rad, speed_norm) when given, each frame's
+    error times its ``sample_weight`` (B,) when given (model/balance.py)."""
     action = out["action"]
-    if action_scale is None:
-        parts = {"action": F.mse_loss(action, batch["action"])}
-    else:
+    pred, target = action, batch["action"]
+    if action_scale is not None:
         scale = action_scale.to(action.device, action.dtype)
-        parts = {"action": F.mse_loss(action / scale, batch["action"] / scale)}
+        pred, target = pred / scale, target / scale
+    err = ((pred - target) ** 2).mean(1)
+    if sample_weight is not None:
+        err = err * sample_weight.to(err.device, err.dtype)
+    parts = {"action": err.mean()}
     if weights.smoothness and prev_out is not None:
         parts["smoothness"] = smoothness_loss(action, prev_out["action"])
     if weights.collision:

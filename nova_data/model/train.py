@@ -23,11 +23,14 @@ from torch.utils.data import DataLoader, Sampler
 
 from nova_data.dataset import ShardDataset, collate
 from nova_data.errors import ConfigError, ShardError
+from nova_data.model.balance import SteerBalance
 from nova_data.model.config import PRESETS, ModelConfig, apply_ablation
 from nova_data.model.losses import LossWeights, total_loss
 from nova_data.model.novadrive import NovaDrive
 
-__all__ = ["TrainConfig", "model_config_for", "train"]
+__all__ = ["LR_SCHEDULES", "TrainConfig", "learning_rate", "model_config_for", "train"]
+
+LR_SCHEDULES = ("constant", "cosine")
 
 
 @dataclass(frozen=True)
@@ -46,10 +49,14 @@ class TrainConfig:
     seed: int = 0
     num_workers: int = 0
     val_every: int = 100  # steps between validations (and at the end)
+    balance_steer: float = 0.0  # power of the steering-balanced loss weights (model/balance.py)
+    lr_schedule: str = "constant"  # constant | cosine (to lr / 20 at the last step)
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
             raise ConfigError(f"preset: {self.preset!r} is not one of {sorted(PRESETS)}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"lr_schedule: {self.lr_schedule!r} is not one of {LR_SCHEDULES}")
         if self.epochs is None and self.steps is None:
             object.__setattr__(self, "epochs", 10)
 
@@ -67,6 +74,16 @@ class _EpochSampler(Sampler):
 
     def __len__(self) -> int:
         return len(self.order)
+
+
+def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
+    """The learning rate of optimiser step ``step`` (0-based). A function of the step
+    alone, so a resumed run continues the same schedule."""
+    if cfg.lr_schedule == "constant" or total_steps <= 1:
+        return cfg.lr
+    floor = cfg.lr / 20.0
+    progress = min(step / (total_steps - 1), 1.0)
+    return floor + (cfg.lr - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
 def model_config_for(preset: str, manifest: dict, ablation: str | None) -> ModelConfig:
@@ -179,6 +196,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     baseline = actions.mean(0)
     # Per-dimension standardisation of the action loss (losses.py says why).
     action_scale = actions.std(0).clamp_min(1e-3) if len(actions) > 1 else torch.ones(2)
+    balance = SteerBalance(actions[:, 0].numpy(), cfg.balance_steer) if cfg.balance_steer else None
     model = NovaDrive(mcfg).to(device)
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
     ckpt_path = out / "checkpoint.pt"
@@ -233,7 +251,10 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                     v_max_mps=mcfg.v_max_mps,
                     wheelbase_m=mcfg.wheelbase_m,
                     action_scale=action_scale,
+                    sample_weight=None if balance is None else balance(cur["action"][:, 0]),
                 )
+            for group in opt.param_groups:
+                group["lr"] = learning_rate(cfg, step, total_steps)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -244,6 +265,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                 "step": step,
                 "epoch": epoch,
                 "loss": float(loss.detach()),
+                "lr": opt.param_groups[0]["lr"],
                 **parts,
                 "samples_per_s": seen / max(time.perf_counter() - start, 1e-9),
             }
