@@ -49,7 +49,14 @@ import click
     default=None,
     help="Cap every episode's time limit (smoke runs; SR then means reached within the cap).",
 )
-def score_cmd(run, town, data, episodes, seed, out, baselines, plots, mcap, max_episode_s) -> None:
+@click.option(
+    "--safety-override",
+    is_flag=True,
+    help="Closed loop: also score the model with the safety monitor's brake override on.",
+)
+def score_cmd(
+    run, town, data, episodes, seed, out, baselines, plots, mcap, max_episode_s, safety_override
+) -> None:
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards."""
     if data is not None:
         from nova_data.model.inference import Policy
@@ -69,13 +76,25 @@ def score_cmd(run, town, data, episodes, seed, out, baselines, plots, mcap, max_
 
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []
-    with click.progressbar(length=len(controllers) + (run is not None), label="scoring") as bar:
+    model_rows = [False, True] if safety_override else [False]
+    if safety_override and run is None:
+        raise click.UsageError("--safety-override needs --checkpoint")
+    n_rows = len(controllers) + (len(model_rows) if run is not None else 0)
+    with click.progressbar(length=n_rows, label="scoring") as bar:
         for controller in controllers:
             results = run_episodes(controller, episodes, seed=seed, max_episode_s=max_episode_s)
             rows.append(summarize(results))
             bar.update(1)
-        if run is not None:
-            rows.append(score_run(run, episodes, seed=seed, max_episode_s=max_episode_s))
+        for override in model_rows if run is not None else []:
+            rows.append(
+                score_run(
+                    run,
+                    episodes,
+                    seed=seed,
+                    max_episode_s=max_episode_s,
+                    brake_override=override,
+                )
+            )
             bar.update(1)
     if not rows:
         raise click.UsageError("nothing to score: give --checkpoint or keep --baselines")

@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
 from click.testing import CliRunner
 from nova_data_cli.main import cli
 
+from nova_data import ShardDataset
 from nova_data.scoring.closed_loop import EpisodeResult, bootstrap_ci, run_episodes, summarize
 from nova_data.scoring.controllers import ConstantVelocity, Expert
 from nova_data.scoring.report import table_markdown
@@ -87,6 +89,32 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
         "lane-following (no goal)",
     ]
     assert rows[0]["SR"] == 1.0 and rows[1]["SR"] == 0.0
+    # The model in closed loop, plain and with the safety monitor's brake override.
+    args = ["score", "--checkpoint", str(run), "--town", "--episodes", "1", "--no-baselines"]
+    result = CliRunner().invoke(
+        cli, [*args, "--safety-override", "--max-episode-s", "2", "--no-plots", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    rows = json.loads((out / "table1.json").read_text())
+    assert [r["method"] for r in rows] == [
+        "NovaDrive (model)",
+        "NovaDrive (model) + safety override",
+    ]
+    assert all(r["episodes_detail"][0]["time_s"] <= 2.0 + 0.1 + 1e-6 for r in rows)
+
+
+def test_brake_override_stops_a_flagged_action(built_dataset, tmp_path):
+    from nova_data.model.inference import Policy
+
+    run = tmp_path / "run"
+    args = ["train", "--data", str(built_dataset), "--out", str(run), "--steps", "1"]
+    assert CliRunner().invoke(cli, [*args, "--batch-size", "4"]).exit_code == 0
+    sample = ShardDataset(built_dataset)[0]
+    sample["occupancy"] = torch.ones_like(sample["occupancy"])  # every cell occupied
+    plain = Policy.load(run).predict(sample)[0]
+    braked = Policy.load(run, brake_override=True).predict(sample)[0]
+    assert plain["unsafe"] and braked["unsafe"] and braked["speed_mps"] == 0.0
+    assert braked["steer_rad"] == plain["steer_rad"]  # the override brakes, it does not steer
 
 
 def test_paired_delta_and_table2():

@@ -149,11 +149,13 @@ def score_run(
     name: str | None = None,
     town: TownConfig = MODEL_TOWN,
     max_episode_s: float | None = None,
+    brake_override: bool = False,
 ) -> dict:
-    """Closed-loop summary of the model of a training run folder (rendered sensors)."""
+    """Closed-loop summary of the model of a training run folder (rendered sensors);
+    ``brake_override`` drives it with the safety monitor's override on."""
     from nova_data.scoring.controllers import ModelDriver
 
-    driver = ModelDriver.from_run(run, name)
+    driver = ModelDriver.from_run(run, name, brake_override=brake_override)
     results = run_episodes(
         driver, episodes, seed=seed, render=True, config=town, max_episode_s=max_episode_s
     )

@@ -84,12 +84,18 @@ class ModelDriver:
         self.name = name or self.name
 
     @classmethod
-    def from_run(cls, run: Path, name: str | None = None) -> ModelDriver:
+    def from_run(
+        cls, run: Path, name: str | None = None, *, brake_override: bool = False
+    ) -> ModelDriver:
         """The model of a ``nova-data train`` run folder, fed records built with the
-        record config of the shards it was trained on (from their manifest)."""
+        record config of the shards it was trained on (from their manifest).
+        ``brake_override``: the safety monitor sets the speed to 0 when the 1 s rollout of
+        the predicted action is flagged (the paper's safety override)."""
         from nova_data.model.inference import Policy
 
-        policy = Policy.load(run)
+        policy = Policy.load(run, brake_override=brake_override)
+        if brake_override and name is None:
+            name = f"{cls.name} + safety override"
         data = Path(json.loads((Path(run) / "config.json").read_text())["train"]["data"])
         manifest = json.loads((data / "manifest.json").read_text())
         return cls(policy, RecordConfig.from_dict(manifest["config"]["record"]), name)
