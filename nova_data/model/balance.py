@@ -1,11 +1,12 @@
 """Steering-balanced weights for the action loss (``nova-data train --balance-steer P``).
 
 Driving logs are mostly straight: in the town 72 % of the training frames steer less than
-0.03 rad and 6 % more than 0.15 rad. Trained on them unweighted, the tiny model predicts
-about half the expert's steering in bends, on its own training frames too (docs/model.md),
-and in closed loop it runs wide and leaves the road. Weighting each frame by the inverse
-frequency of its steering magnitude, raised to the power P (0 = off, 0.5 = square root,
-1 = every magnitude bin counts the same), moves the fit towards the rare sharp frames.
+0.03 rad and 6 % more than 0.15 rad. Weighting each frame by the inverse frequency of its
+steering magnitude, raised to the power P (0 = off, 0.5 = square root, 1 = every magnitude
+bin counts the same), moves the fit towards the rare sharp frames. Measured on the town it
+adds nothing: the tiny model's under-fit bends came from a constant learning rate, which
+``--lr-schedule cosine`` fixes (docs/benchmarks.md). It is here for logs that are even
+more dominated by straight driving.
 """
 
 from __future__ import annotations

@@ -77,8 +77,9 @@ class _EpochSampler(Sampler):
 
 
 def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
-    """The learning rate of optimiser step ``step`` (0-based). A function of the step
-    alone, so a resumed run continues the same schedule."""
+    """The learning rate of optimiser step ``step`` (0-based) of ``total_steps``. A
+    function of the two alone, so a resumed run with the same ``--steps`` continues the
+    same schedule."""
     if cfg.lr_schedule == "constant" or total_steps <= 1:
         return cfg.lr
     floor = cfg.lr / 20.0
