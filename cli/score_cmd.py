@@ -76,16 +76,16 @@ def score_cmd(
 
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []
-    model_rows = [False, True] if safety_override else [False]
     if safety_override and run is None:
         raise click.UsageError("--safety-override needs --checkpoint")
-    n_rows = len(controllers) + (len(model_rows) if run is not None else 0)
-    with click.progressbar(length=n_rows, label="scoring") as bar:
+    # One model row per brake-override setting: off, and on with --safety-override.
+    overrides = [] if run is None else [False, True] if safety_override else [False]
+    with click.progressbar(length=len(controllers) + len(overrides), label="scoring") as bar:
         for controller in controllers:
             results = run_episodes(controller, episodes, seed=seed, max_episode_s=max_episode_s)
             rows.append(summarize(results))
             bar.update(1)
-        for override in model_rows if run is not None else []:
+        for override in overrides:
             rows.append(
                 score_run(
                     run,
