@@ -56,6 +56,13 @@ from nova_data.model.config import ABLATIONS, PRESETS
     show_default=True,
     help="Weight frames by inverse frequency of |steer| to this power (0 off, 1 balanced).",
 )
+@click.option(
+    "--speed-loss",
+    type=click.Choice(["linear", "sqrt"]),
+    default="linear",
+    show_default=True,
+    help="sqrt: compare speeds as sqrt(v + c), weighing errors near a stop more (docs/model.md).",
+)
 def train_cmd(
     data,
     out,
@@ -72,6 +79,7 @@ def train_cmd(
     val_every,
     lr_schedule,
     balance_steer,
+    speed_loss,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
     from nova_data.model.train import TrainConfig, train
@@ -92,6 +100,7 @@ def train_cmd(
         val_every=val_every,
         lr_schedule=lr_schedule,
         balance_steer=balance_steer,
+        speed_loss=speed_loss,
     )
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
 

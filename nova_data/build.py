@@ -131,12 +131,13 @@ def _read_split_file(path: Path | None) -> dict[str, str]:
 def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     if cfg.source in ("nuscenes", "waymo"):
         return Path(cfg.root)
-    from nova_data.town.config import TownConfig
+    from nova_data.town.config import DRIVE_REVISION, TownConfig
     from nova_data.town.nuscenes_export import export_nuscenes
 
-    # Everything that shapes the town is in its folder's name, so a rebuild with other
-    # town options into the same output synthesises anew instead of reusing stale drives.
-    name = f"town-seed{cfg.town_seed}-{cfg.town_scenes}x{cfg.town_duration_s:g}s"
+    # Everything that shapes the town is in its folder's name (the drive revision too), so
+    # a rebuild with other town options, or by a version whose drivers behave otherwise,
+    # synthesises anew instead of reusing stale drives.
+    name = f"town-r{DRIVE_REVISION}-seed{cfg.town_seed}-{cfg.town_scenes}x{cfg.town_duration_s:g}s"
     if cfg.town_drift_m:
         name += f"-drift{cfg.town_drift_m:g}m"
     if store.local is not None:

@@ -362,7 +362,7 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
     ):
         _dataroot(cfg, store)
     assert made == [
-        ("town-seed0-2x20s", 0.0, 2),
-        ("town-seed0-3x20s", 0.0, 3),
-        ("town-seed0-3x20s-drift1.5m", 1.5, 3),
+        ("town-r2-seed0-2x20s", 0.0, 2),
+        ("town-r2-seed0-3x20s", 0.0, 3),
+        ("town-r2-seed0-3x20s-drift1.5m", 1.5, 3),
     ]

@@ -238,6 +238,42 @@ def test_steer_balance_weights_rare_sharp_frames_up_and_keeps_the_mean():
     assert a["action"] == pytest.approx(9.0 * b["action"], rel=1e-4)
 
 
+def test_sqrt_speed_loss_weighs_slow_errors_and_pulls_a_stop_mix_below_its_mean():
+    from nova_data.model.losses import SQRT_SPEED_OFFSET, LossWeights, speed_code, total_loss
+
+    v = torch.tensor([-0.01, 0.0, 0.02, 0.5, 1.0])
+    code = speed_code(v, "sqrt")
+    assert abs(float(code[1])) < 1e-6 and torch.all(code[1:] > code[:-1])  # monotone, 0 at 0
+    assert torch.equal(speed_code(v, "linear"), v)
+    slope_at_0 = 1 / (2 * SQRT_SPEED_OFFSET**0.5)
+    assert float(code[0]) == pytest.approx(-0.01 * slope_at_0)  # the tangent below 0
+    with pytest.raises(ValueError):
+        speed_code(v, "log")
+    # Waiting at a stop line (three frames at 0) mixed with pulling away (0.06 = 0.9 m/s):
+    # the best single prediction is the mean (0.225 m/s) under the linear loss, and below
+    # the rule's 0.3 m/s under the sqrt code by a wider margin.
+    weights = LossWeights(smoothness=0.0, collision=0.0, rationale=0.0)
+    kw = {"prev_out": None, "v_max_mps": 15.0, "wheelbase_m": 2.588}
+    target = torch.tensor([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.06]])
+    grid = torch.linspace(0.0, 0.06, 601)
+
+    def best(space: str) -> float:
+        losses = [
+            total_loss(
+                {"action": torch.tensor([[0.0, float(g)]] * 4)},
+                {"action": target},
+                weights,
+                speed_space=space,
+                **kw,
+            )[1]["action"]
+            for g in grid
+        ]
+        return float(grid[int(torch.tensor(losses).argmin())]) * 15.0
+
+    assert best("linear") == pytest.approx(0.225, abs=0.002)
+    assert best("sqrt") < 0.15
+
+
 def test_cosine_schedule_runs_from_lr_to_a_twentieth_and_depends_on_the_step_only():
     from nova_data.model.train import TrainConfig, learning_rate
 
@@ -256,10 +292,11 @@ def test_balance_steer_option_trains_and_is_recorded(built_dataset, tmp_path):
     out = tmp_path / "balanced"
     args = ["train", "--data", str(built_dataset), "--out", str(out), "--steps", "2"]
     extra = ["--batch-size", "4", "--balance-steer", "0.5", "--lr-schedule", "cosine"]
-    result = CliRunner().invoke(cli, [*args, *extra, "--lr", "1e-3"])
+    result = CliRunner().invoke(cli, [*args, *extra, "--lr", "1e-3", "--speed-loss", "sqrt"])
     assert result.exit_code == 0, result.output
     train_cfg = json.loads((out / "config.json").read_text())["train"]
     assert train_cfg["balance_steer"] == 0.5 and train_cfg["lr_schedule"] == "cosine"
+    assert train_cfg["speed_loss"] == "sqrt"
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["lr"] for r in rows if "lr" in r] == pytest.approx([1e-3, 5e-5])
     bad = CliRunner().invoke(cli, [*args, "--balance-steer", "2"])

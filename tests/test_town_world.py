@@ -103,6 +103,23 @@ def test_traffic_light_cycles_through_phases(town):
         assert sum(world.light_state(k, t) != "RED" for k in same) <= 1
 
 
+@pytest.mark.parametrize("wait_s", [3.0, 1.0])
+def test_a_stop_sign_is_held_for_the_configured_wait(wait_s):
+    from dataclasses import replace
+
+    town = Town.generate(replace(CONFIG, stop_sign_wait_s=wait_s), seed=0)
+    world = World(town, scene_seed=0)
+    sid = next(k for k, s in town.network.stop_lines.items() if s.kind == "STOP_SIGN")
+    car = world.ego
+    car.state.speed_mps = 0.0  # stopped 1 m before the line
+    assert not world.may_pass(car, sid, 1.0, 10.0)  # arrives
+    assert not world.may_pass(car, sid, 1.0, 10.0 + wait_s - 0.05)
+    assert world.may_pass(car, sid, 1.0, 10.0 + wait_s)
+    assert sid in car.cleared
+    with pytest.raises(ConfigError, match="stop_sign_wait_s"):
+        TownConfig(stop_sign_wait_s=-1.0)
+
+
 def test_heading_of_route_points_east_north(town):
     world = World(town, scene_seed=0)
     pts = world.ego.route.points

@@ -9,10 +9,17 @@ rationale but gives no weight) defaults to 0.01, small enough not to crowd out t
 training set's standard deviations): raw speed_norm varies ~3x more than steering in
 radians, so an unscaled MSE is ~90 % speed and a model can halve it while ignoring the
 steering (docs/model.md).
+
+``speed_space="sqrt"`` compares speeds as ``sqrt(v + c) - sqrt(c)`` (:func:`speed_code`)
+instead of ``v`` (speed_norm). The rules that end closed-loop episodes are decided near
+0 m/s (a stop sign needs < 0.3 m/s, 0.02 in speed_norm), where a linear MSE barely weighs
+an error, and where a memoryless policy's frames mix waiting (0) with pulling away: the
+best constant under the sqrt code is lower than the plain mean of such a mix.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -20,7 +27,12 @@ import torch.nn.functional as F
 
 from nova_data.model.safety import collision_penalty
 
-__all__ = ["LossWeights", "smoothness_loss", "total_loss"]
+__all__ = ["SPEED_SPACES", "LossWeights", "smoothness_loss", "speed_code", "total_loss"]
+
+SPEED_SPACES = ("linear", "sqrt")
+# c of the sqrt code, in speed_norm (0.005 x 15 m/s = 0.075 m/s): it bounds the code's slope
+# at 0 to 1 / (2 sqrt c) ~ 7, ~10x its slope at cruise (speed_norm 0.5).
+SQRT_SPEED_OFFSET = 0.005
 
 
 @dataclass(frozen=True)
@@ -36,6 +48,24 @@ def smoothness_loss(action: torch.Tensor, prev_action: torch.Tensor) -> torch.Te
     return ((action - prev_action) ** 2).sum(1).mean()
 
 
+def speed_code(speed_norm: torch.Tensor, space: str) -> torch.Tensor:
+    """The speed the action loss compares, from speed_norm (any shape): ``v`` (linear) or
+    ``sqrt(v + c) - sqrt(c)`` (sqrt), continued below 0 by its tangent so that a negative
+    prediction still has a gradient (its speed is clamped to 0 when driving)."""
+    if space == "linear":
+        return speed_norm
+    if space != "sqrt":
+        raise ValueError(f"speed space {space!r} is not one of {SPEED_SPACES}")
+    root_c = math.sqrt(SQRT_SPEED_OFFSET)
+    positive = torch.sqrt(speed_norm.clamp_min(0.0) + SQRT_SPEED_OFFSET) - root_c
+    return positive + speed_norm.clamp_max(0.0) / (2.0 * root_c)
+
+
+def coded_actions(action: torch.Tensor, space: str) -> torch.Tensor:
+    """(B, 2) steer rad, speed_norm -> steer rad, :func:`speed_code` of the speed."""
+    return torch.stack([action[:, 0], speed_code(action[:, 1], space)], 1)
+
+
 def total_loss(
     out: dict,
     batch: dict,
@@ -46,12 +76,15 @@ def total_loss(
     wheelbase_m: float,
     action_scale: torch.Tensor | None = None,
     sample_weight: torch.Tensor | None = None,
+    speed_space: str = "linear",
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """The weighted sum and its parts (floats, for logging); ``action`` is the MSE of the
-    actions divided by ``action_scale`` (steer rad, speed_norm) when given, each frame's
+    actions (steer rad, :func:`speed_code` of speed_norm in ``speed_space``) divided by
+    ``action_scale`` when given (the scale is then of the coded actions), each frame's
     error times its ``sample_weight`` (B,) when given (model/balance.py)."""
     action = out["action"]
-    pred, target = action, batch["action"]
+    pred = coded_actions(action, speed_space)
+    target = coded_actions(batch["action"], speed_space)
     if action_scale is not None:
         scale = action_scale.to(action.device, action.dtype)
         pred, target = pred / scale, target / scale

@@ -25,7 +25,7 @@ from nova_data.dataset import ShardDataset, collate
 from nova_data.errors import ConfigError, ShardError
 from nova_data.model.balance import SteerBalance
 from nova_data.model.config import PRESETS, ModelConfig, apply_ablation
-from nova_data.model.losses import LossWeights, total_loss
+from nova_data.model.losses import SPEED_SPACES, LossWeights, coded_actions, total_loss
 from nova_data.model.novadrive import NovaDrive
 
 __all__ = ["LR_SCHEDULES", "TrainConfig", "learning_rate", "model_config_for", "train"]
@@ -51,12 +51,15 @@ class TrainConfig:
     val_every: int = 100  # steps between validations (and at the end)
     balance_steer: float = 0.0  # power of the steering-balanced loss weights (model/balance.py)
     lr_schedule: str = "constant"  # constant | cosine (to lr / 20 at the last step)
+    speed_loss: str = "linear"  # linear | sqrt: the space the speed's MSE is taken in (losses.py)
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
             raise ConfigError(f"preset: {self.preset!r} is not one of {sorted(PRESETS)}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(f"lr_schedule: {self.lr_schedule!r} is not one of {LR_SCHEDULES}")
+        if self.speed_loss not in SPEED_SPACES:
+            raise ConfigError(f"speed_loss: {self.speed_loss!r} is not one of {SPEED_SPACES}")
         if self.epochs is None and self.steps is None:
             object.__setattr__(self, "epochs", 10)
 
@@ -122,6 +125,7 @@ def evaluate(
     weights: LossWeights,
     baseline: torch.Tensor,
     action_scale: torch.Tensor | None = None,
+    speed_space: str = "linear",
 ) -> dict[str, float]:
     """Validation loss parts, the model's raw action MSE (``action_mse``: steer rad and
     speed_norm, unscaled; also ``steer_mse`` and ``speed_norm_mse``) and the constant
@@ -141,6 +145,7 @@ def evaluate(
                 v_max_mps=model.cfg.v_max_mps,
                 wheelbase_m=model.cfg.wheelbase_m,
                 action_scale=action_scale,
+                speed_space=speed_space,
             )
             b = cur["action"].shape[0]
             err = (out["action"] - cur["action"]) ** 2
@@ -195,8 +200,10 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         [[float(cols[i]["steer_rad"]), float(cols[i]["speed_norm"])] for i in indices]
     )
     baseline = actions.mean(0)
-    # Per-dimension standardisation of the action loss (losses.py says why).
-    action_scale = actions.std(0).clamp_min(1e-3) if len(actions) > 1 else torch.ones(2)
+    # Per-dimension standardisation of the action loss (losses.py says why), in the space
+    # the loss compares the speed in.
+    coded = coded_actions(actions, cfg.speed_loss)
+    action_scale = coded.std(0).clamp_min(1e-3) if len(actions) > 1 else torch.ones(2)
     balance = SteerBalance(actions[:, 0].numpy(), cfg.balance_steer) if cfg.balance_steer else None
     model = NovaDrive(mcfg).to(device)
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
@@ -253,6 +260,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                     wheelbase_m=mcfg.wheelbase_m,
                     action_scale=action_scale,
                     sample_weight=None if balance is None else balance(cur["action"][:, 0]),
+                    speed_space=cfg.speed_loss,
                 )
             for group in opt.param_groups:
                 group["lr"] = learning_rate(cfg, step, total_steps)
@@ -288,7 +296,15 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                         {
                             "step": step,
                             "epoch": epoch,
-                            **evaluate(model, val_loader, device, weights, baseline, action_scale),
+                            **evaluate(
+                                model,
+                                val_loader,
+                                device,
+                                weights,
+                                baseline,
+                                action_scale,
+                                cfg.speed_loss,
+                            ),
                         }
                     )
                     + "\n"
@@ -301,7 +317,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
             epoch, skip = epoch + 1, 0
             continue
         break
-    final = evaluate(model, val_loader, device, weights, baseline, action_scale)
+    final = evaluate(model, val_loader, device, weights, baseline, action_scale, cfg.speed_loss)
     summary = {
         "steps": step,
         "epochs_done": epoch,

@@ -6,7 +6,12 @@ from dataclasses import asdict, dataclass
 
 from nova_data.errors import ConfigError
 
-__all__ = ["LOCATIONS", "LocationSpec", "TownConfig"]
+__all__ = ["DRIVE_REVISION", "LOCATIONS", "LocationSpec", "TownConfig"]
+
+# Bumped whenever the same config and seed drive differently (a driver rule changed), so a
+# town synthesised by an older version is never reused from a cache folder (build.py).
+# 2: stop signs are held for stop_sign_wait_s (3 s) instead of 1 s.
+DRIVE_REVISION = 2
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,10 @@ class TownConfig:
         route_length_m: (min, max) length of the ego's planned route, m.
         ego_drift_m: largest sideways push of the expert ego, m (0 = none): recovery data
             for training policies (town.drift); the world's other draws stay the same.
+        stop_sign_wait_s: how long every driver holds its full stop at a stop sign before
+            it may take the junction, s. 3 s rather than a bare 1 s: records are 2 Hz key
+            frames, so the stop is 6 frames, not 2, of a scene a memoryless policy sees
+            both while waiting and while pulling away (docs/scoring.md).
     """
 
     grid: tuple[int, int] = (3, 3)
@@ -99,6 +108,7 @@ class TownConfig:
     shoulder_m: float = 2.5
     speed_limit_mps: float = 11.0
     ego_drift_m: float = 0.0
+    stop_sign_wait_s: float = 3.0
 
     def __post_init__(self) -> None:
         if self.location not in LOCATIONS:
@@ -113,6 +123,10 @@ class TownConfig:
             raise ConfigError("vehicles, pedestrians, parked_per_road: must not be negative")
         if not 0.0 <= self.ego_drift_m <= 2.0:
             raise ConfigError(f"ego_drift_m: must be in [0, 2] m, got {self.ego_drift_m}")
+        if self.stop_sign_wait_s < 0:
+            raise ConfigError(
+                f"stop_sign_wait_s: must not be negative, got {self.stop_sign_wait_s}"
+            )
 
     @property
     def spec(self) -> LocationSpec:

@@ -207,7 +207,11 @@ class World:
         if vehicle.state.speed_mps < 0.2 and gap_m < 2.5:
             waiting.setdefault(vehicle.vid, t_s)
         arrived = waiting.get(vehicle.vid)
-        if arrived is None or t_s - arrived < 1.0 or jid in self.holder:
+        if (
+            arrived is None
+            or t_s - arrived < self.town.config.stop_sign_wait_s
+            or jid in self.holder
+        ):
             return False
         if min(waiting, key=lambda k: (waiting[k], k)) != vehicle.vid:
             return False
