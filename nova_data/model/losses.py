@@ -27,7 +27,14 @@ import torch.nn.functional as F
 
 from nova_data.model.safety import collision_penalty
 
-__all__ = ["SPEED_SPACES", "LossWeights", "smoothness_loss", "speed_code", "total_loss"]
+__all__ = [
+    "SPEED_SPACES",
+    "LossWeights",
+    "coded_actions",
+    "smoothness_loss",
+    "speed_code",
+    "total_loss",
+]
 
 SPEED_SPACES = ("linear", "sqrt")
 # c of the sqrt code, in speed_norm (0.005 x 15 m/s = 0.075 m/s): it bounds the code's slope
