@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from nova_data.errors import NovaDataError
-from nova_data.model.config import ABLATIONS, PRESETS
+from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACES
 
 
 @click.command("train")
@@ -44,7 +44,7 @@ from nova_data.model.config import ABLATIONS, PRESETS
 @click.option("--val-every", type=click.IntRange(min=1), default=100, show_default=True)
 @click.option(
     "--lr-schedule",
-    type=click.Choice(["constant", "cosine"]),
+    type=click.Choice(LR_SCHEDULES),
     default="constant",
     show_default=True,
     help="cosine: from --lr down to --lr / 20 at the last step.",
@@ -58,7 +58,7 @@ from nova_data.model.config import ABLATIONS, PRESETS
 )
 @click.option(
     "--speed-loss",
-    type=click.Choice(["linear", "sqrt"]),
+    type=click.Choice(SPEED_SPACES),
     default="linear",
     show_default=True,
     help="sqrt: compare speeds as sqrt(v + c), weighing errors near a stop more (docs/model.md).",

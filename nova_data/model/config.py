@@ -6,7 +6,19 @@ from dataclasses import dataclass, replace
 
 from nova_data.errors import ConfigError
 
-__all__ = ["ABLATIONS", "PRESETS", "VARIANTS", "ModelConfig", "apply_ablation"]
+__all__ = [
+    "ABLATIONS",
+    "LR_SCHEDULES",
+    "PRESETS",
+    "SPEED_SPACES",
+    "VARIANTS",
+    "ModelConfig",
+    "apply_ablation",
+]
+
+# Training choices, here (torch-free) so the CLI offers the same names train.py checks.
+LR_SCHEDULES = ("constant", "cosine")  # train.learning_rate
+SPEED_SPACES = ("linear", "sqrt")  # losses.speed_code
 
 
 @dataclass(frozen=True)

@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from nova_data.model.config import SPEED_SPACES
 from nova_data.model.safety import collision_penalty
 
 __all__ = [
-    "SPEED_SPACES",
     "LossWeights",
     "coded_actions",
     "smoothness_loss",
@@ -36,7 +36,6 @@ __all__ = [
     "total_loss",
 ]
 
-SPEED_SPACES = ("linear", "sqrt")
 # c of the sqrt code, in speed_norm (0.005 x 15 m/s = 0.075 m/s): it bounds the code's slope
 # at 0 to 1 / (2 sqrt c) ~ 7, ~10x its slope at cruise (speed_norm 0.5).
 SQRT_SPEED_OFFSET = 0.005

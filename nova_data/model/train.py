@@ -24,13 +24,17 @@ from torch.utils.data import DataLoader, Sampler
 from nova_data.dataset import ShardDataset, collate
 from nova_data.errors import ConfigError, ShardError
 from nova_data.model.balance import SteerBalance
-from nova_data.model.config import PRESETS, ModelConfig, apply_ablation
-from nova_data.model.losses import SPEED_SPACES, LossWeights, coded_actions, total_loss
+from nova_data.model.config import (
+    LR_SCHEDULES,
+    PRESETS,
+    SPEED_SPACES,
+    ModelConfig,
+    apply_ablation,
+)
+from nova_data.model.losses import LossWeights, coded_actions, total_loss
 from nova_data.model.novadrive import NovaDrive
 
-__all__ = ["LR_SCHEDULES", "TrainConfig", "learning_rate", "model_config_for", "train"]
-
-LR_SCHEDULES = ("constant", "cosine")
+__all__ = ["TrainConfig", "learning_rate", "model_config_for", "train"]
 
 
 @dataclass(frozen=True)
