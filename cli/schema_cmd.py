@@ -6,7 +6,7 @@ import json
 
 import click
 
-from nova_data.contract import arrow_schema, load_contract
+from nova_data.contract import SCHEMA_VERSION, arrow_schema, load_contract
 from nova_data.contract.doc import render_markdown
 
 
@@ -20,7 +20,12 @@ from nova_data.contract.doc import render_markdown
     help="markdown: the docs page; json: the contract data; arrow: the pyarrow schema.",
 )
 @click.option(
-    "--version", "schema_version", type=int, default=1, show_default=True, help="Contract version."
+    "--version",
+    "schema_version",
+    type=int,
+    default=SCHEMA_VERSION,
+    show_default=True,
+    help="Contract version (the one build-shards writes by default; earlier ones for old shards).",
 )
 def schema(fmt: str, schema_version: int) -> None:
     """Print the record contract (the columns every shard has)."""

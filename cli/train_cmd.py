@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from nova_data.errors import NovaDataError
-from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACES
+from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACES, SPEED_TARGETS
 
 
 @click.command("train")
@@ -63,6 +63,18 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     show_default=True,
     help="sqrt: compare speeds as sqrt(v + c), weighing errors near a stop more (docs/model.md).",
 )
+@click.option(
+    "--ego-history",
+    is_flag=True,
+    help="Give the model which of the last past_speed_mps steps it stood still (docs/model.md).",
+)
+@click.option(
+    "--speed-target",
+    type=click.Choice(SPEED_TARGETS),
+    default="now",
+    show_default=True,
+    help="next: train the speed on the expert's mean speed over the next 0.5 s (docs/model.md).",
+)
 def train_cmd(
     data,
     out,
@@ -80,6 +92,8 @@ def train_cmd(
     lr_schedule,
     balance_steer,
     speed_loss,
+    ego_history,
+    speed_target,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
     from nova_data.model.train import TrainConfig, train
@@ -101,6 +115,8 @@ def train_cmd(
         lr_schedule=lr_schedule,
         balance_steer=balance_steer,
         speed_loss=speed_loss,
+        ego_history=ego_history,
+        speed_target=speed_target,
     )
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
 

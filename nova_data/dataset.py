@@ -31,7 +31,7 @@ from nova_data.contract import load_contract
 from nova_data.contract.arrow import decode_columns
 from nova_data.errors import ShardError
 
-__all__ = ["ShardDataset", "ShardIterableDataset", "collate", "to_tensors"]
+__all__ = ["ShardDataset", "ShardIterableDataset", "collate", "model_columns", "to_tensors"]
 
 # The columns to_tensors uses: the default projection when transform is to_tensors, so the
 # depth image, its mask and the provenance strings are not read or decoded for training.
@@ -49,6 +49,7 @@ MODEL_COLUMNS = (
     "rationale_token_ids",
     "steer_rad",
     "speed_norm",
+    "past_speed_mps",  # contract v2; left out of the projection on v1 shards
 )
 TENSOR_KEYS = (
     "image",
@@ -61,7 +62,13 @@ TENSOR_KEYS = (
     "future_valid",
     "occupancy",
     "rationale_ids",
+    "past_speed",
 )
+
+
+def model_columns(available) -> list[str]:
+    """MODEL_COLUMNS that the shards' contract has (v1 shards have no past_speed_mps)."""
+    return [c for c in MODEL_COLUMNS if c in set(available)]
 
 
 def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
@@ -70,7 +77,7 @@ def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
     image (3, H, W) uint8 RGB (a channels-first view, not contiguous); depth_tokens /
     depth_coverage (G, G) float32; map (L, N, N) and occupancy (2, N, N) bool; goal_ids /
     rationale_ids (k,) int64; action (2,) float32 = (steer_rad, speed_norm); future (T, 3)
-    float32 and future_valid (T,) bool.
+    float32 and future_valid (T,) bool; past_speed (P,) float32 m/s (past_speed_mps).
     """
     out: dict[str, Any] = {"record_id": record.get("record_id")}
     if "camera_jpeg" in record:
@@ -85,6 +92,7 @@ def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
         "occupancy_bits": "occupancy",
         "future_xyyaw": "future",
         "future_valid": "future_valid",
+        "past_speed_mps": "past_speed",
     }
     for src, dst in pairs.items():
         if src in record:
@@ -231,7 +239,7 @@ class ShardDataset(Dataset):
     ) -> None:
         self.shards = _Shards(root, split, format)
         if columns is None and transform is to_tensors:
-            columns = list(MODEL_COLUMNS)
+            columns = model_columns(self.shards.contract.names)
         self.columns = (
             None if columns is None else sorted(set(columns) | {"record_id", "prev_record_id"})
         )
@@ -299,7 +307,7 @@ class ShardIterableDataset(IterableDataset):
     ) -> None:
         self.shards = _Shards(root, split, format)
         if columns is None and transform is to_tensors:
-            columns = list(MODEL_COLUMNS)
+            columns = model_columns(self.shards.contract.names)
         self.columns = None if columns is None else sorted(set(columns) | {"record_id"})
         self.seed, self.shuffle, self.rank, self.world_size = seed, shuffle, rank, world_size
         self.batch_size, self.transform = batch_size, transform

@@ -38,7 +38,12 @@ from nova_data.features.goals import (
     path_arclength,
 )
 from nova_data.features.map_raster import MapRasterConfig, SceneRaster
-from nova_data.features.motion import MotionConfig, future_trajectory, track_kinematics
+from nova_data.features.motion import (
+    MotionConfig,
+    future_trajectory,
+    past_speeds,
+    track_kinematics,
+)
 from nova_data.geometry import SE3, intrinsics_after_resize
 from nova_data.log_objects import Frame, Scene
 
@@ -97,6 +102,7 @@ class RecordConfig:
             "goal_k": self.goal_k,
             "rationale_k": self.rationale_k,
             "future_steps": self.motion.future_steps,
+            "past_steps": self.motion.past_steps,
         }
 
 
@@ -254,6 +260,7 @@ def iter_scene_records(
         steer, speed = kin.at(frame.timestamp_us)
         accel = float(np.interp((frame.timestamp_us - kin.t0_us) / 1e6, kin.t_s, speeds_all))
         future, future_ok = future_trajectory(kin, frame.timestamp_us, cfg.motion)
+        past = past_speeds(kin.t_s, kin.speed, (frame.timestamp_us - kin.t0_us) / 1e6, cfg.motion)
         why = rationale_text(agents, speed, accel, steer)
         east, north, gyaw, prompt = (
             f["goal_east_m"],
@@ -298,6 +305,7 @@ def iter_scene_records(
             else np.float32(frame.can.steering_wheel_rad),
             "speed_mps": np.float32(speed),
             "speed_norm": np.float32(np.clip(speed / cfg.motion.v_max_mps, 0, 1)),
+            "past_speed_mps": past,
             "future_xyyaw": future,
             "future_valid": future_ok,
             "agents": agents,

@@ -57,6 +57,7 @@ def make_record(
         "steer_can_rad": None,
         "speed_mps": np.float32(5.0),
         "speed_norm": np.float32(0.25),
+        "past_speed_mps": np.full(d["past_steps"], 3.75, dtype=np.float32),
         "future_xyyaw": rng.normal(size=(d["future_steps"], 3)).astype(np.float32),
         "future_valid": np.ones(d["future_steps"], dtype=bool),
         "agents": [

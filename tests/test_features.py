@@ -233,3 +233,32 @@ def test_sweeps_are_accumulated_motion_compensated(nuscenes_root, small_town_con
         local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], 1)
         inside |= np.all(np.abs(local) <= np.array(b.size_lwh) / 2 + 0.05, axis=1)
     assert inside.mean() > 0.999  # a pose error of a few cm would throw points off the walls
+
+
+def test_past_speeds_look_back_from_the_frame_and_hold_the_first_sample():
+    from nova_data.features.motion import MotionConfig, past_speeds
+
+    t = np.arange(0.0, 6.01, 0.1)
+    v = np.where(t < 2.0, 5.0, 0.0)  # drives at 5 m/s, stops at 2 s
+    cfg = MotionConfig(past_steps=4, past_dt_s=0.5)
+    past = past_speeds(t, v, 3.0, cfg)  # looks at 2.5, 2.0, 1.5, 1.0 s
+    assert past.dtype == np.float32 and past.shape == (4,)
+    np.testing.assert_allclose(past, [0.0, 0.0, 5.0, 5.0])
+    # Before the first sample: its speed, not zeros (which would read as stopped).
+    np.testing.assert_allclose(past_speeds(t, v, 0.6, cfg), [5.0, 5.0, 5.0, 5.0])
+
+
+def test_records_past_speeds_are_the_earlier_frames_speeds(records):
+    """past_speed_mps[0] at t is the speed at t - 0.5 s: at the nuScenes key-frame rate
+    (2 Hz) that is the previous record's speed_mps, from the same ego track."""
+    by_time = sorted(records, key=lambda r: r["timestamp_us"])
+    checked = 0
+    for prev, cur in zip(by_time, by_time[1:]):
+        dt = (cur["timestamp_us"] - prev["timestamp_us"]) / 1e6
+        assert cur["past_speed_mps"].shape == (10,)
+        if abs(dt - 0.5) < 0.02:
+            assert float(cur["past_speed_mps"][0]) == pytest.approx(
+                float(prev["speed_mps"]), abs=0.1
+            )
+            checked += 1
+    assert checked >= len(records) // 2

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
@@ -301,3 +302,82 @@ def test_balance_steer_option_trains_and_is_recorded(built_dataset, tmp_path):
     assert [r["lr"] for r in rows if "lr" in r] == pytest.approx([1e-3, 5e-5])
     bad = CliRunner().invoke(cli, [*args, "--balance-steer", "2"])
     assert bad.exit_code != 0 and "balance-steer" in bad.output
+
+
+def test_ego_history_token_sees_only_which_past_steps_were_stopped():
+    torch.manual_seed(0)
+    model = NovaDrive(replace(PRESETS["tiny"], ego_history=True)).eval()
+    cruising, faster, waiting = _batch(), _batch(), _batch()
+    cruising["past_speed"] = torch.full((2, 10), 5.0)
+    faster["past_speed"] = torch.full((2, 10), 8.0)
+    waiting["past_speed"] = torch.cat([torch.zeros(2, 6), torch.full((2, 4), 5.0)], 1)
+    with torch.no_grad():
+        a, b, c = (model(x)["action"] for x in (cruising, faster, waiting))
+    assert torch.equal(a, b)  # the speeds themselves are not shown (no copycat)
+    assert not torch.allclose(a, c)  # stopped for the last 3 s is
+    with pytest.raises(KeyError, match="past_speed_mps"):
+        model(_batch())
+    # Runs without the token keep the parameter shapes they were saved with.
+    assert NovaDrive(PRESETS["tiny"]).type_embed.num_embeddings == 6
+
+
+def test_ego_history_needs_contract_v2_shards(built_dataset, tmp_path):
+    from nova_data.model.train import model_config_for
+
+    manifest = json.loads((built_dataset / "manifest.json").read_text())
+    cfg = model_config_for("tiny", manifest, None, ego_history=True)
+    assert cfg.ego_history and cfg.past_steps == manifest["dims"]["past_steps"] == 10
+    v1 = {**manifest, "schema_version": 1, "dims": dict(manifest["dims"])}
+    del v1["dims"]["past_steps"]
+    with pytest.raises(ConfigError, match="v1 and have no past_speed_mps"):
+        model_config_for("tiny", v1, None, ego_history=True)
+    assert not model_config_for("tiny", v1, None).ego_history  # the default still trains
+
+
+def test_ego_history_model_trains_and_drives_on_its_own_past_speeds(built_dataset, tmp_path):
+    """Trained with --ego-history, the model drives in closed loop fed the speeds it has
+    driven (past_speeds over the controller's history, the records' definition)."""
+    from nova_data.scoring.closed_loop import run_episodes
+    from nova_data.scoring.controllers import ModelDriver
+
+    run = tmp_path / "run"
+    args = ["train", "--data", str(built_dataset), "--out", str(run), "--steps", "1"]
+    options = ["--batch-size", "4", "--ego-history", "--speed-target", "next"]
+    result = CliRunner().invoke(cli, [*args, *options])
+    assert result.exit_code == 0, result.output
+    config = json.loads((run / "config.json").read_text())
+    assert config["model"]["ego_history"] is True and config["train"]["speed_target"] == "next"
+    driver = ModelDriver.from_run(run)
+    seen = []
+    predict = driver.policy.predict
+
+    def spy(sample):
+        seen.append(sample["past_speed"].clone())
+        return predict(sample)
+
+    driver.policy.predict = spy
+    run_episodes(driver, 1, render=True, max_episode_s=1.0)
+    assert len(seen) == len(driver.history_t) >= 10
+    # Every past step of the first control step is the start speed (held before it);
+    # later, the step 0.5 s back is the speed driven then.
+    assert torch.all(seen[0] == float(driver.history_v[0]))
+    assert float(seen[-1][0]) == pytest.approx(
+        float(np.interp(driver.history_t[-1] - 0.5, driver.history_t, driver.history_v)),
+        abs=1e-5,
+    )
+
+
+def test_next_speed_target_is_the_mean_speed_over_the_first_future_step():
+    from nova_data.model.losses import target_actions
+
+    action = torch.tensor([[0.1, 0.0], [0.0, 0.5], [0.2, 0.3]])
+    future = torch.zeros(3, 8, 3)
+    future[0, 0, :2] = torch.tensor([0.3, 0.4])  # 0.5 m in 0.5 s: 1 m/s, pulling away
+    future[1, 0, 0] = 30.0  # faster than v_max: clipped to 1
+    valid = torch.ones(3, 8, dtype=torch.bool)
+    valid[2, 0] = False  # the log ends: its own speed is kept
+    out = target_actions(action, future, valid, "next", step_s=0.5, v_max_mps=15.0)
+    assert torch.allclose(out, torch.tensor([[0.1, 1.0 / 15.0], [0.0, 1.0], [0.2, 0.3]]))
+    assert target_actions(action, future, valid, "now", step_s=0.5, v_max_mps=15.0) is action
+    with pytest.raises(ValueError, match="speed target"):
+        target_actions(action, future, valid, "later", step_s=0.5, v_max_mps=15.0)

@@ -32,7 +32,8 @@ def render_markdown(contract: Contract) -> str:
     lines = [
         f"# Record format (contract v{contract.version})",
         "",
-        "<!-- Generated from schemas/record.v1.json by `python tools/gen_record_doc.py`. "
+        f"<!-- Generated from schemas/record.v{contract.version}.json by "
+        "`python tools/gen_record_doc.py`. "
         "Do not edit by hand: tests/test_contract_doc.py fails when this page is stale. -->",
         "",
         contract.description,

@@ -15,7 +15,13 @@ from numpy.typing import NDArray
 from nova_data.geometry import steering_from_yaw_rate, wrap_angle
 from nova_data.log_objects import PoseTrack
 
-__all__ = ["MotionConfig", "TrackKinematics", "future_trajectory", "track_kinematics"]
+__all__ = [
+    "MotionConfig",
+    "TrackKinematics",
+    "future_trajectory",
+    "past_speeds",
+    "track_kinematics",
+]
 
 
 @dataclass(frozen=True)
@@ -25,6 +31,8 @@ class MotionConfig:
     v_max_mps: float = 15.0
     future_steps: int = 8
     future_dt_s: float = 0.5
+    past_steps: int = 10
+    past_dt_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -94,3 +102,18 @@ def future_trajectory(
     )
     out[~valid] = 0.0
     return out.astype(np.float32), valid
+
+
+def past_speeds(
+    t_s: NDArray[np.float64], speed_mps: NDArray[np.float64], now_s: float, cfg: MotionConfig
+) -> NDArray[np.float32]:
+    """(past_steps,) float32 m/s: the speed at ``now_s - k * past_dt_s``, k = 1..past_steps,
+    linearly interpolated in the samples ``t_s`` (s, increasing) / ``speed_mps``; times
+    before the first sample take its speed.
+
+    One definition for both sides: build-shards passes the smoothed ego track
+    (:class:`TrackKinematics`), the closed loop the speeds it has driven so far, so a model
+    sees the same ego history in training and when it drives.
+    """
+    times = now_s - cfg.past_dt_s * np.arange(1, cfg.past_steps + 1)
+    return np.interp(times, t_s, speed_mps).astype(np.float32)

@@ -8,17 +8,24 @@ from nova_data.errors import ConfigError
 
 __all__ = [
     "ABLATIONS",
+    "EGO_STOPPED_MPS",
     "LR_SCHEDULES",
     "PRESETS",
     "SPEED_SPACES",
+    "SPEED_TARGETS",
     "VARIANTS",
     "ModelConfig",
     "apply_ablation",
 ]
 
+# Below this speed (m/s) a past step counts as stopped for the ego-history token: the
+# closed loop's stop-sign rule (scoring) uses the same 0.3 m/s.
+EGO_STOPPED_MPS = 0.3
+
 # Training choices, here (torch-free) so the CLI offers the same names train.py checks.
 LR_SCHEDULES = ("constant", "cosine")  # train.learning_rate
 SPEED_SPACES = ("linear", "sqrt")  # losses.speed_code
+SPEED_TARGETS = ("now", "next")  # losses.target_actions
 
 
 @dataclass(frozen=True)
@@ -47,6 +54,8 @@ class ModelConfig:
     use_goal: bool = True
     use_map: bool = True
     coarse_map: bool = False  # map resampled to 0.4 m/px (125 px) and back (nearest)
+    ego_history: bool = False  # an ego token of which past_speed_mps steps were stopped
+    past_steps: int = 10
     wheelbase_m: float = 2.588
     v_max_mps: float = 15.0
 

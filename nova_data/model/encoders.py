@@ -12,9 +12,16 @@ import torch.nn.functional as F
 from torch import nn
 
 from nova_data.features.goals import GoalTokenizer
-from nova_data.model.config import ModelConfig
+from nova_data.model.config import EGO_STOPPED_MPS, ModelConfig
 
-__all__ = ["DepthTokens", "GoalEmbedding", "SwinMapEncoder", "ViTEncoder", "goal_value_code"]
+__all__ = [
+    "DepthTokens",
+    "EgoHistory",
+    "GoalEmbedding",
+    "SwinMapEncoder",
+    "ViTEncoder",
+    "goal_value_code",
+]
 
 
 def _layer(d: int, heads: int) -> nn.TransformerEncoderLayer:
@@ -134,6 +141,28 @@ class DepthTokens(nn.Module):
     def forward(self, tokens: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:
         x = torch.stack([tokens.flatten(1) / 80.0, coverage.flatten(1)], -1)
         return self.mlp(x) + self.pos
+
+
+class EgoHistory(nn.Module):
+    """past_speed (B, P) m/s -> one token (B, 1, d) of which past steps the ego was stopped
+    (speed < EGO_STOPPED_MPS), through a small MLP.
+
+    Only stopped / moving, not the speeds: a policy shown its own recent speed learns to
+    repeat it (the "inertia" or copycat failure of behaviour cloning), and every rule it
+    fails on is decided by whether and how long it stood still. With the stopped steps it
+    can tell waiting at a stop line from pulling away from it, which the scene alone does
+    not show.
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.mlp = nn.Sequential(
+            nn.Linear(cfg.past_steps, cfg.d_model), nn.GELU(), nn.Linear(cfg.d_model, cfg.d_model)
+        )
+
+    def forward(self, past_speed: torch.Tensor) -> torch.Tensor:
+        stopped = (past_speed < EGO_STOPPED_MPS).float()
+        return self.mlp(stopped)[:, None]
 
 
 class GoalEmbedding(nn.Module):

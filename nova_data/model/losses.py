@@ -15,6 +15,12 @@ instead of ``v`` (speed_norm). The rules that end closed-loop episodes are decid
 0 m/s (a stop sign needs < 0.3 m/s, 0.02 in speed_norm), where a linear MSE barely weighs
 an error, and where a memoryless policy's frames mix waiting (0) with pulling away: the
 best constant under the sqrt code is lower than the plain mean of such a mix.
+
+``speed_target="next"`` (:func:`target_actions`) trains the speed on the expert's mean
+speed over the next future step (0.5 s) instead of its speed at the frame: the speed a
+controller should hold from now, the way waypoint policies derive their target speed from
+the first predicted waypoint. At a standstill the two differ most: the frame at which the
+expert is about to pull away has a speed of ~0 but a next-step speed of ~0.5-1 m/s.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from nova_data.model.config import SPEED_SPACES
+from nova_data.model.config import SPEED_SPACES, SPEED_TARGETS
 from nova_data.model.safety import collision_penalty
 
 __all__ = [
@@ -33,6 +39,7 @@ __all__ = [
     "coded_actions",
     "smoothness_loss",
     "speed_code",
+    "target_actions",
     "total_loss",
 ]
 
@@ -70,6 +77,31 @@ def speed_code(speed_norm: torch.Tensor, space: str) -> torch.Tensor:
 def coded_actions(action: torch.Tensor, space: str) -> torch.Tensor:
     """(B, 2) steer rad, speed_norm -> steer rad, :func:`speed_code` of the speed."""
     return torch.stack([action[:, 0], speed_code(action[:, 1], space)], 1)
+
+
+def target_actions(
+    action: torch.Tensor,
+    future: torch.Tensor,
+    future_valid: torch.Tensor,
+    target: str,
+    *,
+    step_s: float,
+    v_max_mps: float,
+) -> torch.Tensor:
+    """(B, 2) steer rad, speed_norm the action loss trains towards.
+
+    ``now``: the record's action. ``next``: the speed replaced by the mean speed over the
+    first future step, |future[:, 0, :2]| / ``step_s`` (m/s) / ``v_max_mps``, clipped to
+    [0, 1]; frames whose first future step is outside the log keep their own speed.
+    ``action`` (B, 2); ``future`` (B, T, 3) m in the ego frame; ``future_valid`` (B, T).
+    """
+    if target == "now":
+        return action
+    if target != "next":
+        raise ValueError(f"speed target {target!r} is not one of {SPEED_TARGETS}")
+    ahead = torch.linalg.vector_norm(future[:, 0, :2].float(), dim=1) / step_s / v_max_mps
+    speed = torch.where(future_valid[:, 0], ahead.clamp(0.0, 1.0), action[:, 1])
+    return torch.stack([action[:, 0], speed.to(action.dtype)], 1)
 
 
 def total_loss(

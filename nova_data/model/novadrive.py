@@ -1,7 +1,8 @@
 """NovaDrive: goal-conditioned two-stage cross-attention fusion over camera, depth, map.
 
 forward(batch) -> {"action": (B, 2) steer rad / speed_norm, "rationale_logits":
-(B, k_r, V_r)}. Tokens: goal (k), vision (256), depth (256), map (64), <act>, <reason>.
+(B, k_r, V_r)}. Tokens: goal (k), vision (256), depth (256), map (64), [ego], <act>,
+<reason>; the ego-history token (past_speed (B, P) m/s) only with ``cfg.ego_history``.
 Stage 1: goal queries attend over [vision; map]; stage 2: the refined goals attend over
 [vision; depth]. The backbone runs over [goal; vision; depth; map; <act>; <reason>].
 """
@@ -12,7 +13,14 @@ import torch
 from torch import nn
 
 from nova_data.model.config import ModelConfig
-from nova_data.model.encoders import DepthTokens, GoalEmbedding, SwinMapEncoder, ViTEncoder, _layer
+from nova_data.model.encoders import (
+    DepthTokens,
+    EgoHistory,
+    GoalEmbedding,
+    SwinMapEncoder,
+    ViTEncoder,
+    _layer,
+)
 
 __all__ = ["NovaDrive"]
 
@@ -31,7 +39,10 @@ class NovaDrive(nn.Module):
         self.stage2 = nn.MultiheadAttention(d, cfg.heads, batch_first=True)
         self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
         self.special = nn.Parameter(torch.zeros(1, 2, d))  # <act>, <reason>
-        self.type_embed = nn.Embedding(6, d)
+        self.ego = EgoHistory(cfg) if cfg.ego_history else None
+        # Token types: goal, vision, depth, map, <act>, <reason>, then ego (only with the
+        # ego token, so that runs without it keep their parameter shapes).
+        self.type_embed = nn.Embedding(7 if cfg.ego_history else 6, d)
         self.backbone = nn.ModuleList(_layer(d, cfg.heads) for _ in range(cfg.backbone_layers))
         self.action_head = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 2))
         self.rationale_head = nn.Linear(d, cfg.rationale_k * cfg.rationale_vocab)
@@ -56,8 +67,17 @@ class NovaDrive(nn.Module):
             g = self.norm1(g + self.stage1(g, kv, kv, need_weights=False)[0])
             fine = torch.cat([v, dep], 1)
             g = self.norm2(g + self.stage2(g, fine, fine, need_weights=False)[0])
-        parts = [g, v, dep, m, self.special.expand(B, -1, -1)]
-        types = [0, 1, 2, 3, 4]
+        parts, types = [g, v, dep, m], [0, 1, 2, 3]
+        if self.ego is not None:
+            if "past_speed" not in batch:
+                raise KeyError(
+                    "past_speed: this model reads the ego history (past_speed_mps), which "
+                    "shards of record contract v1 do not have; rebuild them"
+                )
+            parts.append(self.ego(batch["past_speed"].float()))
+            types.append(6)
+        parts.append(self.special.expand(B, -1, -1))
+        types.append(4)
         x = torch.cat(parts, 1)
         type_ids = torch.cat(
             [

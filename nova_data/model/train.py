@@ -28,10 +28,11 @@ from nova_data.model.config import (
     LR_SCHEDULES,
     PRESETS,
     SPEED_SPACES,
+    SPEED_TARGETS,
     ModelConfig,
     apply_ablation,
 )
-from nova_data.model.losses import LossWeights, coded_actions, total_loss
+from nova_data.model.losses import LossWeights, coded_actions, target_actions, total_loss
 from nova_data.model.novadrive import NovaDrive
 
 __all__ = ["TrainConfig", "learning_rate", "model_config_for", "train"]
@@ -56,6 +57,8 @@ class TrainConfig:
     balance_steer: float = 0.0  # power of the steering-balanced loss weights (model/balance.py)
     lr_schedule: str = "constant"  # constant | cosine (to lr / 20 at the last step)
     speed_loss: str = "linear"  # linear | sqrt: the space the speed's MSE is taken in (losses.py)
+    ego_history: bool = False  # the model's ego-history token (encoders.EgoHistory)
+    speed_target: str = "now"  # now | next: the speed trained towards (losses.target_actions)
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -64,6 +67,8 @@ class TrainConfig:
             raise ConfigError(f"lr_schedule: {self.lr_schedule!r} is not one of {LR_SCHEDULES}")
         if self.speed_loss not in SPEED_SPACES:
             raise ConfigError(f"speed_loss: {self.speed_loss!r} is not one of {SPEED_SPACES}")
+        if self.speed_target not in SPEED_TARGETS:
+            raise ConfigError(f"speed_target: {self.speed_target!r} is not one of {SPEED_TARGETS}")
         if self.epochs is None and self.steps is None:
             object.__setattr__(self, "epochs", 10)
 
@@ -94,8 +99,16 @@ def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
     return floor + (cfg.lr - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
-def model_config_for(preset: str, manifest: dict, ablation: str | None) -> ModelConfig:
+def model_config_for(
+    preset: str, manifest: dict, ablation: str | None, *, ego_history: bool = False
+) -> ModelConfig:
+    """The preset sized to the shards' dimensions (from their manifest)."""
     dims = manifest["dims"]
+    if ego_history and "past_steps" not in dims:
+        raise ConfigError(
+            f"ego_history: these shards are record contract v{manifest.get('schema_version')} "
+            "and have no past_speed_mps (contract v2 added it); rebuild them"
+        )
     base = replace(
         PRESETS[preset],
         goal_k=dims["goal_k"],
@@ -103,6 +116,8 @@ def model_config_for(preset: str, manifest: dict, ablation: str | None) -> Model
         map_layers=dims["map_layers"],
         depth_grid=dims["depth_grid"],
         v_max_mps=manifest["normalisation"]["v_max_mps"],
+        ego_history=ego_history,
+        past_steps=dims.get("past_steps", PRESETS[preset].past_steps),
     )
     return apply_ablation(base, ablation)
 
@@ -130,16 +145,20 @@ def evaluate(
     baseline: torch.Tensor,
     action_scale: torch.Tensor | None = None,
     speed_space: str = "linear",
+    retarget: Callable[[dict], dict] | None = None,
 ) -> dict[str, float]:
     """Validation loss parts, the model's raw action MSE (``action_mse``: steer rad and
     speed_norm, unscaled; also ``steer_mse`` and ``speed_norm_mse``) and the constant
-    baseline's (``baseline_action``, ``baseline_steer_mse``, ``baseline_speed_norm_mse``)."""
+    baseline's (``baseline_action``, ``baseline_steer_mse``, ``baseline_speed_norm_mse``),
+    all against the trained target (``retarget`` of the batch: TrainConfig.speed_target)."""
     model.eval()
     sums: dict[str, float] = {}
     n = 0
     with torch.no_grad():
         for _prev, cur in loader:
             cur = _to(cur, device)
+            if retarget is not None:
+                cur = retarget(cur)
             out = model(cur)
             _, parts = total_loss(
                 out,
@@ -184,7 +203,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         torch.use_deterministic_algorithms(True)
     train_ds = ShardDataset(cfg.data, split="train", pairs=True)
     manifest = train_ds.shards.manifest
-    mcfg = model_config_for(cfg.preset, manifest, cfg.ablation)
+    mcfg = model_config_for(cfg.preset, manifest, cfg.ablation, ego_history=cfg.ego_history)
     weights = LossWeights(smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1)
     indices = (
         _subset_fraction(train_ds, 0.25)
@@ -196,13 +215,36 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         val_note = "val split"
     except ShardError:  # no val shards: validate on train, and say so in the summary
         val_ds, val_note = train_ds, "train split (the dataset has no val split)"
-    # The constant baseline predicts the mean training action; read just those columns.
+    # What the action loss trains towards (losses.target_actions); the future step is the
+    # record config's, from the manifest.
+    step_s = float(manifest["config"]["record"]["motion"]["future_dt_s"])
+
+    def retarget(batch: dict) -> dict:
+        action = target_actions(
+            batch["action"],
+            batch["future"],
+            batch["future_valid"],
+            cfg.speed_target,
+            step_s=step_s,
+            v_max_mps=mcfg.v_max_mps,
+        )
+        return {**batch, "action": action}
+
+    # The constant baseline predicts the mean training target; read just those columns.
     cols = ShardDataset(
-        cfg.data, split="train", columns=["steer_rad", "speed_norm"], transform=None
+        cfg.data,
+        split="train",
+        columns=["steer_rad", "speed_norm", "future_xyyaw", "future_valid"],
+        transform=None,
     )
-    actions = torch.tensor(
-        [[float(cols[i]["steer_rad"]), float(cols[i]["speed_norm"])] for i in indices]
-    )
+    rows = [cols[i] for i in indices]
+    actions = retarget(
+        {
+            "action": torch.tensor([[float(r["steer_rad"]), float(r["speed_norm"])] for r in rows]),
+            "future": torch.from_numpy(np.stack([r["future_xyyaw"] for r in rows])),
+            "future_valid": torch.from_numpy(np.stack([r["future_valid"] for r in rows])),
+        }
+    )["action"]
     baseline = actions.mean(0)
     # Per-dimension standardisation of the action loss (losses.py says why), in the space
     # the loss compares the speed in.
@@ -250,7 +292,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         )
         in_epoch = skip
         for prev, cur in loader:
-            prev, cur = _to(prev, device), _to(cur, device)
+            prev, cur = _to(prev, device), retarget(_to(cur, device))
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda"):
                 out_cur = ddp(cur)
                 with torch.no_grad():
@@ -308,6 +350,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                                 baseline,
                                 action_scale,
                                 cfg.speed_loss,
+                                retarget,
                             ),
                         }
                     )
@@ -321,7 +364,9 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
             epoch, skip = epoch + 1, 0
             continue
         break
-    final = evaluate(model, val_loader, device, weights, baseline, action_scale, cfg.speed_loss)
+    final = evaluate(
+        model, val_loader, device, weights, baseline, action_scale, cfg.speed_loss, retarget
+    )
     summary = {
         "steps": step,
         "epochs_done": epoch,

@@ -14,6 +14,7 @@ import numpy as np
 
 from nova_data.features.goals import GoalTokenizer, path_arclength
 from nova_data.features.map_raster import SceneRaster
+from nova_data.features.motion import past_speeds
 from nova_data.log_objects import AgentBox, CameraFrame, EgoPose, Frame, LidarSweep
 from nova_data.records import RecordConfig, frame_features
 from nova_data.town.closed_loop import ClosedLoopTown, Observation
@@ -106,6 +107,9 @@ class ModelDriver:
         lo, hi = route.min(0) - pad - 60.0, route.max(0) + pad + 60.0
         self.raster = SceneRaster(env.vector_map, (lo[0], lo[1], hi[0], hi[1]), self.cfg.map)
         self.route, self.s_route = route, path_arclength(route)
+        # The speeds driven so far, for the records' past_speed_mps (same definition).
+        self.history_t: list[float] = []
+        self.history_v: list[float] = []
 
     def frame(self, env: ClosedLoopTown, obs: Observation) -> Frame:
         rig, t_us = env.rig, round(obs.t_s * 1e6)
@@ -131,6 +135,11 @@ class ModelDriver:
     def act(self, env: ClosedLoopTown, obs: Observation) -> tuple[float, float]:
         from nova_data.dataset import to_tensors
 
+        self.history_t.append(obs.t_s)
+        self.history_v.append(obs.speed_mps)
+        past = past_speeds(
+            np.array(self.history_t), np.array(self.history_v), obs.t_s, self.cfg.motion
+        )
         xy = obs.world_from_ego.translation[:2]
         s = float(self.s_route[int(np.argmin(np.linalg.norm(self.route - xy, axis=1)))])
         f = frame_features(
@@ -144,6 +153,7 @@ class ModelDriver:
                 "future_valid": np.zeros(8, bool),
                 "steer_rad": 0.0,
                 "speed_norm": 0.0,
+                "past_speed_mps": past,
                 "rationale_token_ids": np.zeros(self.cfg.rationale_k, np.int32),
             }
         )

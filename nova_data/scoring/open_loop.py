@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from nova_data.dataset import MODEL_COLUMNS, ShardDataset, collate, to_tensors
+from nova_data.dataset import ShardDataset, collate, model_columns, to_tensors
 from nova_data.model.safety import _sample, rollout_footprint
 
 __all__ = ["score_open_loop"]
@@ -32,10 +32,11 @@ def _rollout_xy(
 
 def score_open_loop(policy, root: Path, batch_size: int = 32) -> dict:
     """Metrics over every record of the shards at ``root`` (all splits)."""
+    names = ShardDataset(root, transform=None, columns=["record_id"]).shards.contract.names
     ds = ShardDataset(
         root,
         transform=None,
-        columns=[*MODEL_COLUMNS, "scene_id", "split", "speed_mps", "future_xyyaw", "future_valid"],
+        columns=[*model_columns(names), "scene_id", "split", "speed_mps"],
     )
     cfg = policy.model.cfg
     rows = []
