@@ -304,17 +304,28 @@ def test_balance_steer_option_trains_and_is_recorded(built_dataset, tmp_path):
     assert bad.exit_code != 0 and "balance-steer" in bad.output
 
 
-def test_ego_history_token_sees_only_which_past_steps_were_stopped():
+def test_ego_history_token_sees_only_how_long_the_ego_has_stood_still():
     torch.manual_seed(0)
     model = NovaDrive(replace(PRESETS["tiny"], ego_history=True)).eval()
-    cruising, faster, waiting = _batch(), _batch(), _batch()
-    cruising["past_speed"] = torch.full((2, 10), 5.0)
-    faster["past_speed"] = torch.full((2, 10), 8.0)
-    waiting["past_speed"] = torch.cat([torch.zeros(2, 6), torch.full((2, 4), 5.0)], 1)
-    with torch.no_grad():
-        a, b, c = (model(x)["action"] for x in (cruising, faster, waiting))
-    assert torch.equal(a, b)  # the speeds themselves are not shown (no copycat)
-    assert not torch.allclose(a, c)  # stopped for the last 3 s is
+
+    def action(*past: list[float]) -> torch.Tensor:
+        batch = _batch()
+        batch["past_speed"] = torch.tensor(past)
+        with torch.no_grad():
+            return model(batch)["action"]
+
+    cruising = action([5.0] * 10, [8.0] * 10)
+    # Moving now: its speeds and whether it stopped earlier are not shown (no copycat).
+    assert torch.equal(cruising, action([5.0] * 10, [1.0] + [0.0] * 9))
+    # Standing still for the last 3 s is, and differs from 1 s.
+    waited = action([0.0] * 6 + [5.0] * 4, [0.0] * 6 + [5.0] * 4)
+    assert not torch.allclose(cruising, waited)
+    assert not torch.allclose(waited, action([0.0] * 2 + [5.0] * 8, [0.0] * 2 + [5.0] * 8))
+    # Only the current stop counts: an earlier one, 2 s back, does not add to it.
+    assert torch.equal(
+        action([0.0] * 2 + [5.0] * 8, [0.0] * 2 + [5.0] * 8),
+        action([0.0] * 2 + [5.0] * 2 + [0.0] * 6, [0.0] * 2 + [5.0] * 8),
+    )
     with pytest.raises(KeyError, match="past_speed_mps"):
         model(_batch())
     # Runs without the token keep the parameter shapes they were saved with.

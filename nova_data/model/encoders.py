@@ -144,14 +144,16 @@ class DepthTokens(nn.Module):
 
 
 class EgoHistory(nn.Module):
-    """past_speed (B, P) m/s -> one token (B, 1, d) of which past steps the ego was stopped
-    (speed < EGO_STOPPED_MPS), through a small MLP.
+    """past_speed (B, P) m/s -> one token (B, 1, d): for how long the ego has been standing
+    still, through a small MLP. Input k is 1 when every past step up to k was below
+    EGO_STOPPED_MPS (the ego has stood still for at least (k + 1) x 0.5 s), so while the ego
+    moves the token is the same whatever its speed and history.
 
-    Only stopped / moving, not the speeds: a policy shown its own recent speed learns to
-    repeat it (the "inertia" or copycat failure of behaviour cloning), and every rule it
-    fails on is decided by whether and how long it stood still. With the stopped steps it
-    can tell waiting at a stop line from pulling away from it, which the scene alone does
-    not show.
+    Why so little: a policy shown its own recent motion learns to repeat it (the copycat or
+    inertia failure of behaviour cloning). Measured (docs/scoring.md): with the full
+    stopped/moving pattern of the last 5 s, the tiny model's validation error halved, and
+    in closed loop it drove through every stop sign at ~8 m/s ("it was moving, so it keeps
+    moving"). What the rules need and the scene cannot show is how long a stop has lasted.
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
@@ -161,8 +163,8 @@ class EgoHistory(nn.Module):
         )
 
     def forward(self, past_speed: torch.Tensor) -> torch.Tensor:
-        stopped = (past_speed < EGO_STOPPED_MPS).float()
-        return self.mlp(stopped)[:, None]
+        standing = torch.cumprod((past_speed < EGO_STOPPED_MPS).float(), dim=1)
+        return self.mlp(standing)[:, None]
 
 
 class GoalEmbedding(nn.Module):
