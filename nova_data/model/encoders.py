@@ -151,7 +151,7 @@ class EgoHistory(nn.Module):
 
     Why so little: a policy shown its own recent motion learns to repeat it (the copycat or
     inertia failure of behaviour cloning). Measured (docs/scoring.md): with the full
-    stopped/moving pattern of the last 5 s, the tiny model's validation error halved, and
+    stopped/moving pattern of the last 5 s, the tiny model's validation error fell to ~30 %, and
     in closed loop it drove through every stop sign at ~8 m/s ("it was moving, so it keeps
     moving"). What the rules need and the scene cannot show is how long a stop has lasted.
     """
