@@ -66,7 +66,7 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
 @click.option(
     "--ego-history",
     is_flag=True,
-    help="Give the model which of the last past_speed_mps steps it stood still (docs/model.md).",
+    help="Give the model how long it has stood still, from past_speed_mps (docs/model.md).",
 )
 @click.option(
     "--speed-target",

@@ -54,7 +54,7 @@ class ModelConfig:
     use_goal: bool = True
     use_map: bool = True
     coarse_map: bool = False  # map resampled to 0.4 m/px (125 px) and back (nearest)
-    ego_history: bool = False  # an ego token of which past_speed_mps steps were stopped
+    ego_history: bool = False  # an ego token: how long it has stood still (past_speed_mps)
     past_steps: int = 10
     wheelbase_m: float = 2.588
     v_max_mps: float = 15.0

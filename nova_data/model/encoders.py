@@ -145,15 +145,16 @@ class DepthTokens(nn.Module):
 
 class EgoHistory(nn.Module):
     """past_speed (B, P) m/s -> one token (B, 1, d): for how long the ego has been standing
-    still, through a small MLP. Input k is 1 when every past step up to k was below
-    EGO_STOPPED_MPS (the ego has stood still for at least (k + 1) x 0.5 s), so while the ego
-    moves the token is the same whatever its speed and history.
+    still, through a small MLP. Input k (0-based) is 1 when each of the past steps 0..k
+    (0.5, 1.0, ... (k + 1) x 0.5 s back) was below EGO_STOPPED_MPS, so while the ego moves
+    the token is the same whatever its speed and history.
 
     Why so little: a policy shown its own recent motion learns to repeat it (the copycat or
     inertia failure of behaviour cloning). Measured (docs/scoring.md): with the full
-    stopped/moving pattern of the last 5 s, the tiny model's validation error fell to ~30 %, and
-    in closed loop it drove through every stop sign at ~8 m/s ("it was moving, so it keeps
-    moving"). What the rules need and the scene cannot show is how long a stop has lasted.
+    stopped/moving pattern of the last 5 s, the tiny model's validation error fell to ~30 %,
+    and in closed loop it drove through every stop sign at ~8 m/s ("it was moving, so it
+    keeps moving"). What the rules need and the scene cannot show is how long a stop has
+    lasted.
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
