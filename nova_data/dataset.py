@@ -68,7 +68,8 @@ TENSOR_KEYS = (
 
 def model_columns(available) -> list[str]:
     """MODEL_COLUMNS that the shards' contract has (v1 shards have no past_speed_mps)."""
-    return [c for c in MODEL_COLUMNS if c in set(available)]
+    names = set(available)
+    return [c for c in MODEL_COLUMNS if c in names]
 
 
 def to_tensors(record: dict[str, Any]) -> dict[str, Any]:

@@ -248,9 +248,10 @@ def iter_scene_records(
     for position, frame in enumerate(scene.frames):
         pose = frame.ego_pose.world_from_ego
         record_id = f"{scene.dataset}/{scene.log_id}/{episode}/{frame.index:06d}"
+        t_frame = (frame.timestamp_us - kin.t0_us) / 1e6  # s on the kinematics' clock
         s_ego = float(
             np.interp(
-                (frame.timestamp_us - kin.t0_us) / 1e6,
+                t_frame,
                 t_rel[inside] if inside.sum() >= 2 else t_rel,
                 s_path,
             )
@@ -258,9 +259,9 @@ def iter_scene_records(
         f = frame_features(frame, cfg, raster, path, s_ego, goal_tok)
         cam, agents = frame.camera, f["agents"]
         steer, speed = kin.at(frame.timestamp_us)
-        accel = float(np.interp((frame.timestamp_us - kin.t0_us) / 1e6, kin.t_s, speeds_all))
+        accel = float(np.interp(t_frame, kin.t_s, speeds_all))
         future, future_ok = future_trajectory(kin, frame.timestamp_us, cfg.motion)
-        past = past_speeds(kin.t_s, kin.speed, (frame.timestamp_us - kin.t0_us) / 1e6, cfg.motion)
+        past = past_speeds(kin.t_s, kin.speed, t_frame, cfg.motion)
         why = rationale_text(agents, speed, accel, steer)
         east, north, gyaw, prompt = (
             f["goal_east_m"],

@@ -332,7 +332,7 @@ def test_ego_history_token_sees_only_how_long_the_ego_has_stood_still():
     assert NovaDrive(PRESETS["tiny"]).type_embed.num_embeddings == 6
 
 
-def test_ego_history_needs_contract_v2_shards(built_dataset, tmp_path):
+def test_ego_history_needs_contract_v2_shards(built_dataset):
     from nova_data.model.train import model_config_for
 
     manifest = json.loads((built_dataset / "manifest.json").read_text())
