@@ -208,6 +208,36 @@ def test_a_run_from_before_the_goal_value_code_still_loads(tmp_path):
     assert len(policy.predict(_batch(1))) == 1
 
 
+def test_area_shrinking_keeps_thin_map_lines_and_small_lights():
+    from nova_data.model.encoders import shrink_image, shrink_map
+
+    bits = torch.zeros(1, 1, 256, 256)
+    bits[0, 0, 129:131] = 1.0  # a 0.4 m line across the tile, 2 px at 0.195 m/px
+    bits[0, 0, :, 0:64] = 1.0  # an area layer covering the left quarter
+    area, nearest = shrink_map(bits, 64, area=True), shrink_map(bits, 64, area=False)
+    assert area.shape == (1, 1, 64, 64)
+    assert torch.allclose(area[0, 0, 32, 16:], torch.full((48,), 0.5))  # in every block
+    assert nearest[0, 0, 32:33, 16:].sum() == 0 and nearest[0, 0, :, 16:].sum() == 0  # missed
+    assert torch.equal(area[0, 0, :, :16], torch.ones(64, 16))  # areas keep their extent
+    assert torch.equal(shrink_map(bits, 256, area=True), bits)
+    image = torch.zeros(1, 3, 224, 224)
+    image[0, 0, 101:104, 150:153] = 1.0  # a 3x3 px red light
+    small = shrink_image(image, 64, area=True)
+    assert small[0, 0].max() > 0.3 and small[0, 0].sum() == pytest.approx(9 / 3.5**2, rel=0.05)
+    assert small[0, 1:].abs().max() == 0
+
+
+def test_a_run_from_before_area_shrinking_loads_with_point_sampling(tmp_path):
+    cfg = replace(PRESETS["tiny"], area_resample=False)
+    raw = json.loads(json.dumps(cfg.__dict__, default=list))
+    del raw["area_resample"]  # config.json written by an older nova-data
+    (tmp_path / "config.json").write_text(json.dumps({"model": raw}))
+    torch.save({"model": NovaDrive(cfg).state_dict()}, tmp_path / "checkpoint.pt")
+    policy = Policy.load(tmp_path)
+    assert not policy.model.map.area and not policy.model.vision.antialias
+    assert PRESETS["tiny"].area_resample  # new runs shrink by area
+
+
 def test_steer_balance_weights_rare_sharp_frames_up_and_keeps_the_mean():
     import numpy as np
 

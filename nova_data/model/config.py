@@ -55,6 +55,9 @@ class ModelConfig:
     use_map: bool = True
     coarse_map: bool = False  # map resampled to 0.4 m/px (125 px) and back (nearest)
     ego_history: bool = False  # an ego token: how long it has stood still (past_speed_mps)
+    # Shrink inputs by area (map bit-planes averaged per block, camera antialiased) rather
+    # than by point sampling, which keeps ~40 % of a 0.4 m line's blocks at 64 px (encoders).
+    area_resample: bool = True
     past_steps: int = 10
     wheelbase_m: float = 2.588
     v_max_mps: float = 15.0

@@ -21,6 +21,8 @@ __all__ = [
     "SwinMapEncoder",
     "ViTEncoder",
     "goal_value_code",
+    "shrink_image",
+    "shrink_map",
 ]
 
 
@@ -30,21 +32,41 @@ def _layer(d: int, heads: int) -> nn.TransformerEncoderLayer:
     )
 
 
+def shrink_image(x: torch.Tensor, size: int, *, area: bool) -> torch.Tensor:
+    """(B, 3, H, W) float -> (B, 3, size, size), bilinear; ``area`` antialiases (each output
+    pixel averages its footprint), so that a traffic light of a few pixels at 224 px is
+    still there at 64 px instead of being hit or missed by the sampling grid."""
+    if x.shape[-2:] == (size, size):
+        return x
+    return F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False, antialias=area)
+
+
+def shrink_map(x: torch.Tensor, size: int, *, area: bool) -> torch.Tensor:
+    """(B, L, M, M) float bit-planes -> (B, L, size, size). ``area`` and M > size: each
+    output pixel is the share of its block that the layer covers, so a 0.4 m line (2 px at
+    256) shows at 64 px as 0.5 in every block it crosses; nearest sampling (``area`` False,
+    or enlarging) keeps a block only where the sampled pixel hits the line (~40 % of them
+    for the town's dividers and stop lines)."""
+    if x.shape[-1] > size and area:
+        return F.adaptive_avg_pool2d(x, size)
+    if x.shape[-1] != size:
+        return F.interpolate(x, size=(size, size), mode="nearest")
+    return x
+
+
 class ViTEncoder(nn.Module):
     """Patch embedding to a 16x16 grid (patch = image_size / 16), then transformer layers."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         patch = cfg.image_size // 16
-        self.size = cfg.image_size
+        self.size, self.antialias = cfg.image_size, cfg.area_resample
         self.embed = nn.Conv2d(3, cfg.d_model, patch, stride=patch)
         self.pos = nn.Parameter(torch.zeros(1, 256, cfg.d_model))
         self.layers = nn.ModuleList(_layer(cfg.d_model, cfg.heads) for _ in range(cfg.vit_layers))
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        x = image.float() / 255.0
-        if x.shape[-1] != self.size or x.shape[-2] != self.size:
-            x = F.interpolate(x, size=(self.size, self.size), mode="bilinear", align_corners=False)
+        x = shrink_image(image.float() / 255.0, self.size, area=self.antialias)
         x = self.embed(x).flatten(2).transpose(1, 2) + self.pos
         for layer in self.layers:
             x = layer(x)
@@ -89,7 +111,7 @@ class SwinMapEncoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.size, self.coarse = cfg.map_size, cfg.coarse_map
+        self.size, self.coarse, self.area = cfg.map_size, cfg.coarse_map, cfg.area_resample
         self.embed = nn.Conv2d(cfg.map_layers, cfg.swin_dims[0], 4, stride=4)
         self.stages = nn.ModuleList()
         self.merges = nn.ModuleList()
@@ -111,9 +133,7 @@ class SwinMapEncoder(nn.Module):
             x = F.interpolate(
                 F.interpolate(x, size=(125, 125), mode="nearest"), size=x.shape[-2:], mode="nearest"
             )
-        if x.shape[-1] != self.size:
-            x = F.interpolate(x, size=(self.size, self.size), mode="nearest")
-        x = self.embed(x).permute(0, 2, 3, 1)  # (B, H, W, C)
+        x = self.embed(shrink_map(x, self.size, area=self.area)).permute(0, 2, 3, 1)  # (B, H, W, C)
         for s, blocks in enumerate(self.stages):
             for block in blocks:
                 x = block(x)

@@ -38,6 +38,7 @@ class Policy:
             raise ConfigError(f"{run}: not a training run (needs config.json and checkpoint.pt)")
         raw = json.loads((run / "config.json").read_text())["model"]
         raw.setdefault("goal_value_code", False)  # runs trained before the value code
+        raw.setdefault("area_resample", False)  # runs trained before area resampling
         names = {f.name: f for f in fields(ModelConfig)}
         cfg = ModelConfig(
             **{k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items() if k in names}
