@@ -55,9 +55,9 @@ def main() -> None:
     sim_s = _median_s(lambda: record_drive(World(town, scene_seed=1), 10.0), max(1, repeats // 3))
     rows["world simulation (20 Hz steps, 11 vehicles)"] = 200 / sim_s
     stages = {
-        "CAM_FRONT render 1600x900 + depth": lambda: rig.camera(pose, actors),
+        "CAM_FRONT render 1600x900 + depth": lambda: rig.camera(pose, actors, 2.0),
         "LIDAR_TOP sweep (32 x 1085 rays)": lambda: rig.lidar(pose, actors),
-        "Waymo FRONT render 1920x1280": lambda: waymo.camera(pose, actors),
+        "Waymo FRONT render 1920x1280": lambda: waymo.camera(pose, actors, 2.0),
         "Waymo TOP range image (64 x 2650)": lambda: waymo.range_image(pose, actors),
     }
     for name, fn in stages.items():

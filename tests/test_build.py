@@ -15,6 +15,7 @@ from nova_data_cli.main import cli
 from nova_data.build import BuildConfig, build_shards
 from nova_data.check_dataset import validate_dataset
 from nova_data.contract import load_contract, table_to_records
+from nova_data.town.config import DRIVE_REVISION
 from tests.build_helpers import BUILD, kill_after_first_scene_then_resume
 from tests.build_helpers import tree_digest as _digest
 
@@ -362,7 +363,7 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
     ):
         _dataroot(cfg, store)
     assert made == [
-        ("town-r2-seed0-2x20s", 0.0, 2),
-        ("town-r2-seed0-3x20s", 0.0, 3),
-        ("town-r2-seed0-3x20s-drift1.5m", 1.5, 3),
+        (f"town-r{DRIVE_REVISION}-seed0-2x20s", 0.0, 2),
+        (f"town-r{DRIVE_REVISION}-seed0-3x20s", 0.0, 3),
+        (f"town-r{DRIVE_REVISION}-seed0-3x20s-drift1.5m", 1.5, 3),
     ]

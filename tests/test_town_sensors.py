@@ -37,7 +37,7 @@ def _project(rig: SensorRig, points_lidar: np.ndarray):
 def test_camera_depth_equals_lidar_range_where_both_see(scene):
     _, rig, log = scene
     pose, actors = log.world_from_ego(2.0), log.boxes(2.0)
-    img, scan = rig.camera(pose, actors), rig.lidar(pose, actors)
+    img, scan = rig.camera(pose, actors, 2.0), rig.lidar(pose, actors)
     z, u, v, ok = _project(rig, scan.points_lidar)
     assert ok.sum() > 2000
     depth = img.depth_m[v[ok], u[ok]]
@@ -50,7 +50,7 @@ def test_camera_depth_equals_lidar_range_where_both_see(scene):
 def test_lidar_points_of_a_box_fall_on_that_box_in_the_image(scene):
     _, rig, log = scene
     pose, actors = log.world_from_ego(2.0), log.boxes(2.0)
-    img, scan = rig.camera(pose, actors), rig.lidar(pose, actors)
+    img, scan = rig.camera(pose, actors, 2.0), rig.lidar(pose, actors)
     _, u, v, ok = _project(rig, scan.points_lidar)
     on_box = ok & (scan.actor_index >= 0)
     assert on_box.sum() > 20, "no actor in view: pick another scene"
@@ -102,3 +102,40 @@ def test_range_image_decodes_with_the_reference_formula(scene):
         d = world[ids == k] - np.array(a.center)
         local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], 1)
         assert np.all(np.abs(local) <= np.array(a.size_lwh) / 2 + 1e-3)
+
+
+def test_a_car_waiting_at_a_light_sees_its_colour_and_the_map_knows_where_it_hangs(scene):
+    from nova_data.geometry import SE3
+    from nova_data.town.nuscenes_map import build_map_expansion
+    from nova_data.town.polyline import heading_at, point_at
+    from nova_data.town.sensors import SIGNAL_INSTANCE
+    from nova_data.town.signals import light_phase
+
+    town, rig, _ = scene
+    assert rig.signal_heads, "this town has no traffic lights: pick another seed"
+    net = town.network
+    for k, head in enumerate(rig.signal_heads):
+        stop = net.stop_lines[head.line_id]
+        lane_id = next(iter(stop.stop_s_m))
+        line = net.lanes[lane_id].centerline
+        s = stop.stop_s_m[lane_id] - 4.0  # rear axle: the front bumper ~0.4 m before the line
+        x, y = point_at(line, s)
+        pose = SE3.from_xy_yaw(float(x), float(y), float(heading_at(line, s)))
+        seen = {}
+        for t in np.arange(0.0, 60.0, 0.5):
+            state = light_phase(net, head.line_id, float(t))[0]
+            if state in seen:
+                continue
+            img = rig.camera(pose, [], float(t))
+            plate = img.instance == SIGNAL_INSTANCE + 2 * k + 1
+            assert plate.sum() > 30, f"{head.line_id}: its head is out of view at the line"
+            seen[state] = img.rgb[plate].mean(0)
+        assert set(seen) == {"RED", "YELLOW", "GREEN"}
+        r, g, b = seen["RED"]
+        assert r > 2 * g and r > 2 * b
+        r, g, b = seen["GREEN"]
+        assert g > 2 * r and g > 2 * b
+    poses = [r["pose"] for r in build_map_expansion(town)["traffic_light"]]
+    assert sorted((round(p["tx"], 3), round(p["ty"], 3), p["tz"]) for p in poses) == sorted(
+        (round(h.center[0], 3), round(h.center[1], 3), h.center[2]) for h in rig.signal_heads
+    )

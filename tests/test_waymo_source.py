@@ -75,7 +75,7 @@ def test_projected_lidar_lands_on_the_right_objects(waymo_scene, truth):
     for frame in waymo_scene.frames[::5]:
         t = (frame.timestamp_us - BASE_TIMESTAMP_US) / 1e6
         actors = log.boxes(t)
-        img = rig.camera(log.world_from_ego(t), actors)
+        img = rig.camera(log.world_from_ego(t), actors, t)
         _, actor_px = rig.range_image(log.world_from_ego(t), actors)
         ids = actor_px.ravel()[
             (rig.range_image(log.world_from_ego(t), actors)[0][..., 0] > 0).ravel()

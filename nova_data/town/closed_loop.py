@@ -247,7 +247,7 @@ class ClosedLoopTown:
         kwargs = {}
         if self.rig is not None:
             actors = self.world.actor_boxes()
-            img = self.rig.camera(pose, actors)
+            img = self.rig.camera(pose, actors, self.world.t_s)
             kwargs = {
                 "camera_rgb": img.rgb,
                 "camera_depth_m": img.depth_m,

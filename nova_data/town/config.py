@@ -8,10 +8,12 @@ from nova_data.errors import ConfigError
 
 __all__ = ["DRIVE_REVISION", "LOCATIONS", "LocationSpec", "TownConfig"]
 
-# Bumped whenever the same config and seed drive differently (a driver rule changed), so a
-# town synthesised by an older version is never reused from a cache folder (build.py).
+# Bumped whenever the same config and seed drive or look differently (a driver rule or what
+# the sensors render changed), so a town synthesised by an older version is never reused
+# from a cache folder (build.py).
 # 2: stop signs are held for stop_sign_wait_s (3 s) instead of 1 s.
-DRIVE_REVISION = 2
+# 3: traffic-signal heads are rendered (town/signals.py), and the map's lights hang there.
+DRIVE_REVISION = 3
 
 
 @dataclass(frozen=True)

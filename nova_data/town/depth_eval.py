@@ -34,7 +34,7 @@ def completion_quality(
     rig = SensorRig(town, paint_ground(town.layout, town.network), cfg)
     log = record_drive(World(town, scene_seed=0), 3.0)
     pose, actors = log.world_from_ego(2.0), log.boxes(2.0)
-    exact, scan = rig.camera(pose, actors).depth_m, rig.lidar(pose, actors).points_lidar
+    exact, scan = rig.camera(pose, actors, 2.0).depth_m, rig.lidar(pose, actors).points_lidar
     held = (np.random.default_rng(0).random(len(scan)) < 0.15) | (scan[:, 4] % 4 == 0)
 
     def sparse_of(pts):

@@ -15,7 +15,8 @@ import numpy as np
 import shapely
 
 from nova_data.town.network import RoadNetwork
-from nova_data.town.polyline import heading_at, point_at
+from nova_data.town.polyline import heading_at
+from nova_data.town.signals import signal_heads
 from nova_data.town.tokens import Tokens
 from nova_data.town.world import Town
 
@@ -252,24 +253,19 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
 
 
 def _traffic_light(mb, tok, sid, stop, net, block_of) -> str:
-    """A light on a pole at the kerb beside the stop line, facing the approaching traffic."""
-    lane_id = max(stop.stop_s_m, key=lambda k: net.lanes[k].lane_index)
-    lane = net.lanes[lane_id]
-    s = stop.stop_s_m[lane_id]
-    h = float(heading_at(lane.centerline, s))
-    right = np.array([math.sin(h), -math.cos(h)]) * (-1.0 if net.drive_on_left else 1.0)
-    base = point_at(lane.centerline, s)
-    pos = base + right * (lane.width_m / 2 + net.roads[stop.road_id].shoulder_m + 0.5)
-    line_token, _ = mb.line(
-        f"tl-{sid}", np.stack([pos, pos + 0.3 * np.array([math.cos(h), math.sin(h)])])
-    )
+    """The light's head over the junction, facing the approaching traffic
+    (:func:`nova_data.town.signals.signal_heads`: where the sensors see it)."""
+    head = next(h for h in signal_heads(net) if h.line_id == sid)
+    pos = np.array(head.center[:2])
+    facing = np.array([math.cos(head.yaw_rad), math.sin(head.yaw_rad)])
+    line_token, _ = mb.line(f"tl-{sid}", np.stack([pos, pos + 0.3 * facing]))
     pose = {
         "tx": float(pos[0]),
         "ty": float(pos[1]),
-        "tz": 3.2,
+        "tz": head.center[2],
         "rx": 0.0,
         "ry": 0.0,
-        "rz": h + math.pi,
+        "rz": head.yaw_rad,
     }
     items = [
         {

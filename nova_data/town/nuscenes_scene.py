@@ -116,7 +116,7 @@ class SceneWriter:
         for j in range(n_cam):
             t = t_first - CAMERA_LEAD_S + j * cam_dt
             actors = log.boxes(t)
-            img = self.rig.camera(log.world_from_ego(t), actors)
+            img = self.rig.camera(log.world_from_ego(t), actors, t)
             key = j % per_key == 0
             fname = self._file("CAM_FRONT", t, key, "jpg")
             _ok, buf = cv2.imencode(

@@ -17,6 +17,14 @@ from nova_data.town.camera_render import CameraImage, RenderBox, render_camera
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import actor_colour
 from nova_data.town.lidar_render import BoxSet, RayHits, cast_rays, nuscenes_beam_directions
+from nova_data.town.signals import (
+    HOUSING_LWH,
+    HOUSING_RGB,
+    LAMP_RGB,
+    PLATE_LWH,
+    light_phase,
+    signal_heads,
+)
 from nova_data.town.texture import GroundTexture
 from nova_data.town.world import ActorBox, Town
 
@@ -24,6 +32,7 @@ __all__ = ["LidarScan", "SensorRig"]
 
 NUSCENES_LIDAR_RANGE_M = 70.0
 BUILDING_RGB = ((150, 140, 130), (170, 160, 150), (120, 118, 125), (160, 120, 100))
+SIGNAL_INSTANCE = 200000  # render ids of signal housings and plates (buildings: 100000 + i)
 
 
 @dataclass(frozen=True)
@@ -64,17 +73,47 @@ class SensorRig:
             RenderBox(x.center, x.size_lwh, x.yaw_rad, BUILDING_RGB[i % 4], 100000 + i)
             for i, x in enumerate(b)
         ]
+        self.signal_heads = signal_heads(town.network)
+        # What the LiDAR hits: the buildings and the signal housings (the plates are inside
+        # their housing's depth for a ray from the front, so they add nothing).
+        centers = [x.center for x in b] + [h.center for h in self.signal_heads]
+        sizes = [x.size_lwh for x in b] + [HOUSING_LWH] * len(self.signal_heads)
+        yaws = [x.yaw_rad for x in b] + [h.yaw_rad for h in self.signal_heads]
+        intensity = [25.0] * len(b) + [30.0] * len(self.signal_heads)
         self._buildings = BoxSet(
-            np.array([x.center for x in b]).reshape(-1, 3),
-            np.array([x.size_lwh for x in b]).reshape(-1, 3) / 2,
-            np.array([x.yaw_rad for x in b]),
-            np.full(len(b), 25.0),
-            np.full(len(b), -1, np.int64),
+            np.array(centers, np.float64).reshape(-1, 3),
+            np.array(sizes, np.float64).reshape(-1, 3) / 2,
+            np.array(yaws, np.float64),
+            np.array(intensity, np.float64),
+            np.full(len(centers), -1, np.int64),
         )
 
-    def camera(self, world_from_ego: SE3, actors: list[ActorBox]) -> CameraImage:
-        """CAM_FRONT image, exact depth and per-pixel actor index (row in ``actors``)."""
-        boxes = self._building_boxes + [
+    def static_boxes(self, t_s: float) -> list[RenderBox]:
+        """The buildings, then each signal head's housing and lamp plate in the colour its
+        light shows at scene time ``t_s`` (s, the town's clock: :func:`light_phase`)."""
+        boxes = list(self._building_boxes)
+        for k, head in enumerate(self.signal_heads):
+            state = light_phase(self.town.network, head.line_id, t_s)[0]
+            boxes.append(
+                RenderBox(
+                    head.center, HOUSING_LWH, head.yaw_rad, HOUSING_RGB, SIGNAL_INSTANCE + 2 * k
+                )
+            )
+            boxes.append(
+                RenderBox(
+                    head.plate_center(),
+                    PLATE_LWH,
+                    head.yaw_rad,
+                    LAMP_RGB[state],
+                    SIGNAL_INSTANCE + 2 * k + 1,
+                )
+            )
+        return boxes
+
+    def camera(self, world_from_ego: SE3, actors: list[ActorBox], t_s: float) -> CameraImage:
+        """CAM_FRONT image, exact depth and per-pixel actor index (row in ``actors``) at
+        scene time ``t_s`` (s; it sets the colours the traffic lights show)."""
+        boxes = self.static_boxes(t_s) + [
             RenderBox(a.center, a.size_lwh, a.yaw_rad, actor_colour(a.actor_id, a.kind), i)
             for i, a in enumerate(actors)
         ]

@@ -126,7 +126,7 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
     images, vel, ang, ranges, ranges2, pose_px, boxes = [], [], [], [], [], [], []
     for t, pose in zip(times, poses):
         actors = log.boxes(t)
-        img = rig.camera(pose, actors)
+        img = rig.camera(pose, actors, t)
         images.append(
             cv2.imencode(".jpg", img.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes()
         )

@@ -70,9 +70,10 @@ class WaymoRig:
             -1,
         ).reshape(-1, 3)
 
-    def camera(self, world_from_vehicle: SE3, actors: list[ActorBox]) -> CameraImage:
+    def camera(self, world_from_vehicle: SE3, actors: list[ActorBox], t_s: float) -> CameraImage:
+        """FRONT image at scene time ``t_s`` (s; the traffic lights' colours)."""
         opencv = SE3(WAYMO_FROM_OPENCV, np.zeros(3))
-        boxes = self.base._building_boxes + [
+        boxes = self.base.static_boxes(t_s) + [
             RenderBox(a.center, a.size_lwh, a.yaw_rad, actor_colour(a.actor_id, a.kind), i)
             for i, a in enumerate(actors)
         ]

@@ -21,11 +21,11 @@ from nova_data.town.network import JUNCTION_RADIUS_M, RoadNetwork, generate_netw
 from nova_data.town.pedestrians import Pedestrian, crossing_line
 from nova_data.town.polyline import heading_at, point_at
 from nova_data.town.route import Route
+from nova_data.town.signals import light_phase
 
 __all__ = ["TOWN_ORIGIN_M", "ActorBox", "Town", "World"]
 
 TOWN_ORIGIN_M = (320.0, 310.0)  # where the south-west junction sits in the map canvas
-GREEN_S, YELLOW_S, ALL_RED_S = 7.0, 2.0, 1.0
 
 
 @dataclass(frozen=True)
@@ -179,18 +179,7 @@ class World:
 
     def light_phase(self, line_id: str, t_s: float) -> tuple[str, float]:
         """(state, seconds until it changes) of the light at ``line_id`` at ``t_s``."""
-        line = self.net.stop_lines[line_id]
-        junction = self.net.junctions[line.junction_id]
-        period = GREEN_S + YELLOW_S + ALL_RED_S
-        cycle = period * junction.degree
-        tc = (t_s + junction.phase_offset_s) % cycle
-        start = line.approach * period
-        within = (tc - start) % cycle
-        if within < GREEN_S:
-            return "GREEN", GREEN_S - within
-        if within < GREEN_S + YELLOW_S:
-            return "YELLOW", GREEN_S + YELLOW_S - within
-        return "RED", cycle - within
+        return light_phase(self.net, line_id, t_s)
 
     def may_pass(self, vehicle: Vehicle, line_id: str, gap_m: float, t_s: float) -> bool:
         line = self.net.stop_lines[line_id]
