@@ -69,6 +69,13 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     help="Give the model how long it has stood still, from past_speed_mps (docs/model.md).",
 )
 @click.option(
+    "--ego-min-stop-steps",
+    type=click.IntRange(1, None),
+    default=1,
+    show_default=True,
+    help="With --ego-history: past steps (0.5 s each) a stop lasts before the token shows it.",
+)
+@click.option(
     "--speed-target",
     type=click.Choice(SPEED_TARGETS),
     default="now",
@@ -93,6 +100,7 @@ def train_cmd(
     balance_steer,
     speed_loss,
     ego_history,
+    ego_min_stop_steps,
     speed_target,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
@@ -116,6 +124,7 @@ def train_cmd(
         balance_steer=balance_steer,
         speed_loss=speed_loss,
         ego_history=ego_history,
+        ego_min_stop_steps=ego_min_stop_steps,
         speed_target=speed_target,
     )
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:

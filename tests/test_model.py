@@ -362,6 +362,26 @@ def test_ego_history_token_sees_only_how_long_the_ego_has_stood_still():
     assert NovaDrive(PRESETS["tiny"]).type_embed.num_embeddings == 6
 
 
+def test_ego_min_stop_steps_hides_a_stop_until_it_has_lasted():
+    torch.manual_seed(0)
+    cfg = replace(PRESETS["tiny"], ego_history=True, ego_min_stop_steps=3)
+    token = NovaDrive(cfg).eval().ego
+
+    def tok(stopped_steps: int) -> torch.Tensor:
+        with torch.no_grad():
+            return token(torch.tensor([[0.0] * stopped_steps + [5.0] * (10 - stopped_steps)]))
+
+    # Stops of 1 and 2 past steps (0.5 s, 1 s) look like driving; from 3 steps on they show.
+    assert torch.equal(tok(0), tok(1)) and torch.equal(tok(0), tok(2))
+    assert not torch.allclose(tok(2), tok(3)) and not torch.allclose(tok(3), tok(6))
+    with pytest.raises(ConfigError, match="ego_min_stop_steps"):
+        replace(PRESETS["tiny"], ego_min_stop_steps=11)
+    from nova_data.model.train import TrainConfig
+
+    with pytest.raises(ConfigError, match="only means something with ego_history"):
+        TrainConfig(data="d", out="o", ego_min_stop_steps=3)
+
+
 def test_ego_history_needs_contract_v2_shards(built_dataset):
     from nova_data.model.train import model_config_for
 
@@ -384,10 +404,11 @@ def test_ego_history_model_trains_and_drives_on_its_own_past_speeds(built_datase
     run = tmp_path / "run"
     args = ["train", "--data", str(built_dataset), "--out", str(run), "--steps", "1"]
     options = ["--batch-size", "4", "--ego-history", "--speed-target", "next"]
-    result = CliRunner().invoke(cli, [*args, *options])
+    result = CliRunner().invoke(cli, [*args, *options, "--ego-min-stop-steps", "2"])
     assert result.exit_code == 0, result.output
     config = json.loads((run / "config.json").read_text())
     assert config["model"]["ego_history"] is True and config["train"]["speed_target"] == "next"
+    assert config["model"]["ego_min_stop_steps"] == 2
     driver = ModelDriver.from_run(run)
     seen = []
     predict = driver.policy.predict

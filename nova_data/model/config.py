@@ -59,12 +59,17 @@ class ModelConfig:
     # than by point sampling, which keeps ~40 % of a 0.4 m line's blocks at 64 px (encoders).
     area_resample: bool = True
     past_steps: int = 10
+    # The ego token shows a stop once it has lasted this many past steps (1: from the first
+    # past step below EGO_STOPPED_MPS); before that the stop looks like driving to it.
+    ego_min_stop_steps: int = 1
     wheelbase_m: float = 2.588
     v_max_mps: float = 15.0
 
     def __post_init__(self) -> None:
         if self.fusion not in ("cross", "concat"):
             raise ConfigError(f"fusion: {self.fusion!r} is not cross or concat")
+        if not 1 <= self.ego_min_stop_steps <= self.past_steps:
+            raise ConfigError("ego_min_stop_steps: must be between 1 and past_steps")
         if not 0 <= self.trainable_top <= self.backbone_layers:
             raise ConfigError("trainable_top: must be between 0 and backbone_layers")
 

@@ -175,16 +175,26 @@ class EgoHistory(nn.Module):
     and in closed loop it drove through every stop sign at ~8 m/s ("it was moving, so it
     keeps moving"). What the rules need and the scene cannot show is how long a stop has
     lasted.
+
+    ``cfg.ego_min_stop_steps`` = m > 1 blanks inputs 0..m-2: the token shows a stop only
+    once it has lasted m past steps, so the arrival and the first seconds of a wait share
+    the token of the approach, and the frames that teach a stop at the line are not told
+    apart from those of driving to it (docs/model.md).
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
+        self.hidden = cfg.ego_min_stop_steps - 1
         self.mlp = nn.Sequential(
             nn.Linear(cfg.past_steps, cfg.d_model), nn.GELU(), nn.Linear(cfg.d_model, cfg.d_model)
         )
 
     def forward(self, past_speed: torch.Tensor) -> torch.Tensor:
         standing = torch.cumprod((past_speed < EGO_STOPPED_MPS).float(), dim=1)
+        if self.hidden:
+            standing = torch.cat(
+                [torch.zeros_like(standing[:, : self.hidden]), standing[:, self.hidden :]], 1
+            )
         return self.mlp(standing)[:, None]
 
 

@@ -58,6 +58,7 @@ class TrainConfig:
     lr_schedule: str = "constant"  # constant | cosine (to lr / 20 at the last step)
     speed_loss: str = "linear"  # linear | sqrt: the space the speed's MSE is taken in (losses.py)
     ego_history: bool = False  # the model's ego-history token (encoders.EgoHistory)
+    ego_min_stop_steps: int = 1  # past steps a stop lasts before that token shows it
     speed_target: str = "now"  # now | next: the speed trained towards (losses.target_actions)
 
     def __post_init__(self) -> None:
@@ -69,6 +70,8 @@ class TrainConfig:
             raise ConfigError(f"speed_loss: {self.speed_loss!r} is not one of {SPEED_SPACES}")
         if self.speed_target not in SPEED_TARGETS:
             raise ConfigError(f"speed_target: {self.speed_target!r} is not one of {SPEED_TARGETS}")
+        if self.ego_min_stop_steps != 1 and not self.ego_history:
+            raise ConfigError("ego_min_stop_steps: only means something with ego_history")
         if self.epochs is None and self.steps is None:
             object.__setattr__(self, "epochs", 10)
 
@@ -100,7 +103,12 @@ def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
 
 
 def model_config_for(
-    preset: str, manifest: dict, ablation: str | None, *, ego_history: bool = False
+    preset: str,
+    manifest: dict,
+    ablation: str | None,
+    *,
+    ego_history: bool = False,
+    ego_min_stop_steps: int = 1,
 ) -> ModelConfig:
     """The preset sized to the shards' dimensions (from their manifest)."""
     dims = manifest["dims"]
@@ -118,6 +126,7 @@ def model_config_for(
         v_max_mps=manifest["normalisation"]["v_max_mps"],
         ego_history=ego_history,
         past_steps=dims.get("past_steps", PRESETS[preset].past_steps),
+        ego_min_stop_steps=ego_min_stop_steps,
     )
     return apply_ablation(base, ablation)
 
@@ -203,7 +212,13 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         torch.use_deterministic_algorithms(True)
     train_ds = ShardDataset(cfg.data, split="train", pairs=True)
     manifest = train_ds.shards.manifest
-    mcfg = model_config_for(cfg.preset, manifest, cfg.ablation, ego_history=cfg.ego_history)
+    mcfg = model_config_for(
+        cfg.preset,
+        manifest,
+        cfg.ablation,
+        ego_history=cfg.ego_history,
+        ego_min_stop_steps=cfg.ego_min_stop_steps,
+    )
     weights = LossWeights(smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1)
     indices = (
         _subset_fraction(train_ds, 0.25)
