@@ -74,13 +74,14 @@ class SensorRig:
             for i, x in enumerate(b)
         ]
         self.signal_heads = signal_heads(town.network)
-        # What the LiDAR hits: the buildings and the signal housings (the plates are inside
-        # their housing's depth for a ray from the front, so they add nothing).
+        # What the LiDAR hits besides the actors: the buildings and the signal housings
+        # (each lamp plate, 6 cm proud of its housing's face, is left out: a return from
+        # the front lands at most 6 cm behind the plate).
         centers = [x.center for x in b] + [h.center for h in self.signal_heads]
         sizes = [x.size_lwh for x in b] + [HOUSING_LWH] * len(self.signal_heads)
         yaws = [x.yaw_rad for x in b] + [h.yaw_rad for h in self.signal_heads]
         intensity = [25.0] * len(b) + [30.0] * len(self.signal_heads)
-        self._buildings = BoxSet(
+        self._static = BoxSet(
             np.array(centers, np.float64).reshape(-1, 3),
             np.array(sizes, np.float64).reshape(-1, 3) / 2,
             np.array(yaws, np.float64),
@@ -122,21 +123,22 @@ class SensorRig:
         )
 
     def actor_boxset(self, actors: list[ActorBox]) -> BoxSet:
-        """The buildings then ``actors`` as one :class:`BoxSet` (ids = actor row or -1)."""
+        """The buildings and signal housings, then ``actors``, as one :class:`BoxSet` (ids =
+        actor row, or -1 for the static boxes)."""
         inten = {"car": 40.0, "parked_car": 40.0, "pedestrian": 15.0}
         return BoxSet(
             np.concatenate(
-                [self._buildings.centers, np.array([a.center for a in actors]).reshape(-1, 3)]
+                [self._static.centers, np.array([a.center for a in actors]).reshape(-1, 3)]
             ),
             np.concatenate(
                 [
-                    self._buildings.half_sizes,
+                    self._static.half_sizes,
                     np.array([a.size_lwh for a in actors]).reshape(-1, 3) / 2,
                 ]
             ),
-            np.concatenate([self._buildings.yaws, np.array([a.yaw_rad for a in actors])]),
-            np.concatenate([self._buildings.intensity, [inten.get(a.kind, 30.0) for a in actors]]),
-            np.concatenate([self._buildings.ids, np.arange(len(actors))]),
+            np.concatenate([self._static.yaws, np.array([a.yaw_rad for a in actors])]),
+            np.concatenate([self._static.intensity, [inten.get(a.kind, 30.0) for a in actors]]),
+            np.concatenate([self._static.ids, np.arange(len(actors))]),
         )
 
     def cast(
