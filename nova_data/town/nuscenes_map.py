@@ -16,7 +16,7 @@ import shapely
 
 from nova_data.town.network import RoadNetwork
 from nova_data.town.polyline import heading_at
-from nova_data.town.signals import signal_heads
+from nova_data.town.signals import SignalHead, signal_heads
 from nova_data.town.tokens import Tokens
 from nova_data.town.world import Town
 
@@ -196,10 +196,11 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
         L["walkway"].append(
             {"token": tok("walkway", i), "polygon_token": mb.polygon(f"walk-{i}", poly)}
         )
+    heads = {h.line_id: h for h in signal_heads(net)}
     for sid, stop in net.stop_lines.items():
         lights = []
         if stop.kind == "TRAFFIC_LIGHT":
-            lights.append(_traffic_light(mb, tok, sid, stop, net, block_of))
+            lights.append(_traffic_light(mb, tok, sid, stop, heads[sid], block_of))
         ped = [
             crossing_tokens[c]
             for c in crossing_tokens
@@ -252,10 +253,9 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
     }
 
 
-def _traffic_light(mb, tok, sid, stop, net, block_of) -> str:
-    """The light's head over the junction, facing the approaching traffic
+def _traffic_light(mb, tok, sid, stop, head: SignalHead, block_of) -> str:
+    """The light at its head over the junction, facing the approaching traffic
     (:func:`nova_data.town.signals.signal_heads`: where the sensors see it)."""
-    head = next(h for h in signal_heads(net) if h.line_id == sid)
     pos = np.array(head.center[:2])
     facing = np.array([math.cos(head.yaw_rad), math.sin(head.yaw_rad)])
     line_token, _ = mb.line(f"tl-{sid}", np.stack([pos, pos + 0.3 * facing]))
