@@ -28,6 +28,13 @@ import click
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Town seed.")
 @click.option(
+    "--first-episode",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Closed loop: number of the first episode; a later range is held out in the same town.",
+)
+@click.option(
     "--out", type=click.Path(path_type=Path), default=Path("score_out"), show_default=True
 )
 @click.option(
@@ -55,7 +62,18 @@ import click
     help="Closed loop: also score the model with the safety monitor's brake override on.",
 )
 def score_cmd(
-    run, town, data, episodes, seed, out, baselines, plots, mcap, max_episode_s, safety_override
+    run,
+    town,
+    data,
+    episodes,
+    seed,
+    first_episode,
+    out,
+    baselines,
+    plots,
+    mcap,
+    max_episode_s,
+    safety_override,
 ) -> None:
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards."""
     if data is not None:
@@ -82,7 +100,13 @@ def score_cmd(
     overrides = [] if run is None else [False, True] if safety_override else [False]
     with click.progressbar(length=len(controllers) + len(overrides), label="scoring") as bar:
         for controller in controllers:
-            results = run_episodes(controller, episodes, seed=seed, max_episode_s=max_episode_s)
+            results = run_episodes(
+                controller,
+                episodes,
+                seed=seed,
+                max_episode_s=max_episode_s,
+                first_episode=first_episode,
+            )
             rows.append(summarize(results))
             bar.update(1)
         for override in overrides:
@@ -93,6 +117,7 @@ def score_cmd(
                     seed=seed,
                     max_episode_s=max_episode_s,
                     brake_override=override,
+                    first_episode=first_episode,
                 )
             )
             bar.update(1)

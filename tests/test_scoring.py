@@ -55,6 +55,17 @@ def test_expert_beats_driving_straight_and_is_deterministic():
     assert not straight[0].success and straight[0].collision
 
 
+def test_a_later_episode_range_drives_the_same_episodes():
+    # Episode k is the same start, goal and traffic whichever range it is scored in, so
+    # --first-episode gives a held-out set in the same town.
+    both = run_episodes(ConstantVelocity(), 2)
+    later = run_episodes(ConstantVelocity(), 1, first_episode=1)
+    assert [r.episode for r in both] == [0, 1] and later[0].episode == 1
+    assert later == both[1:] and later[0].trajectory != both[0].trajectory
+    with pytest.raises(ValueError, match="first_episode"):
+        run_episodes(ConstantVelocity(), 1, first_episode=-1)
+
+
 def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
     run = tmp_path / "run"
     result = CliRunner().invoke(
@@ -91,6 +102,7 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
     assert rows[0]["SR"] == 1.0 and rows[1]["SR"] == 0.0
     # The model in closed loop, plain and with the safety monitor's brake override.
     args = ["score", "--checkpoint", str(run), "--town", "--episodes", "1", "--no-baselines"]
+    args += ["--first-episode", "1"]
     result = CliRunner().invoke(
         cli, [*args, "--safety-override", "--max-episode-s", "2", "--no-plots", "--out", str(out)]
     )
@@ -101,6 +113,7 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
         "NovaDrive (model) + safety override",
     ]
     assert all(r["episodes_detail"][0]["time_s"] <= 2.0 + 0.1 + 1e-6 for r in rows)
+    assert all(r["episodes_detail"][0]["episode"] == 1 for r in rows)
 
 
 def test_brake_override_stops_a_flagged_action(built_dataset, tmp_path):

@@ -74,14 +74,19 @@ def run_episodes(
     config: TownConfig | None = None,
     render: bool = False,
     max_episode_s: float | None = None,
+    first_episode: int = 0,
 ) -> list[EpisodeResult]:
-    """Drive ``controller`` through ``episodes`` episodes of the town of ``seed``.
+    """Drive ``controller`` through episodes ``first_episode`` .. ``first_episode +
+    episodes - 1`` of the town of ``seed`` (an episode's start, goal and traffic depend
+    only on its number, so a later range is a held-out set in the same town).
 
     ``max_episode_s`` caps each episode's time limit (L_opt / 3 m/s + 60 s otherwise).
     """
+    if first_episode < 0:
+        raise ValueError(f"first_episode must be >= 0, got {first_episode}")
     env = ClosedLoopTown(config or TownConfig(), seed, render=render, max_episode_s=max_episode_s)
     out = []
-    for i in range(episodes):
+    for i in range(first_episode, first_episode + episodes):
         obs = env.reset(EPISODE_SEED_BASE + i)
         controller.reset(env)
         path = [_pose(env)]
@@ -150,6 +155,7 @@ def score_run(
     town: TownConfig = MODEL_TOWN,
     max_episode_s: float | None = None,
     brake_override: bool = False,
+    first_episode: int = 0,
 ) -> dict:
     """Closed-loop summary of the model of a training run folder (rendered sensors);
     ``brake_override`` drives it with the safety monitor's override on."""
@@ -157,6 +163,12 @@ def score_run(
 
     driver = ModelDriver.from_run(run, name, brake_override=brake_override)
     results = run_episodes(
-        driver, episodes, seed=seed, render=True, config=town, max_episode_s=max_episode_s
+        driver,
+        episodes,
+        seed=seed,
+        render=True,
+        config=town,
+        max_episode_s=max_episode_s,
+        first_episode=first_episode,
     )
     return summarize(results)

@@ -120,7 +120,7 @@ def _panel(drivable, rows: list[dict], i: int, panel_px: int, goal_radius_m: flo
     outcome = ", ".join(
         f"{r['method'].split(' ')[0]}: {r['episodes_detail'][i]['reason']}" for r in rows
     )
-    _text(img, f"episode {i}", (8, 18), 0.5)
+    _text(img, f"episode {first['episode']}", (8, 18), 0.5)
     _text(img, outcome[:70], (8, panel_px - 10), 0.35)
     cv2.rectangle(img, (0, 0), (panel_px - 1, panel_px - 1), (120, 120, 120), 1)
     return img
