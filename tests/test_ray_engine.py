@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -29,11 +30,17 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def ray_head():
-    """A local Ray head on 127.0.0.1 with 2 CPUs, as `ray start` runs it on a cluster node."""
+    """A local Ray head on 127.0.0.1 with 2 CPUs, as `ray start` runs it on a cluster node.
+
+    Ray >= 2.61 refuses to start a cluster without an authentication token (older
+    releases ignore RAY_AUTH_TOKEN). The head and this process, which drives the build,
+    share one through the environment, as every node of a real cluster must."""
     ray_cli = str(Path(sys.executable).parent / "ray")
     port = _free_port()
+    saved = os.environ.get("RAY_AUTH_TOKEN")
+    os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    subprocess.run(
+    started = subprocess.run(
         [
             ray_cli,
             "start",
@@ -44,12 +51,20 @@ def ray_head():
             "--include-dashboard=false",
             "--disable-usage-stats",
         ],
-        check=True,
         env=env,
         capture_output=True,
+        text=True,
     )
-    yield f"127.0.0.1:{port}"
-    subprocess.run([ray_cli, "stop", "--force"], env=env, capture_output=True)
+    if started.returncode != 0:
+        raise RuntimeError(f"`ray start --head` failed:\n{started.stdout}\n{started.stderr}")
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        subprocess.run([ray_cli, "stop", "--force"], env=env, capture_output=True)
+        if saved is None:
+            os.environ.pop("RAY_AUTH_TOKEN", None)
+        else:
+            os.environ["RAY_AUTH_TOKEN"] = saved
 
 
 def _busy_workers() -> list[int]:
