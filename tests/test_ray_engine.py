@@ -37,34 +37,30 @@ def ray_head():
     share one through the environment, as every node of a real cluster must."""
     ray_cli = str(Path(sys.executable).parent / "ray")
     port = _free_port()
-    saved = os.environ.get("RAY_AUTH_TOKEN")
-    os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    started = subprocess.run(
-        [
-            ray_cli,
-            "start",
-            "--head",
-            "--node-ip-address=127.0.0.1",
-            f"--port={port}",
-            "--num-cpus=2",
-            "--include-dashboard=false",
-            "--disable-usage-stats",
-        ],
-        env=env,
-        capture_output=True,
-        text=True,
-    )
-    if started.returncode != 0:
-        raise RuntimeError(f"`ray start --head` failed:\n{started.stdout}\n{started.stderr}")
-    try:
-        yield f"127.0.0.1:{port}"
-    finally:
-        subprocess.run([ray_cli, "stop", "--force"], env=env, capture_output=True)
-        if saved is None:
-            os.environ.pop("RAY_AUTH_TOKEN", None)
-        else:
-            os.environ["RAY_AUTH_TOKEN"] = saved
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))
+        env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+        started = subprocess.run(
+            [
+                ray_cli,
+                "start",
+                "--head",
+                "--node-ip-address=127.0.0.1",
+                f"--port={port}",
+                "--num-cpus=2",
+                "--include-dashboard=false",
+                "--disable-usage-stats",
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+        if started.returncode != 0:
+            raise RuntimeError(f"`ray start --head` failed:\n{started.stdout}\n{started.stderr}")
+        try:
+            yield f"127.0.0.1:{port}"
+        finally:
+            subprocess.run([ray_cli, "stop", "--force"], env=env, capture_output=True)
 
 
 def _busy_workers() -> list[int]:
