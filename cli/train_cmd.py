@@ -82,6 +82,11 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     show_default=True,
     help="next: train the speed on the expert's mean speed over the next 0.5 s (docs/model.md).",
 )
+@click.option(
+    "--goal-skip",
+    is_flag=True,
+    help="Add an MLP of the goal waypoint's values to the action head's output (docs/model.md).",
+)
 def train_cmd(
     data,
     out,
@@ -102,6 +107,7 @@ def train_cmd(
     ego_history,
     ego_min_stop_steps,
     speed_target,
+    goal_skip,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
     from nova_data.model.train import TrainConfig, train
@@ -126,6 +132,7 @@ def train_cmd(
         ego_history=ego_history,
         ego_min_stop_steps=ego_min_stop_steps,
         speed_target=speed_target,
+        goal_skip=goal_skip,
     )
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
 

@@ -443,3 +443,46 @@ def test_next_speed_target_is_the_mean_speed_over_the_first_future_step():
     assert target_actions(action, future, valid, "now", step_s=0.5, v_max_mps=15.0) is action
     with pytest.raises(ValueError, match="speed target"):
         target_actions(action, future, valid, "later", step_s=0.5, v_max_mps=15.0)
+
+
+def test_goal_skip_adds_a_function_of_the_goal_values_that_starts_at_zero(built_dataset, tmp_path):
+    torch.manual_seed(0)
+    model = NovaDrive(replace(PRESETS["tiny"], goal_skip=True)).eval()
+    batch = _batch()
+    with torch.no_grad():
+        assert torch.equal(model.goal_skip(batch["goal_ids"]), torch.zeros(2, 2))
+        torch.nn.init.normal_(model.goal_skip.mlp[-1].weight)  # as if trained
+        with_skip = model(batch)["action"]
+        skip = model.goal_skip(batch["goal_ids"])
+        model.goal_skip, saved = None, model.goal_skip
+        assert torch.allclose(with_skip, model(batch)["action"] + skip)
+        model.goal_skip = saved
+    # It reads the values: neighbouring yaw bins give nearby outputs, far ones differ.
+    from nova_data.features.goals import GoalTokenizer
+
+    tok = GoalTokenizer(8)
+    ids = [
+        torch.tensor(tok.encode(f"<goal> east=1.0m, north=10.0m, yaw={y}° </goal>"))
+        for y in (0, 1, 60)
+    ]
+    with torch.no_grad():
+        out = [model.goal_skip(i[None].long())[0] for i in ids]
+    assert (out[0] - out[1]).abs().max() < (out[0] - out[2]).abs().max()
+    # The no-goal-tokens ablation has no path from the goal at all.
+    assert (
+        NovaDrive(
+            replace(apply_ablation(PRESETS["tiny"], "no-goal-tokens"), goal_skip=True)
+        ).goal_skip
+        is None
+    )
+    with pytest.raises(ConfigError, match="goal_skip"):
+        replace(PRESETS["tiny"], goal_skip=True, goal_value_code=False)
+    # Trained from the CLI, recorded in the run and loaded back by the policy.
+    run = tmp_path / "skip"
+    args = ["train", "--data", str(built_dataset), "--out", str(run), "--steps", "1"]
+    result = CliRunner().invoke(cli, [*args, "--batch-size", "4", "--goal-skip"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((run / "config.json").read_text())["model"]["goal_skip"] is True
+    policy = Policy.load(run)
+    assert policy.model.goal_skip is not None
+    assert len(policy.predict(ShardDataset(built_dataset)[0])) == 1

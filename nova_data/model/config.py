@@ -54,6 +54,8 @@ class ModelConfig:
     use_goal: bool = True
     use_map: bool = True
     coarse_map: bool = False  # map resampled to 0.4 m/px (125 px) and back (nearest)
+    # A direct MLP path from the goal tokens' value codes to the action (encoders.GoalSkip).
+    goal_skip: bool = False
     ego_history: bool = False  # an ego token: how long it has stood still (past_speed_mps)
     # Shrink inputs by area (map bit-planes averaged per block, camera antialiased) rather
     # than by point sampling, which keeps ~40 % of a 0.4 m line's blocks at 64 px (encoders).
@@ -66,6 +68,8 @@ class ModelConfig:
     v_max_mps: float = 15.0
 
     def __post_init__(self) -> None:
+        if self.goal_skip and not self.goal_value_code:
+            raise ConfigError("goal_skip: needs goal_value_code (the goal values it reads)")
         if self.fusion not in ("cross", "concat"):
             raise ConfigError(f"fusion: {self.fusion!r} is not cross or concat")
         if not 1 <= self.ego_min_stop_steps <= self.past_steps:

@@ -2,7 +2,7 @@
 
 Shapes (B = batch, d = d_model): image (B, 3, S, S) uint8 -> (B, 256, d) on the 16x16
 patch grid; map (B, L, M, M) bool -> (B, 64, d) on an 8x8 grid; depth tokens and coverage
-(B, 16, 16) -> (B, 256, d); goal ids (B, k) -> (B, k, d).
+(B, 16, 16) -> (B, 256, d); goal ids (B, k) -> (B, k, d) (and, with the goal skip, -> (B, 2)).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from nova_data.errors import ConfigError
 from nova_data.features.goals import GoalTokenizer
 from nova_data.model.config import EGO_STOPPED_MPS, ModelConfig
 
@@ -18,6 +19,7 @@ __all__ = [
     "DepthTokens",
     "EgoHistory",
     "GoalEmbedding",
+    "GoalSkip",
     "SwinMapEncoder",
     "ViTEncoder",
     "goal_value_code",
@@ -231,6 +233,35 @@ class GoalEmbedding(nn.Module):
         if self.value is not None:
             x = x + self.value(self.code[ids])
         return x
+
+
+class GoalSkip(nn.Module):
+    """Goal ids (B, k) -> (B, 2) added to the action head's (steer rad, speed_norm): a small
+    MLP of the goal tokens' value codes, a direct path from the waypoint to the action.
+
+    In the town the steering is close to a pure-pursuit function of the bearing to the
+    next waypoint, which the backbone has to carry from the goal tokens to ``<act>`` through
+    attention; in bends the tiny model under-fits it (docs/scoring.md). Its last layer
+    starts at zero, so at initialisation the model's output is the same as without it.
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        code = goal_value_code(cfg.goal_vocab, GoalEmbedding.CODE_FREQUENCIES)
+        if code is None:
+            raise ConfigError(
+                f"goal_skip: needs the built-in goal tokenizer's values (vocab "
+                f"{GoalTokenizer().vocab_size}); this model's goal vocab is {cfg.goal_vocab}"
+            )
+        self.register_buffer("code", code, persistent=False)  # rebuilt from the vocab
+        self.mlp = nn.Sequential(
+            nn.Linear(cfg.goal_k * code.shape[1], cfg.d_model), nn.GELU(), nn.Linear(cfg.d_model, 2)
+        )
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(self, ids: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.code[ids].flatten(1))
 
 
 def goal_value_code(vocab: int, frequencies: int) -> torch.Tensor | None:

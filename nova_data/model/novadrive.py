@@ -2,7 +2,8 @@
 
 forward(batch) -> {"action": (B, 2) steer rad / speed_norm, "rationale_logits":
 (B, k_r, V_r)}. Tokens: goal (k), vision (256), depth (256), map (64), [ego], <act>,
-<reason>; the ego-history token (past_speed (B, P) m/s) only with ``cfg.ego_history``.
+<reason>; the ego-history token (past_speed (B, P) m/s) only with ``cfg.ego_history``;
+with ``cfg.goal_skip`` an MLP of the goal values is added to the action (GoalSkip).
 Stage 1: goal queries attend over [vision; map]; stage 2: the refined goals attend over
 [vision; depth]. The backbone runs over [goal; vision; depth; map; <act>; <reason>].
 """
@@ -17,6 +18,7 @@ from nova_data.model.encoders import (
     DepthTokens,
     EgoHistory,
     GoalEmbedding,
+    GoalSkip,
     SwinMapEncoder,
     ViTEncoder,
     _layer,
@@ -45,6 +47,8 @@ class NovaDrive(nn.Module):
         self.type_embed = nn.Embedding(7 if cfg.ego_history else 6, d)
         self.backbone = nn.ModuleList(_layer(d, cfg.heads) for _ in range(cfg.backbone_layers))
         self.action_head = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 2))
+        # Off with the no-goal-tokens ablation: that variant's output must not see the goal.
+        self.goal_skip = GoalSkip(cfg) if cfg.goal_skip and cfg.use_goal else None
         self.rationale_head = nn.Linear(d, cfg.rationale_k * cfg.rationale_vocab)
         self.freeze_lower_layers()
 
@@ -91,4 +95,7 @@ class NovaDrive(nn.Module):
             x = layer(x)
         act, reason = x[:, -2], x[:, -1]
         logits = self.rationale_head(reason).view(B, cfg.rationale_k, cfg.rationale_vocab)
-        return {"action": self.action_head(act), "rationale_logits": logits}
+        action = self.action_head(act)
+        if self.goal_skip is not None:
+            action = action + self.goal_skip(batch["goal_ids"])
+        return {"action": action, "rationale_logits": logits}

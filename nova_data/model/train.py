@@ -60,6 +60,7 @@ class TrainConfig:
     ego_history: bool = False  # the model's ego-history token (encoders.EgoHistory)
     ego_min_stop_steps: int = 1  # past steps a stop lasts before that token shows it
     speed_target: str = "now"  # now | next: the speed trained towards (losses.target_actions)
+    goal_skip: bool = False  # an MLP path from the goal values to the action (encoders.GoalSkip)
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -109,6 +110,7 @@ def model_config_for(
     *,
     ego_history: bool = False,
     ego_min_stop_steps: int = 1,
+    goal_skip: bool = False,
 ) -> ModelConfig:
     """The preset sized to the shards' dimensions (from their manifest)."""
     dims = manifest["dims"]
@@ -127,6 +129,7 @@ def model_config_for(
         ego_history=ego_history,
         past_steps=dims.get("past_steps", PRESETS[preset].past_steps),
         ego_min_stop_steps=ego_min_stop_steps,
+        goal_skip=goal_skip,
     )
     return apply_ablation(base, ablation)
 
@@ -218,6 +221,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         cfg.ablation,
         ego_history=cfg.ego_history,
         ego_min_stop_steps=cfg.ego_min_stop_steps,
+        goal_skip=cfg.goal_skip,
     )
     weights = LossWeights(smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1)
     indices = (
