@@ -90,7 +90,7 @@ def score_cmd(
         return
     from nova_data.scoring.closed_loop import run_episodes, score_run, summarize
     from nova_data.scoring.controllers import ConstantVelocity, Expert, LaneFollower
-    from nova_data.scoring.report import write_figures, write_report
+    from nova_data.scoring.report import compare_sr, write_figures, write_report
 
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []
@@ -123,6 +123,8 @@ def score_cmd(
             bar.update(1)
     if not rows:
         raise click.UsageError("nothing to score: give --checkpoint or keep --baselines")
-    click.echo(write_report(rows, out))
+    # Every model row against the goal-ignoring lane follower (#8's bar), paired per episode.
+    models = [r["method"] for r in rows[len(controllers) :]]
+    click.echo(write_report(rows, out, compare_sr(rows, models, against=LaneFollower.name)))
     for line in write_figures(rows, out, seed=seed, plots=plots, mcap=mcap):
         click.echo(line)

@@ -12,7 +12,7 @@ from nova_data_cli.main import cli
 from nova_data import ShardDataset
 from nova_data.scoring.closed_loop import EpisodeResult, bootstrap_ci, run_episodes, summarize
 from nova_data.scoring.controllers import ConstantVelocity, Expert
-from nova_data.scoring.report import table_markdown
+from nova_data.scoring.report import compare_sr, table_markdown, write_report
 from nova_data.town.closed_loop import EpisodeStatus
 
 
@@ -45,6 +45,35 @@ def test_summary_counts_violations_as_collisions_with_intervals():
     assert bootstrap_ci([1, 1, 1]) == (1.0, 1.0)
     md = table_markdown([s])
     assert "| m | 2 | 50%" in md and "ran a red light" in md
+
+
+def test_a_model_row_is_compared_with_the_goal_ignoring_row_episode_by_episode(tmp_path):
+    def row(method: str, wins: list[bool]) -> dict:
+        results = [
+            EpisodeResult(method, i, w, 1.0 if w else 0.0, not w, 100, 100, 30, "x")
+            for i, w in enumerate(wins)
+        ]
+        return summarize(results)
+
+    lane = row("lane-following (no goal)", [True, False, False, False] * 5)
+    model = row("NovaDrive (model)", [True, True, True, False] * 5)
+    close = row("close", [True, True, False, False] * 5)
+    rows = [lane, model, close]
+    comparisons = compare_sr(rows, ["NovaDrive (model)", "close"], against=lane["method"])
+    assert [c["delta"] for c in comparisons] == pytest.approx([0.5, 0.25])
+    assert comparisons[0]["significant"] and comparisons[0]["ci"][0] > 0
+    md = write_report(rows, tmp_path, comparisons)
+    assert "NovaDrive (model) against lane-following (no goal)" in md
+    assert "delta SR +50 pt" in md and "p = 0.00): significant" in md
+    assert "p = 0.06): not significant at 5 %" in md  # 5 wins, 0 losses: p = 2 / 32
+    saved = json.loads((tmp_path / "table1.json").read_text())
+    assert saved[1]["paired_SR"]["against"] == "lane-following (no goal)"
+    assert "paired_SR" not in saved[0]
+    # One episode each cannot tell them apart; without the reference row there is nothing.
+    one = compare_sr([row("a", [True]), row("b", [False])], ["a"], against="b")
+    assert one[0]["delta"] == 1.0 and one[0]["ci"] == (1.0, 1.0) and one[0]["p_value"] == 1.0
+    assert not one[0]["significant"]
+    assert compare_sr([model], ["NovaDrive (model)"], against="lane-following (no goal)") == []
 
 
 def test_expert_beats_driving_straight_and_is_deterministic():
@@ -114,6 +143,13 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
     ]
     assert all(r["episodes_detail"][0]["time_s"] <= 2.0 + 0.1 + 1e-6 for r in rows)
     assert all(r["episodes_detail"][0]["episode"] == 1 for r in rows)
+    # With the reference rows, the model row is paired with the goal-ignoring one.
+    args = ["score", "--checkpoint", str(run), "--town", "--episodes", "1", "--no-plots"]
+    result = CliRunner().invoke(cli, [*args, "--max-episode-s", "2", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "NovaDrive (model) against lane-following (no goal)" in result.output
+    rows = json.loads((out / "table1.json").read_text())
+    assert rows[-1]["paired_SR"]["against"] == "lane-following (no goal)"
 
 
 def test_brake_override_stops_a_flagged_action(built_dataset, tmp_path):
@@ -141,6 +177,10 @@ def test_paired_delta_and_table2():
     assert noisy["delta"] == 0.0 and noisy["ci"][0] < 0 < noisy["ci"][1]
     with pytest.raises(ValueError):
         paired_delta([1, 0], [1])
+    from nova_data.scoring.report import sign_test
+
+    assert sign_test(0, 0) == 1.0 and sign_test(3, 0) == 0.25 and sign_test(6, 0) == 0.03125
+    assert sign_test(2, 8) == sign_test(8, 2) == pytest.approx(2 * 56 / 1024)
 
     def row(name, successes):
         results = [
@@ -172,7 +212,7 @@ def test_ablate_trains_and_scores_each_variant_with_plots_and_mcap(built_dataset
         assert (out / r["ablation"] / "checkpoint.pt").is_file()
         e = r["episodes_detail"][0]
         assert e["time_s"] <= 4.0 + 0.1 + 1e-6 and len(e["trajectory"]) >= 2 and e["route_xy"]
-        assert set(r["delta_SR"]) == {"delta", "ci", "significant"}
+        assert set(r["delta_SR"]) == {"delta", "ci", "p_value", "significant"}
     # ablate writes score's figures for its variants: SPL histogram, paths over the map.
     import cv2
 

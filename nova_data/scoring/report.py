@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 
 __all__ = [
+    "compare_sr",
     "paired_delta",
+    "sign_test",
     "table2_markdown",
     "table2_rows",
     "table_markdown",
@@ -26,8 +29,32 @@ def _ci(value: float, ci, fmt) -> str:
     return f"{fmt(value)} ({fmt(ci[0])}-{fmt(ci[1])})"
 
 
-def table_markdown(rows: list[dict]) -> str:
-    """Table I shape: method, SR, SPL, collision rate, each with its bootstrap 95 % CI."""
+def _signed_pt(x: float) -> str:
+    return f"{100 * x:+.0f} pt"
+
+
+def compare_sr(rows: list[dict], methods: list[str], against: str) -> list[dict]:
+    """Paired delta SR of each row named in ``methods`` against the row ``against``, over
+    the same episodes: [{"method", "against", "delta", "ci", "significant"}], empty when
+    ``against`` was not scored (``--no-baselines``)."""
+    by_name = {r["method"]: r for r in rows}
+    if against not in by_name:
+        return []
+    base = [e["success"] for e in by_name[against]["episodes_detail"]]
+    return [
+        {
+            "method": m,
+            "against": against,
+            **paired_delta([e["success"] for e in by_name[m]["episodes_detail"]], base),
+        }
+        for m in methods
+        if m in by_name
+    ]
+
+
+def table_markdown(rows: list[dict], comparisons: list[dict] = ()) -> str:
+    """Table I shape: method, SR, SPL, collision rate, each with its bootstrap 95 % CI;
+    then each comparison of :func:`compare_sr` as a line."""
     lines = [
         "| method | episodes | SR (95% CI) | SPL (95% CI) | collision (95% CI) |",
         "| --- | ---: | --- | --- | --- |",
@@ -45,24 +72,41 @@ def table_markdown(rows: list[dict]) -> str:
         if not e["success"]
     ]
     lines += ["", "Failures: " + ("; ".join(failures) if failures else "none")]
+    for c in comparisons:
+        lo, hi = c["ci"]
+        lines += [
+            "",
+            f"{c['method']} against {c['against']}, paired over the same episodes: delta SR "
+            f"{_signed_pt(c['delta'])} (95% CI {_signed_pt(lo)} to {_signed_pt(hi)}; sign test "
+            f"p = {c['p_value']:.2f}): "
+            + ("significant" if c["significant"] else "not significant at 5 %"),
+        ]
     return "\n".join(lines) + "\n"
 
 
-def write_report(rows: list[dict], out: Path) -> str:
+def write_report(rows: list[dict], out: Path, comparisons: list[dict] = ()) -> str:
+    """table1.md and table1.json (the rows; a compared row also carries its comparison as
+    ``paired_SR``: against, delta, ci, significant) in ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    md = table_markdown(rows)
+    md = table_markdown(rows, comparisons)
+    paired = {c["method"]: {k: v for k, v in c.items() if k != "method"} for c in comparisons}
+    rows = [{**r, "paired_SR": paired[r["method"]]} if r["method"] in paired else r for r in rows]
     (out / "table1.md").write_text(md)
     (out / "table1.json").write_text(json.dumps(rows, indent=1))
     return md
 
 
 def paired_delta(a: list[float], b: list[float], n: int = 2000, seed: int = 0) -> dict:
-    """mean(a) - mean(b) over the same episodes, with a paired bootstrap 95 % interval.
+    """mean(a) - mean(b) over the same episodes, with a paired bootstrap 95 % interval and
+    an exact two-sided sign test.
 
     Episodes are resampled together for both methods (same start, goal and traffic), so
-    the interval reflects the difference rather than each method's own spread; the delta
-    is ``significant`` when the interval excludes 0.
+    the interval reflects the difference rather than each method's own spread. The delta
+    is ``significant`` when the interval excludes 0 and the sign test over the episodes
+    where the two differ (McNemar's exact test for successes) gives ``p_value`` < 0.05:
+    a percentile bootstrap of a few episodes is too sure of itself (one episode won gives
+    the interval [1, 1]; three of three, p = 0.25).
     """
     x, y = np.asarray(a, float), np.asarray(b, float)
     if x.shape != y.shape or x.size == 0:
@@ -70,7 +114,21 @@ def paired_delta(a: list[float], b: list[float], n: int = 2000, seed: int = 0) -
     idx = np.random.default_rng(seed).integers(0, x.size, (n, x.size))
     deltas = (x[idx] - y[idx]).mean(1)
     lo, hi = float(np.percentile(deltas, 2.5)), float(np.percentile(deltas, 97.5))
-    return {"delta": float(x.mean() - y.mean()), "ci": (lo, hi), "significant": lo > 0 or hi < 0}
+    p = sign_test(int((x > y).sum()), int((x < y).sum()))
+    return {
+        "delta": float(x.mean() - y.mean()),
+        "ci": (lo, hi),
+        "p_value": p,
+        "significant": (lo > 0 or hi < 0) and p < 0.05,
+    }
+
+
+def sign_test(wins: int, losses: int) -> float:
+    """Exact two-sided p-value of ``wins`` against ``losses`` under a fair coin (ties are
+    left out before calling); 1.0 with no untied pair."""
+    m, k = wins + losses, min(wins, losses)
+    tail = sum(math.comb(m, i) for i in range(k + 1)) / 2.0**m
+    return min(1.0, 2.0 * tail)
 
 
 def table2_rows(rows: list[dict], reference: str = "full") -> list[dict]:
@@ -91,16 +149,12 @@ def table2_markdown(rows: list[dict]) -> str:
         "| --- | ---: | --- | --- | --- | --- |",
     ]
     spl = "{:.2f}".format
-
-    def signed(x: float) -> str:
-        return f"{100 * x:+.0f} pt"
-
     for r in rows:
         d = r["delta_SR"]
         lines.append(
             f"| {r['ablation']} | {r['episodes']} | {_ci(r['SR'], r['SR_ci'], _pct)} | "
-            f"{_ci(r['SPL'], r['SPL_ci'], spl)} | {signed(d['delta'])} "
-            f"({signed(d['ci'][0])} to {signed(d['ci'][1])}) | "
+            f"{_ci(r['SPL'], r['SPL_ci'], spl)} | {_signed_pt(d['delta'])} "
+            f"({_signed_pt(d['ci'][0])} to {_signed_pt(d['ci'][1])}) | "
             f"{'yes' if d['significant'] else 'no'} |"
         )
     return "\n".join(lines) + "\n"
