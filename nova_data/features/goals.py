@@ -128,7 +128,10 @@ class HuggingFaceGoalTokenizer:
             ) from exc
         if not Path(path).is_file():
             raise ConfigError(f"{path}: tokenizer file not found")
-        self.tok = Tokenizer.from_file(str(path))
+        spec = Tokenizer.from_file(str(path))
+        # tokenizers >= 1.0 splits the editable spec from the encoder: compile() gives the
+        # object with encode(); before 1.0 the Tokenizer encodes itself.
+        self.tok = spec.compile() if hasattr(spec, "compile") else spec
         self.k, self.pad_id = k, pad_id
 
     def encode(self, prompt: str) -> NDArray[np.int32]:
