@@ -35,7 +35,8 @@ def _signed_pt(x: float) -> str:
 
 def compare_sr(rows: list[dict], methods: list[str], against: str) -> list[dict]:
     """Paired delta SR of each row named in ``methods`` against the row ``against``, over
-    the same episodes: [{"method", "against", "delta", "ci", "significant"}], empty when
+    the same episodes: [{"method", "against", "delta", "ci", "p_value", "significant"}]
+    (:func:`paired_delta`), empty when
     ``against`` was not scored (``--no-baselines``)."""
     by_name = {r["method"]: r for r in rows}
     if against not in by_name:
@@ -86,7 +87,7 @@ def table_markdown(rows: list[dict], comparisons: list[dict] = ()) -> str:
 
 def write_report(rows: list[dict], out: Path, comparisons: list[dict] = ()) -> str:
     """table1.md and table1.json (the rows; a compared row also carries its comparison as
-    ``paired_SR``: against, delta, ci, significant) in ``out``."""
+    ``paired_SR``: against, delta, ci, p_value, significant) in ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     md = table_markdown(rows, comparisons)
