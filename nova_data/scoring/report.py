@@ -36,8 +36,7 @@ def _signed_pt(x: float) -> str:
 def compare_sr(rows: list[dict], methods: list[str], against: str) -> list[dict]:
     """Paired delta SR of each row named in ``methods`` against the row ``against``, over
     the same episodes: [{"method", "against", "delta", "ci", "p_value", "significant"}]
-    (:func:`paired_delta`), empty when
-    ``against`` was not scored (``--no-baselines``)."""
+    (:func:`paired_delta`), empty when ``against`` was not scored (``--no-baselines``)."""
     by_name = {r["method"]: r for r in rows}
     if against not in by_name:
         return []
