@@ -33,6 +33,10 @@ def _signed_pt(x: float) -> str:
     return f"{100 * x:+.0f} pt"
 
 
+def _successes(row: dict) -> list[bool]:
+    return [e["success"] for e in row["episodes_detail"]]
+
+
 def compare_sr(rows: list[dict], methods: list[str], against: str) -> list[dict]:
     """Paired delta SR of each row named in ``methods`` against the row ``against``, over
     the same episodes: [{"method", "against", "delta", "ci", "p_value", "significant"}]
@@ -40,13 +44,9 @@ def compare_sr(rows: list[dict], methods: list[str], against: str) -> list[dict]
     by_name = {r["method"]: r for r in rows}
     if against not in by_name:
         return []
-    base = [e["success"] for e in by_name[against]["episodes_detail"]]
+    base = _successes(by_name[against])
     return [
-        {
-            "method": m,
-            "against": against,
-            **paired_delta([e["success"] for e in by_name[m]["episodes_detail"]], base),
-        }
+        {"method": m, "against": against, **paired_delta(_successes(by_name[m]), base)}
         for m in methods
         if m in by_name
     ]
@@ -105,8 +105,8 @@ def paired_delta(a: list[float], b: list[float], n: int = 2000, seed: int = 0) -
     the interval reflects the difference rather than each method's own spread. The delta
     is ``significant`` when the interval excludes 0 and the sign test over the episodes
     where the two differ (McNemar's exact test for successes) gives ``p_value`` < 0.05:
-    a percentile bootstrap of a few episodes is too sure of itself (one episode won gives
-    the interval [1, 1]; three of three, p = 0.25).
+    a percentile bootstrap of a few episodes is too sure of itself (of 10 episodes, 4 won
+    and none lost give the interval [0.1, 0.7] but p = 0.125; one episode won gives [1, 1]).
     """
     x, y = np.asarray(a, float), np.asarray(b, float)
     if x.shape != y.shape or x.size == 0:
@@ -134,12 +134,8 @@ def sign_test(wins: int, losses: int) -> float:
 def table2_rows(rows: list[dict], reference: str = "full") -> list[dict]:
     """Table II rows: each variant's SR and SPL and its delta SR against ``reference``."""
     base = next(r for r in rows if r["ablation"] == reference)
-    base_success = [e["success"] for e in base["episodes_detail"]]
-    out = []
-    for r in rows:
-        success = [e["success"] for e in r["episodes_detail"]]
-        out.append({**r, "delta_SR": paired_delta(success, base_success)})
-    return out
+    base_success = _successes(base)
+    return [{**r, "delta_SR": paired_delta(_successes(r), base_success)} for r in rows]
 
 
 def table2_markdown(rows: list[dict]) -> str:
