@@ -36,27 +36,35 @@ def ray_head():
     releases ignore RAY_AUTH_TOKEN). The head and this process, which drives the build,
     share one through the environment, as every node of a real cluster must."""
     ray_cli = str(Path(sys.executable).parent / "ray")
-    port = _free_port()
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))
         env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-        started = subprocess.run(
-            [
-                ray_cli,
-                "start",
-                "--head",
-                "--node-ip-address=127.0.0.1",
-                f"--port={port}",
-                "--num-cpus=2",
-                "--include-dashboard=false",
-                "--disable-usage-stats",
-            ],
-            env=env,
-            capture_output=True,
-            text=True,
-        )
-        if started.returncode != 0:
-            raise RuntimeError(f"`ray start --head` failed:\n{started.stdout}\n{started.stderr}")
+        # On a loaded 2-core machine the head's GCS once missed `ray start`'s 30 s wait; the
+        # same start then worked. So one more try, after clearing what the first left.
+        failures = []
+        for _attempt in range(2):
+            port = _free_port()
+            started = subprocess.run(
+                [
+                    ray_cli,
+                    "start",
+                    "--head",
+                    "--node-ip-address=127.0.0.1",
+                    f"--port={port}",
+                    "--num-cpus=2",
+                    "--include-dashboard=false",
+                    "--disable-usage-stats",
+                ],
+                env=env,
+                capture_output=True,
+                text=True,
+            )
+            if started.returncode == 0:
+                break
+            failures.append(f"{started.stdout}\n{started.stderr}")
+            subprocess.run([ray_cli, "stop", "--force"], env=env, capture_output=True)
+        else:
+            raise RuntimeError("`ray start --head` failed twice:\n" + "\n---\n".join(failures))
         try:
             yield f"127.0.0.1:{port}"
         finally:
