@@ -57,6 +57,14 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     help="Weight frames by inverse frequency of |steer| to this power (0 off, 1 balanced).",
 )
 @click.option(
+    "--balance-start",
+    type=click.FloatRange(min=0.0, max=1.0),
+    default=0.0,
+    show_default=True,
+    help="With --ego-history: weight pulling away against waiting at each stop length to "
+    "this power (0 off, 1 balanced; docs/model.md).",
+)
+@click.option(
     "--speed-loss",
     type=click.Choice(SPEED_SPACES),
     default="linear",
@@ -103,6 +111,7 @@ def train_cmd(
     val_every,
     lr_schedule,
     balance_steer,
+    balance_start,
     speed_loss,
     ego_history,
     ego_min_stop_steps,
@@ -128,6 +137,7 @@ def train_cmd(
         val_every=val_every,
         lr_schedule=lr_schedule,
         balance_steer=balance_steer,
+        balance_start=balance_start,
         speed_loss=speed_loss,
         ego_history=ego_history,
         ego_min_stop_steps=ego_min_stop_steps,

@@ -269,6 +269,41 @@ def test_steer_balance_weights_rare_sharp_frames_up_and_keeps_the_mean():
     assert a["action"] == pytest.approx(9.0 * b["action"], rel=1e-4)
 
 
+def test_start_balance_weighs_pulling_away_up_to_waiting_at_each_stop_length():
+    import numpy as np
+
+    from nova_data.model.balance import START_MPS, StartBalance, stopped_steps
+
+    def past(stopped: int) -> list[float]:  # stood still for the last `stopped` steps
+        return [0.0] * stopped + [5.0] * (10 - stopped)
+
+    # 20 frames driving; 10 stopped for 6 steps (3 s), 2 of which pull away; 4 stopped for
+    # 10 steps, all waiting; 2 stopped for only 2 steps (the token does not show it yet).
+    speeds = np.array([past(0)] * 20 + [past(6)] * 10 + [past(10)] * 4 + [past(2)] * 2)
+    target = np.array([8.0] * 20 + [1.0, 1.0] + [0.0] * 8 + [0.0] * 4 + [1.0, 0.0])
+    ps, tg = torch.tensor(speeds, dtype=torch.float32), torch.tensor(target)
+    assert stopped_steps(ps, 3).tolist() == [0] * 20 + [6] * 10 + [10] * 4 + [0, 0]
+    assert stopped_steps(ps).tolist()[-2:] == [2, 2]
+    full, half = (
+        StartBalance(speeds, target, 1.0, min_stop_steps=3),
+        StartBalance(speeds, target, 0.5, min_stop_steps=3),
+    )
+    for bal in (full, half):
+        assert bal(ps, tg).mean() == pytest.approx(1.0, rel=1e-5)  # the loss keeps its size
+    w = full(ps, tg)
+    assert float(w[20] / w[22]) == pytest.approx(4.0)  # 2 pulling away against 8 waiting
+    assert float(half(ps, tg)[20] / half(ps, tg)[22]) == pytest.approx(2.0)
+    # Driving frames, waits with no start to balance against and unseen stops weigh alike.
+    assert len({round(float(x), 6) for x in w[[0, 22, 30, 34, 35]]}) == 1
+    assert float(w[22]) < 1.0 < float(w[20])
+    # A bin is decided by the target: the same stop with a slow creep is a wait.
+    creep = full(ps[20:21], torch.tensor([START_MPS]))
+    assert float(creep[0]) == pytest.approx(float(w[22]))
+    assert torch.allclose(StartBalance(speeds, target, 0.0)(ps, tg), torch.ones(36))
+    with pytest.raises(ValueError):
+        StartBalance(speeds, target, -1.0)
+
+
 def test_sqrt_speed_loss_weighs_slow_errors_and_pulls_a_stop_mix_below_its_mean():
     from nova_data.model.losses import SQRT_SPEED_OFFSET, LossWeights, speed_code, total_loss
 
@@ -380,6 +415,8 @@ def test_ego_min_stop_steps_hides_a_stop_until_it_has_lasted():
 
     with pytest.raises(ConfigError, match="only means something with ego_history"):
         TrainConfig(data="d", out="o", ego_min_stop_steps=3)
+    with pytest.raises(ConfigError, match="balance_start: only means something"):
+        TrainConfig(data="d", out="o", balance_start=1.0)
 
 
 def test_ego_history_needs_contract_v2_shards(built_dataset):
@@ -404,10 +441,12 @@ def test_ego_history_model_trains_and_drives_on_its_own_past_speeds(built_datase
     run = tmp_path / "run"
     args = ["train", "--data", str(built_dataset), "--out", str(run), "--steps", "1"]
     options = ["--batch-size", "4", "--ego-history", "--speed-target", "next"]
-    result = CliRunner().invoke(cli, [*args, *options, "--ego-min-stop-steps", "2"])
+    options += ["--ego-min-stop-steps", "2", "--balance-start", "1"]
+    result = CliRunner().invoke(cli, [*args, *options])
     assert result.exit_code == 0, result.output
     config = json.loads((run / "config.json").read_text())
     assert config["model"]["ego_history"] is True and config["train"]["speed_target"] == "next"
+    assert config["train"]["balance_start"] == 1.0
     assert config["model"]["ego_min_stop_steps"] == 2
     driver = ModelDriver.from_run(run)
     seen = []

@@ -1,4 +1,5 @@
-"""Steering-balanced weights for the action loss (``nova-data train --balance-steer P``).
+"""Per-frame weights for the action loss: steering-balanced (``nova-data train
+--balance-steer P``) and start-balanced (``--balance-start P``).
 
 Driving logs are mostly straight: in the town 72 % of the training frames steer less than
 0.03 rad and 6 % more than 0.15 rad. Weighting each frame by the inverse frequency of its
@@ -7,6 +8,15 @@ bin counts the same), moves the fit towards the rare sharp frames. Measured on t
 adds nothing: the tiny model's under-fit bends came from a constant learning rate, which
 ``--lr-schedule cosine`` fixes (docs/benchmarks.md). It is here for logs that are even
 more dominated by straight driving.
+
+Pulling away is rarer still. Among the town's training frames at which the ego-history
+token shows a stop of 3 to 3.5 s (a stop sign's wait), 34 of 142 pull away; the rest wait
+(at a red light, behind a queue). The tiny model, trained unweighted, learnt "once stopped,
+stay stopped" from the token: at a stop sign with no one about, and at a red light that
+has turned green, it commanded < 0.1 m/s for whatever stop the token showed, and 1-1.6 m/s
+when the token was made to show the ego moving (docs/scoring.md). ``StartBalance`` weights,
+within each stop length the token can show, the rarer of pulling away and waiting up to the
+commoner, so that the scene (the light's colour, the empty junction) has to decide.
 """
 
 from __future__ import annotations
@@ -14,7 +24,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-__all__ = ["SteerBalance"]
+from nova_data.model.config import EGO_STOPPED_MPS
+
+__all__ = ["START_MPS", "StartBalance", "SteerBalance", "stopped_steps"]
+
+START_MPS = 0.5  # a trained-for speed above this, from a stop, is pulling away
 
 
 class SteerBalance:
@@ -54,3 +68,53 @@ class SteerBalance:
         """(B,) float32 weights for a batch's (B,) expert steering, rad."""
         idx = (steer_rad.detach().abs() / self.bin_rad).long().clamp(0, self.n_bins - 1)
         return self.table.to(steer_rad.device)[idx]
+
+
+def stopped_steps(past_speed: torch.Tensor, min_stop_steps: int = 1) -> torch.Tensor:
+    """(B, P) m/s past speeds (most recent first) -> (B,) int64: for how many past steps the
+    ego has stood still (below EGO_STOPPED_MPS at each of steps 0..n-1), as the ego-history
+    token sees it: 0 while the stop is shorter than ``min_stop_steps`` steps."""
+    n = torch.cumprod((past_speed < EGO_STOPPED_MPS).long(), dim=1).sum(1)
+    return torch.where(n >= min_stop_steps, n, torch.zeros_like(n))
+
+
+class StartBalance:
+    """Per-frame weights that balance pulling away against waiting at each stop length.
+
+    ``past_speed`` (N, P) m/s and ``target_speed_mps`` (N,) (the speed the loss trains
+    towards) of the training frames. A frame's bin is its :func:`stopped_steps` n (0 =
+    moving, or a stop the token does not show yet) and whether it pulls away (target >
+    START_MPS). Moving frames weigh 1. In a stopped bin n the rarer of the two classes
+    weighs (commoner count / rarer count) ^ power, capped at ``max_weight``, and the commoner
+    1; then every weight is scaled so that the mean over the training frames is 1.
+    """
+
+    def __init__(
+        self,
+        past_speed: np.ndarray,
+        target_speed_mps: np.ndarray,
+        power: float,
+        *,
+        min_stop_steps: int = 1,
+        max_weight: float = 20.0,
+    ) -> None:
+        if power < 0:
+            raise ValueError(f"balance power: must be >= 0, got {power}")
+        past = torch.as_tensor(np.asarray(past_speed, np.float32))
+        self.min_stop_steps = min_stop_steps
+        n = stopped_steps(past, min_stop_steps).numpy()
+        go = np.asarray(target_speed_mps, np.float64) > START_MPS
+        table = np.ones((past.shape[1] + 1, 2))
+        for k in range(1, past.shape[1] + 1):
+            counts = np.array([np.sum((n == k) & ~go), np.sum((n == k) & go)], np.float64)
+            if counts.min() > 0:
+                rare = int(np.argmin(counts))
+                table[k, rare] = min((counts.max() / counts.min()) ** power, max_weight)
+        mean = float(table[n, go.astype(np.int64)].mean()) if len(n) else 1.0
+        self.table = torch.tensor(table / mean, dtype=torch.float32)
+
+    def __call__(self, past_speed: torch.Tensor, target_speed_mps: torch.Tensor) -> torch.Tensor:
+        """(B,) float32 weights for a batch's (B, P) past speeds and (B,) targets, m/s."""
+        n = stopped_steps(past_speed.detach(), self.min_stop_steps)
+        go = (target_speed_mps.detach() > START_MPS).long()
+        return self.table.to(past_speed.device)[n, go]

@@ -23,7 +23,7 @@ from torch.utils.data import DataLoader, Sampler
 
 from nova_data.dataset import ShardDataset, collate
 from nova_data.errors import ConfigError, ShardError
-from nova_data.model.balance import SteerBalance
+from nova_data.model.balance import StartBalance, SteerBalance
 from nova_data.model.config import (
     LR_SCHEDULES,
     PRESETS,
@@ -55,6 +55,7 @@ class TrainConfig:
     num_workers: int = 0
     val_every: int = 100  # steps between validations (and at the end)
     balance_steer: float = 0.0  # power of the steering-balanced loss weights (model/balance.py)
+    balance_start: float = 0.0  # power of the start-balanced loss weights (model/balance.py)
     lr_schedule: str = "constant"  # constant | cosine (to lr / 20 at the last step)
     speed_loss: str = "linear"  # linear | sqrt: the space the speed's MSE is taken in (losses.py)
     ego_history: bool = False  # the model's ego-history token (encoders.EgoHistory)
@@ -73,6 +74,9 @@ class TrainConfig:
             raise ConfigError(f"speed_target: {self.speed_target!r} is not one of {SPEED_TARGETS}")
         if self.ego_min_stop_steps != 1 and not self.ego_history:
             raise ConfigError("ego_min_stop_steps: only means something with ego_history")
+        if self.balance_start and not self.ego_history:
+            # The bins are the stop lengths the ego-history token shows.
+            raise ConfigError("balance_start: only means something with ego_history")
         if self.epochs is None and self.steps is None:
             object.__setattr__(self, "epochs", 10)
 
@@ -253,7 +257,8 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     cols = ShardDataset(
         cfg.data,
         split="train",
-        columns=["steer_rad", "speed_norm", "future_xyyaw", "future_valid"],
+        columns=["steer_rad", "speed_norm", "future_xyyaw", "future_valid"]
+        + (["past_speed_mps"] if cfg.balance_start else []),
         transform=None,
     )
     rows = [cols[i] for i in indices]
@@ -269,7 +274,30 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     # the loss compares the speed in.
     coded = coded_actions(actions, cfg.speed_loss)
     action_scale = coded.std(0).clamp_min(1e-3) if len(actions) > 1 else torch.ones(2)
-    balance = SteerBalance(actions[:, 0].numpy(), cfg.balance_steer) if cfg.balance_steer else None
+    steer_balance = (
+        SteerBalance(actions[:, 0].numpy(), cfg.balance_steer) if cfg.balance_steer else None
+    )
+    start_balance = (
+        StartBalance(
+            np.stack([r["past_speed_mps"] for r in rows]),
+            actions[:, 1].numpy() * mcfg.v_max_mps,
+            cfg.balance_start,
+            min_stop_steps=cfg.ego_min_stop_steps,
+        )
+        if cfg.balance_start
+        else None
+    )
+
+    def sample_weight(batch: dict) -> torch.Tensor | None:
+        """The frames' loss weights (model/balance.py), None when unweighted."""
+        w = None
+        if steer_balance is not None:
+            w = steer_balance(batch["action"][:, 0])
+        if start_balance is not None:
+            ws = start_balance(batch["past_speed"], batch["action"][:, 1] * mcfg.v_max_mps)
+            w = ws if w is None else w * ws
+        return w
+
     model = NovaDrive(mcfg).to(device)
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
     ckpt_path = out / "checkpoint.pt"
@@ -324,7 +352,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                     v_max_mps=mcfg.v_max_mps,
                     wheelbase_m=mcfg.wheelbase_m,
                     action_scale=action_scale,
-                    sample_weight=None if balance is None else balance(cur["action"][:, 0]),
+                    sample_weight=sample_weight(cur),
                     speed_space=cfg.speed_loss,
                 )
             for group in opt.param_groups:
