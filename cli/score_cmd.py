@@ -61,12 +61,6 @@ import click
     is_flag=True,
     help="Closed loop: also score the model with the safety monitor's brake override on.",
 )
-@click.option(
-    "--standstill-hold",
-    is_flag=True,
-    help="Closed loop: also score the model with a brake hold at rest (commands below "
-    "0.3 m/s keep a stopped ego at 0; docs/scoring.md).",
-)
 def score_cmd(
     run,
     town,
@@ -80,7 +74,6 @@ def score_cmd(
     mcap,
     max_episode_s,
     safety_override,
-    standstill_hold,
 ) -> None:
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards."""
     if data is not None:
@@ -101,19 +94,11 @@ def score_cmd(
 
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []
-    for flag, on in (
-        ("--safety-override", safety_override),
-        ("--standstill-hold", standstill_hold),
-    ):
-        if on and run is None:
-            raise click.UsageError(f"{flag} needs --checkpoint")
-    # Model rows as (brake override, standstill hold): the model as trained, then one row
-    # per controller option asked for.
-    variants = (
-        [(False, False)] + [(True, False)] * safety_override + [(False, True)] * standstill_hold
-    )
-    variants = variants if run is not None else []
-    with click.progressbar(length=len(controllers) + len(variants), label="scoring") as bar:
+    if safety_override and run is None:
+        raise click.UsageError("--safety-override needs --checkpoint")
+    # One model row per brake-override setting: off, and on with --safety-override.
+    overrides = [] if run is None else [False, True] if safety_override else [False]
+    with click.progressbar(length=len(controllers) + len(overrides), label="scoring") as bar:
         for controller in controllers:
             results = run_episodes(
                 controller,
@@ -124,7 +109,7 @@ def score_cmd(
             )
             rows.append(summarize(results))
             bar.update(1)
-        for override, hold in variants:
+        for override in overrides:
             rows.append(
                 score_run(
                     run,
@@ -132,7 +117,6 @@ def score_cmd(
                     seed=seed,
                     max_episode_s=max_episode_s,
                     brake_override=override,
-                    standstill_hold=hold,
                     first_episode=first_episode,
                 )
             )

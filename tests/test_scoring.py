@@ -132,16 +132,14 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
     # The model in closed loop, plain and with the safety monitor's brake override.
     args = ["score", "--checkpoint", str(run), "--town", "--episodes", "1", "--no-baselines"]
     args += ["--first-episode", "1"]
-    args += ["--safety-override", "--standstill-hold"]
     result = CliRunner().invoke(
-        cli, [*args, "--max-episode-s", "2", "--no-plots", "--out", str(out)]
+        cli, [*args, "--safety-override", "--max-episode-s", "2", "--no-plots", "--out", str(out)]
     )
     assert result.exit_code == 0, result.output
     rows = json.loads((out / "table1.json").read_text())
     assert [r["method"] for r in rows] == [
         "NovaDrive (model)",
         "NovaDrive (model) + safety override",
-        "NovaDrive (model) + standstill hold",
     ]
     assert all(r["episodes_detail"][0]["time_s"] <= 2.0 + 0.1 + 1e-6 for r in rows)
     assert all(r["episodes_detail"][0]["episode"] == 1 for r in rows)
@@ -152,28 +150,6 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
     assert "NovaDrive (model) against lane-following (no goal)" in result.output
     rows = json.loads((out / "table1.json").read_text())
     assert rows[-1]["paired_SR"]["against"] == "lane-following (no goal)"
-
-
-def test_standstill_hold_keeps_a_stopped_ego_from_crawling():
-    from nova_data.records import RecordConfig
-    from nova_data.scoring.closed_loop import run_episodes
-    from nova_data.scoring.controllers import STANDSTILL_HOLD_MPS, ModelDriver, hold_at_rest
-
-    assert hold_at_rest(0.0, 0.1) == 0.0 and hold_at_rest(0.1, 0.29) == 0.0
-    assert hold_at_rest(0.0, STANDSTILL_HOLD_MPS) == STANDSTILL_HOLD_MPS  # pulling away
-    assert hold_at_rest(1.0, 0.1) == 0.1  # slowing down is not held
-
-    class Crawl:  # a policy that always commands a crawl, 0.2 m/s straight on
-        def predict(self, sample):
-            return [{"steer_rad": 0.0, "speed_mps": 0.2}]
-
-    paths = {}
-    for hold in (False, True):
-        driver = ModelDriver(Crawl(), RecordConfig(), standstill_hold=hold)
-        (result,) = run_episodes(driver, 1, render=True, max_episode_s=2.0)
-        paths[hold] = result.path_length_m
-    # Without the hold it crawls 0.2 m/s for 2 s; with it, one control step's 2 cm at most.
-    assert paths[False] == pytest.approx(0.4, abs=0.05) and paths[True] < 0.05
 
 
 def test_brake_override_stops_a_flagged_action(built_dataset, tmp_path):

@@ -155,17 +155,13 @@ def score_run(
     town: TownConfig = MODEL_TOWN,
     max_episode_s: float | None = None,
     brake_override: bool = False,
-    standstill_hold: bool = False,
     first_episode: int = 0,
 ) -> dict:
     """Closed-loop summary of the model of a training run folder (rendered sensors);
-    ``brake_override`` drives it with the safety monitor's override on, ``standstill_hold``
-    with the controller's hold at rest (controllers.ModelDriver)."""
+    ``brake_override`` drives it with the safety monitor's override on."""
     from nova_data.scoring.controllers import ModelDriver
 
-    driver = ModelDriver.from_run(
-        run, name, brake_override=brake_override, standstill_hold=standstill_hold
-    )
+    driver = ModelDriver.from_run(run, name, brake_override=brake_override)
     results = run_episodes(
         driver,
         episodes,

@@ -16,31 +16,13 @@ from nova_data.features.goals import GoalTokenizer, path_arclength
 from nova_data.features.map_raster import SceneRaster
 from nova_data.features.motion import past_speeds
 from nova_data.log_objects import AgentBox, CameraFrame, EgoPose, Frame, LidarSweep
-from nova_data.model.config import EGO_STOPPED_MPS
 from nova_data.records import RecordConfig, frame_features
 from nova_data.town.closed_loop import ClosedLoopTown, Observation
 from nova_data.town.driver import Vehicle
 from nova_data.town.polyline import project_to_polyline
 from nova_data.town.route import Route
 
-__all__ = [
-    "STANDSTILL_HOLD_MPS",
-    "ConstantVelocity",
-    "Expert",
-    "LaneFollower",
-    "ModelDriver",
-    "hold_at_rest",
-]
-
-# The standstill hold's threshold: the speed below which the ego-history token (and the
-# town's stop-sign rule) call the ego stopped.
-STANDSTILL_HOLD_MPS = EGO_STOPPED_MPS
-
-
-def hold_at_rest(speed_mps: float, command_mps: float) -> float:
-    """The speed command (m/s) after the standstill hold: 0 while the ego stands (below
-    STANDSTILL_HOLD_MPS) and the command is below that too; the command otherwise."""
-    return 0.0 if max(speed_mps, command_mps) < STANDSTILL_HOLD_MPS else command_mps
+__all__ = ["ConstantVelocity", "Expert", "LaneFollower", "ModelDriver"]
 
 
 class Expert:
@@ -93,58 +75,31 @@ class LaneFollower:
 
 
 class ModelDriver:
-    """A trained :class:`nova_data.model.inference.Policy` driving from rendered sensors.
-
-    ``standstill_hold``: while the ego stands (below STANDSTILL_HOLD_MPS), a commanded speed
-    below that threshold is held at 0, as a car's brake hold keeps it at rest until the
-    command to pull away is clear; without it a model that means to wait but commands a few
-    cm/s crawls over the stop line in a long wait (docs/scoring.md)."""
+    """A trained :class:`nova_data.model.inference.Policy` driving from rendered sensors."""
 
     name = "NovaDrive (model)"
 
-    def __init__(
-        self,
-        policy,
-        record_cfg: RecordConfig,
-        name: str | None = None,
-        *,
-        standstill_hold: bool = False,
-    ) -> None:
+    def __init__(self, policy, record_cfg: RecordConfig, name: str | None = None) -> None:
         self.policy, self.cfg = policy, record_cfg
         self.goal_tok = GoalTokenizer(record_cfg.goal_k)
         self.name = name or self.name
-        self.standstill_hold = standstill_hold
 
     @classmethod
     def from_run(
-        cls,
-        run: Path,
-        name: str | None = None,
-        *,
-        brake_override: bool = False,
-        standstill_hold: bool = False,
+        cls, run: Path, name: str | None = None, *, brake_override: bool = False
     ) -> ModelDriver:
         """The model of a ``nova-data train`` run folder, fed records built with the
         record config of the shards it was trained on (from their manifest).
         ``brake_override``: the safety monitor sets the speed to 0 when the 1 s rollout of
-        the predicted action is flagged (the paper's safety override). ``standstill_hold``:
-        see the class. Each adds its name to the row's."""
+        the predicted action is flagged (the paper's safety override)."""
         from nova_data.model.inference import Policy
 
         policy = Policy.load(run, brake_override=brake_override)
-        if name is None:
-            name = cls.name + "".join(
-                f" + {what}"
-                for what, on in (
-                    ("safety override", brake_override),
-                    ("standstill hold", standstill_hold),
-                )
-                if on
-            )
+        if brake_override and name is None:
+            name = f"{cls.name} + safety override"
         data = Path(json.loads((Path(run) / "config.json").read_text())["train"]["data"])
         manifest = json.loads((data / "manifest.json").read_text())
-        record_cfg = RecordConfig.from_dict(manifest["config"]["record"])
-        return cls(policy, record_cfg, name, standstill_hold=standstill_hold)
+        return cls(policy, RecordConfig.from_dict(manifest["config"]["record"]), name)
 
     def reset(self, env: ClosedLoopTown) -> None:
         route = env.world.ego.route.points
@@ -203,7 +158,4 @@ class ModelDriver:
             }
         )
         pred = self.policy.predict(sample)[0]
-        speed = pred["speed_mps"]
-        if self.standstill_hold:
-            speed = hold_at_rest(obs.speed_mps, speed)
-        return pred["steer_rad"], speed
+        return pred["steer_rad"], pred["speed_mps"]
