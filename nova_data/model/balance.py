@@ -13,7 +13,7 @@ Pulling away is rarer still. Among the town's training frames at which the ego-h
 token shows a stop of 3 to 3.5 s (a stop sign's wait), 34 of 142 pull away; the rest wait
 (at a red light, behind a queue). The tiny model, trained unweighted, learnt "once stopped,
 stay stopped" from the token: at a stop sign with no one about, and at a red light that
-has turned green, it commanded < 0.1 m/s for whatever stop the token showed, and 1-1.6 m/s
+has turned green, it commanded < 0.1 m/s for whatever stop the token showed, and 0.9-1.6 m/s
 when the token was made to show the ego moving (docs/scoring.md). ``StartBalance`` weights,
 within each stop length the token can show, the rarer of pulling away and waiting up to the
 commoner, so that the scene (the light's colour, the empty junction) has to decide.
