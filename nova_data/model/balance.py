@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from nova_data.model.config import EGO_STOPPED_MPS
+from nova_data.model.encoders import standing
 
 __all__ = ["START_MPS", "StartBalance", "SteerBalance", "stopped_steps"]
 
@@ -74,7 +74,7 @@ def stopped_steps(past_speed: torch.Tensor, min_stop_steps: int = 1) -> torch.Te
     """(B, P) m/s past speeds (most recent first) -> (B,) int64: for how many past steps the
     ego has stood still (below EGO_STOPPED_MPS at each of steps 0..n-1), as the ego-history
     token sees it: 0 while the stop is shorter than ``min_stop_steps`` steps."""
-    n = torch.cumprod((past_speed < EGO_STOPPED_MPS).long(), dim=1).sum(1)
+    n = standing(past_speed).sum(1).long()
     return torch.where(n >= min_stop_steps, n, torch.zeros_like(n))
 
 

@@ -25,6 +25,7 @@ __all__ = [
     "goal_value_code",
     "shrink_image",
     "shrink_map",
+    "standing",
 ]
 
 
@@ -165,6 +166,14 @@ class DepthTokens(nn.Module):
         return self.mlp(x) + self.pos
 
 
+def standing(past_speed: torch.Tensor) -> torch.Tensor:
+    """(B, P) m/s past speeds (step 0 the most recent) -> (B, P) float 0/1: input k is 1
+    when each of the past steps 0..k was below EGO_STOPPED_MPS (the ego has stood still
+    for at least k + 1 steps). The ego-history token's input, and what the start-balanced
+    loss weights bin by (balance.stopped_steps)."""
+    return torch.cumprod((past_speed < EGO_STOPPED_MPS).float(), dim=1)
+
+
 class EgoHistory(nn.Module):
     """past_speed (B, P) m/s -> one token (B, 1, d): for how long the ego has been standing
     still, through a small MLP. Input k (0-based) is 1 when each of the past steps 0..k
@@ -192,12 +201,12 @@ class EgoHistory(nn.Module):
         )
 
     def forward(self, past_speed: torch.Tensor) -> torch.Tensor:
-        standing = torch.cumprod((past_speed < EGO_STOPPED_MPS).float(), dim=1)
+        stood = standing(past_speed)
         if self.hidden:
-            standing = torch.cat(
-                [torch.zeros_like(standing[:, : self.hidden]), standing[:, self.hidden :]], 1
+            stood = torch.cat(
+                [torch.zeros_like(stood[:, : self.hidden]), stood[:, self.hidden :]], 1
             )
-        return self.mlp(standing)[:, None]
+        return self.mlp(stood)[:, None]
 
 
 class GoalEmbedding(nn.Module):
