@@ -36,7 +36,18 @@ def test_spl_of_a_detour_and_failures():
 def test_summary_counts_violations_as_collisions_with_intervals():
     results = [
         EpisodeResult("m", 0, True, 1.0, False, 100, 100, 30, "success"),
-        EpisodeResult("m", 1, False, 0.0, True, 20, 100, 5, "ran a red light"),
+        EpisodeResult(
+            "m",
+            1,
+            False,
+            0.0,
+            True,
+            20,
+            100,
+            51.04,
+            "ran a red light",
+            events=("7.20s: ran the red light at stop-4-a", "51.04s: reached the goal"),
+        ),
     ]
     s = summarize(results)
     assert s["SR"] == 0.5 and s["collision"] == 0.5 and s["SPL"] == 0.5
@@ -44,7 +55,12 @@ def test_summary_counts_violations_as_collisions_with_intervals():
     assert 0.0 <= lo <= 0.5 <= hi <= 1.0
     assert bootstrap_ci([1, 1, 1]) == (1.0, 1.0)
     md = table_markdown([s])
-    assert "| m | 2 | 50%" in md and "ran a red light" in md
+    assert "| m | 2 | 50%" in md
+    # The failure line says where the violation happened: it did not end the episode.
+    assert (
+        "episode 1: ran a red light (7.20s: ran the red light at stop-4-a; "
+        "51.04s: reached the goal; ended at 51.0 s)" in md
+    )
 
 
 def test_a_model_row_is_compared_with_the_goal_ignoring_row_episode_by_episode(tmp_path):

@@ -26,6 +26,7 @@ def test_expert_reaches_the_goal_with_spl_close_to_one(env, episode):
     assert not st.collided and not st.violation
     assert st.spl > 0.98
     assert abs(st.path_length_m - st.optimal_length_m) < 5.0
+    assert st.events == [f"{st.t_s:.2f}s: reached the goal"]
 
 
 def test_scripted_ego_driven_into_a_parked_car_is_flagged(env):

@@ -48,6 +48,10 @@ class EpisodeResult:
     trajectory: tuple[tuple[float, float, float], ...] = ()
     route_xy: tuple[tuple[float, float], ...] = ()
     goal_xy: tuple[float, float] = (0.0, 0.0)
+    # What happened and when, in the town's words ("7.20s: ran the red light at stop-4-...",
+    # "51.05s: reached the goal"): a rule violation does not end an episode, so the reason
+    # alone does not say where a failure happened.
+    events: tuple[str, ...] = ()
 
 
 def _reason(st) -> str:
@@ -109,6 +113,7 @@ def run_episodes(
                 tuple(path),
                 tuple((round(float(x), 2), round(float(y), 2)) for x, y in obs.route_world[::5]),
                 (round(float(obs.goal_world[0]), 2), round(float(obs.goal_world[1]), 2)),
+                tuple(st.events),
             )
         )
     return out

@@ -52,6 +52,12 @@ def compare_sr(rows: list[dict], methods: list[str], against: str) -> list[dict]
     ]
 
 
+def _events(episode: dict) -> str:
+    """When and where a failed episode's events happened, and when it ended."""
+    events = list(episode.get("events", ()))  # table1.json files written before events
+    return "; ".join([*events, f"ended at {episode['time_s']:.1f} s"])
+
+
 def table_markdown(rows: list[dict], comparisons: list[dict] = ()) -> str:
     """Table I shape: method, SR, SPL, collision rate, each with its bootstrap 95 % CI;
     then each comparison of :func:`compare_sr` as a line."""
@@ -66,7 +72,7 @@ def table_markdown(rows: list[dict], comparisons: list[dict] = ()) -> str:
             f"{_ci(r['SPL'], r['SPL_ci'], spl)} | {_ci(r['collision'], r['collision_ci'], _pct)} |"
         )
     failures = [
-        f"{r['method']} episode {e['episode']}: {e['reason']}"
+        f"{r['method']} episode {e['episode']}: {e['reason']} ({_events(e)})"
         for r in rows
         for e in r["episodes_detail"]
         if not e["success"]

@@ -197,8 +197,10 @@ class ClosedLoopTown:
         if (
             np.linalg.norm(np.array([ego.state.x_m, ego.state.y_m]) - self._goal)
             < self.goal_radius_m
+            and not st.reached_goal
         ):
             st.reached_goal = True
+            st.events.append(f"{st.t_s:.2f}s: reached the goal")
 
     def _check_stop_lines(self, ego) -> None:
         """A violation is the front bumper crossing a stop line (its downstream edge, in the
