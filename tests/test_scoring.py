@@ -59,7 +59,7 @@ def test_summary_counts_violations_as_collisions_with_intervals():
     # The failure line says where the violation happened: it did not end the episode.
     assert (
         "episode 1: ran a red light (7.20s: ran the red light at stop-4-a; "
-        "51.04s: reached the goal; ended at 51.0 s)" in md
+        "51.04s: reached the goal; ended at 51.04 s)" in md
     )
 
 

@@ -55,7 +55,7 @@ def compare_sr(rows: list[dict], methods: list[str], against: str) -> list[dict]
 def _events(episode: dict) -> str:
     """When and where a failed episode's events happened, and when it ended."""
     events = list(episode.get("events", ()))  # table1.json files written before events
-    return "; ".join([*events, f"ended at {episode['time_s']:.1f} s"])
+    return "; ".join([*events, f"ended at {episode['time_s']:.2f} s"])
 
 
 def table_markdown(rows: list[dict], comparisons: list[dict] = ()) -> str:
