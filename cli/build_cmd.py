@@ -144,6 +144,15 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     help="Synthetic default: largest sideways push of the ego, m (recovery data; 0 = none).",
 )
 @click.option(
+    "--town-grid",
+    type=click.IntRange(min=2),
+    nargs=2,
+    default=(3, 3),
+    show_default=True,
+    help="Synthetic default: junctions along x and y (4-way ones get traffic lights, "
+    "3-way ones stop signs); traffic scales with the road count.",
+)
+@click.option(
     "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."
 )
 @click.option(
@@ -192,6 +201,7 @@ def build_shards_cmd(
     town_scenes,
     town_duration,
     town_drift,
+    town_grid,
     seed,
     engine,
     address,
@@ -226,6 +236,7 @@ def build_shards_cmd(
             town_seed=seed,
             town_duration_s=town_duration,
             town_drift_m=town_drift,
+            town_grid=tuple(town_grid),
             engine=EngineConfig(
                 kind=engine, address=address, memory_mb=task_memory_mb, max_retries=max_retries
             ),

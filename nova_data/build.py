@@ -64,6 +64,8 @@ class BuildConfig:
     town_seed: int = 0
     town_duration_s: float = 20.0
     town_drift_m: float = 0.0  # recovery pushes of the synthetic ego (town.drift), m
+    # Junctions along x and y; traffic keeps the default 3 x 3 town's density per road.
+    town_grid: tuple[int, int] = (3, 3)
     engine: EngineConfig = field(default_factory=EngineConfig)
 
     def __post_init__(self) -> None:
@@ -131,7 +133,7 @@ def _read_split_file(path: Path | None) -> dict[str, str]:
 def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     if cfg.source in ("nuscenes", "waymo"):
         return Path(cfg.root)
-    from nova_data.town.config import DRIVE_REVISION, TownConfig
+    from nova_data.town.config import DRIVE_REVISION, TownConfig, town_with_grid
     from nova_data.town.nuscenes_export import export_nuscenes
 
     # Everything that shapes the town is in its folder's name (the drive revision too), so
@@ -140,6 +142,8 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     name = f"town-r{DRIVE_REVISION}-seed{cfg.town_seed}-{cfg.town_scenes}x{cfg.town_duration_s:g}s"
     if cfg.town_drift_m:
         name += f"-drift{cfg.town_drift_m:g}m"
+    if tuple(cfg.town_grid) != (3, 3):
+        name += f"-grid{cfg.town_grid[0]}x{cfg.town_grid[1]}"
     if store.local is not None:
         root = store.local / "_source" / name
     else:
@@ -149,7 +153,7 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     if not (root / cfg.version).is_dir():
         # Records use key frames only, so the town renders its camera at the 2 Hz key rate.
         town = replace(
-            TownConfig(),
+            town_with_grid(TownConfig(), tuple(cfg.town_grid)),
             scene_duration_s=cfg.town_duration_s,
             camera_hz=2.0,
             ego_drift_m=cfg.town_drift_m,

@@ -347,10 +347,11 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
     from nova_data.build import _dataroot
     from nova_data.store import Store
 
-    made = []
+    made, towns = [], []
 
     def fake_export(root, town, seed, scenes, **kwargs):
         made.append((root.name, town.ego_drift_m, scenes))
+        towns.append(town)
         (root / kwargs["version"]).mkdir(parents=True)
 
     monkeypatch.setattr(export, "export_nuscenes", fake_export)
@@ -360,10 +361,19 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
         BuildConfig(out=tmp_path / "out", town_scenes=3),
         BuildConfig(out=tmp_path / "out", town_scenes=3, town_drift_m=1.5),
         BuildConfig(out=tmp_path / "out", town_scenes=3, town_drift_m=1.5),  # reused
+        BuildConfig(out=tmp_path / "out", town_scenes=3, town_grid=(4, 4), town_seed=4),
     ):
         _dataroot(cfg, store)
     assert made == [
         (f"town-r{DRIVE_REVISION}-seed0-2x20s", 0.0, 2),
         (f"town-r{DRIVE_REVISION}-seed0-3x20s", 0.0, 3),
         (f"town-r{DRIVE_REVISION}-seed0-3x20s-drift1.5m", 1.5, 3),
+        (f"town-r{DRIVE_REVISION}-seed4-3x20s-grid4x4", 0.0, 3),
     ]
+    # The 4 x 4 grid has 24 roads to the default's 12: twice the moving traffic.
+    default = towns[0]
+    assert (towns[-1].grid, towns[-1].vehicles, towns[-1].pedestrians) == (
+        (4, 4),
+        2 * default.vehicles,
+        2 * default.pedestrians,
+    )

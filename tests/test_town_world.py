@@ -53,6 +53,24 @@ def test_same_seed_same_town_and_different_seed_different_town():
     assert not a.layout.drivable_area.equals(c.layout.drivable_area)
 
 
+def test_a_bigger_grid_has_more_signalled_junctions_and_as_busy_roads():
+    """``town_with_grid`` (build-shards --town-grid): 4-way junctions get lights, 3-way
+    ones stop signs, and the moving traffic grows with the road count."""
+    from nova_data.town.config import town_with_grid
+
+    base = TownConfig()
+    big = town_with_grid(base, (4, 4))
+    net = Town.generate(big, 4).network  # seed 4 keeps every road of its 4 x 4 grid
+    controls = [j.control for j in net.junctions.values()]
+    assert (len(net.roads), controls.count("traffic_light"), controls.count("stop_sign")) == (
+        24,
+        4,
+        8,
+    )
+    assert (big.vehicles, big.pedestrians) == (2 * base.vehicles, 2 * base.pedestrians)
+    assert town_with_grid(base, (3, 3)) == base
+
+
 def test_bad_config_is_refused():
     with pytest.raises(ConfigError, match="location"):
         TownConfig(location="paris")

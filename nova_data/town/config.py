@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 from nova_data.errors import ConfigError
 
-__all__ = ["DRIVE_REVISION", "LOCATIONS", "LocationSpec", "TownConfig"]
+__all__ = ["DRIVE_REVISION", "LOCATIONS", "LocationSpec", "TownConfig", "town_with_grid"]
 
 # Bumped whenever the same config and seed drive or look differently (a driver rule or what
 # the sensors render changed), so a town synthesised by an older version is never reused
@@ -136,3 +136,21 @@ class TownConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def grid_roads(grid: tuple[int, int]) -> int:
+    """Roads of a full ``grid`` of junctions (before the generator removes any)."""
+    nx, ny = grid
+    return nx * (ny - 1) + ny * (nx - 1)
+
+
+def town_with_grid(config: TownConfig, grid: tuple[int, int]) -> TownConfig:
+    """``config`` on a ``grid`` of junctions, its moving traffic scaled with the full
+    grid's road count so that a bigger town is as busy per road as ``config``'s."""
+    scale = grid_roads(grid) / grid_roads(config.grid)
+    return replace(
+        config,
+        grid=grid,
+        vehicles=round(config.vehicles * scale),
+        pedestrians=round(config.pedestrians * scale),
+    )
