@@ -16,7 +16,9 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     "--data",
     type=click.Path(path_type=Path, exists=True, file_okay=False),
     required=True,
-    help="Dataset folder from build-shards.",
+    multiple=True,
+    help="Dataset folder from build-shards; give it more than once to train on several "
+    "built with the same record settings.",
 )
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Run folder.")
 @click.option("--preset", type=click.Choice(sorted(PRESETS)), default="tiny", show_default=True)
@@ -122,7 +124,7 @@ def train_cmd(
     from nova_data.model.train import TrainConfig, train
 
     cfg = TrainConfig(
-        data=data,
+        data=data[0] if len(data) == 1 else tuple(data),
         out=out,
         preset=preset,
         epochs=epochs,

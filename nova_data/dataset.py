@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 from collections import OrderedDict
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -121,23 +122,51 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-class _Shards:
-    """Manifest, shard row-group layout and per-process open files."""
+def _read_manifest(root: Path) -> dict[str, Any]:
+    path = root / "manifest.json"
+    if not path.is_file():
+        raise ShardError(f"{path}: no manifest; run nova-data build-shards first")
+    return json.loads(path.read_text())
 
-    def __init__(self, root: Path, split: str | None, fmt: str = "parquet") -> None:
-        self.root = Path(root)
+
+def _check_same_records(root_a: Path, a: dict, root_b: Path, b: dict) -> None:
+    """Datasets read as one must hold the same records: contract version, array sizes and
+    feature settings (a model trained on them sees one kind of input)."""
+    for what, key in (("contract version", "schema_version"), ("array sizes", "dims")):
+        if a[key] != b[key]:
+            raise ShardError(f"{root_b}: {what} {b[key]} differ from {root_a}'s {a[key]}")
+    rec_a, rec_b = a["config"]["record"], b["config"]["record"]
+    if rec_a != rec_b:
+        diff = sorted(k for k in set(rec_a) | set(rec_b) if rec_a.get(k) != rec_b.get(k))
+        raise ShardError(f"{root_b}: record settings {diff} differ from {root_a}'s")
+
+
+class _Shards:
+    """Manifest, shard row-group layout and per-process open files of one dataset folder,
+    or of several built with the same record settings (read as one, in the given order)."""
+
+    def __init__(
+        self, root: Path | Sequence[Path], split: str | None, fmt: str = "parquet"
+    ) -> None:
+        self.roots = [Path(r) for r in ([root] if isinstance(root, (str, Path)) else root)]
+        if not self.roots:
+            raise ShardError("no dataset folder given")
+        self.root = self.roots[0]
         self.format = fmt
-        path = self.root / "manifest.json"
-        if not path.is_file():
-            raise ShardError(f"{path}: no manifest; run nova-data build-shards first")
-        self.manifest = json.loads(path.read_text())
-        self.shards = [
-            s
-            for s in self.manifest["shards"]
-            if (split is None or s["split"] == split) and s.get("format", "parquet") == fmt
-        ]
+        manifests = [_read_manifest(r) for r in self.roots]
+        self.manifest = manifests[0]
+        for r, m in zip(self.roots[1:], manifests[1:], strict=True):
+            _check_same_records(self.root, self.manifest, r, m)
+        # (dataset folder number, manifest entry) of every shard read, in order.
+        self.shards, self.shard_root = [], []
+        for i, m in enumerate(manifests):
+            for s in m["shards"]:
+                if (split is None or s["split"] == split) and s.get("format", "parquet") == fmt:
+                    self.shards.append(s)
+                    self.shard_root.append(i)
         if not self.shards:
-            raise ShardError(f"{self.root}: no {fmt} shards{f' in split {split}' if split else ''}")
+            where = ", ".join(map(str, self.roots))
+            raise ShardError(f"{where}: no {fmt} shards{f' in split {split}' if split else ''}")
         self.contract = load_contract(self.manifest["schema_version"])
         self.dims = self.manifest["dims"]
         self.units: list[tuple[int, int, int]] = []  # (shard, row group, rows)
@@ -145,12 +174,16 @@ class _Shards:
             if fmt == "mcap":  # one unit per MCAP file
                 self.units.append((k, 0, shard["rows"]))
                 continue
-            meta = pq.read_metadata(self.root / shard["path"])
+            meta = pq.read_metadata(self.path(k))
             for g in range(meta.num_row_groups):
                 self.units.append((k, g, meta.row_group(g).num_rows))
         self._pid = None
         self._files: dict[int, pq.ParquetFile] = {}
         self._cache: OrderedDict = OrderedDict()
+
+    def path(self, k: int) -> Path:
+        """The file of shard ``k``."""
+        return self.roots[self.shard_root[k]] / self.shards[k]["path"]
 
     def __getstate__(self) -> dict[str, Any]:
         # Open files and cached rows stay in their process (spawned workers reopen lazily).
@@ -165,7 +198,7 @@ class _Shards:
     def file(self, k: int) -> pq.ParquetFile:
         self._own_process()
         if k not in self._files:
-            self._files[k] = pq.ParquetFile(self.root / self.shards[k]["path"])
+            self._files[k] = pq.ParquetFile(self.path(k))
         return self._files[k]
 
     def _group(self, k: int, g: int, columns: list[str] | None) -> _RowGroup:
@@ -178,7 +211,7 @@ class _Shards:
         if self.format == "mcap":
             from nova_data.sinks.mcap_sink import read_mcap_tables
 
-            table = read_mcap_tables(self.root / self.shards[k]["path"])
+            table = read_mcap_tables(self.path(k))
             table = table.select(columns) if columns else table
         else:
             # One thread: the DataLoader's workers are the parallelism (one core each).
@@ -225,12 +258,14 @@ class _RowGroup:
 
 
 class ShardDataset(Dataset):
-    """Map-style dataset. ``columns``: contract fields to read (default: what ``transform``
-    needs, i.e. MODEL_COLUMNS for to_tensors, all columns for ``transform=None``)."""
+    """Map-style dataset over one dataset folder, or a list of folders built with the same
+    record settings (read one after another). ``columns``: contract fields to read
+    (default: what ``transform`` needs, i.e. MODEL_COLUMNS for to_tensors, all columns for
+    ``transform=None``)."""
 
     def __init__(
         self,
-        root: Path,
+        root: Path | Sequence[Path],
         *,
         split: str | None = None,
         columns: list[str] | None = None,
@@ -246,7 +281,7 @@ class ShardDataset(Dataset):
         )
         self.transform, self.pairs = transform, pairs
         self._starts = np.cumsum([0] + [n for _, _, n in self.shards.units])
-        self._ids: dict[str, int] | None = None
+        self._ids: dict[str, list[tuple[int, int]]] | None = None
 
     def __len__(self) -> int:
         return int(self._starts[-1])
@@ -258,21 +293,34 @@ class ShardDataset(Dataset):
         k, g, _ = self.shards.units[u]
         return self.shards.row(k, g, index - int(self._starts[u]), self.columns)
 
-    def index_of(self, record_id: str) -> int:
+    def _folder(self, index: int) -> int:
+        """Which dataset folder (its number in the order given) record ``index`` is from."""
+        u = int(np.searchsorted(self._starts, index, side="right") - 1)
+        return self.shards.shard_root[self.shards.units[u][0]]
+
+    def index_of(self, record_id: str, *, folder: int | None = None) -> int:
+        """Index of the record ``record_id``. Read over several dataset folders, ids are
+        unique only within one (two synthetic towns name their logs alike): ``folder``
+        (its number in the order given) says whose; without it the id must be in one."""
         if self._ids is None:
-            ids: dict[str, int] = {}
+            ids: dict[str, list[tuple[int, int]]] = {}
             base = 0
             for k, shard in enumerate(self.shards.shards):
                 if self.shards.format == "mcap":
                     col = [r["record_id"] for r in self.shards.rows(k, 0, ["record_id"])]
                 else:
                     col = self.shards.file(k).read(columns=["record_id"]).column(0).to_pylist()
-                ids.update({rid: base + i for i, rid in enumerate(col)})
+                for i, rid in enumerate(col):
+                    ids.setdefault(rid, []).append((self.shards.shard_root[k], base + i))
                 base += shard["rows"]
             self._ids = ids
-        if record_id not in self._ids:
-            raise KeyError(f"no record {record_id!r} in {self.shards.root}")
-        return self._ids[record_id]
+        hits = [i for f, i in self._ids.get(record_id, ()) if folder is None or f == folder]
+        if not hits:
+            where = self.shards.roots[folder] if folder is not None else self.shards.root
+            raise KeyError(f"no record {record_id!r} in {where}")
+        if len(hits) > 1:
+            raise KeyError(f"record {record_id!r} is in more than one dataset folder: name one")
+        return hits[0]
 
     def by_id(self, record_id: str) -> Any:
         return self[self.index_of(record_id)]
@@ -283,18 +331,19 @@ class ShardDataset(Dataset):
         if not self.pairs:
             return item
         prev_id = rec.get("prev_record_id")
-        prev = self._record(self.index_of(prev_id)) if prev_id else rec
+        prev = self._record(self.index_of(prev_id, folder=self._folder(index))) if prev_id else rec
         return (self.transform(prev) if self.transform else prev), item
 
 
 class ShardIterableDataset(IterableDataset):
     """Streams every record once per epoch, shuffled by (seed, epoch), split over
     ``world_size`` ranks and the DataLoader's workers. ``batch_size``: the DataLoader's,
-    so that with workers the stream keeps this dataset's order (and resume is exact)."""
+    so that with workers the stream keeps this dataset's order (and resume is exact).
+    ``root``: one dataset folder or a list, as for :class:`ShardDataset`."""
 
     def __init__(
         self,
-        root: Path,
+        root: Path | Sequence[Path],
         *,
         split: str | None = None,
         columns: list[str] | None = None,

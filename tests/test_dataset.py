@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pytest
 import torch
 from torch.utils.data import DataLoader
 
 from nova_data import ShardDataset, ShardIterableDataset, collate
+from nova_data.errors import ShardError
 
 
 def test_map_style_gives_model_ready_tensors(built_dataset):
@@ -85,3 +89,38 @@ def test_random_access_decodes_the_same_record_as_sequential_reading(built_datas
             assert same, (i, key)
     image = ShardDataset(built_dataset)[3]["image"]
     assert image.shape[0] == 3 and image.dtype == torch.uint8
+
+
+def _copy(built_dataset, dst):
+    import shutil
+
+    shutil.copytree(built_dataset, dst, ignore=shutil.ignore_patterns("_source"))
+    return dst
+
+
+def test_several_folders_read_as_one_with_ids_scoped_to_their_folder(built_dataset, tmp_path):
+    """Two towns name their logs alike: a copy of the dataset has every record id again."""
+    other = _copy(built_dataset, tmp_path / "other")
+    one = ShardDataset(built_dataset, pairs=True)
+    both = ShardDataset([built_dataset, other], pairs=True)
+    assert len(both) == 2 * len(one) == 42
+    rid = one[4][1]["record_id"]
+    assert both.index_of(rid, folder=0) == one.index_of(rid)
+    assert both.index_of(rid, folder=1) == len(one) + one.index_of(rid)
+    with pytest.raises(KeyError, match="more than one dataset folder"):
+        both.index_of(rid)
+    # A pair's previous frame is looked up in its own folder (unscoped, the id is ambiguous).
+    prev, cur = both[len(one) + 4]
+    assert torch.equal(prev["image"], one[4][0]["image"]) and cur["record_id"] == rid
+    stream = ShardIterableDataset([built_dataset, other], columns=["record_id"], shuffle=False,
+                                  transform=_record_id)  # fmt: skip
+    assert list(stream) == [one[i][1]["record_id"] for i in range(len(one))] * 2
+
+
+def test_folders_built_with_other_record_settings_are_refused(built_dataset, tmp_path):
+    other = _copy(built_dataset, tmp_path / "other")
+    manifest = json.loads((other / "manifest.json").read_text())
+    manifest["config"]["record"]["jpeg_quality"] = 75
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ShardError, match=r"other: record settings \['jpeg_quality'\] differ"):
+        ShardDataset([built_dataset, other])

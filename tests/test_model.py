@@ -525,3 +525,23 @@ def test_goal_skip_adds_a_function_of_the_goal_values_that_starts_at_zero(built_
     policy = Policy.load(run)
     assert policy.model.goal_skip is not None
     assert len(policy.predict(ShardDataset(built_dataset)[0])) == 1
+
+
+def test_train_on_two_dataset_folders(built_dataset, tmp_path):
+    """`train --data A --data B` trains on both as one (here the same records twice: a
+    2-step epoch of batch 21 becomes 21 + 21 samples), and the run drives."""
+    import shutil
+
+    from nova_data.scoring.controllers import ModelDriver
+
+    other = tmp_path / "other"
+    shutil.copytree(built_dataset, other, ignore=shutil.ignore_patterns("_source"))
+    run = tmp_path / "run"
+    args = ["train", "--data", str(built_dataset), "--data", str(other), "--out", str(run)]
+    result = CliRunner().invoke(cli, [*args, "--epochs", "1", "--batch-size", "21"])
+    assert result.exit_code == 0, result.output
+    config = json.loads((run / "config.json").read_text())
+    assert config["train"]["data"] == [str(built_dataset.resolve()), str(other.resolve())]
+    assert json.loads((run / "summary.json").read_text())["steps"] == 2
+    driver = ModelDriver.from_run(run)
+    assert driver.cfg.image_size == (64, 64)  # the shards' record config, from the first

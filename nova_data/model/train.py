@@ -40,7 +40,8 @@ __all__ = ["TrainConfig", "learning_rate", "model_config_for", "train"]
 
 @dataclass(frozen=True)
 class TrainConfig:
-    data: Path
+    # A dataset folder, or several built with the same record settings (trained on as one).
+    data: Path | tuple[Path, ...]
     out: Path
     preset: str = "tiny"
     epochs: int | None = None
@@ -138,13 +139,20 @@ def model_config_for(
     return apply_ablation(base, ablation)
 
 
+def _folders_json(data: Path | tuple[Path, ...]) -> str | list[str]:
+    """The run's dataset folder(s) for config.json: one path, or a list of them."""
+    if isinstance(data, (str, Path)):
+        return str(Path(data).resolve())
+    return [str(Path(d).resolve()) for d in data]
+
+
 def _to(batch: dict, device) -> dict:
     return {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
 
 
 def _subset_fraction(ds: ShardDataset, fraction: float) -> list[int]:
     """Indices of a deterministic ``fraction`` of the episodes (by hash of the episode id)."""
-    ids = ShardDataset(ds.shards.root, split="train", columns=["episode_id"], transform=None)
+    ids = ShardDataset(ds.shards.roots, split="train", columns=["episode_id"], transform=None)
     keep = []
     for i in range(len(ids)):
         ep = ids[i]["episode_id"]
@@ -314,7 +322,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     (out / "config.json").write_text(
         json.dumps(
             {
-                "train": {**asdict(cfg), "data": str(Path(cfg.data).resolve())},
+                "train": {**asdict(cfg), "data": _folders_json(cfg.data)},
                 "model": asdict(mcfg),
             },
             default=str,

@@ -97,8 +97,10 @@ class ModelDriver:
         policy = Policy.load(run, brake_override=brake_override)
         if brake_override and name is None:
             name = f"{cls.name} + safety override"
-        data = Path(json.loads((Path(run) / "config.json").read_text())["train"]["data"])
-        manifest = json.loads((data / "manifest.json").read_text())
+        data = json.loads((Path(run) / "config.json").read_text())["train"]["data"]
+        # Several folders share one record config (the dataset checks it): read the first's.
+        first = Path(data if isinstance(data, str) else data[0])
+        manifest = json.loads((first / "manifest.json").read_text())
         return cls(policy, RecordConfig.from_dict(manifest["config"]["record"]), name)
 
     def reset(self, env: ClosedLoopTown) -> None:
