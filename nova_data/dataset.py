@@ -316,7 +316,8 @@ class ShardDataset(Dataset):
             self._ids = ids
         hits = [i for f, i in self._ids.get(record_id, ()) if folder is None or f == folder]
         if not hits:
-            where = self.shards.roots[folder] if folder is not None else self.shards.root
+            roots = self.shards.roots if folder is None else [self.shards.roots[folder]]
+            where = ", ".join(map(str, roots))
             raise KeyError(f"no record {record_id!r} in {where}")
         if len(hits) > 1:
             raise KeyError(f"record {record_id!r} is in more than one dataset folder: name one")

@@ -124,3 +124,9 @@ def test_folders_built_with_other_record_settings_are_refused(built_dataset, tmp
     (other / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ShardError, match=r"other: record settings \['jpeg_quality'\] differ"):
         ShardDataset([built_dataset, other])
+
+
+def test_an_unknown_id_names_every_folder_searched(built_dataset, tmp_path):
+    other = _copy(built_dataset, tmp_path / "other")
+    with pytest.raises(KeyError, match=f"in {built_dataset}, {other}"):
+        ShardDataset([built_dataset, other]).index_of("no-such-record")
