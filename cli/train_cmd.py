@@ -97,6 +97,14 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     is_flag=True,
     help="Add an MLP of the goal waypoint's values to the action head's output (docs/model.md).",
 )
+@click.option(
+    "--future-loss",
+    type=click.FloatRange(min=0.0),
+    default=0.0,
+    show_default=True,
+    help="Weight of an auxiliary loss on a head that predicts the expert's 4 s path "
+    "(0: no such head; docs/model.md).",
+)
 def train_cmd(
     data,
     out,
@@ -119,6 +127,7 @@ def train_cmd(
     ego_min_stop_steps,
     speed_target,
     goal_skip,
+    future_loss,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
     from nova_data.model.train import TrainConfig, train
@@ -145,6 +154,7 @@ def train_cmd(
         ego_min_stop_steps=ego_min_stop_steps,
         speed_target=speed_target,
         goal_skip=goal_skip,
+        future_loss=future_loss,
     )
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
 

@@ -545,3 +545,52 @@ def test_train_on_two_dataset_folders(built_dataset, tmp_path):
     assert json.loads((run / "summary.json").read_text())["steps"] == 2
     driver = ModelDriver.from_run(run)
     assert driver.cfg.image_size == (64, 64)  # the shards' record config, from the first
+
+
+def test_future_loss_is_zero_on_the_path_and_skips_steps_past_the_log():
+    from nova_data.model.losses import future_loss
+
+    future = torch.zeros(1, 4, 3)
+    future[0, :, 0] = torch.tensor([2.0, 4.0, 6.0, 8.0])  # straight ahead at 4 m/s
+    future[0, :, 2] = 0.3  # the yaw is not predicted: it cannot change the loss
+    valid = torch.tensor([[True, True, False, False]])
+    path = future[..., :2].clone()
+    assert future_loss(path, future, valid) == 0.0
+    wrong = path.clone()
+    wrong[0, 2:, 0] += 50.0  # wrong only where the log has ended: still 0
+    assert future_loss(wrong, future, valid) == 0.0
+    # 0.5 m off in x at both valid steps: quadratic below 1 m, in 10 m units, averaged
+    # over the (x, y) values of the valid steps: 0.5 * 0.05^2 / 0.1 / 2 per step.
+    wrong[0, :2, 0] += 0.5
+    assert future_loss(wrong, future, valid) == pytest.approx(0.5 * 0.05**2 / 0.1 / 2)
+    assert future_loss(path, future, torch.zeros(1, 4, dtype=torch.bool)) == 0.0
+
+
+def test_future_head_trains_from_a_run_without_it_and_the_run_drives(built_dataset, tmp_path):
+    base, run = tmp_path / "base", tmp_path / "fut"
+    common = ["train", "--data", str(built_dataset), "--steps", "1", "--batch-size", "4"]
+    assert CliRunner().invoke(cli, [*common, "--out", str(base)]).exit_code == 0
+    init = str(base / "checkpoint.pt")
+    args = [*common, "--out", str(run), "--init", init, "--future-loss", "0.5"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    model_cfg = json.loads((run / "config.json").read_text())["model"]
+    assert model_cfg["future_head"] is True and model_cfg["future_steps"] == 8
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert rows[0]["future"] > 0 and "val_future" in rows[-1]
+    # The new head started fresh; everything else is the base run's weights (one step of
+    # Adam at lr 2e-4 moves a weight by at most ~2e-4).
+    before = torch.load(init, weights_only=True)["model"]
+    after = torch.load(run / "checkpoint.pt", weights_only=True)["model"]
+    assert {k for k in after if k not in before} == {
+        k for k in after if k.startswith("future_head.")
+    }
+    assert all((after[k] - before[k]).abs().max() < 1e-3 for k in before if k in after)
+    policy = Policy.load(run)
+    assert policy.model.future_head is not None
+    (pred,) = policy.predict(ShardDataset(built_dataset)[0])
+    assert pred["future_xy_m"].shape == (8, 2) and np.isfinite(pred["future_xy_m"]).all()
+    # Weights of another model are refused, naming the checkpoint.
+    other = [*common, "--out", str(tmp_path / "bad"), "--init", init, "--ego-history"]
+    result = CliRunner().invoke(cli, other)
+    assert result.exit_code != 0 and init in result.output and "do not fit" in result.output

@@ -9,6 +9,7 @@ from nova_data.errors import ConfigError
 __all__ = [
     "ABLATIONS",
     "EGO_STOPPED_MPS",
+    "FUTURE_UNIT_M",
     "LR_SCHEDULES",
     "PRESETS",
     "SPEED_SPACES",
@@ -21,6 +22,10 @@ __all__ = [
 # Below this speed (m/s) a past step counts as stopped for the ego-history token: the
 # closed loop's stop-sign rule (scoring) uses the same 0.3 m/s.
 EGO_STOPPED_MPS = 0.3
+
+# The future head's outputs are in units of 10 m: a 4 s path at town speeds spans ~0-45 m,
+# so the raw outputs stay within a few units, like the standardised action.
+FUTURE_UNIT_M = 10.0
 
 # Training choices, here (torch-free) so the CLI offers the same names train.py checks.
 LR_SCHEDULES = ("constant", "cosine")  # train.learning_rate
@@ -64,6 +69,10 @@ class ModelConfig:
     # The ego token shows a stop once it has lasted this many past steps (1: from the first
     # past step below EGO_STOPPED_MPS); before that the stop looks like driving to it.
     ego_min_stop_steps: int = 1
+    # A head that predicts the expert's future path (future_xyyaw's x, y) from the <act>
+    # token, trained as an auxiliary loss (losses.future_loss); future_steps: its length.
+    future_head: bool = False
+    future_steps: int = 8
     wheelbase_m: float = 2.588
     v_max_mps: float = 15.0
 

@@ -50,7 +50,9 @@ class Policy:
 
     @torch.no_grad()
     def predict(self, batch: dict[str, Any] | list[dict[str, Any]]) -> list[dict[str, Any]]:
-        """Per sample: steer_rad, speed_mps, rationale (text), unsafe (safety flag)."""
+        """Per sample: steer_rad, speed_mps, rationale (text), unsafe (safety flag), and
+        with a future head (``train --future-loss``) future_xy_m: (T, 2) float32 numpy, the
+        predicted path's (x, y) m in the ego frame at each future step."""
         if isinstance(batch, list):
             batch = collate(batch)
         elif batch["goal_ids"].dim() == 1:  # one sample from ShardDataset
@@ -74,12 +76,13 @@ class Policy:
             speed = float(action[i, 1].clamp(0, 1)) * cfg.v_max_mps
             if self.brake_override and bool(unsafe[i]):
                 speed = 0.0
-            results.append(
-                {
-                    "steer_rad": float(action[i, 0]),
-                    "speed_mps": speed,
-                    "rationale": self.words.decode(ids[i].tolist()),
-                    "unsafe": bool(unsafe[i]),
-                }
-            )
+            row = {
+                "steer_rad": float(action[i, 0]),
+                "speed_mps": speed,
+                "rationale": self.words.decode(ids[i].tolist()),
+                "unsafe": bool(unsafe[i]),
+            }
+            if "future" in out:
+                row["future_xy_m"] = out["future"][i].float().cpu().numpy()
+            results.append(row)
         return results

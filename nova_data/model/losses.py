@@ -5,6 +5,13 @@ predicted action between consecutive frames) + 0.05 x collision (occupancy under
 rolled-out footprint); the rationale cross-entropy (our addition: the paper decodes a
 rationale but gives no weight) defaults to 0.01, small enough not to crowd out the action.
 
+``future`` (0 by default; ``nova-data train --future-loss W``) weighs an auxiliary loss on
+the model's future head (:func:`future_loss`): the expert's path over the record's future
+steps (4 s in the town's records). The action is one speed 0.5 s ahead, and at 25 m from a
+light it is nearly the same whether the light is red or green; the path 4 s ahead is not
+(it stops at the line, or crosses the junction), so that loss rewards the encoders for
+what decides the stop well before the next step's speed shows it.
+
 ``action_scale`` (2,) standardises the action MSE per dimension (training divides by the
 training set's standard deviations): raw speed_norm varies ~3x more than steering in
 radians, so an unscaled MSE is ~90 % speed and a model can halve it while ignoring the
@@ -31,12 +38,13 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from nova_data.model.config import SPEED_SPACES, SPEED_TARGETS
+from nova_data.model.config import FUTURE_UNIT_M, SPEED_SPACES, SPEED_TARGETS
 from nova_data.model.safety import collision_penalty
 
 __all__ = [
     "LossWeights",
     "coded_actions",
+    "future_loss",
     "smoothness_loss",
     "speed_code",
     "target_actions",
@@ -54,11 +62,25 @@ class LossWeights:
     smoothness: float = 0.1
     collision: float = 0.05
     rationale: float = 0.01
+    future: float = 0.0
 
 
 def smoothness_loss(action: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
     """Mean squared change between consecutive frames' predicted actions (B, 2)."""
     return ((action - prev_action) ** 2).sum(1).mean()
+
+
+def future_loss(
+    pred: torch.Tensor, future: torch.Tensor, future_valid: torch.Tensor
+) -> torch.Tensor:
+    """Smooth-L1 (quadratic below 1 m) between the predicted path ``pred`` (B, T, 2) m and
+    the expert's ``future`` (B, T, 3) m / rad (x, y used), ego frame, in units of
+    FUTURE_UNIT_M, averaged over the steps with ``future_valid`` (B, T) (steps past the end
+    of the log carry no target); 0 when a batch has none."""
+    target = future[..., :2].to(pred.dtype) / FUTURE_UNIT_M
+    err = F.smooth_l1_loss(pred / FUTURE_UNIT_M, target, reduction="none", beta=1.0 / FUTURE_UNIT_M)
+    mask = future_valid.to(pred.dtype)[..., None]
+    return (err * mask).sum() / (2.0 * mask.sum()).clamp_min(1.0)
 
 
 def speed_code(speed_norm: torch.Tensor, space: str) -> torch.Tensor:
@@ -141,5 +163,7 @@ def total_loss(
         parts["rationale"] = F.cross_entropy(
             logits.flatten(0, 1), batch["rationale_ids"].flatten(), ignore_index=0
         )
+    if weights.future and "future" in out:
+        parts["future"] = future_loss(out["future"], batch["future"], batch["future_valid"])
     total = sum(getattr(weights, k) * v for k, v in parts.items())
     return total, {k: float(v.detach()) for k, v in parts.items()}

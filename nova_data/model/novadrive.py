@@ -1,8 +1,10 @@
 """NovaDrive: goal-conditioned two-stage cross-attention fusion over camera, depth, map.
 
 forward(batch) -> {"action": (B, 2) steer rad / speed_norm, "rationale_logits":
-(B, k_r, V_r)}. Tokens: goal (k), vision (256), depth (256), map (64), [ego], <act>,
-<reason>; the ego-history token (past_speed (B, P) m/s) only with ``cfg.ego_history``;
+(B, k_r, V_r)}, and with ``cfg.future_head`` "future": (B, T, 2) m, the predicted path's
+(x, y) in the ego frame at each future step (from the <act> token). Tokens: goal (k),
+vision (256), depth (256), map (64), [ego], <act>, <reason>; the ego-history token
+(past_speed (B, P) m/s) only with ``cfg.ego_history``;
 with ``cfg.goal_skip`` an MLP of the goal values is added to the action (GoalSkip).
 Stage 1: goal queries attend over [vision; map]; stage 2: the refined goals attend over
 [vision; depth]. The backbone runs over [goal; vision; depth; map; <act>; <reason>].
@@ -13,7 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from nova_data.model.config import ModelConfig
+from nova_data.model.config import FUTURE_UNIT_M, ModelConfig
 from nova_data.model.encoders import (
     DepthTokens,
     EgoHistory,
@@ -50,6 +52,11 @@ class NovaDrive(nn.Module):
         # Off with the no-goal-tokens ablation: that variant's output must not see the goal.
         self.goal_skip = GoalSkip(cfg) if cfg.goal_skip and cfg.use_goal else None
         self.rationale_head = nn.Linear(d, cfg.rationale_k * cfg.rationale_vocab)
+        self.future_head = (
+            nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 2 * cfg.future_steps))
+            if cfg.future_head
+            else None
+        )
         self.freeze_lower_layers()
 
     def freeze_lower_layers(self) -> None:
@@ -98,4 +105,8 @@ class NovaDrive(nn.Module):
         action = self.action_head(act)
         if self.goal_skip is not None:
             action = action + self.goal_skip(batch["goal_ids"])
-        return {"action": action, "rationale_logits": logits}
+        out = {"action": action, "rationale_logits": logits}
+        if self.future_head is not None:
+            path = self.future_head(act).view(B, cfg.future_steps, 2)
+            out["future"] = path * FUTURE_UNIT_M
+        return out

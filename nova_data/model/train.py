@@ -63,6 +63,7 @@ class TrainConfig:
     ego_min_stop_steps: int = 1  # past steps a stop lasts before that token shows it
     speed_target: str = "now"  # now | next: the speed trained towards (losses.target_actions)
     goal_skip: bool = False  # an MLP path from the goal values to the action (encoders.GoalSkip)
+    future_loss: float = 0.0  # weight of the future-path head's loss (0: no head; losses.py)
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -116,6 +117,7 @@ def model_config_for(
     ego_history: bool = False,
     ego_min_stop_steps: int = 1,
     goal_skip: bool = False,
+    future_head: bool = False,
 ) -> ModelConfig:
     """The preset sized to the shards' dimensions (from their manifest)."""
     dims = manifest["dims"]
@@ -135,6 +137,8 @@ def model_config_for(
         past_steps=dims.get("past_steps", PRESETS[preset].past_steps),
         ego_min_stop_steps=ego_min_stop_steps,
         goal_skip=goal_skip,
+        future_head=future_head,
+        future_steps=dims.get("future_steps", PRESETS[preset].future_steps),
     )
     return apply_ablation(base, ablation)
 
@@ -159,6 +163,22 @@ def _subset_fraction(ds: ShardDataset, fraction: float) -> list[int]:
         if int(hashlib.sha256(ep.encode()).hexdigest()[:8], 16) / 0xFFFFFFFF < fraction:
             keep.append(i)
     return keep or [0]
+
+
+def _load_init(model: NovaDrive, path: Path, device) -> None:
+    """Start from another run's weights. A head this run adds (the future head) starts
+    fresh; any other difference in the parameters is an error that names the checkpoint."""
+    state = torch.load(path, map_location=device, weights_only=True)["model"]
+    try:
+        missing, unexpected = model.load_state_dict(state, strict=False)
+    except RuntimeError as exc:  # a parameter of another shape
+        raise ConfigError(f"init {path}: its weights do not fit this model: {exc}") from exc
+    other = [k for k in missing if not k.startswith("future_head.")] + list(unexpected)
+    if other:
+        raise ConfigError(
+            f"init {path}: its weights do not fit this model (differing: {', '.join(other[:6])}"
+            f"{' ...' if len(other) > 6 else ''}); train with the same model options"
+        )
 
 
 def evaluate(
@@ -234,8 +254,11 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         ego_history=cfg.ego_history,
         ego_min_stop_steps=cfg.ego_min_stop_steps,
         goal_skip=cfg.goal_skip,
+        future_head=cfg.future_loss > 0,
     )
-    weights = LossWeights(smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1)
+    weights = LossWeights(
+        smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1, future=cfg.future_loss
+    )
     indices = (
         _subset_fraction(train_ds, 0.25)
         if cfg.ablation == "data-fraction-0.25"
@@ -311,8 +334,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     ckpt_path = out / "checkpoint.pt"
     step, epoch, skip = 0, 0, 0
     if cfg.init is not None:
-        state = torch.load(cfg.init, map_location=device, weights_only=True)
-        model.load_state_dict(state["model"])
+        _load_init(model, cfg.init, device)
     if cfg.resume and ckpt_path.is_file():
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
         model.load_state_dict(state["model"])
