@@ -105,6 +105,11 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     help="Weight of an auxiliary loss on a head that predicts the expert's 4 s path "
     "(0: no such head; docs/model.md).",
 )
+@click.option(
+    "--colour-pool",
+    is_flag=True,
+    help="Add max-pooled conv features of the camera to the action token (docs/model.md).",
+)
 def train_cmd(
     data,
     out,
@@ -128,6 +133,7 @@ def train_cmd(
     speed_target,
     goal_skip,
     future_loss,
+    colour_pool,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
     from nova_data.model.train import TrainConfig, train
@@ -155,6 +161,7 @@ def train_cmd(
         speed_target=speed_target,
         goal_skip=goal_skip,
         future_loss=future_loss,
+        colour_pool=colour_pool,
     )
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
 

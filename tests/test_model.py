@@ -594,3 +594,41 @@ def test_future_head_trains_from_a_run_without_it_and_the_run_drives(built_datas
     other = [*common, "--out", str(tmp_path / "bad"), "--init", init, "--ego-history"]
     result = CliRunner().invoke(cli, other)
     assert result.exit_code != 0 and init in result.output and "do not fit" in result.output
+
+
+def test_colour_pool_starts_at_zero_and_sees_a_lamp_anywhere_in_its_cell(built_dataset, tmp_path):
+    from nova_data.model.colour_pool import ColourPool
+
+    torch.manual_seed(0)
+    model = NovaDrive(replace(PRESETS["tiny"], colour_pool=True)).eval()
+    batch = _batch()
+    with torch.no_grad():
+        with_pool = model(batch)["action"]
+        model.colour_pool, pool = None, model.colour_pool
+        assert torch.equal(with_pool, model(batch)["action"])  # zero at initialisation
+        torch.nn.init.normal_(pool.proj.weight)  # as if trained
+        grey = torch.full((1, 3, 64, 64), 90, dtype=torch.uint8)
+
+        def lamp(row: int, col: int) -> torch.Tensor:
+            image = grey.clone()
+            image[0, :, row : row + 3, col : col + 2] = torch.tensor([235, 30, 25])[:, None, None]
+            return pool(image)
+
+        # A red plate moved within a 16 x 16 px cell of the 64 px image (clear of the
+        # image border, whose zero padding the convolutions see): the same features;
+        # in another cell (below the horizon, where cars are): different ones.
+        assert torch.allclose(lamp(4, 20), lamp(9, 27), atol=1e-5)
+        assert not torch.allclose(lamp(4, 20), lamp(40, 20), atol=1e-3)
+        assert not torch.allclose(lamp(4, 20), pool(grey), atol=1e-3)
+    assert isinstance(pool, ColourPool)
+    # Trained from the CLI on top of a run without it, recorded in the run, and it drives.
+    base, run = tmp_path / "base", tmp_path / "pool"
+    common = ["train", "--data", str(built_dataset), "--steps", "1", "--batch-size", "4"]
+    assert CliRunner().invoke(cli, [*common, "--out", str(base)]).exit_code == 0
+    args = [*common, "--out", str(run), "--init", str(base / "checkpoint.pt"), "--colour-pool"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert json.loads((run / "config.json").read_text())["model"]["colour_pool"] is True
+    policy = Policy.load(run)
+    assert policy.model.colour_pool is not None
+    assert len(policy.predict(ShardDataset(built_dataset)[0])) == 1

@@ -73,6 +73,8 @@ class ModelConfig:
     # token, trained as an auxiliary loss (losses.future_loss); future_steps: its length.
     future_head: bool = False
     future_steps: int = 8
+    # Max-pooled conv features of the camera added to the <act> token (colour_pool.py).
+    colour_pool: bool = False
     wheelbase_m: float = 2.588
     v_max_mps: float = 15.0
 

@@ -5,7 +5,8 @@ forward(batch) -> {"action": (B, 2) steer rad / speed_norm, "rationale_logits":
 (x, y) in the ego frame at each future step (from the <act> token). Tokens: goal (k),
 vision (256), depth (256), map (64), [ego], <act>, <reason>; the ego-history token
 (past_speed (B, P) m/s) only with ``cfg.ego_history``;
-with ``cfg.goal_skip`` an MLP of the goal values is added to the action (GoalSkip).
+with ``cfg.goal_skip`` an MLP of the goal values is added to the action (GoalSkip);
+with ``cfg.colour_pool`` max-pooled conv features of the camera are added to <act>.
 Stage 1: goal queries attend over [vision; map]; stage 2: the refined goals attend over
 [vision; depth]. The backbone runs over [goal; vision; depth; map; <act>; <reason>].
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from nova_data.model.colour_pool import ColourPool
 from nova_data.model.config import FUTURE_UNIT_M, ModelConfig
 from nova_data.model.encoders import (
     DepthTokens,
@@ -52,6 +54,7 @@ class NovaDrive(nn.Module):
         # Off with the no-goal-tokens ablation: that variant's output must not see the goal.
         self.goal_skip = GoalSkip(cfg) if cfg.goal_skip and cfg.use_goal else None
         self.rationale_head = nn.Linear(d, cfg.rationale_k * cfg.rationale_vocab)
+        self.colour_pool = ColourPool(cfg) if cfg.colour_pool else None
         self.future_head = (
             nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 2 * cfg.future_steps))
             if cfg.future_head
@@ -87,7 +90,11 @@ class NovaDrive(nn.Module):
                 )
             parts.append(self.ego(batch["past_speed"].float()))
             types.append(6)
-        parts.append(self.special.expand(B, -1, -1))
+        special = self.special.expand(B, -1, -1)
+        if self.colour_pool is not None:
+            act_in = special[:, :1] + self.colour_pool(batch["image"])[:, None]
+            special = torch.cat([act_in, special[:, 1:]], 1)
+        parts.append(special)
         types.append(4)
         x = torch.cat(parts, 1)
         type_ids = torch.cat(

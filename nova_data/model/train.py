@@ -64,6 +64,7 @@ class TrainConfig:
     speed_target: str = "now"  # now | next: the speed trained towards (losses.target_actions)
     goal_skip: bool = False  # an MLP path from the goal values to the action (encoders.GoalSkip)
     future_loss: float = 0.0  # weight of the future-path head's loss (0: no head; losses.py)
+    colour_pool: bool = False  # max-pooled camera features into <act> (model/colour_pool.py)
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -118,6 +119,7 @@ def model_config_for(
     ego_min_stop_steps: int = 1,
     goal_skip: bool = False,
     future_head: bool = False,
+    colour_pool: bool = False,
 ) -> ModelConfig:
     """The preset sized to the shards' dimensions (from their manifest)."""
     dims = manifest["dims"]
@@ -138,6 +140,7 @@ def model_config_for(
         ego_min_stop_steps=ego_min_stop_steps,
         goal_skip=goal_skip,
         future_head=future_head,
+        colour_pool=colour_pool,
         future_steps=dims.get("future_steps", PRESETS[preset].future_steps),
     )
     return apply_ablation(base, ablation)
@@ -165,15 +168,20 @@ def _subset_fraction(ds: ShardDataset, fraction: float) -> list[int]:
     return keep or [0]
 
 
+# Parameters a run may add to the weights it starts from (--init): they start fresh.
+ADDABLE_PARTS = ("future_head.", "colour_pool.")
+
+
 def _load_init(model: NovaDrive, path: Path, device) -> None:
-    """Start from another run's weights. A head this run adds (the future head) starts
-    fresh; any other difference in the parameters is an error that names the checkpoint."""
+    """Start from another run's weights. A part this run adds (the future head, the colour
+    pool) starts fresh; any other difference in the parameters is an error that names the
+    checkpoint."""
     state = torch.load(path, map_location=device, weights_only=True)["model"]
     try:
         missing, unexpected = model.load_state_dict(state, strict=False)
     except RuntimeError as exc:  # a parameter of another shape
         raise ConfigError(f"init {path}: its weights do not fit this model: {exc}") from exc
-    other = [k for k in missing if not k.startswith("future_head.")] + list(unexpected)
+    other = [k for k in missing if not k.startswith(ADDABLE_PARTS)] + list(unexpected)
     if other:
         raise ConfigError(
             f"init {path}: its weights do not fit this model (differing: {', '.join(other[:6])}"
@@ -255,6 +263,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         ego_min_stop_steps=cfg.ego_min_stop_steps,
         goal_skip=cfg.goal_skip,
         future_head=cfg.future_loss > 0,
+        colour_pool=cfg.colour_pool,
     )
     weights = LossWeights(
         smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1, future=cfg.future_loss
