@@ -102,8 +102,8 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     type=click.FloatRange(min=0.0),
     default=0.0,
     show_default=True,
-    help="Weight of an auxiliary loss on a head that predicts the expert's 4 s path "
-    "(0: no such head; docs/model.md).",
+    help="Weight of an auxiliary loss on a head that predicts the expert's future path "
+    "(the records' future steps; 0: no such head; docs/model.md).",
 )
 @click.option(
     "--colour-pool",
