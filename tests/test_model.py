@@ -566,11 +566,22 @@ def test_future_loss_is_zero_on_the_path_and_skips_steps_past_the_log():
     assert future_loss(path, future, torch.zeros(1, 4, dtype=torch.bool)) == 0.0
 
 
-def test_future_head_trains_from_a_run_without_it_and_the_run_drives(built_dataset, tmp_path):
-    base, run = tmp_path / "base", tmp_path / "fut"
+@pytest.fixture(scope="module")
+def plain_run(built_dataset, tmp_path_factory):
+    """A one-step run of the default model: the weights new parts are added to (--init)."""
+    run = tmp_path_factory.mktemp("plain") / "run"
+    args = ["train", "--data", str(built_dataset), "--steps", "1", "--batch-size", "4"]
+    result = CliRunner().invoke(cli, [*args, "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    return run
+
+
+def test_future_head_trains_from_a_run_without_it_and_the_run_drives(
+    built_dataset, plain_run, tmp_path
+):
+    run = tmp_path / "fut"
     common = ["train", "--data", str(built_dataset), "--steps", "1", "--batch-size", "4"]
-    assert CliRunner().invoke(cli, [*common, "--out", str(base)]).exit_code == 0
-    init = str(base / "checkpoint.pt")
+    init = str(plain_run / "checkpoint.pt")
     args = [*common, "--out", str(run), "--init", init, "--future-loss", "0.5"]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
@@ -596,7 +607,9 @@ def test_future_head_trains_from_a_run_without_it_and_the_run_drives(built_datas
     assert result.exit_code != 0 and init in result.output and "do not fit" in result.output
 
 
-def test_colour_pool_starts_at_zero_and_sees_a_lamp_anywhere_in_its_cell(built_dataset, tmp_path):
+def test_colour_pool_starts_at_zero_and_sees_a_lamp_anywhere_in_its_cell(
+    built_dataset, plain_run, tmp_path
+):
     from nova_data.model.colour_pool import ColourPool
 
     torch.manual_seed(0)
@@ -612,20 +625,19 @@ def test_colour_pool_starts_at_zero_and_sees_a_lamp_anywhere_in_its_cell(built_d
         def lamp(row: int, col: int) -> torch.Tensor:
             image = grey.clone()
             image[0, :, row : row + 3, col : col + 2] = torch.tensor([235, 30, 25])[:, None, None]
-            return pool(image)
+            return pool(model.vision.pixels(image))
 
         # A red plate moved within a 16 x 16 px cell of the 64 px image (clear of the
         # image border, whose zero padding the convolutions see): the same features;
         # in another cell (below the horizon, where cars are): different ones.
         assert torch.allclose(lamp(4, 20), lamp(9, 27), atol=1e-5)
         assert not torch.allclose(lamp(4, 20), lamp(40, 20), atol=1e-3)
-        assert not torch.allclose(lamp(4, 20), pool(grey), atol=1e-3)
+        assert not torch.allclose(lamp(4, 20), pool(model.vision.pixels(grey)), atol=1e-3)
     assert isinstance(pool, ColourPool)
     # Trained from the CLI on top of a run without it, recorded in the run, and it drives.
-    base, run = tmp_path / "base", tmp_path / "pool"
+    run = tmp_path / "pool"
     common = ["train", "--data", str(built_dataset), "--steps", "1", "--batch-size", "4"]
-    assert CliRunner().invoke(cli, [*common, "--out", str(base)]).exit_code == 0
-    args = [*common, "--out", str(run), "--init", str(base / "checkpoint.pt"), "--colour-pool"]
+    args = [*common, "--out", str(run), "--init", str(plain_run / "checkpoint.pt"), "--colour-pool"]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     assert json.loads((run / "config.json").read_text())["model"]["colour_pool"] is True

@@ -1,9 +1,9 @@
 """ColourPool: a small conv stem on the camera, max-pooled over a coarse grid of the image,
 added to the ``<act>`` token (``nova-data train --colour-pool``).
 
-Image (B, 3, H, W) uint8 -> (B, d). The image is shrunk as the ViT's input
-(``cfg.image_size``, by area with ``cfg.area_resample``), then two 3x3 convolutions (16
-channels, GELU) and a max over each cell of a 4 x 4 grid of the image: each of the 256
+Pixels (B, 3, S, S) float in [0, 1] -> (B, d): the ViT's input (``ViTEncoder.pixels``,
+the image shrunk once for both), then two 3x3 convolutions (16 channels, GELU) and a max
+over each cell of a 4 x 4 grid of the image: each of the 256
 features says how strongly its pattern shows anywhere in its cell. A linear layer, zero at
 initialisation (so a model given the pool starts out as the one without it), maps them to
 d_model.
@@ -23,7 +23,6 @@ import torch
 from torch import nn
 
 from nova_data.model.config import ModelConfig
-from nova_data.model.encoders import shrink_image
 
 __all__ = ["ColourPool"]
 
@@ -34,7 +33,6 @@ GRID = 4
 class ColourPool(nn.Module):
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.size, self.area = cfg.image_size, cfg.area_resample
         self.stem = nn.Sequential(
             nn.Conv2d(3, CHANNELS, 3, padding=1),
             nn.GELU(),
@@ -46,6 +44,5 @@ class ColourPool(nn.Module):
         nn.init.zeros_(self.proj.weight)
         nn.init.zeros_(self.proj.bias)
 
-    def forward(self, image: torch.Tensor) -> torch.Tensor:
-        x = shrink_image(image.float() / 255.0, self.size, area=self.area)
-        return self.proj(self.pool(self.stem(x)).flatten(1))
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self.proj(self.pool(self.stem(pixels)).flatten(1))

@@ -68,9 +68,17 @@ class ViTEncoder(nn.Module):
         self.pos = nn.Parameter(torch.zeros(1, 256, cfg.d_model))
         self.layers = nn.ModuleList(_layer(cfg.d_model, cfg.heads) for _ in range(cfg.vit_layers))
 
+    def pixels(self, image: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) uint8 -> (B, 3, S, S) float in [0, 1]: the encoder's input (S =
+        image_size), shared with the colour pool so that the image is shrunk once."""
+        return shrink_image(image.float() / 255.0, self.size, area=self.antialias)
+
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        x = shrink_image(image.float() / 255.0, self.size, area=self.antialias)
-        x = self.embed(x).flatten(2).transpose(1, 2) + self.pos
+        return self.encode(self.pixels(image))
+
+    def encode(self, pixels: torch.Tensor) -> torch.Tensor:
+        """(B, 3, S, S) float from :meth:`pixels` -> (B, 256, d)."""
+        x = self.embed(pixels).flatten(2).transpose(1, 2) + self.pos
         for layer in self.layers:
             x = layer(x)
         return x

@@ -71,7 +71,8 @@ class NovaDrive(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         cfg = self.cfg
-        v = self.vision(batch["image"])
+        pixels = self.vision.pixels(batch["image"])
+        v = self.vision.encode(pixels)
         dep = self.depth(batch["depth_tokens"], batch["depth_coverage"])
         B = v.shape[0]
         m = self.map(batch["map"]) if cfg.use_map else v.new_zeros(B, 0, cfg.d_model)
@@ -92,7 +93,7 @@ class NovaDrive(nn.Module):
             types.append(6)
         special = self.special.expand(B, -1, -1)
         if self.colour_pool is not None:
-            act_in = special[:, :1] + self.colour_pool(batch["image"])[:, None]
+            act_in = special[:, :1] + self.colour_pool(pixels)[:, None]
             special = torch.cat([act_in, special[:, 1:]], 1)
         parts.append(special)
         types.append(4)
