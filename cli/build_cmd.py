@@ -153,6 +153,14 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     "3-way ones stop signs); traffic scales with the road count.",
 )
 @click.option(
+    "--town-three-way",
+    type=click.Choice(["stop-sign", "traffic-light"]),
+    default="stop-sign",
+    show_default=True,
+    help="Synthetic default: what controls 3-way junctions (traffic-light: a training "
+    "town where most routes meet a light).",
+)
+@click.option(
     "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."
 )
 @click.option(
@@ -202,6 +210,7 @@ def build_shards_cmd(
     town_duration,
     town_drift,
     town_grid,
+    town_three_way,
     seed,
     engine,
     address,
@@ -237,6 +246,7 @@ def build_shards_cmd(
             town_duration_s=town_duration,
             town_drift_m=town_drift,
             town_grid=tuple(town_grid),
+            town_three_way=town_three_way.replace("-", "_"),
             engine=EngineConfig(
                 kind=engine, address=address, memory_mb=task_memory_mb, max_retries=max_retries
             ),

@@ -66,6 +66,8 @@ class BuildConfig:
     town_drift_m: float = 0.0  # recovery pushes of the synthetic ego (town.drift), m
     # Junctions along x and y; traffic keeps the default 3 x 3 town's density per road.
     town_grid: tuple[int, int] = (3, 3)
+    # What controls the town's 3-way junctions: stop_sign | traffic_light (TownConfig).
+    town_three_way: str = "stop_sign"
     engine: EngineConfig = field(default_factory=EngineConfig)
 
     def __post_init__(self) -> None:
@@ -144,6 +146,8 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
         name += f"-drift{cfg.town_drift_m:g}m"
     if tuple(cfg.town_grid) != (3, 3):
         name += f"-grid{cfg.town_grid[0]}x{cfg.town_grid[1]}"
+    if cfg.town_three_way != "stop_sign":
+        name += "-lights3way"
     if store.local is not None:
         root = store.local / "_source" / name
     else:
@@ -157,6 +161,7 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
             scene_duration_s=cfg.town_duration_s,
             camera_hz=2.0,
             ego_drift_m=cfg.town_drift_m,
+            three_way_control=cfg.town_three_way,
         )
         log.info("synthesising %d town scenes into %s", cfg.town_scenes, root)
         export_nuscenes(

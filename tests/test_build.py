@@ -362,6 +362,7 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
         BuildConfig(out=tmp_path / "out", town_scenes=3, town_drift_m=1.5),
         BuildConfig(out=tmp_path / "out", town_scenes=3, town_drift_m=1.5),  # reused
         BuildConfig(out=tmp_path / "out", town_scenes=3, town_grid=(4, 4), town_seed=4),
+        BuildConfig(out=tmp_path / "out", town_scenes=3, town_three_way="traffic_light"),
     ):
         _dataroot(cfg, store)
     assert made == [
@@ -369,10 +370,12 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
         (f"town-r{DRIVE_REVISION}-seed0-3x20s", 0.0, 3),
         (f"town-r{DRIVE_REVISION}-seed0-3x20s-drift1.5m", 1.5, 3),
         (f"town-r{DRIVE_REVISION}-seed4-3x20s-grid4x4", 0.0, 3),
+        (f"town-r{DRIVE_REVISION}-seed0-3x20s-lights3way", 0.0, 3),
     ]
+    assert [t.three_way_control for t in towns] == ["stop_sign"] * 4 + ["traffic_light"]
     # The 4 x 4 grid has 24 roads to the default's 12: twice the moving traffic.
     default = towns[0]
-    assert (towns[-1].grid, towns[-1].vehicles, towns[-1].pedestrians) == (
+    assert (towns[-2].grid, towns[-2].vehicles, towns[-2].pedestrians) == (
         (4, 4),
         2 * default.vehicles,
         2 * default.pedestrians,

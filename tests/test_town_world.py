@@ -71,6 +71,36 @@ def test_a_bigger_grid_has_more_signalled_junctions_and_as_busy_roads():
     assert town_with_grid(base, (3, 3)) == base
 
 
+def test_lights_at_three_way_junctions_change_only_the_control():
+    """``three_way_control`` (build-shards --town-three-way): every 3-way stop sign becomes
+    a light, cycling through its three approaches; the town is otherwise the same."""
+    from dataclasses import replace
+
+    plain = Town.generate(CONFIG, 0)
+    lit = Town.generate(replace(CONFIG, three_way_control="traffic_light"), 0)
+    plain_kinds = [j.control for j in plain.network.junctions.values()]
+    lit_kinds = [j.control for j in lit.network.junctions.values()]
+    assert (plain_kinds.count("traffic_light"), plain_kinds.count("stop_sign")) == (1, 4)
+    assert (lit_kinds.count("traffic_light"), lit_kinds.count("stop_sign")) == (5, 0)
+    assert lit.layout.drivable_area.equals(plain.layout.drivable_area)
+    assert {k: s.kind for k, s in lit.network.stop_lines.items()} == {
+        k: "TRAFFIC_LIGHT" for k in plain.network.stop_lines
+    }
+    world = World(lit, scene_seed=0)
+    three_way = next(j for j in lit.network.junctions.values() if j.degree == 3)
+    lines = [k for k, s in lit.network.stop_lines.items() if s.junction_id == three_way.node_id]
+    assert len(lines) == 3
+    greens = [[world.light_state(k, t) == "GREEN" for k in lines] for t in np.arange(0, 60, 0.5)]
+    assert max(map(sum, greens)) == 1  # one approach at a time
+    assert all(any(g[i] for g in greens) for i in range(3))  # each gets its turn
+    car = world.ego
+    car.state.speed_mps = 0.0
+    red_t = next(t for t in np.arange(0, 60, 0.5) if world.light_state(lines[0], t) == "RED")
+    assert not world.may_pass(car, lines[0], 1.0, float(red_t))
+    with pytest.raises(ConfigError, match="three_way_control"):
+        TownConfig(three_way_control="roundabout")
+
+
 def test_bad_config_is_refused():
     with pytest.raises(ConfigError, match="location"):
         TownConfig(location="paris")

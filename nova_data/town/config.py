@@ -6,7 +6,14 @@ from dataclasses import asdict, dataclass, replace
 
 from nova_data.errors import ConfigError
 
-__all__ = ["DRIVE_REVISION", "LOCATIONS", "LocationSpec", "TownConfig", "town_with_grid"]
+__all__ = [
+    "DRIVE_REVISION",
+    "LOCATIONS",
+    "THREE_WAY_CONTROLS",
+    "LocationSpec",
+    "TownConfig",
+    "town_with_grid",
+]
 
 # Bumped whenever the same config and seed drive or look differently (a driver rule or what
 # the sensors render changed), so a town synthesised by an older version is never reused
@@ -14,6 +21,8 @@ __all__ = ["DRIVE_REVISION", "LOCATIONS", "LocationSpec", "TownConfig", "town_wi
 # 2: stop signs are held for stop_sign_wait_s (3 s) instead of 1 s.
 # 3: traffic-signal heads are rendered (town/signals.py), and the map's lights hang there.
 DRIVE_REVISION = 3
+
+THREE_WAY_CONTROLS = ("stop_sign", "traffic_light")
 
 
 @dataclass(frozen=True)
@@ -92,6 +101,11 @@ class TownConfig:
             it may take the junction, s. 3 s rather than a bare 1 s: records are 2 Hz key
             frames, so the stop is 6 frames, not 2, of a scene a memoryless policy sees
             both while waiting and while pulling away (docs/scoring.md).
+        three_way_control: what controls 3-way junctions: "stop_sign" (the default) or
+            "traffic_light". 4-way junctions always get lights and bends nothing. Lights
+            at 3-way junctions make a training town where most routes meet a light
+            (docs/cli-build-shards.md); the town's geometry and every random draw stay
+            the same, since the control draws nothing.
     """
 
     grid: tuple[int, int] = (3, 3)
@@ -111,6 +125,7 @@ class TownConfig:
     speed_limit_mps: float = 11.0
     ego_drift_m: float = 0.0
     stop_sign_wait_s: float = 3.0
+    three_way_control: str = "stop_sign"
 
     def __post_init__(self) -> None:
         if self.location not in LOCATIONS:
@@ -128,6 +143,11 @@ class TownConfig:
         if self.stop_sign_wait_s < 0:
             raise ConfigError(
                 f"stop_sign_wait_s: must not be negative, got {self.stop_sign_wait_s}"
+            )
+        if self.three_way_control not in THREE_WAY_CONTROLS:
+            raise ConfigError(
+                f"three_way_control: {self.three_way_control!r} is not one of "
+                f"{list(THREE_WAY_CONTROLS)}"
             )
 
     @property

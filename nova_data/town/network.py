@@ -1,7 +1,8 @@
 """Procedural road network: a jittered grid of junctions joined by (possibly curved) roads.
 
 Roads carry one or two lanes per direction; junctions of degree 4 get traffic lights,
-degree 3 all-way stop signs, degree 2 (bends) nothing. Lanes and junction connectors form a
+degree 3 all-way stop signs (or lights, with ``TownConfig.three_way_control``), degree 2
+(bends) nothing. Lanes and junction connectors form a
 directed lane graph on which routes are planned. World frame: x east, y north, metres.
 """
 
@@ -233,7 +234,7 @@ def _build_junction(rng, junction, roads, lanes, successors, cfg) -> None:
         n = np.array([-math.sin(heading), math.cos(heading)])
         hw = roads[rid].half_width_m
         corners += [end + hw * n, end - hw * n]
-    junction.control = {4: "traffic_light", 3: "stop_sign"}.get(junction.degree, "none")
+    junction.control = {4: "traffic_light", 3: cfg.three_way_control}.get(junction.degree, "none")
     junction.phase_offset_s = float(rng.uniform(0.0, 40.0))
     incoming = {rid: _lanes_into(roads[rid], junction.node_id) for rid in junction.road_ids}
     outgoing = {rid: _lanes_out_of(roads[rid], junction.node_id) for rid in junction.road_ids}
