@@ -157,9 +157,8 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     type=click.Choice(["stop-sign", "traffic-light"]),
     default="stop-sign",
     show_default=True,
-    help="Synthetic default: what controls 3-way junctions (traffic-light: most routes "
-    "meet a light; measured, it taught the tiny model to run the default town's stop "
-    "signs: docs/scoring.md).",
+    help="Synthetic default: what controls 3-way junctions (traffic-light: a training "
+    "town where most routes meet a light; not yet shown to help: docs/scoring.md).",
 )
 @click.option(
     "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."
