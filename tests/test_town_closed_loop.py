@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
 
-from nova_data.town.closed_loop import ClosedLoopTown
+from nova_data.town.closed_loop import STOP_SPEED_MPS, ClosedLoopTown
 from nova_data.town.config import TownConfig
 
 
@@ -64,6 +65,39 @@ def test_running_a_red_light_is_flagged(env):
             assert any("ran the" in e for e in st.events)
             break
     assert flagged
+
+
+def test_time_limit_says_where_the_ego_stood():
+    """Follow the expert to its first stop-sign stop (episode 1, at ~8 s), then stay there:
+    the time-limit event names that line, when the standing began and the route driven."""
+    env = ClosedLoopTown(TownConfig(), seed=0, render=False, max_episode_s=15.0)
+    env.reset(1)
+    standing_since = None
+    while not env.status.done:
+        speed = env.world.ego.state.speed_mps
+        if speed >= STOP_SPEED_MPS:
+            standing_since = None
+        elif standing_since is None and env.status.t_s > 1.0:
+            standing_since = env.status.t_s
+        waiting = standing_since is not None and speed < 0.05
+        steer, expert_speed = env.expert_action()
+        env.step(steer, 0.0 if waiting else expert_speed)
+    st = env.status
+    assert not st.reached_goal and st.t_s >= 15.0
+    found = re.fullmatch(
+        r"(\S+)s: time limit, standing since (\S+)s (\S+) m before the stop sign at (\S+); "
+        r"(\d+) of (\d+) m driven",
+        st.events[-1],
+    )
+    assert found, st.events
+    t_end, since, gap_m, line_id, driven, planned = found.groups()
+    assert float(t_end) == pytest.approx(st.t_s, abs=0.01)
+    # The env's standing clock starts at the sim step the speed fell below the threshold,
+    # this loop's at the control step after it.
+    assert float(since) == pytest.approx(standing_since, abs=env.dt_s + 1e-6)
+    assert 0.0 < float(gap_m) < 1.5
+    assert env.town.network.stop_lines[line_id].kind == "STOP_SIGN"
+    assert int(driven) == round(st.path_length_m) and int(planned) == round(st.optimal_length_m)
 
 
 def test_observation_has_camera_lidar_map_and_goal():

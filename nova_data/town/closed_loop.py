@@ -148,6 +148,7 @@ class ClosedLoopTown:
         self._goal = route.points[-1].copy()
         self._near_stop: dict[str, float] = {}
         self._last_along: dict[str, float] = {}
+        self._standing_since_s: float | None = None
         return self.observe()
 
     def expert_action(self) -> tuple[float, float]:
@@ -194,6 +195,10 @@ class ClosedLoopTown:
             what = f"collision with {st.collided_with}" if st.collided else "off the drivable area"
             st.events.append(f"{st.t_s:.2f}s: {what}")
         self._check_stop_lines(ego)
+        if ego.state.speed_mps >= STOP_SPEED_MPS:
+            self._standing_since_s = None
+        elif self._standing_since_s is None:
+            self._standing_since_s = st.t_s
         if (
             np.linalg.norm(np.array([ego.state.x_m, ego.state.y_m]) - self._goal)
             < self.goal_radius_m
@@ -201,6 +206,8 @@ class ClosedLoopTown:
         ):
             st.reached_goal = True
             st.events.append(f"{st.t_s:.2f}s: reached the goal")
+        if st.t_s >= st.time_limit_s and not st.reached_goal:
+            st.events.append(f"{st.t_s:.2f}s: time limit, {self._where_the_time_ran_out(ego)}")
 
     def _check_stop_lines(self, ego) -> None:
         """A violation is the front bumper crossing a stop line (its downstream edge, in the
@@ -241,6 +248,26 @@ class ClosedLoopTown:
             if stop.kind == "STOP_SIGN" and self._near_stop[sid] > STOP_SPEED_MPS:
                 self.status.ran_stop_sign = True
                 self.status.events.append(f"{self.world.t_s:.2f}s: ran the stop sign at {sid}")
+
+    def _where_the_time_ran_out(self, ego) -> str:
+        """Whether the ego stood or drove, at which stop line (the nearest one whose zone
+        its front bumper is in, with the light's colour now) and how far along the route:
+        a time limit alone does not say whether the policy waited at a line or got lost."""
+        st = self.status
+        if self._standing_since_s is None:
+            what = f"moving at {ego.state.speed_mps:.1f} m/s"
+        else:
+            what = f"standing since {self._standing_since_s:.2f}s"
+        if self._last_along:
+            sid, along = min(self._last_along.items(), key=lambda kv: abs(kv[1]))
+            stop = self.town.network.stop_lines[sid]
+            if stop.kind == "TRAFFIC_LIGHT":
+                line = f"the light at {sid} ({self.world.light_state(sid, st.t_s)} now)"
+            else:
+                line = f"the stop sign at {sid}"
+            side = "before" if along < 0.0 else "past"
+            what += f" {abs(along):.1f} m {side} {line}"
+        return f"{what}; {st.path_length_m:.0f} of {st.optimal_length_m:.0f} m driven"
 
     def observe(self) -> Observation:
         ego = self.world.ego
