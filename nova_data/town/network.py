@@ -2,8 +2,8 @@
 
 Roads carry one or two lanes per direction; junctions of degree 4 get traffic lights,
 degree 3 all-way stop signs (or lights, with ``TownConfig.three_way_control``), degree 2
-(bends) nothing. Lanes and junction connectors form a
-directed lane graph on which routes are planned. World frame: x east, y north, metres.
+(bends) nothing. Lanes and junction connectors form a directed lane graph on which
+routes are planned. World frame: x east, y north, metres.
 """
 
 from __future__ import annotations
