@@ -158,7 +158,8 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     default="stop-sign",
     show_default=True,
     help="Synthetic default: what controls 3-way junctions (traffic-light: a training "
-    "town where most routes meet a light; not yet shown to help: docs/scoring.md).",
+    "town where most routes meet a light; it did not raise the tiny model's SR: "
+    "docs/scoring.md).",
 )
 @click.option(
     "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."
