@@ -130,6 +130,10 @@ def test_train_resume_checkpoint_and_inference(built_dataset, tmp_path):
         (summary["val_baseline_steer_mse"] + summary["val_baseline_speed_norm_mse"]) / 2
     )
     assert len(summary["action_scale"]) == 2 and min(summary["action_scale"]) > 0
+    # A kill after the metrics row of step 4 but before its checkpoint, mid-way through
+    # the next row: the resume trains step 4 again and keeps one row per step.
+    with open(out / "metrics.jsonl", "a") as fh:
+        fh.write(json.dumps({"step": 4, "loss": 1.0}) + '\n{"step": 5, "lo')
     again = CliRunner().invoke(cli, [*args[:5], "--steps", "5", "--batch-size", "4", "--resume"])
     assert again.exit_code == 0, again.output
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]

@@ -34,6 +34,7 @@ from nova_data.model.config import (
 )
 from nova_data.model.losses import LossWeights, coded_actions, target_actions, total_loss
 from nova_data.model.novadrive import NovaDrive
+from nova_data.model.run_files import open_metrics, save_checkpoint
 
 __all__ = ["TrainConfig", "learning_rate", "model_config_for", "train"]
 
@@ -362,7 +363,10 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     )
     per_epoch = math.ceil(len(indices) / world / cfg.batch_size)
     total_steps = cfg.steps if cfg.steps is not None else cfg.epochs * per_epoch
-    metrics = open(out / "metrics.jsonl", "a" if cfg.resume else "w")  # noqa: SIM115 - closed below
+    # Rank 0 alone writes the run's files.
+    metrics = (
+        open_metrics(out / "metrics.jsonl", step if cfg.resume else None) if rank == 0 else None
+    )
     val_loader = DataLoader(
         val_ds, batch_size=cfg.batch_size, collate_fn=collate, num_workers=cfg.num_workers
     )
@@ -412,7 +416,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
             }
             if rank == 0:
                 metrics.write(json.dumps(row) + "\n")
-                torch.save(
+                save_checkpoint(
                     {
                         "model": model.state_dict(),
                         "optimizer": opt.state_dict(),

@@ -1,0 +1,73 @@
+"""The files of a training run that a kill must not break: ``checkpoint.pt`` and
+``metrics.jsonl``.
+
+A run is killed at any moment (Ctrl-C, a pre-empted node, a full disk) and resumed with
+``--resume``; ``nova-data score`` may read the checkpoint while the run still writes it.
+So the checkpoint is published whole (written beside it, then renamed over it), and on
+resume the metrics keep exactly the rows of the steps the checkpoint holds.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+from typing import IO
+
+import torch
+
+from nova_data.errors import ConfigError
+
+__all__ = ["open_metrics", "save_checkpoint"]
+
+log = logging.getLogger(__name__)
+
+
+def save_checkpoint(state: dict, path: Path) -> None:
+    """``torch.save(state)`` to ``path``, atomically: a reader sees the old file or the
+    new one, never part of one. The temporary file is ``<path>.partial``; one a kill left
+    behind is overwritten by the next save."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".partial")
+    try:
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def open_metrics(path: Path, resume_step: int | None) -> IO[str]:
+    """The run's ``metrics.jsonl``, open for appending one JSON row per line, each row
+    flushed as written (line-buffered), so what a kill leaves is at most one cut line.
+
+    ``resume_step`` None: a new run, the file starts empty. Otherwise the step the
+    checkpoint holds (0 for none): rows of later steps (written after the last checkpoint
+    by the killed run, to be trained again) are dropped, and so is a cut last line. A bad
+    line anywhere else is an error that names the file and the line.
+    """
+    path = Path(path)
+    if resume_step is None or not path.is_file():
+        return open(path, "w", buffering=1)
+    lines = path.read_text().splitlines()
+    kept, later = [], 0
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            if number == len(lines):
+                log.warning("%s: dropping its cut last line (the run was killed mid-write)", path)
+                continue
+            raise ConfigError(f"{path}: line {number} is not a JSON row ({exc})") from exc
+        if int(row.get("step", 0)) <= resume_step:
+            kept.append(line)
+        else:
+            later += 1
+    if later:
+        log.info("%s: resuming at step %d, %d later rows dropped", path, resume_step, later)
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text("".join(line + "\n" for line in kept))
+    os.replace(tmp, path)
+    return open(path, "a", buffering=1)
