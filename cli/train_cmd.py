@@ -110,6 +110,15 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     is_flag=True,
     help="Add max-pooled conv features of the camera to the action token (docs/model.md).",
 )
+@click.option(
+    "--light-loss",
+    type=click.FloatRange(min=0.0),
+    default=0.0,
+    show_default=True,
+    help="Weight of an auxiliary loss on a head that names the light ahead (none, green, "
+    "yellow, red), labelled from the town's light schedule; synthetic-town shards only "
+    "(0: no such head; docs/model.md).",
+)
 def train_cmd(
     data,
     out,
@@ -134,6 +143,7 @@ def train_cmd(
     goal_skip,
     future_loss,
     colour_pool,
+    light_loss,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
     from nova_data.model.train import TrainConfig, train
@@ -162,6 +172,7 @@ def train_cmd(
         goal_skip=goal_skip,
         future_loss=future_loss,
         colour_pool=colour_pool,
+        light_loss=light_loss,
     )
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
 

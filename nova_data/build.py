@@ -135,7 +135,7 @@ def _read_split_file(path: Path | None) -> dict[str, str]:
 def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     if cfg.source in ("nuscenes", "waymo"):
         return Path(cfg.root)
-    from nova_data.town.config import DRIVE_REVISION, TownConfig, town_with_grid
+    from nova_data.town.config import DRIVE_REVISION, build_town_config
     from nova_data.town.nuscenes_export import export_nuscenes
 
     # Everything that shapes the town is in its folder's name (the drive revision too), so
@@ -155,13 +155,8 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
         # lives in the user's cache (on a cluster, use --root on shared storage instead).
         root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "nova-data" / name
     if not (root / cfg.version).is_dir():
-        # Records use key frames only, so the town renders its camera at the 2 Hz key rate.
-        town = replace(
-            town_with_grid(TownConfig(), tuple(cfg.town_grid)),
-            scene_duration_s=cfg.town_duration_s,
-            camera_hz=2.0,
-            ego_drift_m=cfg.town_drift_m,
-            three_way_control=cfg.town_three_way,
+        town = build_town_config(
+            cfg.town_grid, cfg.town_duration_s, cfg.town_drift_m, cfg.town_three_way
         )
         log.info("synthesising %d town scenes into %s", cfg.town_scenes, root)
         export_nuscenes(

@@ -10,6 +10,7 @@ __all__ = [
     "ABLATIONS",
     "EGO_STOPPED_MPS",
     "FUTURE_UNIT_M",
+    "LIGHT_CLASSES",
     "LR_SCHEDULES",
     "PRESETS",
     "SPEED_SPACES",
@@ -26,6 +27,10 @@ EGO_STOPPED_MPS = 0.3
 # The future head's outputs are in units of 10 m: a 4 s path at town speeds spans ~0-45 m,
 # so the raw outputs stay within a few units, like the standardised action.
 FUTURE_UNIT_M = 10.0
+
+# The light head's classes (light_labels.py): no signalled stop line within 45 m ahead,
+# or the colour of the one the ego drives towards.
+LIGHT_CLASSES = ("none", "green", "yellow", "red")
 
 # Training choices, here (torch-free) so the CLI offers the same names train.py checks.
 LR_SCHEDULES = ("constant", "cosine")  # train.learning_rate
@@ -75,6 +80,9 @@ class ModelConfig:
     future_steps: int = 8
     # Max-pooled conv features of the camera added to the <act> token (colour_pool.py).
     colour_pool: bool = False
+    # A head that classifies the light ahead (light_labels.LIGHT_CLASSES) from <act>,
+    # trained as an auxiliary loss (losses.light_loss) on the town's light states.
+    light_head: bool = False
     wheelbase_m: float = 2.588
     v_max_mps: float = 15.0
 

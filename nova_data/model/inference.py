@@ -12,7 +12,7 @@ import torch
 from nova_data.dataset import collate
 from nova_data.errors import ConfigError
 from nova_data.features.context import RationaleTokenizer
-from nova_data.model.config import ModelConfig
+from nova_data.model.config import LIGHT_CLASSES, ModelConfig
 from nova_data.model.novadrive import NovaDrive
 from nova_data.model.safety import safety_check
 
@@ -52,7 +52,9 @@ class Policy:
     def predict(self, batch: dict[str, Any] | list[dict[str, Any]]) -> list[dict[str, Any]]:
         """Per sample: steer_rad, speed_mps, rationale (text), unsafe (safety flag), and
         with a future head (``train --future-loss``) future_xy_m: (T, 2) float32 numpy, the
-        predicted path's (x, y) m in the ego frame at each future step."""
+        predicted path's (x, y) m in the ego frame at each future step; with a light head
+        (``train --light-loss``) light: the class it names (LIGHT_CLASSES) and light_probs:
+        {class: probability}. Neither changes what drives."""
         if isinstance(batch, list):
             batch = collate(batch)
         elif batch["goal_ids"].dim() == 1:  # one sample from ShardDataset
@@ -84,5 +86,9 @@ class Policy:
             }
             if "future" in out:
                 row["future_xy_m"] = out["future"][i].float().cpu().numpy()
+            if "light_logits" in out:
+                probs = out["light_logits"][i].float().softmax(0).tolist()
+                row["light_probs"] = dict(zip(LIGHT_CLASSES, probs))
+                row["light"] = LIGHT_CLASSES[max(range(len(probs)), key=probs.__getitem__)]
             results.append(row)
         return results

@@ -14,6 +14,12 @@ what decides the stop well before the next step's speed shows it. Measured in th
 (docs/scoring.md, "The expert's 4 s path as a second target"): it did not teach the
 colour.
 
+``light`` (0 by default; ``nova-data train --light-loss W``) weighs the cross-entropy of
+the model's light head against the town's light state ahead (:func:`light_loss`,
+model/light_labels.py). Every other target leaves the colour for the model to discover
+from the few frames in which it decides the speed; this one names it in every frame near
+a light, so that the <act> token the action head reads carries it.
+
 ``action_scale`` (2,) standardises the action MSE per dimension (training divides by the
 training set's standard deviations): raw speed_norm varies ~3x more than steering in
 radians, so an unscaled MSE is ~90 % speed and a model can halve it while ignoring the
@@ -47,6 +53,7 @@ __all__ = [
     "LossWeights",
     "coded_actions",
     "future_loss",
+    "light_loss",
     "smoothness_loss",
     "speed_code",
     "target_actions",
@@ -65,6 +72,7 @@ class LossWeights:
     collision: float = 0.05
     rationale: float = 0.01
     future: float = 0.0
+    light: float = 0.0
 
 
 def smoothness_loss(action: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
@@ -83,6 +91,17 @@ def future_loss(
     err = F.smooth_l1_loss(pred / FUTURE_UNIT_M, target, reduction="none", beta=1.0 / FUTURE_UNIT_M)
     mask = future_valid.to(pred.dtype)[..., None]
     return (err * mask).sum() / (2.0 * mask.sum()).clamp_min(1.0)
+
+
+def light_loss(
+    logits: torch.Tensor, labels: torch.Tensor, class_weight: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Cross-entropy of the light head's ``logits`` (B, C) against ``labels`` (B,) int64
+    (indices into LIGHT_CLASSES), each class weighted by ``class_weight`` (C,) when given
+    (training passes the inverse square root of the classes' frequencies: most frames have
+    no light ahead)."""
+    weight = None if class_weight is None else class_weight.to(logits.device, logits.dtype)
+    return F.cross_entropy(logits.float(), labels.to(logits.device), weight=weight)
 
 
 def speed_code(speed_norm: torch.Tensor, space: str) -> torch.Tensor:
@@ -139,11 +158,13 @@ def total_loss(
     action_scale: torch.Tensor | None = None,
     sample_weight: torch.Tensor | None = None,
     speed_space: str = "linear",
+    light_weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """The weighted sum and its parts (floats, for logging); ``action`` is the MSE of the
     actions (steer rad, :func:`speed_code` of speed_norm in ``speed_space``) divided by
     ``action_scale`` when given (the scale is then of the coded actions), each frame's
-    error times its ``sample_weight`` (B,) when given (model/balance.py)."""
+    error times its ``sample_weight`` (B,) when given (model/balance.py). ``light`` needs
+    the batch's ``light`` labels; ``light_weight``: :func:`light_loss`'s class weights."""
     action = out["action"]
     pred = coded_actions(action, speed_space)
     target = coded_actions(batch["action"], speed_space)
@@ -167,5 +188,7 @@ def total_loss(
         )
     if weights.future and "future" in out:
         parts["future"] = future_loss(out["future"], batch["future"], batch["future_valid"])
+    if weights.light and "light_logits" in out:
+        parts["light"] = light_loss(out["light_logits"], batch["light"], light_weight)
     total = sum(getattr(weights, k) * v for k, v in parts.items())
     return total, {k: float(v.detach()) for k, v in parts.items()}

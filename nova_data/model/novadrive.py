@@ -6,7 +6,9 @@ forward(batch) -> {"action": (B, 2) steer rad / speed_norm, "rationale_logits":
 vision (256), depth (256), map (64), [ego], <act>, <reason>; the ego-history token
 (past_speed (B, P) m/s) only with ``cfg.ego_history``;
 with ``cfg.goal_skip`` an MLP of the goal values is added to the action (GoalSkip);
-with ``cfg.colour_pool`` max-pooled conv features of the camera are added to <act>.
+with ``cfg.colour_pool`` max-pooled conv features of the camera are added to <act>;
+with ``cfg.light_head`` "light_logits": (B, 4), the light ahead (none, green, yellow, red:
+light_labels.LIGHT_CLASSES) read from <act>.
 Stage 1: goal queries attend over [vision; map]; stage 2: the refined goals attend over
 [vision; depth]. The backbone runs over [goal; vision; depth; map; <act>; <reason>].
 """
@@ -17,7 +19,7 @@ import torch
 from torch import nn
 
 from nova_data.model.colour_pool import ColourPool
-from nova_data.model.config import FUTURE_UNIT_M, ModelConfig
+from nova_data.model.config import FUTURE_UNIT_M, LIGHT_CLASSES, ModelConfig
 from nova_data.model.encoders import (
     DepthTokens,
     EgoHistory,
@@ -60,6 +62,9 @@ class NovaDrive(nn.Module):
             if cfg.future_head
             else None
         )
+        # Linear, so that what it is trained to tell apart is there in <act> itself, for
+        # the action head to use.
+        self.light_head = nn.Linear(d, len(LIGHT_CLASSES)) if cfg.light_head else None
         self.freeze_lower_layers()
 
     def freeze_lower_layers(self) -> None:
@@ -114,6 +119,8 @@ class NovaDrive(nn.Module):
         if self.goal_skip is not None:
             action = action + self.goal_skip(batch["goal_ids"])
         out = {"action": action, "rationale_logits": logits}
+        if self.light_head is not None:
+            out["light_logits"] = self.light_head(act)
         if self.future_head is not None:
             path = self.future_head(act).view(B, cfg.future_steps, 2)
             out["future"] = path * FUTURE_UNIT_M

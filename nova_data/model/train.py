@@ -25,6 +25,7 @@ from nova_data.dataset import ShardDataset, collate
 from nova_data.errors import ConfigError, ShardError
 from nova_data.model.balance import StartBalance, SteerBalance
 from nova_data.model.config import (
+    LIGHT_CLASSES,
     LR_SCHEDULES,
     PRESETS,
     SPEED_SPACES,
@@ -32,6 +33,7 @@ from nova_data.model.config import (
     ModelConfig,
     apply_ablation,
 )
+from nova_data.model.light_labels import LightLabels
 from nova_data.model.losses import LossWeights, coded_actions, target_actions, total_loss
 from nova_data.model.novadrive import NovaDrive
 from nova_data.model.run_files import open_metrics, save_checkpoint
@@ -66,6 +68,7 @@ class TrainConfig:
     goal_skip: bool = False  # an MLP path from the goal values to the action (encoders.GoalSkip)
     future_loss: float = 0.0  # weight of the future-path head's loss (0: no head; losses.py)
     colour_pool: bool = False  # max-pooled camera features into <act> (model/colour_pool.py)
+    light_loss: float = 0.0  # weight of the light head's loss (0: no head; light_labels.py)
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -81,6 +84,8 @@ class TrainConfig:
         if self.balance_start and not self.ego_history:
             # The bins are the stop lengths the ego-history token shows.
             raise ConfigError("balance_start: only means something with ego_history")
+        if self.light_loss < 0:
+            raise ConfigError("light_loss: must be >= 0")
         if self.epochs is None and self.steps is None:
             object.__setattr__(self, "epochs", 10)
 
@@ -121,6 +126,7 @@ def model_config_for(
     goal_skip: bool = False,
     future_head: bool = False,
     colour_pool: bool = False,
+    light_head: bool = False,
 ) -> ModelConfig:
     """The preset sized to the shards' dimensions (from their manifest)."""
     dims = manifest["dims"]
@@ -142,6 +148,7 @@ def model_config_for(
         goal_skip=goal_skip,
         future_head=future_head,
         colour_pool=colour_pool,
+        light_head=light_head,
         future_steps=dims.get("future_steps", PRESETS[preset].future_steps),
     )
     return apply_ablation(base, ablation)
@@ -170,13 +177,13 @@ def _subset_fraction(ds: ShardDataset, fraction: float) -> list[int]:
 
 
 # Parameters a run may add to the weights it starts from (--init): they start fresh.
-ADDABLE_PARTS = ("future_head.", "colour_pool.")
+ADDABLE_PARTS = ("future_head.", "colour_pool.", "light_head.")
 
 
 def _load_init(model: NovaDrive, path: Path, device) -> None:
     """Start from another run's weights. A part this run adds (the future head, the colour
-    pool) starts fresh; any other difference in the parameters is an error that names the
-    checkpoint."""
+    pool, the light head) starts fresh; any other difference in the parameters is an error
+    that names the checkpoint."""
     state = torch.load(path, map_location=device, weights_only=True)["model"]
     try:
         missing, unexpected = model.load_state_dict(state, strict=False)
@@ -199,14 +206,20 @@ def evaluate(
     action_scale: torch.Tensor | None = None,
     speed_space: str = "linear",
     retarget: Callable[[dict], dict] | None = None,
+    light_weight: torch.Tensor | None = None,
 ) -> dict[str, float]:
     """Validation loss parts, the model's raw action MSE (``action_mse``: steer rad and
     speed_norm, unscaled; also ``steer_mse`` and ``speed_norm_mse``) and the constant
     baseline's (``baseline_action``, ``baseline_steer_mse``, ``baseline_speed_norm_mse``),
-    all against the trained target (``retarget`` of the batch: TrainConfig.speed_target)."""
+    all against the trained target (``retarget`` of the batch: TrainConfig.speed_target,
+    and the light labels).
+    With a light head and labels: ``light_acc`` over all frames, and the share of each
+    class's frames it names right (``light_recall_<class>``; none for a class with none)."""
     model.eval()
     sums: dict[str, float] = {}
     n = 0
+    hits = torch.zeros(len(LIGHT_CLASSES))
+    frames = torch.zeros(len(LIGHT_CLASSES))
     with torch.no_grad():
         for _prev, cur in loader:
             cur = _to(cur, device)
@@ -222,8 +235,14 @@ def evaluate(
                 wheelbase_m=model.cfg.wheelbase_m,
                 action_scale=action_scale,
                 speed_space=speed_space,
+                light_weight=light_weight,
             )
             b = cur["action"].shape[0]
+            if "light_logits" in out and "light" in cur:
+                label = cur["light"].cpu()
+                right = (out["light_logits"].argmax(1).cpu() == label).float()
+                hits += torch.bincount(label, weights=right, minlength=len(LIGHT_CLASSES))
+                frames += torch.bincount(label, minlength=len(LIGHT_CLASSES)).float()
             err = (out["action"] - cur["action"]) ** 2
             base = (cur["action"] - baseline.to(device)) ** 2
             parts["action_mse"] = float(err.mean())
@@ -236,7 +255,13 @@ def evaluate(
                 sums[k] = sums.get(k, 0.0) + v * b
             n += b
     model.train()
-    return {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
+    result = {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
+    if frames.sum() > 0:
+        result["val_light_acc"] = float(hits.sum() / frames.sum())
+        for name, h, f in zip(LIGHT_CLASSES, hits, frames):
+            if f > 0:  # a class with no validation frames gets no row
+                result[f"val_light_recall_{name}"] = float(h / f)
+    return result
 
 
 def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> dict:
@@ -265,10 +290,15 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         goal_skip=cfg.goal_skip,
         future_head=cfg.future_loss > 0,
         colour_pool=cfg.colour_pool,
+        light_head=cfg.light_loss > 0,
     )
     weights = LossWeights(
-        smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1, future=cfg.future_loss
+        smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1,
+        future=cfg.future_loss,
+        light=cfg.light_loss,
     )
+    # The town's light state ahead of every record (model/light_labels.py), train and val.
+    light_labels = LightLabels(train_ds.shards.roots) if cfg.light_loss else None
     indices = (
         _subset_fraction(train_ds, 0.25)
         if cfg.ablation == "data-fraction-0.25"
@@ -294,6 +324,12 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         )
         return {**batch, "action": action}
 
+    def prepare(batch: dict) -> dict:
+        """A loader's batch as the loss takes it: retargeted, with its light labels."""
+        if light_labels is not None:
+            batch = {**batch, "light": light_labels(batch["record_id"])}
+        return retarget(batch)
+
     # The constant baseline predicts the mean training target; read just those columns.
     cols = ShardDataset(
         cfg.data,
@@ -311,6 +347,15 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         }
     )["action"]
     baseline = actions.mean(0)
+    light_weight = None
+    if light_labels is not None:
+        # Inverse square root of each class's share of the training frames (mean 1 over
+        # them): most frames have no light ahead, and a green at the line is rare.
+        counts = torch.bincount(
+            light_labels([r["record_id"] for r in rows]), minlength=len(LIGHT_CLASSES)
+        ).float()
+        light_weight = (counts.sum() / counts.clamp_min(1.0)).sqrt()
+        light_weight = light_weight / (light_weight * counts).sum() * counts.sum()
     # Per-dimension standardisation of the action loss (losses.py says why), in the space
     # the loss compares the speed in.
     coded = coded_actions(actions, cfg.speed_loss)
@@ -370,6 +415,20 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     val_loader = DataLoader(
         val_ds, batch_size=cfg.batch_size, collate_fn=collate, num_workers=cfg.num_workers
     )
+
+    def validate() -> dict[str, float]:
+        return evaluate(
+            model,
+            val_loader,
+            device,
+            weights,
+            baseline,
+            action_scale,
+            cfg.speed_loss,
+            prepare,
+            light_weight,
+        )
+
     start, seen = time.perf_counter(), 0
     while step < total_steps:
         sampler = _EpochSampler(len(indices), cfg.seed, epoch, skip, rank, world)
@@ -382,7 +441,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         )
         in_epoch = skip
         for prev, cur in loader:
-            prev, cur = _to(prev, device), retarget(_to(cur, device))
+            prev, cur = _to(prev, device), prepare(_to(cur, device))
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda"):
                 out_cur = ddp(cur)
                 with torch.no_grad():
@@ -397,6 +456,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                     action_scale=action_scale,
                     sample_weight=sample_weight(cur),
                     speed_space=cfg.speed_loss,
+                    light_weight=light_weight,
                 )
             for group in opt.param_groups:
                 group["lr"] = learning_rate(cfg, step, total_steps)
@@ -427,25 +487,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                     ckpt_path,
                 )
             if rank == 0 and step % cfg.val_every == 0:
-                metrics.write(
-                    json.dumps(
-                        {
-                            "step": step,
-                            "epoch": epoch,
-                            **evaluate(
-                                model,
-                                val_loader,
-                                device,
-                                weights,
-                                baseline,
-                                action_scale,
-                                cfg.speed_loss,
-                                retarget,
-                            ),
-                        }
-                    )
-                    + "\n"
-                )
+                metrics.write(json.dumps({"step": step, "epoch": epoch, **validate()}) + "\n")
             if progress is not None:
                 progress(dict(row, total_steps=total_steps))
             if step >= total_steps:
@@ -454,9 +496,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
             epoch, skip = epoch + 1, 0
             continue
         break
-    final = evaluate(
-        model, val_loader, device, weights, baseline, action_scale, cfg.speed_loss, retarget
-    )
+    final = validate()
     summary = {
         "steps": step,
         "epochs_done": epoch,
@@ -467,6 +507,8 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         "samples_per_s": seen / max(time.perf_counter() - start, 1e-9),
         "action_scale": [float(v) for v in action_scale],
     }
+    if light_labels is not None:
+        summary["light_label_counts"] = light_labels.counts
     if rank == 0:
         metrics.write(json.dumps({"step": step, "final": True, **final}) + "\n")
         metrics.close()

@@ -12,6 +12,7 @@ __all__ = [
     "THREE_WAY_CONTROLS",
     "LocationSpec",
     "TownConfig",
+    "build_town_config",
     "town_with_grid",
 ]
 
@@ -173,4 +174,21 @@ def town_with_grid(config: TownConfig, grid: tuple[int, int]) -> TownConfig:
         grid=grid,
         vehicles=round(config.vehicles * scale),
         pedestrians=round(config.pedestrians * scale),
+    )
+
+
+def build_town_config(
+    grid: tuple[int, int], duration_s: float, drift_m: float, three_way: str
+) -> TownConfig:
+    """The town ``build-shards`` synthesises for its default source (BuildConfig's
+    ``town_*`` options): ``grid`` junctions, scenes of ``duration_s`` s, recovery pushes of
+    ``drift_m`` m, ``three_way`` control; the camera at the 2 Hz key rate, since records use
+    key frames only. One place, so that what reads the town back (the light labels of
+    model/light_labels.py) rebuilds the same one."""
+    return replace(
+        town_with_grid(TownConfig(), tuple(grid)),
+        scene_duration_s=duration_s,
+        camera_hz=2.0,
+        ego_drift_m=drift_m,
+        three_way_control=three_way,
     )

@@ -37,12 +37,13 @@ from nova_data.town.texture import paint_ground
 from nova_data.town.tokens import Tokens
 from nova_data.town.world import Town, World
 
-__all__ = ["NUSCENES_TABLES", "export_nuscenes"]
+__all__ = ["NUSCENES_TABLES", "export_nuscenes", "scene_time_s"]
 
 # The 13 tables, as the reader expects them (one list for writer and reader).
 NUSCENES_TABLES = TABLES
 # 2018-08-01 19:26:43.547590 UTC: scenes start an hour apart from here.
 BASE_TIMESTAMP_US = 1533151603547590
+SCENE_SPACING_US = 3_600_000_000
 CATEGORIES = {
     "vehicle.car": "Vehicle designed primarily for personal use, e.g. sedans, hatch-backs.",
     "human.pedestrian.adult": "Adult subcategory.",
@@ -116,6 +117,13 @@ def export_nuscenes(
     return finish_output(tmp, out_dir)
 
 
+def scene_time_s(timestamp_us: int) -> float:
+    """The town's scene clock (s from the scene's start, the clock its lights run on) of a
+    timestamp this export wrote: scene i starts at BASE_TIMESTAMP_US + i x 1 h, and a
+    scene is far shorter than an hour."""
+    return ((int(timestamp_us) - BASE_TIMESTAMP_US) % SCENE_SPACING_US) / 1e6
+
+
 def _setup(config: TownConfig, seed: int, root: Path) -> dict[str, Any]:
     town = Town.generate(config, seed)
     rig = SensorRig(town, paint_ground(town.layout, town.network), config)
@@ -131,7 +139,7 @@ def _setup(config: TownConfig, seed: int, root: Path) -> dict[str, Any]:
 def _scene_job(ctx: dict[str, Any], i: int) -> tuple[dict[str, list], dict[str, Any]]:
     """Render and write scene ``i``'s files; return its table rows and CAN bus files."""
     config = ctx["config"]
-    start_us = BASE_TIMESTAMP_US + i * 3_600_000_000
+    start_us = BASE_TIMESTAMP_US + i * SCENE_SPACING_US
     log = record_drive(World(ctx["town"], scene_seed=i), config.scene_duration_s + 0.2)
     tables: dict[str, list] = {name: [] for name in NUSCENES_TABLES}
     writer = SceneWriter(ctx["root"], tables, ctx["tok"], ctx["rig"], config, i, start_us)

@@ -32,6 +32,7 @@ __all__ = [
     "LAMP_RGB",
     "PLATE_LWH",
     "YELLOW_S",
+    "LightsAhead",
     "SignalHead",
     "light_phase",
     "signal_heads",
@@ -94,3 +95,44 @@ def signal_heads(net: RoadNetwork) -> list[SignalHead]:
         xy = at_line + max(to_center, 0.0) * direction
         heads.append(SignalHead(sid, (float(xy[0]), float(xy[1]), HEAD_HEIGHT_M), h + math.pi))
     return heads
+
+
+class LightsAhead:
+    """Which light a car drives towards: ``LightsAhead(net)(x_m, y_m, yaw_rad, t_s)`` for a
+    car at (``x_m``, ``y_m``) world, heading ``yaw_rad``, at scene time ``t_s`` is
+    (GREEN | YELLOW | RED, metres before its stop line), or None when no signalled stop line
+    lies within ``horizon_m`` ahead. A line counts when the car faces its approach (within
+    ~37 deg), is no further than the approach's width plus a lane to its side, and has not
+    yet passed it (the closed loop's rule-check zone, reached from ``horizon_m`` away). The
+    nearest such line wins. The lines' geometry is computed once, at construction."""
+
+    def __init__(self, net: RoadNetwork, horizon_m: float = 45.0) -> None:
+        self.net, self.horizon_m = net, horizon_m
+        self.ids: list[str] = []
+        points, directions, reach = [], [], []
+        for sid, stop in net.stop_lines.items():
+            if stop.kind != "TRAFFIC_LIGHT":
+                continue
+            lane_id = next(iter(stop.stop_s_m))
+            lane = net.lanes[lane_id]
+            h = float(heading_at(lane.centerline, stop.stop_s_m[lane_id]))
+            self.ids.append(sid)
+            points.append(point_at(lane.centerline, stop.stop_s_m[lane_id]))
+            directions.append((math.cos(h), math.sin(h)))
+            reach.append(lane.width_m * (len(stop.stop_s_m) + 1))
+        self.points = np.array(points, dtype=np.float64).reshape(-1, 2)
+        self.directions = np.array(directions, dtype=np.float64).reshape(-1, 2)
+        self.reach = np.array(reach, dtype=np.float64)
+
+    def __call__(
+        self, x_m: float, y_m: float, yaw_rad: float, t_s: float
+    ) -> tuple[str, float] | None:
+        rel = np.array([x_m, y_m]) - self.points
+        before = -(rel * self.directions).sum(1)
+        across = np.abs(rel[:, 0] * self.directions[:, 1] - rel[:, 1] * self.directions[:, 0])
+        facing = self.directions @ np.array([math.cos(yaw_rad), math.sin(yaw_rad)])
+        ok = (facing >= 0.8) & (before >= 0.0) & (before <= self.horizon_m) & (across <= self.reach)
+        if not ok.any():
+            return None
+        k = int(np.flatnonzero(ok)[np.argmin(before[ok])])
+        return light_phase(self.net, self.ids[k], t_s)[0], float(before[k])

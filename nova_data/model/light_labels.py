@@ -1,0 +1,104 @@
+"""Traffic-light labels for training (``nova-data train --light-loss W``), from the town.
+
+What the label is: the state of the light the ego drives towards at the record's time,
+one of LIGHT_CLASSES (``none`` when no signalled stop line lies within 45 m ahead;
+town/signals.LightsAhead says which line counts). The model's light head predicts it
+from the <act> token (losses.light_loss), an auxiliary target that makes the token carry
+the colour the action has to depend on.
+
+Where it comes from: nuScenes and Waymo logs record no light state, so the records do not
+carry one either. For shards built from the synthetic town the state is a function of the
+town and the scene clock: the manifest's build options rebuild the same town
+(town/config.build_town_config), a record's timestamp gives its scene time
+(town/nuscenes_export.scene_time_s) and its ego_pose where the ego stood. Shards of real
+logs are refused with a message that says so.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from nova_data.dataset import ShardDataset
+from nova_data.errors import ConfigError
+from nova_data.model.config import LIGHT_CLASSES
+
+__all__ = ["LIGHT_CLASSES", "LightLabels", "town_lights_of"]
+
+
+def town_lights_of(folder: Path, manifest: dict):
+    """The town/signals.LightsAhead of the town a shard folder was built from (its
+    manifest's build options); ConfigError when the folder holds real logs."""
+    from nova_data.town.config import build_town_config
+    from nova_data.town.signals import LightsAhead
+    from nova_data.town.world import Town
+
+    kind = manifest.get("source", {}).get("kind")
+    if kind != "town":
+        raise ConfigError(
+            f"{folder}: light labels come from the synthetic town's own light schedule; "
+            f"these shards were built from {kind} logs, which record no light state "
+            "(train without --light-loss)"
+        )
+    cfg = manifest["config"]
+    town = build_town_config(
+        tuple(cfg.get("town_grid", (3, 3))),
+        float(cfg["town_duration_s"]),
+        float(cfg.get("town_drift_m", 0.0)),
+        cfg.get("town_three_way", "stop_sign"),
+    )
+    return LightsAhead(Town.generate(town, int(cfg["town_seed"])).network)
+
+
+def _yaw(q_wxyz: np.ndarray) -> float:
+    w, x, y, z = (float(v) for v in q_wxyz)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class LightLabels:
+    """The light label of every record in ``folders`` (all splits), looked up by record id.
+
+    ``labels(record_ids)`` -> (B,) int64 indices into LIGHT_CLASSES. ``counts`` gives how
+    many records have each class. Record ids must be unique across the folders (a repeat
+    with another label is refused, naming both folders)."""
+
+    def __init__(self, folders: Path | Sequence[Path]) -> None:
+        from nova_data.town.nuscenes_export import scene_time_s
+
+        folders = (
+            [Path(folders)] if isinstance(folders, (str, Path)) else [Path(f) for f in folders]
+        )
+        self.by_id: dict[str, int] = {}
+        where: dict[str, Path] = {}
+        for folder in folders:
+            rows = ShardDataset(folder, columns=["timestamp_us", "ego_pose"], transform=None)
+            lights = town_lights_of(folder, rows.shards.manifest)
+            for i in range(len(rows)):
+                row = rows[i]
+                pose = np.asarray(row["ego_pose"], np.float64)
+                ahead = lights(pose[0], pose[1], _yaw(pose[3:7]), scene_time_s(row["timestamp_us"]))
+                label = 0 if ahead is None else LIGHT_CLASSES.index(ahead[0].lower())
+                rid = row["record_id"]
+                if rid in self.by_id and self.by_id[rid] != label:
+                    raise ConfigError(
+                        f"record {rid} is in both {where[rid]} and {folder} with different "
+                        "light states; light labels need record ids unique across folders"
+                    )
+                self.by_id[rid], where[rid] = label, folder
+
+    def __call__(self, record_ids: Sequence[str]) -> torch.Tensor:
+        try:
+            return torch.tensor([self.by_id[r] for r in record_ids], dtype=torch.long)
+        except KeyError as exc:
+            raise ConfigError(
+                f"record {exc.args[0]}: no light label (not in the folders read)"
+            ) from exc
+
+    @property
+    def counts(self) -> dict[str, int]:
+        values = np.bincount(list(self.by_id.values()), minlength=len(LIGHT_CLASSES))
+        return {name: int(n) for name, n in zip(LIGHT_CLASSES, values)}
