@@ -16,7 +16,6 @@ logs are refused with a message that says so.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import torch
 
 from nova_data.dataset import ShardDataset
 from nova_data.errors import ConfigError
+from nova_data.geometry.quaternion import rotation_from_quaternion, yaw_from_rotation
 from nova_data.model.config import LIGHT_CLASSES
 
 __all__ = ["LIGHT_CLASSES", "LightLabels", "town_lights_of"]
@@ -54,11 +54,6 @@ def town_lights_of(folder: Path, manifest: dict):
     return LightsAhead(Town.generate(town, int(cfg["town_seed"])).network)
 
 
-def _yaw(q_wxyz: np.ndarray) -> float:
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 class LightLabels:
     """The light label of every record in ``folders`` (all splits), looked up by record id.
 
@@ -80,7 +75,12 @@ class LightLabels:
             for i in range(len(rows)):
                 row = rows[i]
                 pose = np.asarray(row["ego_pose"], np.float64)
-                ahead = lights(pose[0], pose[1], _yaw(pose[3:7]), scene_time_s(row["timestamp_us"]))
+                ahead = lights(
+                    pose[0],
+                    pose[1],
+                    yaw_from_rotation(rotation_from_quaternion(pose[3:7])),
+                    scene_time_s(row["timestamp_us"]),
+                )
                 label = 0 if ahead is None else LIGHT_CLASSES.index(ahead[0].lower())
                 rid = row["record_id"]
                 if rid in self.by_id and self.by_id[rid] != label:

@@ -103,8 +103,10 @@ class LightsAhead:
     (GREEN | YELLOW | RED, metres before its stop line), or None when no signalled stop line
     lies within ``horizon_m`` ahead. A line counts when the car faces its approach (within
     ~37 deg), is no further than the approach's width plus a lane to its side, and has not
-    yet passed it (the closed loop's rule-check zone, reached from ``horizon_m`` away). The
-    nearest such line wins. The lines' geometry is computed once, at construction."""
+    yet passed it. The side limit is the closed loop's rule check's
+    (town/closed_loop._check_stop_lines); the heading limit is tighter (cos 0.8, not 0.5)
+    and the distance is from the car's centre, not its front bumper. The nearest such line
+    wins. The lines' geometry is computed once, at construction."""
 
     def __init__(self, net: RoadNetwork, horizon_m: float = 45.0) -> None:
         self.net, self.horizon_m = net, horizon_m
