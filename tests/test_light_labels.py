@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from cli.main import cli
 from nova_data.errors import ConfigError
 from nova_data.model.config import LIGHT_CLASSES
-from nova_data.model.light_labels import LightLabels
+from nova_data.model.light_labels import LightLabels, inverse_sqrt_class_weights
 from nova_data.model.losses import light_loss
 from nova_data.town.config import TownConfig
 from nova_data.town.nuscenes_export import BASE_TIMESTAMP_US, SCENE_SPACING_US, scene_time_s
@@ -78,6 +78,18 @@ def test_light_loss_weights_classes_and_is_small_when_right():
     wrong[:, 0] = 5.0  # says "none" everywhere: only the red frame is wrong
     heavy_red = torch.tensor([1.0, 1.0, 1.0, 10.0])
     assert light_loss(wrong, labels, heavy_red) > 2 * light_loss(wrong, labels)
+
+
+def test_class_weights_lift_rare_classes_by_the_square_root_and_keep_the_mean_at_one():
+    # 90 none, 9 red, 1 green, no yellow (the town's shape: most frames see no light).
+    labels = torch.tensor([0] * 90 + [3] * 9 + [1])
+    w = inverse_sqrt_class_weights(labels, len(LIGHT_CLASSES))
+    assert w.shape == (4,)
+    assert float(w[labels].mean()) == pytest.approx(1.0)
+    assert float(w[3] / w[0]) == pytest.approx(math.sqrt(90 / 9))
+    assert float(w[1] / w[3]) == pytest.approx(3.0)
+    assert float(w[2]) == pytest.approx(float(w[1]))  # no frames: weighted as one frame
+    assert torch.equal(inverse_sqrt_class_weights(torch.tensor([2, 2]), 4)[2], torch.tensor(1.0))
 
 
 def test_light_labels_refuse_shards_of_real_format_logs(built_dataset):

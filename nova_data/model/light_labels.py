@@ -27,7 +27,18 @@ from nova_data.errors import ConfigError
 from nova_data.geometry.quaternion import rotation_from_quaternion, yaw_from_rotation
 from nova_data.model.config import LIGHT_CLASSES
 
-__all__ = ["LIGHT_CLASSES", "LightLabels", "town_lights_of"]
+__all__ = ["LIGHT_CLASSES", "LightLabels", "inverse_sqrt_class_weights", "town_lights_of"]
+
+
+def inverse_sqrt_class_weights(labels: torch.Tensor, n_classes: int) -> torch.Tensor:
+    """(n_classes,) float32 loss weights from (N,) int64 training labels: each class's
+    weight is 1 / sqrt(its share of the frames), scaled so the mean weight over the N
+    frames is 1 (the loss keeps its size). Most frames have no light ahead and a green at
+    the line is rare; the square root lifts the rare classes without letting a handful of
+    frames dominate. A class with no frames gets the weight of a class with one."""
+    counts = torch.bincount(labels, minlength=n_classes).float()
+    weight = (counts.sum() / counts.clamp_min(1.0)).sqrt()
+    return weight / (weight * counts).sum() * counts.sum()
 
 
 def town_lights_of(folder: Path, manifest: dict):

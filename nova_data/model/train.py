@@ -33,7 +33,7 @@ from nova_data.model.config import (
     ModelConfig,
     apply_ablation,
 )
-from nova_data.model.light_labels import LightLabels
+from nova_data.model.light_labels import LightLabels, inverse_sqrt_class_weights
 from nova_data.model.losses import LossWeights, coded_actions, target_actions, total_loss
 from nova_data.model.novadrive import NovaDrive
 from nova_data.model.run_files import open_metrics, save_checkpoint
@@ -349,13 +349,9 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     baseline = actions.mean(0)
     light_weight = None
     if light_labels is not None:
-        # Inverse square root of each class's share of the training frames (mean 1 over
-        # them): most frames have no light ahead, and a green at the line is rare.
-        counts = torch.bincount(
-            light_labels([r["record_id"] for r in rows]), minlength=len(LIGHT_CLASSES)
-        ).float()
-        light_weight = (counts.sum() / counts.clamp_min(1.0)).sqrt()
-        light_weight = light_weight / (light_weight * counts).sum() * counts.sum()
+        light_weight = inverse_sqrt_class_weights(
+            light_labels([r["record_id"] for r in rows]), len(LIGHT_CLASSES)
+        )
     # Per-dimension standardisation of the action loss (losses.py says why), in the space
     # the loss compares the speed in.
     coded = coded_actions(actions, cfg.speed_loss)
