@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale clean
+.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -65,6 +65,9 @@ bench-shards: install
 
 bench-model: install
 	$(PY) benchmarks/bench_model.py
+
+bench-closed-loop: install
+	$(PY) benchmarks/bench_closed_loop.py $(if $(RUN),--run $(RUN))
 
 bench-scale: install
 	$(PY) benchmarks/bench_scale.py

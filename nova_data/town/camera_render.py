@@ -97,10 +97,45 @@ def render_camera(
     instance = np.full((height, width), -1, np.int32)
     camera_from_world = world_from_camera.inverse()
     zbuf = np.where(on_ground, t_ground, np.inf)
-    for box in boxes:
-        _draw_box(box, camera_from_world, K, rays, zbuf, rgb, instance)
+    in_view = _may_be_in_view(boxes, camera_from_world, K, width, height)
+    for box, keep in zip(boxes, in_view):
+        if keep:
+            _draw_box(box, camera_from_world, K, rays, zbuf, rgb, instance)
     depth = np.where(np.isfinite(zbuf), zbuf, 0.0).astype(np.float32)
     return CameraImage(np.ascontiguousarray(rgb, dtype=np.uint8), depth, instance)
+
+
+def _may_be_in_view(
+    boxes: list[RenderBox], camera_from_world: SE3, K, width: int, height: int
+) -> NDArray[np.bool_]:
+    """(B,) False where a box cannot cover a pixel: its bounding sphere lies wholly in
+    front of the near plane and wholly beyond one image edge (u < -1, u > W, v < -1 or
+    v > H), or wholly behind the near plane. Such a box draws nothing in :func:`_draw_box`
+    either (every face's pixel box is empty), so skipping it changes no pixel; the 1e-6 m
+    margin keeps the cull on the safe side of rounding. Most of a town's boxes are out
+    of view, and this test is one vectorised pass instead of a Python loop over faces.
+    """
+    if not boxes:
+        return np.zeros(0, bool)
+    centres = camera_from_world.apply(np.array([b.center for b in boxes], dtype=np.float64))
+    radius = 0.5 * np.linalg.norm(np.array([b.size_lwh for b in boxes], np.float64), axis=1)
+    radius = radius + 1e-6
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    # Side planes through the camera centre: n . p < 0 <=> the pixel lies beyond an edge
+    # (for points in front of the camera).
+    planes = np.array(
+        [
+            [fx, 0.0, cx + 1.0],  # u < -1
+            [-fx, 0.0, width - cx],  # u > W
+            [0.0, fy, cy + 1.0],  # v < -1
+            [0.0, -fy, height - cy],  # v > H
+        ]
+    )
+    planes /= np.linalg.norm(planes, axis=1, keepdims=True)
+    beyond_edge = ((centres @ planes.T) < -radius[:, None]).any(1)
+    in_front = centres[:, 2] - radius >= NEAR_M
+    behind = centres[:, 2] + radius < NEAR_M
+    return ~((in_front & beyond_edge) | behind)
 
 
 def _sky_lut() -> NDArray[np.uint8]:
@@ -110,6 +145,14 @@ def _sky_lut() -> NDArray[np.uint8]:
 
 
 _SKY_LUT = _sky_lut()
+
+
+def _cross3(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """a x b of two (3,) vectors: the products and differences np.cross forms, without
+    its per-call axis handling (a box face is drawn thousands of times per second)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _clip_near(poly: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -136,7 +179,7 @@ def _draw_box(box, camera_from_world: SE3, K, rays, zbuf, rgb, instance) -> None
     centre_w = np.asarray(box.center, dtype=np.float64)
     for face in _FACES:
         pts_w = corners_w[list(face)]
-        normal = np.cross(pts_w[1] - pts_w[0], pts_w[2] - pts_w[0])
+        normal = _cross3(pts_w[1] - pts_w[0], pts_w[2] - pts_w[0])
         normal /= np.linalg.norm(normal)
         if normal @ (pts_w.mean(0) - centre_w) < 0:
             normal = -normal  # outward

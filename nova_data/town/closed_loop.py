@@ -32,6 +32,8 @@ __all__ = ["ClosedLoopTown", "EpisodeStatus", "Observation", "town_vector_map"]
 
 STOP_SPEED_MPS = 0.3
 STOP_ZONE_M = 5.0
+# Slack (m) on the distance cull before the exact overlap test, far above rounding.
+_MARGIN_M = 1e-3
 
 
 @dataclass(frozen=True)
@@ -136,6 +138,12 @@ class ClosedLoopTown:
         self._buildings = [
             footprint(b.center, b.yaw_rad, *b.size_lwh[:2]) for b in self.town.layout.buildings
         ]
+        # Centres and circumradii (m) of the building footprints: a building farther from
+        # the ego than the two radii cannot overlap it, so most skip the exact test.
+        self._building_xy = np.array([fp.mean(0) for fp in self._buildings]).reshape(-1, 2)
+        self._building_r = np.array(
+            [np.hypot(*b.size_lwh[:2]) / 2 for b in self.town.layout.buildings]
+        )
         self.world: World | None = None
 
     def reset(self, episode: int) -> Observation:
@@ -183,11 +191,15 @@ class ClosedLoopTown:
     def _check(self) -> None:
         ego, st = self.world.ego, self.status
         fp = footprint(ego.box_center, ego.state.yaw_rad, CAR_SIZE_LWH[0], CAR_SIZE_LWH[1])
+        centre, reach = fp.mean(0), math.hypot(*CAR_SIZE_LWH[:2]) / 2 + _MARGIN_M
         for box in self.world.actor_boxes():
+            if math.dist(centre, box.center[:2]) > reach + math.hypot(*box.size_lwh[:2]) / 2:
+                continue  # too far apart to touch
             if footprints_overlap(fp, footprint(box.center, box.yaw_rad, *box.size_lwh[:2])):
                 st.collided_with = st.collided_with or box.actor_id
-        for k, b in enumerate(self._buildings):
-            if footprints_overlap(fp, b):
+        near = np.hypot(*(self._building_xy - centre).T) <= reach + self._building_r
+        for k in np.flatnonzero(near):
+            if footprints_overlap(fp, self._buildings[k]):
                 st.collided_with = st.collided_with or f"building-{k}"
         if not self._drivable.contains(shapely.Polygon(fp)):
             st.off_road = True

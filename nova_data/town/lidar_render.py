@@ -57,6 +57,38 @@ def nuscenes_beam_directions(n_azimuth: int = 1085) -> tuple[NDArray, NDArray]:
     return dirs.reshape(-1, 3), rings.reshape(-1).astype(np.float64)
 
 
+class _AzimuthIndex:
+    """The rays sorted by azimuth, so the rays of a sector are two binary searches away.
+
+    A box's footprint lies inside the circle of radius ``reach`` round its centre, so a
+    ray that hits it has an azimuth within asin(reach / dist) of the centre's; the sector
+    searched is 1e-3 rad wider than that, so a ray at its edge, which rounding may put on
+    either side, cannot hit the box and the hits do not depend on it. The order of the
+    returned rows does not matter either: each ray's test is independent of the others.
+    """
+
+    def __init__(self, azimuth_rad: NDArray[np.float64]) -> None:
+        self.order = np.argsort(azimuth_rad, kind="stable")
+        self.sorted = azimuth_rad[self.order]
+
+    def within(self, centre_rad: float, half_rad: float) -> NDArray[np.int64]:
+        """Rows of the rays with azimuth in [centre - half, centre + half] (wrapped), for
+        ``centre_rad`` in [-pi, pi] and ``half_rad`` below pi."""
+        lo, hi = centre_rad - half_rad, centre_rad + half_rad
+        ranges = [(lo, hi)]
+        if lo < -np.pi:
+            ranges = [(-np.pi, hi), (lo + 2 * np.pi, np.pi)]
+        elif hi > np.pi:
+            ranges = [(lo, np.pi), (-np.pi, hi - 2 * np.pi)]
+        parts = [
+            self.order[
+                np.searchsorted(self.sorted, a, "left") : np.searchsorted(self.sorted, b, "right")
+            ]
+            for a, b in ranges
+        ]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
 def cast_rays(
     origin_world: NDArray[np.float64],
     dirs_world: NDArray[np.float64],
@@ -75,13 +107,13 @@ def cast_rays(
     which[np.isfinite(t_ground)] = GROUND
     reach = np.linalg.norm(boxes.half_sizes[:, :2], axis=1)
     dist = np.linalg.norm(boxes.centers[:, :2] - o[:2], axis=1)
-    ray_az = np.arctan2(d[:, 1], d[:, 0])
+    sector = _AzimuthIndex(np.arctan2(d[:, 1], d[:, 0]))
     for b in np.flatnonzero(dist - reach < max_range_m):
         # Only rays within the box's azimuth sector can hit it (cheap cull, exact test after).
         if dist[b] > reach[b] + 0.1:
             centre_az = np.arctan2(*(boxes.centers[b, 1::-1] - o[1::-1]))
             half = np.arcsin(min(1.0, reach[b] / dist[b])) + 1e-3
-            idx = np.flatnonzero(np.abs(np.angle(np.exp(1j * (ray_az - centre_az)))) <= half)
+            idx = sector.within(float(centre_az), float(half))
         else:
             idx = np.arange(len(d))
         if not len(idx):
