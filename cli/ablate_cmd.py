@@ -8,6 +8,8 @@ import click
 
 # Torch-free imports only at module level: every command (and every worker that build-shards
 # spawns from the CLI) imports this module.
+from nova_data_cli.score_cmd import episode_workers_option
+
 from nova_data.model.config import PRESETS, VARIANTS
 
 
@@ -37,8 +39,9 @@ from nova_data.model.config import PRESETS, VARIANTS
     default=None,
     help="Cap every episode's time limit (smoke runs).",
 )
+@episode_workers_option
 def ablate_cmd(
-    data, out, variants, preset, steps, batch_size, lr, episodes, seed, max_episode_s
+    data, out, variants, preset, steps, batch_size, lr, episodes, seed, max_episode_s, workers
 ) -> None:
     """Train and score every Table II variant with the same seeds and budget."""
     from nova_data.errors import NovaDataError
@@ -57,6 +60,7 @@ def ablate_cmd(
             episodes=episodes,
             seed=seed,
             max_episode_s=max_episode_s,
+            workers=workers,
         )
         rows = run_ablations(cfg, lambda v, stage: click.echo(f"{v}: {stage}", err=True))
     except NovaDataError as exc:

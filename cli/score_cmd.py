@@ -7,6 +7,15 @@ from pathlib import Path
 
 import click
 
+# Shared with `ablate`, which scores its variants the same way.
+episode_workers_option = click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Closed loop: drive the episodes in this many processes (the same results as 1).",
+)
+
 
 @click.command("score")
 @click.option(
@@ -61,6 +70,7 @@ import click
     is_flag=True,
     help="Closed loop: also score the model with the safety monitor's brake override on.",
 )
+@episode_workers_option
 def score_cmd(
     run,
     town,
@@ -74,6 +84,7 @@ def score_cmd(
     mcap,
     max_episode_s,
     safety_override,
+    workers,
 ) -> None:
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards."""
     if data is not None:
@@ -106,6 +117,7 @@ def score_cmd(
                 seed=seed,
                 max_episode_s=max_episode_s,
                 first_episode=first_episode,
+                workers=workers,
             )
             rows.append(summarize(results))
             bar.update(1)
@@ -118,6 +130,7 @@ def score_cmd(
                     max_episode_s=max_episode_s,
                     brake_override=override,
                     first_episode=first_episode,
+                    workers=workers,
                 )
             )
             bar.update(1)

@@ -111,6 +111,13 @@ def test_a_later_episode_range_drives_the_same_episodes():
         run_episodes(ConstantVelocity(), 1, first_episode=-1)
 
 
+def test_worker_processes_drive_the_same_episodes_as_one_process():
+    one = run_episodes(ConstantVelocity(), 3, first_episode=2)
+    two = run_episodes(ConstantVelocity(), 3, first_episode=2, workers=2)
+    assert [r.episode for r in two] == [2, 3, 4]
+    assert two == one
+
+
 def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
     run = tmp_path / "run"
     result = CliRunner().invoke(
@@ -159,6 +166,16 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
     ]
     assert all(r["episodes_detail"][0]["time_s"] <= 2.0 + 0.1 + 1e-6 for r in rows)
     assert all(r["episodes_detail"][0]["episode"] == 1 for r in rows)
+    # Two worker processes load the model from the run folder and drive the same episodes.
+    args = ["score", "--checkpoint", str(run), "--town", "--episodes", "2", "--no-baselines"]
+    args += ["--max-episode-s", "2", "--no-plots"]
+    details = []
+    for workers in ("1", "2"):
+        result = CliRunner().invoke(cli, [*args, "--workers", workers, "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        details.append(json.loads((out / "table1.json").read_text())[0]["episodes_detail"])
+    assert [e["episode"] for e in details[1]] == [0, 1]
+    assert details[1] == details[0]
     # With the reference rows, the model row is paired with the goal-ignoring one.
     args = ["score", "--checkpoint", str(run), "--town", "--episodes", "1", "--no-plots"]
     result = CliRunner().invoke(cli, [*args, "--max-episode-s", "2", "--out", str(out)])

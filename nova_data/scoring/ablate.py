@@ -36,6 +36,7 @@ class AblationConfig:
     seed: int = 0
     town: TownConfig = MODEL_TOWN
     max_episode_s: float | None = None  # caps episode time limits (smoke runs)
+    workers: int = 1  # processes driving the closed-loop episodes (same results as 1)
 
     def __post_init__(self) -> None:
         unknown = [v for v in self.variants if v not in VARIANTS]
@@ -77,6 +78,7 @@ def run_ablations(
             name=variant,
             town=cfg.town,
             max_episode_s=cfg.max_episode_s,
+            workers=cfg.workers,
         )
         rows.append({**row, "ablation": variant})
     return rows

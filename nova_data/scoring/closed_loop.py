@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from nova_data.engine import map_scenes
 from nova_data.town.closed_loop import ClosedLoopTown
 from nova_data.town.config import TownConfig
 
@@ -79,44 +80,55 @@ def run_episodes(
     render: bool = False,
     max_episode_s: float | None = None,
     first_episode: int = 0,
+    workers: int = 1,
 ) -> list[EpisodeResult]:
     """Drive ``controller`` through episodes ``first_episode`` .. ``first_episode +
     episodes - 1`` of the town of ``seed`` (an episode's start, goal and traffic depend
     only on its number, so a later range is a held-out set in the same town).
 
     ``max_episode_s`` caps each episode's time limit (L_opt / 3 m/s + 60 s otherwise).
+    ``workers`` > 1 drives the episodes in that many spawned processes, one thread each
+    (:func:`nova_data.engine.map_scenes`); each builds the town and a copy of
+    ``controller`` once (a model is reloaded from its run folder), and the results come
+    back in episode order, the same as in one process: an episode resets the world and
+    the controller, so it does not depend on what ran before it.
     """
     if first_episode < 0:
         raise ValueError(f"first_episode must be >= 0, got {first_episode}")
-    env = ClosedLoopTown(config or TownConfig(), seed, render=render, max_episode_s=max_episode_s)
-    out = []
-    for i in range(first_episode, first_episode + episodes):
-        obs = env.reset(EPISODE_SEED_BASE + i)
-        controller.reset(env)
-        path = [_pose(env)]
-        while not env.status.done:
-            obs, st = env.step(*controller.act(env, obs))
-            path.append(_pose(env))
-        st = env.status
-        violation = st.collided or st.violation
-        out.append(
-            EpisodeResult(
-                controller.name,
-                i,
-                st.success,
-                st.spl,
-                violation,
-                st.path_length_m,
-                st.optimal_length_m,
-                st.t_s,
-                _reason(st),
-                tuple(path),
-                tuple((round(float(x), 2), round(float(y), 2)) for x, y in obs.route_world[::5]),
-                (round(float(obs.goal_world[0]), 2), round(float(obs.goal_world[1]), 2)),
-                tuple(st.events),
-            )
-        )
-    return out
+    setup_args = (controller, seed, config or TownConfig(), render, max_episode_s, first_episode)
+    return list(map_scenes(_episode_context, setup_args, _drive_episode, episodes, workers))
+
+
+def _episode_context(controller, seed, config, render, max_episode_s, first_episode):
+    env = ClosedLoopTown(config, seed, render=render, max_episode_s=max_episode_s)
+    return env, controller, first_episode
+
+
+def _drive_episode(context, index: int) -> EpisodeResult:
+    env, controller, first_episode = context
+    i = first_episode + index
+    obs = env.reset(EPISODE_SEED_BASE + i)
+    controller.reset(env)
+    path = [_pose(env)]
+    while not env.status.done:
+        obs, st = env.step(*controller.act(env, obs))
+        path.append(_pose(env))
+    st = env.status
+    return EpisodeResult(
+        controller.name,
+        i,
+        st.success,
+        st.spl,
+        st.collided or st.violation,
+        st.path_length_m,
+        st.optimal_length_m,
+        st.t_s,
+        _reason(st),
+        tuple(path),
+        tuple((round(float(x), 2), round(float(y), 2)) for x, y in obs.route_world[::5]),
+        (round(float(obs.goal_world[0]), 2), round(float(obs.goal_world[1]), 2)),
+        tuple(st.events),
+    )
 
 
 def _pose(env: ClosedLoopTown) -> tuple[float, float, float]:
@@ -161,9 +173,11 @@ def score_run(
     max_episode_s: float | None = None,
     brake_override: bool = False,
     first_episode: int = 0,
+    workers: int = 1,
 ) -> dict:
     """Closed-loop summary of the model of a training run folder (rendered sensors);
-    ``brake_override`` drives it with the safety monitor's override on."""
+    ``brake_override`` drives it with the safety monitor's override on; ``workers``
+    processes drive the episodes (:func:`run_episodes`)."""
     from nova_data.scoring.controllers import ModelDriver
 
     driver = ModelDriver.from_run(run, name, brake_override=brake_override)
@@ -175,5 +189,6 @@ def score_run(
         config=town,
         max_episode_s=max_episode_s,
         first_episode=first_episode,
+        workers=workers,
     )
     return summarize(results)

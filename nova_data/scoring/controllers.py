@@ -83,6 +83,8 @@ class ModelDriver:
         self.policy, self.cfg = policy, record_cfg
         self.goal_tok = GoalTokenizer(record_cfg.goal_k)
         self.name = name or self.name
+        # from_run's arguments, which a scoring worker process rebuilds it from.
+        self._from_run: tuple | None = None
 
     @classmethod
     def from_run(
@@ -95,13 +97,23 @@ class ModelDriver:
         from nova_data.model.inference import Policy
 
         policy = Policy.load(run, brake_override=brake_override)
+        from_run = (run, name, brake_override)
         if brake_override and name is None:
             name = f"{cls.name} + safety override"
         data = json.loads((Path(run) / "config.json").read_text())["train"]["data"]
         # Several folders share one record config (the dataset checks it): read the first's.
         first = Path(data if isinstance(data, str) else data[0])
         manifest = json.loads((first / "manifest.json").read_text())
-        return cls(policy, RecordConfig.from_dict(manifest["config"]["record"]), name)
+        driver = cls(policy, RecordConfig.from_dict(manifest["config"]["record"]), name)
+        driver._from_run = from_run
+        return driver
+
+    def __reduce__(self):
+        """Pickled (for a scoring worker process) as the run folder it was loaded from:
+        the worker loads the same weights instead of receiving a torch module."""
+        if self._from_run is None:
+            raise TypeError("only a ModelDriver made by from_run() can be sent to a worker")
+        return (_driver_from_run, self._from_run)
 
     def reset(self, env: ClosedLoopTown) -> None:
         route = env.world.ego.route.points
@@ -161,3 +173,7 @@ class ModelDriver:
         )
         pred = self.policy.predict(sample)[0]
         return pred["steer_rad"], pred["speed_mps"]
+
+
+def _driver_from_run(run: Path, name: str | None, brake_override: bool) -> ModelDriver:
+    return ModelDriver.from_run(run, name, brake_override=brake_override)
