@@ -1,5 +1,5 @@
 """The files of a training run that a kill must not break: ``checkpoint.pt`` and
-``metrics.jsonl``.
+``metrics.jsonl``; and a checkpoint read back as another run's starting weights.
 
 A run is killed at any moment (Ctrl-C, a pre-empted node, a full disk) and resumed with
 ``--resume``; ``nova-data score`` may read the checkpoint while the run still writes it.
@@ -19,7 +19,7 @@ import torch
 
 from nova_data.errors import ConfigError
 
-__all__ = ["open_metrics", "save_checkpoint"]
+__all__ = ["ADDABLE_PARTS", "load_init_weights", "open_metrics", "save_checkpoint"]
 
 log = logging.getLogger(__name__)
 
@@ -71,3 +71,24 @@ def open_metrics(path: Path, resume_step: int | None) -> IO[str]:
     tmp.write_text("".join(line + "\n" for line in kept))
     os.replace(tmp, path)
     return open(path, "a", buffering=1)
+
+
+# Parts a run may add to the weights it starts from (--init); they start fresh.
+ADDABLE_PARTS = ("future_head.", "colour_pool.", "light_head.")
+
+
+def load_init_weights(model: torch.nn.Module, path: Path, device) -> None:
+    """Start from another run's weights. A part this run adds (the future head, the colour
+    pool, the light head) starts fresh; any other difference in the parameters is an error
+    that names the checkpoint."""
+    state = torch.load(path, map_location=device, weights_only=True)["model"]
+    try:
+        missing, unexpected = model.load_state_dict(state, strict=False)
+    except RuntimeError as exc:  # a parameter of another shape
+        raise ConfigError(f"init {path}: its weights do not fit this model: {exc}") from exc
+    other = [k for k in missing if not k.startswith(ADDABLE_PARTS)] + list(unexpected)
+    if other:
+        raise ConfigError(
+            f"init {path}: its weights do not fit this model (differing: {', '.join(other[:6])}"
+            f"{' ...' if len(other) > 6 else ''}); train with the same model options"
+        )

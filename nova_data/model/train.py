@@ -36,7 +36,8 @@ from nova_data.model.config import (
 from nova_data.model.light_labels import LightLabels, inverse_sqrt_class_weights
 from nova_data.model.losses import LossWeights, coded_actions, target_actions, total_loss
 from nova_data.model.novadrive import NovaDrive
-from nova_data.model.run_files import open_metrics, save_checkpoint
+from nova_data.model.run_files import load_init_weights, open_metrics, save_checkpoint
+from nova_data.model.validation import evaluate, to_device
 
 __all__ = ["TrainConfig", "learning_rate", "model_config_for", "train"]
 
@@ -161,10 +162,6 @@ def _folders_json(data: Path | tuple[Path, ...]) -> str | list[str]:
     return [str(Path(d).resolve()) for d in data]
 
 
-def _to(batch: dict, device) -> dict:
-    return {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
-
-
 def _subset_fraction(ds: ShardDataset, fraction: float) -> list[int]:
     """Indices of a deterministic ``fraction`` of the episodes (by hash of the episode id)."""
     ids = ShardDataset(ds.shards.roots, split="train", columns=["episode_id"], transform=None)
@@ -177,93 +174,6 @@ def _subset_fraction(ds: ShardDataset, fraction: float) -> list[int]:
 
 
 # Parameters a run may add to the weights it starts from (--init): they start fresh.
-ADDABLE_PARTS = ("future_head.", "colour_pool.", "light_head.")
-
-
-def _load_init(model: NovaDrive, path: Path, device) -> None:
-    """Start from another run's weights. A part this run adds (the future head, the colour
-    pool, the light head) starts fresh; any other difference in the parameters is an error
-    that names the checkpoint."""
-    state = torch.load(path, map_location=device, weights_only=True)["model"]
-    try:
-        missing, unexpected = model.load_state_dict(state, strict=False)
-    except RuntimeError as exc:  # a parameter of another shape
-        raise ConfigError(f"init {path}: its weights do not fit this model: {exc}") from exc
-    other = [k for k in missing if not k.startswith(ADDABLE_PARTS)] + list(unexpected)
-    if other:
-        raise ConfigError(
-            f"init {path}: its weights do not fit this model (differing: {', '.join(other[:6])}"
-            f"{' ...' if len(other) > 6 else ''}); train with the same model options"
-        )
-
-
-def evaluate(
-    model: NovaDrive,
-    loader,
-    device,
-    weights: LossWeights,
-    baseline: torch.Tensor,
-    action_scale: torch.Tensor | None = None,
-    speed_space: str = "linear",
-    retarget: Callable[[dict], dict] | None = None,
-    light_weight: torch.Tensor | None = None,
-) -> dict[str, float]:
-    """Validation loss parts, the model's raw action MSE (``action_mse``: steer rad and
-    speed_norm, unscaled; also ``steer_mse`` and ``speed_norm_mse``) and the constant
-    baseline's (``baseline_action``, ``baseline_steer_mse``, ``baseline_speed_norm_mse``),
-    all against the trained target (``retarget`` of the batch: TrainConfig.speed_target,
-    and the light labels).
-    With a light head and labels: ``light_acc`` over all frames, and the share of each
-    class's frames it names right (``light_recall_<class>``; none for a class with none)."""
-    model.eval()
-    sums: dict[str, float] = {}
-    n = 0
-    hits = torch.zeros(len(LIGHT_CLASSES))
-    frames = torch.zeros(len(LIGHT_CLASSES))
-    with torch.no_grad():
-        for _prev, cur in loader:
-            cur = _to(cur, device)
-            if retarget is not None:
-                cur = retarget(cur)
-            out = model(cur)
-            _, parts = total_loss(
-                out,
-                cur,
-                weights,
-                prev_out=None,
-                v_max_mps=model.cfg.v_max_mps,
-                wheelbase_m=model.cfg.wheelbase_m,
-                action_scale=action_scale,
-                speed_space=speed_space,
-                light_weight=light_weight,
-            )
-            b = cur["action"].shape[0]
-            if "light_logits" in out and "light" in cur:
-                label = cur["light"].cpu()
-                right = (out["light_logits"].argmax(1).cpu() == label).float()
-                hits += torch.bincount(label, weights=right, minlength=len(LIGHT_CLASSES))
-                frames += torch.bincount(label, minlength=len(LIGHT_CLASSES)).float()
-            err = (out["action"] - cur["action"]) ** 2
-            base = (cur["action"] - baseline.to(device)) ** 2
-            parts["action_mse"] = float(err.mean())
-            parts["baseline_action"] = float(base.mean())
-            # Per dimension too: the combined MSE is mostly speed (losses.py).
-            for j, name in enumerate(("steer", "speed_norm")):
-                parts[f"{name}_mse"] = float(err[:, j].mean())
-                parts[f"baseline_{name}_mse"] = float(base[:, j].mean())
-            for k, v in parts.items():
-                sums[k] = sums.get(k, 0.0) + v * b
-            n += b
-    model.train()
-    result = {f"val_{k}": v / max(n, 1) for k, v in sums.items()}
-    if frames.sum() > 0:
-        result["val_light_acc"] = float(hits.sum() / frames.sum())
-        for name, h, f in zip(LIGHT_CLASSES, hits, frames):
-            if f > 0:  # a class with no validation frames gets no row
-                result[f"val_light_recall_{name}"] = float(h / f)
-    return result
-
-
 def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> dict:
     """Train (or resume) a run in ``cfg.out``; returns the final summary (also summary.json)."""
     out = Path(cfg.out)
@@ -385,7 +295,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     ckpt_path = out / "checkpoint.pt"
     step, epoch, skip = 0, 0, 0
     if cfg.init is not None:
-        _load_init(model, cfg.init, device)
+        load_init_weights(model, cfg.init, device)
     if cfg.resume and ckpt_path.is_file():
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
         model.load_state_dict(state["model"])
@@ -437,7 +347,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         )
         in_epoch = skip
         for prev, cur in loader:
-            prev, cur = _to(prev, device), prepare(_to(cur, device))
+            prev, cur = to_device(prev, device), prepare(to_device(cur, device))
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda"):
                 out_cur = ddp(cur)
                 with torch.no_grad():
