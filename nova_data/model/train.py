@@ -173,7 +173,6 @@ def _subset_fraction(ds: ShardDataset, fraction: float) -> list[int]:
     return keep or [0]
 
 
-# Parameters a run may add to the weights it starts from (--init): they start fresh.
 def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> dict:
     """Train (or resume) a run in ``cfg.out``; returns the final summary (also summary.json)."""
     out = Path(cfg.out)
