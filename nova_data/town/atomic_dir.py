@@ -1,33 +1,158 @@
-"""Write a dataset folder atomically: build it under ``<out>.partial``, then rename."""
+"""Write a dataset folder atomically, and resume one whose writer was killed.
+
+The tree is built under ``<out>.partial`` and renamed into place when every scene is in,
+so a reader never sees half a dataset. A synthesis of 160 full-size scenes takes ~40 min
+and ~36 GB, so a killed one is not started over: each scene job, once its files are
+written, saves its result (the table rows the main process collects) to
+``<out>.partial/.resume/scenes/<i>.json``, and the next run with the same settings
+(``.resume/key.json``) renders only the scenes without one. Scene files are named by
+scene and timestamp, so a scene a kill cut short is simply written again over its own
+files, and the finished tree is byte-identical to an uninterrupted run's (tested). A
+``.partial`` written with other settings, or by another release, is discarded.
+"""
 
 from __future__ import annotations
 
+import json
+import logging
 import os
 import shutil
+from collections.abc import Callable, Iterator
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
+from nova_data import __version__
+from nova_data.engine import map_scenes
 from nova_data.errors import ConfigError
+from nova_data.town.config import DRIVE_REVISION, TownConfig
 
-__all__ = ["finish_output", "start_output"]
+__all__ = ["finish_output", "map_scenes_resumable", "start_output", "town_output_key"]
+
+log = logging.getLogger(__name__)
+_RESUME = ".resume"
 
 
-def start_output(out_dir: Path, scenes: int) -> Path:
-    """The temporary folder to write into; refuses a non-empty ``out_dir`` (left untouched)."""
+def town_output_key(fmt: str, config: TownConfig, seed: int, scenes: int, **extra) -> dict:
+    """What fixes an export's bytes, for ``start_output``: the format and its options
+    (``extra``), the town config, seed, scene count, drive revision and release."""
+    return {
+        "format": fmt,
+        **extra,
+        "config": asdict(config),
+        "seed": seed,
+        "scenes": scenes,
+        "drive_revision": DRIVE_REVISION,
+        "release": __version__,
+    }
+
+
+def start_output(out_dir: Path, scenes: int, key: dict[str, Any]) -> Path:
+    """The temporary folder to write into; refuses a non-empty ``out_dir`` (left untouched).
+
+    ``key``: JSON-serialisable settings that fix the output's bytes (format, config, seed,
+    scene count, release). A ``.partial`` left with the same key is kept, to resume.
+    """
     out_dir = Path(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()):
         raise ConfigError(f"{out_dir}: already exists and is not empty; choose a new --out")
     if scenes < 1:
         raise ConfigError(f"scenes: must be at least 1, got {scenes}")
     tmp = out_dir.with_name(out_dir.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    key_file = tmp / _RESUME / "key.json"
+    # Round-trip the key so that tuples compare equal to the lists the file holds.
+    wanted = json.loads(json.dumps(key))
+    if _read_key(key_file) == wanted:
+        return tmp
+    if tmp.exists():
+        log.warning("%s: left by a run with other settings; discarding it", tmp)
+        shutil.rmtree(tmp)
+    (tmp / _RESUME / "scenes").mkdir(parents=True)
+    _write_json_atomic(key_file, wanted)
     return tmp
 
 
+def map_scenes_resumable(
+    tmp: Path,
+    setup: Callable[..., Any],
+    setup_args: tuple,
+    job: Callable[[Any, int], Any],
+    scenes: int,
+    workers: int,
+) -> Iterator[Any]:
+    """Yield ``job(setup(*setup_args), i)`` for i in 0..scenes-1, in order, as
+    ``engine.map_scenes`` does, but a scene whose result an earlier run saved under
+    ``tmp`` is yielded from that file instead of being run again. ``job``'s result must
+    survive JSON (tuples come back as lists)."""
+    saved = _saved_results(tmp, scenes)
+    todo = [i for i in range(scenes) if i not in saved]
+    if saved:
+        log.info("%s: resuming, %d of %d scenes already written", tmp, len(saved), scenes)
+    fresh: Iterator[Any] = iter(())
+    if todo:
+        fresh = map_scenes(
+            _saving_setup, (setup, setup_args, job, tmp, todo), _saving_job, len(todo), workers
+        )
+    for i in range(scenes):
+        yield saved[i] if i in saved else next(fresh)
+
+
 def finish_output(tmp: Path, out_dir: Path) -> Path:
-    """Move the finished ``tmp`` into place as ``out_dir`` (an empty ``out_dir`` is replaced)."""
+    """Move the finished ``tmp`` into place as ``out_dir`` (an empty ``out_dir`` is
+    replaced), without its resume state."""
     out_dir = Path(out_dir)
+    shutil.rmtree(tmp / _RESUME, ignore_errors=True)
     if out_dir.exists():
         out_dir.rmdir()
     os.replace(tmp, out_dir)
     return out_dir
+
+
+def _saving_setup(setup, setup_args, job, tmp: Path, todo: list[int]) -> dict[str, Any]:
+    return {"ctx": setup(*setup_args), "job": job, "tmp": tmp, "todo": todo}
+
+
+def _saving_job(state: dict[str, Any], k: int) -> Any:
+    """Run scene ``todo[k]`` and save its result once its files are all written."""
+    i = state["todo"][k]
+    result = state["job"](state["ctx"], i)
+    _write_json_atomic(_result_path(state["tmp"], i), result)
+    return result
+
+
+def _saved_results(tmp: Path, scenes: int) -> dict[int, Any]:
+    results = {}
+    for i in range(scenes):
+        path = _result_path(tmp, i)
+        if not path.is_file():
+            continue
+        try:
+            results[i] = _read_json(path)
+        except ValueError as exc:
+            # Renamed into place whole, so only a crash of the machine (not of the
+            # process) can leave one unreadable: render that scene again.
+            log.warning("%s: unreadable (%s); scene %d is written again", path, exc, i)
+    return results
+
+
+def _result_path(tmp: Path, i: int) -> Path:
+    return tmp / _RESUME / "scenes" / f"{i:06d}.json"
+
+
+def _read_key(path: Path) -> Any:
+    """The key a ``.partial`` was started with; None if there is none to read."""
+    try:
+        return _read_json(path)
+    except (OSError, ValueError):
+        return None
+
+
+def _read_json(path: Path) -> Any:
+    return json.loads(path.read_text())
+
+
+def _write_json_atomic(path: Path, content: Any) -> None:
+    part = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    # Keys in their own order: the rows are written out again as they come back.
+    part.write_text(json.dumps(content))
+    os.replace(part, path)

@@ -11,7 +11,7 @@ Layout (see shared/reference/nuscenes-format.md)::
     <out>/can_bus/scene-NNNN_<message>.json
 
 The whole tree is written under ``<out>.partial`` and renamed into place at the end, so
-a reader never sees half a dataset.
+a reader never sees half a dataset; a killed run resumes at its unfinished scenes.
 """
 
 from __future__ import annotations
@@ -24,9 +24,13 @@ from typing import Any
 import cv2
 import numpy as np
 
-from nova_data.engine import map_scenes
 from nova_data.sources.nuscenes.tables import TABLES
-from nova_data.town.atomic_dir import finish_output, start_output
+from nova_data.town.atomic_dir import (
+    finish_output,
+    map_scenes_resumable,
+    start_output,
+    town_output_key,
+)
 from nova_data.town.can_bus import can_messages
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import record_drive
@@ -84,10 +88,12 @@ def export_nuscenes(
     """Synthesise ``scenes`` drives in the town of ``seed`` and write them to ``out_dir``.
 
     Returns ``out_dir``. Raises ConfigError if ``out_dir`` exists and is not empty.
-    ``progress(n)`` is called after each scene with the number of scenes finished.
+    ``progress(n)`` is called after each scene with the number of scenes finished. A run
+    killed part-way is resumed by the same call (town.atomic_dir).
     """
     out_dir = Path(out_dir)
-    tmp = start_output(out_dir, scenes)
+    key = town_output_key("nuscenes", config, seed, scenes, version=version)
+    tmp = start_output(out_dir, scenes, key)
     tok = Tokens(f"nuscenes/{seed}/{config.location}")
     town = Town.generate(config, seed)
     tables: dict[str, list[dict[str, Any]]] = {name: [] for name in NUSCENES_TABLES}
@@ -96,7 +102,7 @@ def export_nuscenes(
     map_png = f"maps/{spec.map_png_hash}.png"
     _write_semantic_prior(tmp / map_png, town)
     _write_json(tmp / "maps" / "expansion" / f"{config.location}.json", build_map_expansion(town))
-    jobs = map_scenes(_setup, (config, seed, tmp), _scene_job, scenes, workers)
+    jobs = map_scenes_resumable(tmp, _setup, (config, seed, tmp), _scene_job, scenes, workers)
     for i, (scene_tables, can_files) in enumerate(jobs):
         for name, rows in scene_tables.items():
             tables[name].extend(rows)

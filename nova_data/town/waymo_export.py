@@ -19,9 +19,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from nova_data.engine import map_scenes
 from nova_data.geometry import SE3
-from nova_data.town.atomic_dir import finish_output, start_output
+from nova_data.town.atomic_dir import (
+    finish_output,
+    map_scenes_resumable,
+    start_output,
+    town_output_key,
+)
 from nova_data.town.config import TownConfig
 from nova_data.town.drive import DriveLog, record_drive
 from nova_data.town.sensors import SensorRig
@@ -75,12 +79,14 @@ def export_waymo(
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
 ) -> Path:
-    """Synthesise ``scenes`` segments of the town of ``seed`` into ``out_dir`` (atomic)."""
+    """Synthesise ``scenes`` segments of the town of ``seed`` into ``out_dir`` (atomic; a
+    killed run is resumed by the same call, town.atomic_dir)."""
     out_dir = Path(out_dir)
-    tmp = start_output(out_dir, scenes)
-    for i, _ in enumerate(
-        map_scenes(_setup, (config, seed, tmp, split), _segment_job, scenes, workers)
-    ):
+    tmp = start_output(out_dir, scenes, town_output_key("waymo", config, seed, scenes, split=split))
+    jobs = map_scenes_resumable(
+        tmp, _setup, (config, seed, tmp, split), _segment_job, scenes, workers
+    )
+    for i, _ in enumerate(jobs):
         if progress is not None:
             progress(i + 1)
     return finish_output(tmp, out_dir)
