@@ -65,7 +65,7 @@ def start_output(out_dir: Path, scenes: int, key: dict[str, Any]) -> Path:
     if _read_key(key_file) == wanted:
         return tmp
     if tmp.exists():
-        log.warning("%s: left by a run with other settings; discarding it", tmp)
+        log.warning("%s: not left by a run with these settings and release; discarding it", tmp)
         shutil.rmtree(tmp)
     (tmp / _RESUME / "scenes").mkdir(parents=True)
     _write_json_atomic(key_file, wanted)
