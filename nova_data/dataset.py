@@ -293,8 +293,9 @@ class ShardDataset(Dataset):
         k, g, _ = self.shards.units[u]
         return self.shards.row(k, g, index - int(self._starts[u]), self.columns)
 
-    def _folder(self, index: int) -> int:
-        """Which dataset folder (its number in the order given) record ``index`` is from."""
+    def folder_of(self, index: int) -> int:
+        """Which dataset folder (its number in the order given) record ``index`` is from;
+        with :meth:`index_of`'s ``folder`` it names a record when ids repeat across folders."""
         u = int(np.searchsorted(self._starts, index, side="right") - 1)
         return self.shards.shard_root[self.shards.units[u][0]]
 
@@ -332,7 +333,9 @@ class ShardDataset(Dataset):
         if not self.pairs:
             return item
         prev_id = rec.get("prev_record_id")
-        prev = self._record(self.index_of(prev_id, folder=self._folder(index))) if prev_id else rec
+        prev = (
+            self._record(self.index_of(prev_id, folder=self.folder_of(index))) if prev_id else rec
+        )
         return (self.transform(prev) if self.transform else prev), item
 
 

@@ -146,3 +146,43 @@ def test_light_loss_on_real_format_shards_is_refused_from_the_cli(built_dataset,
     result = CliRunner().invoke(cli, [*args, "--light-loss", "1"])
     assert result.exit_code != 0 and "no light state" in result.output
     assert str(built_dataset) in result.output
+
+
+def test_two_towns_built_apart_keep_their_own_labels_for_the_same_record_ids(
+    town_shards, small_record_config, tmp_path
+):
+    # Two towns name their logs alike, so their record ids repeat: the label is looked up by
+    # (folder, id), and training on both folders with the light head works.
+    from nova_data import ShardDataset
+    from nova_data.build import BuildConfig, build_shards
+
+    lit = tmp_path / "lit"
+    cfg = BuildConfig(
+        out=lit,
+        town_scenes=2,
+        town_duration_s=2.0,
+        town_seed=1,
+        town_three_way="traffic_light",
+        record=small_record_config,
+    )
+    assert not build_shards(cfg).errors
+    both, plain, lit_only = (
+        LightLabels([town_shards, lit]),
+        LightLabels(town_shards),
+        LightLabels(lit),
+    )
+    ids = [ShardDataset(lit, transform=None)[i]["record_id"] for i in range(len(lit_only.by_id))]
+    assert all((0, r) in both.by_id for r in ids)  # every id of one town is in the other
+    assert torch.equal(both(ids, [0] * len(ids)), plain(ids))
+    assert torch.equal(both(ids, [1] * len(ids)), lit_only(ids))
+    assert not torch.equal(plain(ids), lit_only(ids))  # the same ids, other lights
+    with pytest.raises(ValueError, match="folder"):
+        both(ids)
+    run = tmp_path / "run"
+    args = ["train", "--data", str(town_shards), "--data", str(lit), "--out", str(run)]
+    result = CliRunner().invoke(
+        cli, [*args, "--steps", "2", "--batch-size", "4", "--light-loss", "1"]
+    )
+    assert result.exit_code == 0, result.output
+    counts = json.loads((run / "summary.json").read_text())["light_label_counts"]
+    assert counts == {k: plain.counts[k] + lit_only.counts[k] for k in LIGHT_CLASSES}

@@ -21,13 +21,20 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.data import Dataset
 
 from nova_data.dataset import ShardDataset
 from nova_data.errors import ConfigError
 from nova_data.geometry.quaternion import rotation_from_quaternion, yaw_from_rotation
 from nova_data.model.config import LIGHT_CLASSES
 
-__all__ = ["LIGHT_CLASSES", "LightLabels", "inverse_sqrt_class_weights", "town_lights_of"]
+__all__ = [
+    "LIGHT_CLASSES",
+    "FolderTagged",
+    "LightLabels",
+    "inverse_sqrt_class_weights",
+    "town_lights_of",
+]
 
 
 def inverse_sqrt_class_weights(labels: torch.Tensor, n_classes: int) -> torch.Tensor:
@@ -66,21 +73,22 @@ def town_lights_of(folder: Path, manifest: dict):
 
 
 class LightLabels:
-    """The light label of every record in ``folders`` (all splits), looked up by record id.
+    """The light label of every record in ``folders`` (all splits), looked up by the
+    folder's number (its place in ``folders``, ShardDataset.folder_of) and record id: two
+    towns built apart name their logs alike, so an id alone does not name a record.
 
-    ``labels(record_ids)`` -> (B,) int64 indices into LIGHT_CLASSES. ``counts`` gives how
-    many records have each class. Record ids must be unique across the folders (a repeat
-    with another label is refused, naming both folders)."""
+    ``labels(record_ids, folders)`` -> (B,) int64 indices into LIGHT_CLASSES; ``folders``
+    may be left out when only one folder was read. ``counts`` gives how many records have
+    each class."""
 
     def __init__(self, folders: Path | Sequence[Path]) -> None:
         from nova_data.town.nuscenes_export import scene_time_s
 
-        folders = (
+        self.folders = (
             [Path(folders)] if isinstance(folders, (str, Path)) else [Path(f) for f in folders]
         )
-        self.by_id: dict[str, int] = {}
-        where: dict[str, Path] = {}
-        for folder in folders:
+        self.by_id: dict[tuple[int, str], int] = {}
+        for number, folder in enumerate(self.folders):
             rows = ShardDataset(folder, columns=["timestamp_us", "ego_pose"], transform=None)
             lights = town_lights_of(folder, rows.shards.manifest)
             for i in range(len(rows)):
@@ -93,23 +101,45 @@ class LightLabels:
                     scene_time_s(row["timestamp_us"]),
                 )
                 label = 0 if ahead is None else LIGHT_CLASSES.index(ahead[0].lower())
-                rid = row["record_id"]
-                if rid in self.by_id and self.by_id[rid] != label:
-                    raise ConfigError(
-                        f"record {rid} is in both {where[rid]} and {folder} with different "
-                        "light states; light labels need record ids unique across folders"
-                    )
-                self.by_id[rid], where[rid] = label, folder
+                self.by_id[number, row["record_id"]] = label
 
-    def __call__(self, record_ids: Sequence[str]) -> torch.Tensor:
+    def __call__(
+        self, record_ids: Sequence[str], folders: Sequence[int] | None = None
+    ) -> torch.Tensor:
+        if folders is None:
+            if len(self.folders) > 1:
+                raise ValueError("light labels over several folders need each record's folder")
+            folders = [0] * len(record_ids)
         try:
-            return torch.tensor([self.by_id[r] for r in record_ids], dtype=torch.long)
+            return torch.tensor(
+                [self.by_id[int(f), r] for f, r in zip(folders, record_ids, strict=True)],
+                dtype=torch.long,
+            )
         except KeyError as exc:
+            number, rid = exc.args[0]
             raise ConfigError(
-                f"record {exc.args[0]}: no light label (not in the folders read)"
+                f"record {rid}: no light label (not in {self.folders[number]})"
             ) from exc
 
     @property
     def counts(self) -> dict[str, int]:
         values = np.bincount(list(self.by_id.values()), minlength=len(LIGHT_CLASSES))
         return {name: int(n) for name, n in zip(LIGHT_CLASSES, values)}
+
+
+class FolderTagged(Dataset):
+    """``dataset`` (a ShardDataset, pairs or not) with each record's folder number added to
+    it as ``folder`` (int; the current record of a pair), for LightLabels' lookup."""
+
+    def __init__(self, dataset: ShardDataset) -> None:
+        self.dataset = dataset
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, index: int):
+        item, folder = self.dataset[index], self.dataset.folder_of(index)
+        if isinstance(item, tuple):
+            prev, cur = item
+            return prev, {**cur, "folder": folder}
+        return {**item, "folder": folder}

@@ -33,7 +33,7 @@ from nova_data.model.config import (
     ModelConfig,
     apply_ablation,
 )
-from nova_data.model.light_labels import LightLabels, inverse_sqrt_class_weights
+from nova_data.model.light_labels import FolderTagged, LightLabels, inverse_sqrt_class_weights
 from nova_data.model.losses import LossWeights, coded_actions, target_actions, total_loss
 from nova_data.model.novadrive import NovaDrive
 from nova_data.model.run_files import load_init_weights, open_metrics, save_checkpoint
@@ -218,6 +218,8 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         val_note = "val split"
     except ShardError:  # no val shards: validate on train, and say so in the summary
         val_ds, val_note = train_ds, "train split (the dataset has no val split)"
+    if light_labels is not None:  # each batch says which folder its records are from
+        train_ds, val_ds = FolderTagged(train_ds), FolderTagged(val_ds)
     # What the action loss trains towards (losses.target_actions); the future step is the
     # record config's, from the manifest.
     step_s = float(manifest["config"]["record"]["motion"]["future_dt_s"])
@@ -236,7 +238,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     def prepare(batch: dict) -> dict:
         """A loader's batch as the loss takes it: retargeted, with its light labels."""
         if light_labels is not None:
-            batch = {**batch, "light": light_labels(batch["record_id"])}
+            batch = {**batch, "light": light_labels(batch["record_id"], batch["folder"])}
         return retarget(batch)
 
     # The constant baseline predicts the mean training target; read just those columns.
@@ -259,7 +261,8 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     light_weight = None
     if light_labels is not None:
         light_weight = inverse_sqrt_class_weights(
-            light_labels([r["record_id"] for r in rows]), len(LIGHT_CLASSES)
+            light_labels([r["record_id"] for r in rows], [cols.folder_of(i) for i in indices]),
+            len(LIGHT_CLASSES),
         )
     # Per-dimension standardisation of the action loss (losses.py says why), in the space
     # the loss compares the speed in.
