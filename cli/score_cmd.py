@@ -70,6 +70,12 @@ episode_workers_option = click.option(
     is_flag=True,
     help="Closed loop: also score the model with the safety monitor's brake override on.",
 )
+@click.option(
+    "--light-hold",
+    is_flag=True,
+    help="Closed loop: also score the model with the red-light hold (speed 0 while it is "
+    "below 1 m/s and its light head names red or yellow; a run trained with --light-loss).",
+)
 @episode_workers_option
 def score_cmd(
     run,
@@ -84,6 +90,7 @@ def score_cmd(
     mcap,
     max_episode_s,
     safety_override,
+    light_hold,
     workers,
 ) -> None:
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards."""
@@ -105,11 +112,14 @@ def score_cmd(
 
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []
-    if safety_override and run is None:
-        raise click.UsageError("--safety-override needs --checkpoint")
-    # One model row per brake-override setting: off, and on with --safety-override.
-    overrides = [] if run is None else [False, True] if safety_override else [False]
-    with click.progressbar(length=len(controllers) + len(overrides), label="scoring") as bar:
+    for flag, given in (("--safety-override", safety_override), ("--light-hold", light_hold)):
+        if given and run is None:
+            raise click.UsageError(f"{flag} needs --checkpoint")
+    # Model rows as (brake override, red-light hold): the plain model, then each one asked.
+    variants = [] if run is None else [(False, False)]
+    variants += [(True, False)] * bool(run and safety_override)
+    variants += [(False, True)] * bool(run and light_hold)
+    with click.progressbar(length=len(controllers) + len(variants), label="scoring") as bar:
         for controller in controllers:
             results = run_episodes(
                 controller,
@@ -121,7 +131,7 @@ def score_cmd(
             )
             rows.append(summarize(results))
             bar.update(1)
-        for override in overrides:
+        for override, hold in variants:
             rows.append(
                 score_run(
                     run,
@@ -129,6 +139,7 @@ def score_cmd(
                     seed=seed,
                     max_episode_s=max_episode_s,
                     brake_override=override,
+                    light_hold=hold,
                     first_episode=first_episode,
                     workers=workers,
                 )

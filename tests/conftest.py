@@ -93,3 +93,16 @@ def built_dataset(nuscenes_root3, small_record_config, tmp_path_factory) -> Path
     result = build_shards(cfg)
     assert not result.errors and not result.failed
     return out
+
+
+@pytest.fixture(scope="session")
+def town_shards(tmp_path_factory, small_record_config) -> Path:
+    """build-shards' default source: two 2 s drives of the default town."""
+    from nova_data.build import BuildConfig, build_shards
+
+    out = tmp_path_factory.mktemp("lights") / "town"
+    result = build_shards(
+        BuildConfig(out=out, town_scenes=2, town_duration_s=2.0, record=small_record_config)
+    )
+    assert not result.errors and not result.failed
+    return out

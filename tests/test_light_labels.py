@@ -98,19 +98,6 @@ def test_light_labels_refuse_shards_of_real_format_logs(built_dataset):
         LightLabels(built_dataset)
 
 
-@pytest.fixture(scope="module")
-def town_shards(tmp_path_factory, small_record_config):
-    """build-shards' default source: two 2 s drives of the default town."""
-    from nova_data.build import BuildConfig, build_shards
-
-    out = tmp_path_factory.mktemp("lights") / "town"
-    result = build_shards(
-        BuildConfig(out=out, town_scenes=2, town_duration_s=2.0, record=small_record_config)
-    )
-    assert not result.errors and not result.failed
-    return out
-
-
 def test_town_shards_get_a_label_per_record_and_the_light_head_trains(town_shards, tmp_path):
     from nova_data import ShardDataset
 

@@ -127,8 +127,14 @@ def _drive_episode(context, index: int) -> EpisodeResult:
         tuple(path),
         tuple((round(float(x), 2), round(float(y), 2)) for x, y in obs.route_world[::5]),
         (round(float(obs.goal_world[0]), 2), round(float(obs.goal_world[1]), 2)),
-        tuple(st.events),
+        _merged_events(st.events, getattr(controller, "events", ())),
     )
+
+
+def _merged_events(town: list[str], controller) -> tuple[str, ...]:
+    """The town's events and the controller's own (a controller may keep ``events``, "T s:
+    ..." lines of the current episode, as ModelDriver's red-light hold does), in time order."""
+    return tuple(sorted([*town, *controller], key=lambda e: float(e.split("s:", 1)[0])))
 
 
 def _pose(env: ClosedLoopTown) -> tuple[float, float, float]:
@@ -172,15 +178,17 @@ def score_run(
     town: TownConfig = MODEL_TOWN,
     max_episode_s: float | None = None,
     brake_override: bool = False,
+    light_hold: bool = False,
     first_episode: int = 0,
     workers: int = 1,
 ) -> dict:
     """Closed-loop summary of the model of a training run folder (rendered sensors);
-    ``brake_override`` drives it with the safety monitor's override on; ``workers``
-    processes drive the episodes (:func:`run_episodes`)."""
+    ``brake_override`` drives it with the safety monitor's override on, ``light_hold``
+    with the red-light hold (controllers.light_hold_speed); ``workers`` processes drive
+    the episodes (:func:`run_episodes`)."""
     from nova_data.scoring.controllers import ModelDriver
 
-    driver = ModelDriver.from_run(run, name, brake_override=brake_override)
+    driver = ModelDriver.from_run(run, name, brake_override=brake_override, light_hold=light_hold)
     results = run_episodes(
         driver,
         episodes,

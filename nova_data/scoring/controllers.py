@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nova_data.errors import ConfigError
 from nova_data.features.goals import GoalTokenizer, path_arclength
 from nova_data.features.map_raster import SceneRaster
 from nova_data.features.motion import past_speeds
@@ -22,7 +23,19 @@ from nova_data.town.driver import Vehicle
 from nova_data.town.polyline import project_to_polyline
 from nova_data.town.route import Route
 
-__all__ = ["ConstantVelocity", "Expert", "LaneFollower", "ModelDriver"]
+__all__ = [
+    "HOLD_BELOW_MPS",
+    "ConstantVelocity",
+    "Expert",
+    "LaneFollower",
+    "ModelDriver",
+    "light_hold_speed",
+]
+
+# The red-light hold acts only on an ego slower than this (m/s): a car that has stopped, or
+# all but stopped, at its line. Faster, the model's own braking is left alone: a hold at
+# speed would be a hard stop wherever the head first names red, up to 45 m back.
+HOLD_BELOW_MPS = 1.0
 
 
 class Expert:
@@ -74,13 +87,42 @@ class LaneFollower:
         return steer, max(d.state.speed_mps + accel * env.dt_s, 0.0)
 
 
+def light_hold_speed(
+    speed_mps: float, ego_speed_mps: float, light_probs: dict[str, float]
+) -> float:
+    """The red-light hold: the commanded speed (m/s), or 0 while the ego drives below
+    HOLD_BELOW_MPS and the model's light head (``train --light-loss``) gives the light
+    ahead more than even odds of red or yellow. Why: a model that stops at a red line and
+    then creeps (commands of 0.03-0.2 m/s) carries its bumper over the line at red
+    (docs/scoring.md); the hold makes its stop a stop until the head sees green. It reads
+    only the model's own camera-learnt head, never the town's light state."""
+    stop_odds = light_probs.get("red", 0.0) + light_probs.get("yellow", 0.0)
+    return 0.0 if ego_speed_mps < HOLD_BELOW_MPS and stop_odds > 0.5 else speed_mps
+
+
 class ModelDriver:
-    """A trained :class:`nova_data.model.inference.Policy` driving from rendered sensors."""
+    """A trained :class:`nova_data.model.inference.Policy` driving from rendered sensors.
+    ``light_hold``: its speed goes through :func:`light_hold_speed`; ``events`` says when
+    in the current episode the hold came on and went off ("T s: ..." lines, as the
+    town's), and ``hold_steps`` counts the control steps at which it changed the speed."""
 
     name = "NovaDrive (model)"
 
-    def __init__(self, policy, record_cfg: RecordConfig, name: str | None = None) -> None:
-        self.policy, self.cfg = policy, record_cfg
+    def __init__(
+        self,
+        policy,
+        record_cfg: RecordConfig,
+        name: str | None = None,
+        *,
+        light_hold: bool = False,
+    ) -> None:
+        if light_hold and not policy.model.cfg.light_head:
+            raise ConfigError(
+                "the red-light hold reads the model's light head: score a run trained "
+                "with --light-loss"
+            )
+        self.policy, self.cfg, self.light_hold = policy, record_cfg, light_hold
+        self.hold_steps, self.holding, self.events = 0, False, []
         self.goal_tok = GoalTokenizer(record_cfg.goal_k)
         self.name = name or self.name
         # from_run's arguments, which a scoring worker process rebuilds it from.
@@ -88,23 +130,31 @@ class ModelDriver:
 
     @classmethod
     def from_run(
-        cls, run: Path, name: str | None = None, *, brake_override: bool = False
+        cls,
+        run: Path,
+        name: str | None = None,
+        *,
+        brake_override: bool = False,
+        light_hold: bool = False,
     ) -> ModelDriver:
         """The model of a ``nova-data train`` run folder, fed records built with the
         record config of the shards it was trained on (from their manifest).
         ``brake_override``: the safety monitor sets the speed to 0 when the 1 s rollout of
-        the predicted action is flagged (the paper's safety override)."""
+        the predicted action is flagged (the paper's safety override). ``light_hold``: the
+        red-light hold (:func:`light_hold_speed`)."""
         from nova_data.model.inference import Policy
 
         policy = Policy.load(run, brake_override=brake_override)
-        from_run = (run, name, brake_override)
-        if brake_override and name is None:
-            name = f"{cls.name} + safety override"
+        from_run = (run, name, brake_override, light_hold)
+        if name is None:
+            name = cls.name + " + safety override" * brake_override
+            name += " + red-light hold" * light_hold
         data = json.loads((Path(run) / "config.json").read_text())["train"]["data"]
         # Several folders share one record config (the dataset checks it): read the first's.
         first = Path(data if isinstance(data, str) else data[0])
         manifest = json.loads((first / "manifest.json").read_text())
-        driver = cls(policy, RecordConfig.from_dict(manifest["config"]["record"]), name)
+        record_cfg = RecordConfig.from_dict(manifest["config"]["record"])
+        driver = cls(policy, record_cfg, name, light_hold=light_hold)
         driver._from_run = from_run
         return driver
 
@@ -124,6 +174,7 @@ class ModelDriver:
         # The speeds driven so far, for the records' past_speed_mps (same definition).
         self.history_t: list[float] = []
         self.history_v: list[float] = []
+        self.hold_steps, self.holding, self.events = 0, False, []
 
     def frame(self, env: ClosedLoopTown, obs: Observation) -> Frame:
         rig, t_us = env.rig, round(obs.t_s * 1e6)
@@ -172,8 +223,21 @@ class ModelDriver:
             }
         )
         pred = self.policy.predict(sample)[0]
-        return pred["steer_rad"], pred["speed_mps"]
+        speed = pred["speed_mps"]
+        if self.light_hold:
+            probs = pred["light_probs"]
+            speed = light_hold_speed(speed, obs.speed_mps, probs)
+            self.hold_steps += speed != pred["speed_mps"]
+            holding = light_hold_speed(1.0, obs.speed_mps, probs) == 0.0
+            if holding != self.holding:
+                seen = f"red {probs['red']:.2f}, yellow {probs['yellow']:.2f}"
+                what = f"on (light head: {seen})" if holding else "off"
+                self.events.append(f"{obs.t_s:.2f}s: red-light hold {what}")
+            self.holding = holding
+        return pred["steer_rad"], speed
 
 
-def _driver_from_run(run: Path, name: str | None, brake_override: bool) -> ModelDriver:
-    return ModelDriver.from_run(run, name, brake_override=brake_override)
+def _driver_from_run(
+    run: Path, name: str | None, brake_override: bool, light_hold: bool = False
+) -> ModelDriver:
+    return ModelDriver.from_run(run, name, brake_override=brake_override, light_hold=light_hold)
