@@ -22,16 +22,17 @@ def tree_digest(root: Path) -> dict[str, str]:
     }
 
 
-def kill_after_first_scene_then_resume(out: Path, args: list[str]) -> subprocess.CompletedProcess:
-    """Start ``build-shards --out out *args``, SIGKILL it once a scene is done, check that
-    no manifest was published, then rerun the same command to the end."""
-    proc = subprocess.Popen(
-        [*BUILD, "--out", str(out), *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+def kill_after_first_scene_then_resume(
+    command: list[str], scenes_done: Path, published: Path
+) -> subprocess.CompletedProcess:
+    """Start ``command``, SIGKILL it once a file appears in ``scenes_done`` (where it marks
+    a finished scene), check that ``published`` (what a reader would see) does not exist
+    and that the mark is there, then rerun the same command to the end."""
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
-    while time.time() < deadline and not list(out.glob(".state/*.json")):
+    while time.time() < deadline and not list(scenes_done.glob("*.json")):
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert not (out / "manifest.json").exists()
-    return subprocess.run([*BUILD, "--out", str(out), *args], capture_output=True, text=True)
+    assert not published.exists() and list(scenes_done.glob("*.json"))
+    return subprocess.run(command, capture_output=True, text=True)

@@ -173,7 +173,8 @@ def test_killed_build_resumes_to_identical_output(nuscenes_root3, tmp_path):
     )
     assert whole.returncode == 0, whole.stderr
     out = tmp_path / "killed"
-    resumed = kill_after_first_scene_then_resume(out, args)
+    command = [*BUILD, "--out", str(out), *args]
+    resumed = kill_after_first_scene_then_resume(command, out / ".state", out / "manifest.json")
     assert resumed.returncode == 0, resumed.stderr
     assert "already done" in resumed.stdout
     assert _digest(out) == _digest(tmp_path / "whole")

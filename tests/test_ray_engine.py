@@ -136,9 +136,8 @@ def test_ray_build_resumes_after_a_killed_driver(ray_head, nuscenes_root3, tmp_p
     )
     assert local.returncode == 0, local.stderr
     out = tmp_path / "ray"
-    resumed = kill_after_first_scene_then_resume(
-        out, [*args, "--engine", "ray", "--address", ray_head]
-    )
+    command = [*BUILD, "--out", str(out), *args, "--engine", "ray", "--address", ray_head]
+    resumed = kill_after_first_scene_then_resume(command, out / ".state", out / "manifest.json")
     assert resumed.returncode == 0, resumed.stderr
     assert "already done" in resumed.stdout and "peak worker memory" in resumed.stdout
     assert tree_digest(out) == tree_digest(tmp_path / "local")

@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
-import time
 from dataclasses import replace
 
 import pytest
 
 from nova_data.town import nuscenes_export, waymo_export
-from tests.build_helpers import tree_digest
+from tests.build_helpers import kill_after_first_scene_then_resume, tree_digest
 
 SYNTH = [sys.executable, "-m", "nova_data_cli.main", "synth"]
 
@@ -99,18 +96,8 @@ def test_synth_killed_by_sigkill_resumes_with_the_same_command(tmp_path):
     assert done.returncode == 0, done.stderr
 
     out = tmp_path / "out"
-    proc = subprocess.Popen(
-        [*SYNTH, "--out", str(out), *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
     scenes_done = tmp_path / "out.partial" / ".resume" / "scenes"
-    deadline = time.time() + 240
-    while time.time() < deadline and not list(scenes_done.glob("*.json")):
-        time.sleep(0.02)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert not out.exists() and list(scenes_done.glob("*.json"))
-
-    again = subprocess.run([*SYNTH, "--out", str(out), *args], capture_output=True, text=True)
+    again = kill_after_first_scene_then_resume([*SYNTH, "--out", str(out), *args], scenes_done, out)
     assert again.returncode == 0, again.stderr
     assert "resuming" in again.stderr
     assert tree_digest(out) == tree_digest(whole)
