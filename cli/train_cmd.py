@@ -119,6 +119,20 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
     "yellow, red), labelled from the town's light schedule; synthetic-town shards only "
     "(0: no such head; docs/model.md).",
 )
+@click.option(
+    "--light-from",
+    type=click.Choice(["act", "camera"]),
+    default="act",
+    show_default=True,
+    help="What the light head reads: the action token, or the camera alone (a reader apart "
+    "from the policy; docs/model.md).",
+)
+@click.option(
+    "--train-added-only",
+    is_flag=True,
+    help="With --init: train only the parts this run adds (a head, the pool); the init "
+    "run's weights, and so its driving, stay as they were.",
+)
 def train_cmd(
     data,
     out,
@@ -144,6 +158,8 @@ def train_cmd(
     future_loss,
     colour_pool,
     light_loss,
+    light_from,
+    train_added_only,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
     from nova_data.model.train import TrainConfig, train
@@ -173,6 +189,8 @@ def train_cmd(
         future_loss=future_loss,
         colour_pool=colour_pool,
         light_loss=light_loss,
+        light_from=light_from,
+        train_added_only=train_added_only,
     )
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
 

@@ -80,9 +80,12 @@ class ModelConfig:
     future_steps: int = 8
     # Max-pooled conv features of the camera added to the <act> token (colour_pool.py).
     colour_pool: bool = False
-    # A head that classifies the light ahead (light_labels.LIGHT_CLASSES) from <act>,
-    # trained as an auxiliary loss (losses.light_loss) on the town's light states.
+    # A head that classifies the light ahead (light_labels.LIGHT_CLASSES), trained as an
+    # auxiliary loss (losses.light_loss) on the town's light states. light_from: what it
+    # reads, "act" (a linear layer on <act>) or "camera" (light_reader.py: the camera
+    # alone, apart from the policy).
     light_head: bool = False
+    light_from: str = "act"
     wheelbase_m: float = 2.588
     v_max_mps: float = 15.0
 
@@ -95,6 +98,8 @@ class ModelConfig:
             raise ConfigError("ego_min_stop_steps: must be between 1 and past_steps")
         if not 0 <= self.trainable_top <= self.backbone_layers:
             raise ConfigError("trainable_top: must be between 0 and backbone_layers")
+        if self.light_from not in ("act", "camera"):
+            raise ConfigError(f"light_from: {self.light_from!r} is not act or camera")
 
 
 PRESETS = {

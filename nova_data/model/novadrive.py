@@ -8,7 +8,8 @@ vision (256), depth (256), map (64), [ego], <act>, <reason>; the ego-history tok
 with ``cfg.goal_skip`` an MLP of the goal values is added to the action (GoalSkip);
 with ``cfg.colour_pool`` max-pooled conv features of the camera are added to <act>;
 with ``cfg.light_head`` "light_logits": (B, 4), the light ahead (none, green, yellow, red:
-light_labels.LIGHT_CLASSES) read from <act>.
+light_labels.LIGHT_CLASSES) read from <act>, or with ``cfg.light_from == "camera"`` from the
+camera alone (light_reader.py).
 Stage 1: goal queries attend over [vision; map]; stage 2: the refined goals attend over
 [vision; depth]. The backbone runs over [goal; vision; depth; map; <act>; <reason>].
 """
@@ -29,6 +30,7 @@ from nova_data.model.encoders import (
     ViTEncoder,
     _layer,
 )
+from nova_data.model.light_reader import LightReader
 
 __all__ = ["NovaDrive"]
 
@@ -62,9 +64,12 @@ class NovaDrive(nn.Module):
             if cfg.future_head
             else None
         )
-        # Linear, so that what it is trained to tell apart is there in <act> itself, for
-        # the action head to use.
-        self.light_head = nn.Linear(d, len(LIGHT_CLASSES)) if cfg.light_head else None
+        # On <act>: linear, so that what it is trained to tell apart is there in <act>
+        # itself, for the action head to use. From the camera: apart from the policy.
+        self.light_head = None
+        if cfg.light_head:
+            camera = cfg.light_from == "camera"
+            self.light_head = LightReader() if camera else nn.Linear(d, len(LIGHT_CLASSES))
         self.freeze_lower_layers()
 
     def freeze_lower_layers(self) -> None:
@@ -120,7 +125,8 @@ class NovaDrive(nn.Module):
             action = action + self.goal_skip(batch["goal_ids"])
         out = {"action": action, "rationale_logits": logits}
         if self.light_head is not None:
-            out["light_logits"] = self.light_head(act)
+            camera = cfg.light_from == "camera"
+            out["light_logits"] = self.light_head(batch["image"] if camera else act)
         if self.future_head is not None:
             path = self.future_head(act).view(B, cfg.future_steps, 2)
             out["future"] = path * FUTURE_UNIT_M

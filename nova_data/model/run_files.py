@@ -77,10 +77,10 @@ def open_metrics(path: Path, resume_step: int | None) -> IO[str]:
 ADDABLE_PARTS = ("future_head.", "colour_pool.", "light_head.")
 
 
-def load_init_weights(model: torch.nn.Module, path: Path, device) -> None:
+def load_init_weights(model: torch.nn.Module, path: Path, device) -> set[str]:
     """Start from another run's weights. A part this run adds (the future head, the colour
     pool, the light head) starts fresh; any other difference in the parameters is an error
-    that names the checkpoint."""
+    that names the checkpoint. Returns the names of the fresh parameters."""
     state = torch.load(path, map_location=device, weights_only=True)["model"]
     try:
         missing, unexpected = model.load_state_dict(state, strict=False)
@@ -92,3 +92,4 @@ def load_init_weights(model: torch.nn.Module, path: Path, device) -> None:
             f"init {path}: its weights do not fit this model (differing: {', '.join(other[:6])}"
             f"{' ...' if len(other) > 6 else ''}); train with the same model options"
         )
+    return set(missing)

@@ -70,6 +70,8 @@ class TrainConfig:
     future_loss: float = 0.0  # weight of the future-path head's loss (0: no head; losses.py)
     colour_pool: bool = False  # max-pooled camera features into <act> (model/colour_pool.py)
     light_loss: float = 0.0  # weight of the light head's loss (0: no head; light_labels.py)
+    light_from: str = "act"  # act | camera: what the light head reads (model/light_reader.py)
+    train_added_only: bool = False  # with init: train only the parts the init run lacks
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -87,6 +89,10 @@ class TrainConfig:
             raise ConfigError("balance_start: only means something with ego_history")
         if self.light_loss < 0:
             raise ConfigError("light_loss: must be >= 0")
+        if self.light_from not in ("act", "camera"):
+            raise ConfigError(f"light_from: {self.light_from!r} is not act or camera")
+        if self.train_added_only and self.init is None:
+            raise ConfigError("train_added_only: needs init (the run whose weights stay)")
         if self.epochs is None and self.steps is None:
             object.__setattr__(self, "epochs", 10)
 
@@ -128,6 +134,7 @@ def model_config_for(
     future_head: bool = False,
     colour_pool: bool = False,
     light_head: bool = False,
+    light_from: str = "act",
 ) -> ModelConfig:
     """The preset sized to the shards' dimensions (from their manifest)."""
     dims = manifest["dims"]
@@ -150,6 +157,7 @@ def model_config_for(
         future_head=future_head,
         colour_pool=colour_pool,
         light_head=light_head,
+        light_from=light_from,
         future_steps=dims.get("future_steps", PRESETS[preset].future_steps),
     )
     return apply_ablation(base, ablation)
@@ -200,6 +208,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         future_head=cfg.future_loss > 0,
         colour_pool=cfg.colour_pool,
         light_head=cfg.light_loss > 0,
+        light_from=cfg.light_from,
     )
     weights = LossWeights(
         smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1,
@@ -293,11 +302,19 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         return w
 
     model = NovaDrive(mcfg).to(device)
+    if cfg.init is not None:
+        added = load_init_weights(model, cfg.init, device)
+        if cfg.train_added_only:
+            if not added:
+                raise ConfigError(
+                    f"train_added_only: this run adds nothing to {cfg.init} (add a part: "
+                    "--future-loss, --colour-pool or --light-loss)"
+                )
+            for name, p in model.named_parameters():
+                p.requires_grad_(name in added)
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
     ckpt_path = out / "checkpoint.pt"
     step, epoch, skip = 0, 0, 0
-    if cfg.init is not None:
-        load_init_weights(model, cfg.init, device)
     if cfg.resume and ckpt_path.is_file():
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
         model.load_state_dict(state["model"])
