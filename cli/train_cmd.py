@@ -164,34 +164,37 @@ def train_cmd(
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
     from nova_data.model.train import TrainConfig, train
 
-    cfg = TrainConfig(
-        data=data[0] if len(data) == 1 else tuple(data),
-        out=out,
-        preset=preset,
-        epochs=epochs,
-        steps=steps,
-        batch_size=batch_size,
-        lr=lr,
-        ablation=ablation,
-        device=device,
-        resume=resume,
-        init=init,
-        seed=seed,
-        val_every=val_every,
-        lr_schedule=lr_schedule,
-        balance_steer=balance_steer,
-        balance_start=balance_start,
-        speed_loss=speed_loss,
-        ego_history=ego_history,
-        ego_min_stop_steps=ego_min_stop_steps,
-        speed_target=speed_target,
-        goal_skip=goal_skip,
-        future_loss=future_loss,
-        colour_pool=colour_pool,
-        light_loss=light_loss,
-        light_from=light_from,
-        train_added_only=train_added_only,
-    )
+    try:  # a bad combination of options is the user's to fix: a message, not a traceback
+        cfg = TrainConfig(
+            data=data[0] if len(data) == 1 else tuple(data),
+            out=out,
+            preset=preset,
+            epochs=epochs,
+            steps=steps,
+            batch_size=batch_size,
+            lr=lr,
+            ablation=ablation,
+            device=device,
+            resume=resume,
+            init=init,
+            seed=seed,
+            val_every=val_every,
+            lr_schedule=lr_schedule,
+            balance_steer=balance_steer,
+            balance_start=balance_start,
+            speed_loss=speed_loss,
+            ego_history=ego_history,
+            ego_min_stop_steps=ego_min_stop_steps,
+            speed_target=speed_target,
+            goal_skip=goal_skip,
+            future_loss=future_loss,
+            colour_pool=colour_pool,
+            light_loss=light_loss,
+            light_from=light_from,
+            train_added_only=train_added_only,
+        )
+    except NovaDataError as exc:
+        raise click.ClickException(str(exc)) from exc
     with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
 
         def progress(row: dict) -> None:
