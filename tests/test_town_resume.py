@@ -97,7 +97,8 @@ def test_synth_killed_by_sigkill_resumes_with_the_same_command(tmp_path):
 
     out = tmp_path / "out"
     scenes_done = tmp_path / "out.partial" / ".resume" / "scenes"
-    again = kill_after_first_scene_then_resume([*SYNTH, "--out", str(out), *args], scenes_done, out)
+    command = [*SYNTH, "--out", str(out), *args]
+    again = kill_after_first_scene_then_resume(command, scenes_done, out, expect_mark=True)
     assert again.returncode == 0, again.stderr
     assert "resuming" in again.stderr
     assert tree_digest(out) == tree_digest(whole)
