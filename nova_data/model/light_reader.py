@@ -8,12 +8,12 @@ cell), then a 256 -> 64 -> 4 MLP.
 
 Why a reader apart from the policy: the head on ``<act>`` (``--light-from act``) sees the
 ego-history token too, and in the training drives a car that has stood for a while is
-mostly waiting at red, so that head learnt "standing -> red": in closed loop it named red
-at a green light, and at the start of an episode (the car at rest) with no light in
-sight, and a hold gated on it never let go (docs/scoring.md, "A light reader apart from
-the policy"). This one sees the pixels alone, so only what the camera shows can decide
-its answer; and its loss trains nothing else, so adding it to a trained run
-(``--init RUN --train-added-only``) leaves the driving exactly as it was.
+mostly waiting at red, and in closed loop that head went on naming red for a car standing
+at the line after the light had turned green, so a hold gated on it never let go
+(docs/scoring.md, "A light reader apart from the policy"). This one sees the pixels
+alone, so only what the camera shows can decide its answer; and its loss trains nothing
+else, so adding it to a trained run (``--init RUN --train-added-only``) leaves the
+driving exactly as it was.
 """
 
 from __future__ import annotations
