@@ -8,7 +8,14 @@ from pathlib import Path
 import click
 
 from nova_data.errors import NovaDataError
-from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACES, SPEED_TARGETS
+from nova_data.model.config import (
+    ABLATIONS,
+    LIGHT_SOURCES,
+    LR_SCHEDULES,
+    PRESETS,
+    SPEED_SPACES,
+    SPEED_TARGETS,
+)
 
 
 @click.command("train")
@@ -121,7 +128,7 @@ from nova_data.model.config import ABLATIONS, LR_SCHEDULES, PRESETS, SPEED_SPACE
 )
 @click.option(
     "--light-from",
-    type=click.Choice(["act", "camera"]),
+    type=click.Choice(LIGHT_SOURCES),
     default="act",
     show_default=True,
     help="What the light head reads: the action token, or the camera alone (a reader apart "

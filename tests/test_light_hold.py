@@ -10,7 +10,12 @@ from nova_data_cli.main import cli
 
 from nova_data.errors import ConfigError
 from nova_data.scoring.closed_loop import MODEL_TOWN, run_episodes
-from nova_data.scoring.controllers import HOLD_BELOW_MPS, ModelDriver, light_hold_speed
+from nova_data.scoring.controllers import (
+    HOLD_BELOW_MPS,
+    ModelDriver,
+    holds_at_light,
+    light_hold_speed,
+)
 
 RED = {"none": 0.05, "green": 0.05, "yellow": 0.1, "red": 0.8}
 GREEN = {"none": 0.05, "green": 0.85, "yellow": 0.05, "red": 0.05}
@@ -25,6 +30,9 @@ def test_the_hold_stops_a_slow_ego_at_red_or_yellow_only():
     split = {"none": 0.3, "green": 0.0, "yellow": 0.3, "red": 0.4}
     assert light_hold_speed(0.2, slow, split) == 0.0
     assert light_hold_speed(0.2, slow, {**split, "none": 0.6, "yellow": 0.0}) == 0.2
+    # The on/off state the episode log reports is the same rule, whatever the command.
+    assert holds_at_light(slow, RED) and holds_at_light(slow, split)
+    assert not holds_at_light(fast, RED) and not holds_at_light(slow, GREEN)
 
 
 @pytest.fixture(scope="module")

@@ -11,6 +11,7 @@ __all__ = [
     "EGO_STOPPED_MPS",
     "FUTURE_UNIT_M",
     "LIGHT_CLASSES",
+    "LIGHT_SOURCES",
     "LR_SCHEDULES",
     "PRESETS",
     "SPEED_SPACES",
@@ -31,6 +32,10 @@ FUTURE_UNIT_M = 10.0
 # The light head's classes (light_labels.py): no signalled stop line within 45 m ahead,
 # or the colour of the one the ego drives towards.
 LIGHT_CLASSES = ("none", "green", "yellow", "red")
+
+# What the light head reads (ModelConfig.light_from): the action token, or the camera
+# alone (light_reader.py).
+LIGHT_SOURCES = ("act", "camera")
 
 # Training choices, here (torch-free) so the CLI offers the same names train.py checks.
 LR_SCHEDULES = ("constant", "cosine")  # train.learning_rate
@@ -98,8 +103,8 @@ class ModelConfig:
             raise ConfigError("ego_min_stop_steps: must be between 1 and past_steps")
         if not 0 <= self.trainable_top <= self.backbone_layers:
             raise ConfigError("trainable_top: must be between 0 and backbone_layers")
-        if self.light_from not in ("act", "camera"):
-            raise ConfigError(f"light_from: {self.light_from!r} is not act or camera")
+        if self.light_from not in LIGHT_SOURCES:
+            raise ConfigError(f"light_from: {self.light_from!r} is not one of {LIGHT_SOURCES}")
 
 
 PRESETS = {

@@ -26,6 +26,7 @@ from nova_data.errors import ConfigError, ShardError
 from nova_data.model.balance import StartBalance, SteerBalance
 from nova_data.model.config import (
     LIGHT_CLASSES,
+    LIGHT_SOURCES,
     LR_SCHEDULES,
     PRESETS,
     SPEED_SPACES,
@@ -89,8 +90,8 @@ class TrainConfig:
             raise ConfigError("balance_start: only means something with ego_history")
         if self.light_loss < 0:
             raise ConfigError("light_loss: must be >= 0")
-        if self.light_from not in ("act", "camera"):
-            raise ConfigError(f"light_from: {self.light_from!r} is not act or camera")
+        if self.light_from not in LIGHT_SOURCES:
+            raise ConfigError(f"light_from: {self.light_from!r} is not one of {LIGHT_SOURCES}")
         if self.train_added_only and self.init is None:
             raise ConfigError("train_added_only: needs init (the run whose weights stay)")
         if self.epochs is None and self.steps is None:

@@ -29,6 +29,7 @@ __all__ = [
     "Expert",
     "LaneFollower",
     "ModelDriver",
+    "holds_at_light",
     "light_hold_speed",
 ]
 
@@ -87,17 +88,23 @@ class LaneFollower:
         return steer, max(d.state.speed_mps + accel * env.dt_s, 0.0)
 
 
+def holds_at_light(ego_speed_mps: float, light_probs: dict[str, float]) -> bool:
+    """Whether the red-light hold is on: the ego drives below HOLD_BELOW_MPS and the
+    model's light head (``train --light-loss``) gives the light ahead more than even odds
+    of red or yellow. It reads only the model's own camera-learnt head, never the town's
+    light state."""
+    stop_odds = light_probs.get("red", 0.0) + light_probs.get("yellow", 0.0)
+    return ego_speed_mps < HOLD_BELOW_MPS and stop_odds > 0.5
+
+
 def light_hold_speed(
     speed_mps: float, ego_speed_mps: float, light_probs: dict[str, float]
 ) -> float:
-    """The red-light hold: the commanded speed (m/s), or 0 while the ego drives below
-    HOLD_BELOW_MPS and the model's light head (``train --light-loss``) gives the light
-    ahead more than even odds of red or yellow. Why: a model that stops at a red line and
-    then creeps (commands of 0.03-0.2 m/s) carries its bumper over the line at red
-    (docs/scoring.md); the hold makes its stop a stop until the head sees green. It reads
-    only the model's own camera-learnt head, never the town's light state."""
-    stop_odds = light_probs.get("red", 0.0) + light_probs.get("yellow", 0.0)
-    return 0.0 if ego_speed_mps < HOLD_BELOW_MPS and stop_odds > 0.5 else speed_mps
+    """The red-light hold: the commanded speed (m/s), or 0 while :func:`holds_at_light`.
+    Why: a model that stops at a red line and then creeps (commands of 0.03-0.2 m/s)
+    carries its bumper over the line at red (docs/scoring.md); the hold makes its stop a
+    stop until the head sees green."""
+    return 0.0 if holds_at_light(ego_speed_mps, light_probs) else speed_mps
 
 
 class ModelDriver:
@@ -226,9 +233,9 @@ class ModelDriver:
         speed = pred["speed_mps"]
         if self.light_hold:
             probs = pred["light_probs"]
+            holding = holds_at_light(obs.speed_mps, probs)
             speed = light_hold_speed(speed, obs.speed_mps, probs)
             self.hold_steps += speed != pred["speed_mps"]
-            holding = light_hold_speed(1.0, obs.speed_mps, probs) == 0.0
             if holding != self.holding:
                 seen = f"red {probs['red']:.2f}, yellow {probs['yellow']:.2f}"
                 what = f"on (light head: {seen})" if holding else "off"
