@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop clean
+.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop bench-score-workers clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -68,6 +68,9 @@ bench-model: install
 
 bench-closed-loop: install
 	$(PY) benchmarks/bench_closed_loop.py $(if $(RUN),--run $(RUN))
+
+bench-score-workers: install
+	$(PY) benchmarks/bench_score_workers.py $(if $(RUN),--run $(RUN))
 
 bench-scale: install
 	$(PY) benchmarks/bench_scale.py
