@@ -36,6 +36,8 @@ def main() -> None:
     parser.add_argument("--cap-s", type=float, default=20.0, help="seconds of driving at most")
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args()
+    if args.workers < 2:
+        parser.error("--workers: compare 1 process against 2 or more")
     limit_threads()
     walls, results = {}, {}
     for workers in (1, args.workers):
