@@ -551,6 +551,36 @@ def test_train_on_two_dataset_folders(built_dataset, tmp_path):
     assert driver.cfg.image_size == (64, 64)  # the shards' record config, from the first
 
 
+def test_a_run_folder_is_scored_without_its_training_shards(built_dataset, tmp_path):
+    """config.json holds the record config, so `score` builds the model's records the way
+    its shards were built after they are gone; a run from before that reads the manifest,
+    and says which one it needs when it is not there."""
+    import shutil
+
+    from nova_data.scoring.controllers import ModelDriver
+
+    shards = tmp_path / "shards"
+    shutil.copytree(built_dataset, shards, ignore=shutil.ignore_patterns("_source"))
+    manifest = json.loads((shards / "manifest.json").read_text())
+    run = tmp_path / "run"
+    args = ["train", "--data", str(shards), "--out", str(run), "--steps", "1"]
+    result = CliRunner().invoke(cli, [*args, "--batch-size", "4"])
+    assert result.exit_code == 0, result.output
+    config = json.loads((run / "config.json").read_text())
+    assert config["record"] == manifest["config"]["record"]
+    old_style = tmp_path / "old_run"
+    shutil.copytree(run, old_style)
+    del config["record"]
+    (old_style / "config.json").write_text(json.dumps(config))
+    # Before the shards go, the old-style run reads the same config from their manifest.
+    assert ModelDriver.from_run(old_style).cfg == ModelDriver.from_run(run).cfg
+    shutil.rmtree(shards)
+    driver = ModelDriver.from_run(run)
+    assert driver.cfg.image_size == (64, 64)
+    with pytest.raises(ConfigError, match=r"manifest\.json"):
+        ModelDriver.from_run(old_style)
+
+
 def test_future_loss_is_zero_on_the_path_and_skips_steps_past_the_log():
     from nova_data.model.losses import future_loss
 

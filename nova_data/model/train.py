@@ -327,6 +327,10 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
             {
                 "train": {**asdict(cfg), "data": _folders_json(cfg.data)},
                 "model": asdict(mcfg),
+                # The record config the inputs were built with: a driver that builds
+                # records itself (score's closed loop) needs it, and with it here the
+                # run folder is scored without its training shards on the disk.
+                "record": manifest["config"]["record"],
             },
             default=str,
             indent=1,
