@@ -20,7 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from nova_data.engine import limit_threads
-from nova_data.town.config import TownConfig
+from nova_data.town.config import TownConfig, build_town_config
 from nova_data.town.drive import record_drive
 from nova_data.town.nuscenes_export import export_nuscenes
 from nova_data.town.sensors import SensorRig
@@ -74,11 +74,31 @@ def main() -> None:
         shutil.rmtree(tmp)
     rows["nuScenes export, 1 worker (sensor frames/s)"] = per_workers[1]
     rows["nuScenes export, 2 workers (sensor frames/s)"] = per_workers[2]
+    # build-shards' own town (camera at the 2 Hz key rate), with and without the LiDAR
+    # sweep files between key frames, which a build that accumulates none never reads.
+    per_sweeps = {}
+    for sweep_files in (True, False):
+        town_cfg = build_town_config((3, 3), duration, 1.5, "stop_sign", sweep_files=sweep_files)
+        tmp = Path(tempfile.mkdtemp(prefix="nova-bench-"))
+        t = time.perf_counter()
+        export_nuscenes(tmp / "out", town_cfg, 0, 2, workers=1)
+        per_sweeps[sweep_files] = (
+            2 * (duration * 2 + 1) / (time.perf_counter() - t),
+            sum(p.stat().st_size for p in (tmp / "out").rglob("*") if p.is_file()) / 2,
+        )
+        shutil.rmtree(tmp)
+    rows["build-shards' town, 1 worker, with sweep files (key frames/s)"] = per_sweeps[True][0]
+    rows["build-shards' town, 1 worker, key frames only (key frames/s)"] = per_sweeps[False][0]
     print(f"| stage ({os.cpu_count()} CPUs, {'quick' if args.quick else 'full'}) | per second |")
     print("| --- | ---: |")
     for name, value in rows.items():
         print(f"| {name} | {value:,.1f} |")
     print(f"\n2-worker / 1-worker export speed-up: {per_workers[2] / per_workers[1]:.2f}x")
+    print(
+        "build-shards' town without / with sweep files: "
+        f"{per_sweeps[False][0] / per_sweeps[True][0]:.2f}x the key frames per second, "
+        f"{per_sweeps[False][1] / 1e6:.0f} MB against {per_sweeps[True][1] / 1e6:.0f} MB per scene"
+    )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
 

@@ -148,6 +148,10 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
         name += f"-grid{cfg.town_grid[0]}x{cfg.town_grid[1]}"
     if cfg.town_three_way != "stop_sign":
         name += "-lights3way"
+    # A build that accumulates no sweeps reads only the key frames' LiDAR files.
+    sweep_files = cfg.sweeps > 0
+    if not sweep_files:
+        name += "-keyframes"
     if store.local is not None:
         root = store.local / "_source" / name
     else:
@@ -156,7 +160,11 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
         root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "nova-data" / name
     if not (root / cfg.version).is_dir():
         town = build_town_config(
-            cfg.town_grid, cfg.town_duration_s, cfg.town_drift_m, cfg.town_three_way
+            cfg.town_grid,
+            cfg.town_duration_s,
+            cfg.town_drift_m,
+            cfg.town_three_way,
+            sweep_files=sweep_files,
         )
         log.info("synthesising %d town scenes into %s", cfg.town_scenes, root)
         export_nuscenes(

@@ -364,19 +364,24 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
         BuildConfig(out=tmp_path / "out", town_scenes=3, town_drift_m=1.5),  # reused
         BuildConfig(out=tmp_path / "out", town_scenes=3, town_grid=(4, 4), town_seed=4),
         BuildConfig(out=tmp_path / "out", town_scenes=3, town_three_way="traffic_light"),
+        BuildConfig(out=tmp_path / "out", town_scenes=3, sweeps=2),
     ):
         _dataroot(cfg, store)
+    r = f"town-r{DRIVE_REVISION}"
     assert made == [
-        (f"town-r{DRIVE_REVISION}-seed0-2x20s", 0.0, 2),
-        (f"town-r{DRIVE_REVISION}-seed0-3x20s", 0.0, 3),
-        (f"town-r{DRIVE_REVISION}-seed0-3x20s-drift1.5m", 1.5, 3),
-        (f"town-r{DRIVE_REVISION}-seed4-3x20s-grid4x4", 0.0, 3),
-        (f"town-r{DRIVE_REVISION}-seed0-3x20s-lights3way", 0.0, 3),
+        (f"{r}-seed0-2x20s-keyframes", 0.0, 2),
+        (f"{r}-seed0-3x20s-keyframes", 0.0, 3),
+        (f"{r}-seed0-3x20s-drift1.5m-keyframes", 1.5, 3),
+        (f"{r}-seed4-3x20s-grid4x4-keyframes", 0.0, 3),
+        (f"{r}-seed0-3x20s-lights3way-keyframes", 0.0, 3),
+        (f"{r}-seed0-3x20s", 0.0, 3),  # accumulating sweeps: their files are written
     ]
-    assert [t.three_way_control for t in towns] == ["stop_sign"] * 4 + ["traffic_light"]
+    assert [t.three_way_control for t in towns].count("traffic_light") == 1
+    assert towns[4].three_way_control == "traffic_light"
+    assert [t.lidar_sweep_files for t in towns] == [False] * 5 + [True]
     # The 4 x 4 grid has 24 roads to the default's 12: twice the moving traffic.
     default = towns[0]
-    assert (towns[-2].grid, towns[-2].vehicles, towns[-2].pedestrians) == (
+    assert (towns[3].grid, towns[3].vehicles, towns[3].pedestrians) == (
         (4, 4),
         2 * default.vehicles,
         2 * default.pedestrians,

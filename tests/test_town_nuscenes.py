@@ -187,3 +187,38 @@ def test_refuses_a_non_empty_output_and_leaves_it_alone(small_town_config, tmp_p
         export_nuscenes(out, small_town_config, 0, 1)
     assert (out / "keep.txt").read_text() == "mine"
     assert not (tmp_path / "taken.partial").exists()
+
+
+def test_without_sweep_files_the_key_frames_and_the_shards_are_the_same(
+    small_town_config, small_record_config, tmp_path
+):
+    """`lidar_sweep_files=False` (build-shards' town when it accumulates no sweeps) skips
+    rendering and writing the sweeps between key frames and nothing else: the same tables
+    (every sweep's row and pose), the same key-frame files, the same shards; asking for a
+    sweep's points is an error that names its file."""
+    from nova_data.build import BuildConfig, build_shards
+    from nova_data.errors import SourceError
+    from nova_data.sources.nuscenes.source import NuScenesSource
+    from tests.build_helpers import tree_digest
+
+    config = replace(small_town_config, scene_duration_s=1.5, camera_hz=2.0, image_size=(480, 270))
+    full = export_nuscenes(tmp_path / "full", config, 0, 1)
+    keys = export_nuscenes(tmp_path / "keys", replace(config, lidar_sweep_files=False), 0, 1)
+    full_files, key_files = _digest(full), _digest(keys)
+    assert any(name.startswith("sweeps/") for name in full_files)
+    assert not any(name.startswith("sweeps/") for name in key_files)
+    assert key_files == {k: v for k, v in full_files.items() if not k.startswith("sweeps/")}
+    rows = _table(keys, "sample_data")
+    assert sum(not r["is_key_frame"] for r in rows) >= 9  # the sweeps' rows stay
+    shards = {}
+    for name, root in (("full", full), ("keys", keys)):
+        out = tmp_path / f"ds-{name}"
+        cfg = BuildConfig(out=out, source="nuscenes", root=root, record=small_record_config)
+        result = build_shards(cfg)
+        assert not result.errors and not result.failed and result.records > 0
+        shards[name] = {k: v for k, v in tree_digest(out).items() if k != "manifest.json"}
+    assert shards["full"] == shards["keys"] and len(shards["full"]) > 0
+    source = NuScenesSource(keys, VERSION, dataset="synthetic")
+    (scene,) = source.scene_names()
+    with pytest.raises(SourceError, match=r"sweeps/LIDAR_TOP/.*\.pcd\.bin: LiDAR file is missing"):
+        source.load(scene, sweeps=2)

@@ -107,6 +107,13 @@ class TownConfig:
             at 3-way junctions make a training town where most routes meet a light
             (docs/cli-build-shards.md); the town's geometry and every random draw stay
             the same, since the control draws nothing.
+        lidar_sweep_files: render and write the point files of the LiDAR sweeps between
+            key frames (nuScenes export). False writes only the key frames' files and
+            keeps every sweep's sample_data and ego_pose row, as nuScenes' own
+            "Keyframe blobs" download does: the 20 Hz pose track is whole, and a
+            reader that asks for a sweep's points gets a missing-file error naming it.
+            build-shards synthesises its town so unless it accumulates sweeps (9 in 10
+            LiDAR renders and ~90 % of the source's bytes are sweeps it never reads).
     """
 
     grid: tuple[int, int] = (3, 3)
@@ -127,6 +134,7 @@ class TownConfig:
     ego_drift_m: float = 0.0
     stop_sign_wait_s: float = 3.0
     three_way_control: str = "stop_sign"
+    lidar_sweep_files: bool = True
 
     def __post_init__(self) -> None:
         if self.location not in LOCATIONS:
@@ -178,17 +186,25 @@ def town_with_grid(config: TownConfig, grid: tuple[int, int]) -> TownConfig:
 
 
 def build_town_config(
-    grid: tuple[int, int], duration_s: float, drift_m: float, three_way: str
+    grid: tuple[int, int],
+    duration_s: float,
+    drift_m: float,
+    three_way: str,
+    *,
+    sweep_files: bool = True,
 ) -> TownConfig:
     """The town ``build-shards`` synthesises for its default source (BuildConfig's
     ``town_*`` options): ``grid`` junctions, scenes of ``duration_s`` s, recovery pushes of
     ``drift_m`` m, ``three_way`` control; the camera at the 2 Hz key rate, since records use
-    key frames only. One place, so that what reads the town back (the light labels of
-    model/light_labels.py) rebuilds the same one."""
+    key frames only; ``sweep_files`` False writes no LiDAR sweep files between key frames
+    (``TownConfig.lidar_sweep_files``: for a build that accumulates none). One place, so
+    that what reads the town back (the light labels of model/light_labels.py) rebuilds the
+    same one: neither option changes the town, its drives or its lights."""
     return replace(
         town_with_grid(TownConfig(), tuple(grid)),
         scene_duration_s=duration_s,
         camera_hz=2.0,
         ego_drift_m=drift_m,
         three_way_control=three_way,
+        lidar_sweep_files=sweep_files,
     )

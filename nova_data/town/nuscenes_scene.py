@@ -99,15 +99,19 @@ class SceneWriter:
         )
         lidar_scans = {}
         for k, t in enumerate(lidar_t):
-            scan = self.rig.lidar(log.world_from_ego(t), log.boxes(t))
             key = k % KEY_EVERY == 0
             fname = self._file("LIDAR_TOP", t, key, "pcd.bin")
-            (self.root / fname).write_bytes(scan.points_lidar.astype("<f4").tobytes())
+            # Without sweep files a sweep keeps its rows (and so the 20 Hz pose track) but
+            # is not rendered: the scan is a pure function of the pose and the boxes, so
+            # the key frames come out the same either way.
+            if key or self.config.lidar_sweep_files:
+                scan = self.rig.lidar(log.world_from_ego(t), log.boxes(t))
+                (self.root / fname).write_bytes(scan.points_lidar.astype("<f4").tobytes())
+                if key:
+                    lidar_scans[k // KEY_EVERY] = scan
             self._sample_data(
                 "LIDAR_TOP", k, t, key, fname, sample_tokens, key_t, cams["LIDAR_TOP"], log, 0, 0
             )
-            if key:
-                lidar_scans[k // KEY_EVERY] = scan
         cam_dt = 1.0 / self.config.camera_hz
         per_key = round(self.config.camera_hz / 2.0)
         n_cam = math.floor((lidar_t[-1] - t_first + CAMERA_LEAD_S + 1e-9) / cam_dt) + 1
