@@ -57,3 +57,49 @@ def test_a_new_run_starts_the_metrics_empty_and_a_bad_middle_line_is_an_error(tm
     with open_metrics(path, resume_step=None) as fh:
         assert fh.tell() == 0
     assert path.read_text() == ""
+
+
+def test_a_packed_run_drives_as_the_run_and_starts_runs_but_does_not_resume(
+    built_dataset, tmp_path
+):
+    """pack_run: the weights alone and the record config; the same predictions, scored
+    without the shards, --init from it; --resume on it is refused with the reason."""
+    import shutil
+
+    from click.testing import CliRunner
+    from nova_data_cli.main import cli
+
+    from nova_data.dataset import ShardDataset
+    from nova_data.model.inference import Policy
+    from nova_data.model.run_files import pack_run
+    from nova_data.scoring.controllers import ModelDriver
+
+    shards = tmp_path / "shards"
+    shutil.copytree(built_dataset, shards, ignore=shutil.ignore_patterns("_source"))
+    run, packed = tmp_path / "run", tmp_path / "packed"
+    train = ["train", "--data", str(shards), "--out", str(run), "--steps", "2"]
+    result = CliRunner().invoke(cli, [*train, "--batch-size", "4"])
+    assert result.exit_code == 0, result.output
+    old_style = json.loads((run / "config.json").read_text())
+    del old_style["record"]  # a run from before config.json held it: read from the manifest
+    (run / "config.json").write_text(json.dumps(old_style))
+    pack_run(run, packed)
+    assert (packed / "checkpoint.pt").stat().st_size < (run / "checkpoint.pt").stat().st_size / 2
+    assert json.loads((packed / "summary.json").read_text()) == json.loads(
+        (run / "summary.json").read_text()
+    )
+    sample = ShardDataset(shards)[0]
+    assert Policy.load(packed).predict(sample) == Policy.load(run).predict(sample)
+    with pytest.raises(ConfigError, match="already exists"):
+        pack_run(run, packed)
+    shutil.rmtree(shards)
+    assert ModelDriver.from_run(packed).cfg.image_size == (64, 64)
+    with pytest.raises(ConfigError, match="manifest"):
+        ModelDriver.from_run(run)
+    resumed = ["train", "--data", str(built_dataset), "--out", str(packed), "--steps", "3"]
+    result = CliRunner().invoke(cli, [*resumed, "--batch-size", "4", "--resume"])
+    assert result.exit_code != 0 and "packed run" in result.output
+    started = ["train", "--data", str(built_dataset), "--out", str(tmp_path / "next")]
+    init = ["--steps", "1", "--batch-size", "4", "--init", str(packed / "checkpoint.pt")]
+    result = CliRunner().invoke(cli, [*started, *init])
+    assert result.exit_code == 0, result.output

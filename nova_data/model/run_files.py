@@ -1,5 +1,6 @@
 """The files of a training run that a kill must not break: ``checkpoint.pt`` and
-``metrics.jsonl``; and a checkpoint read back as another run's starting weights.
+``metrics.jsonl``; a checkpoint read back as another run's starting weights; the record
+config a run's inputs were built with; and a run packed (weights alone) to be shared.
 
 A run is killed at any moment (Ctrl-C, a pre-empted node, a full disk) and resumed with
 ``--resume``; ``nova-data score`` may read the checkpoint while the run still writes it.
@@ -19,7 +20,14 @@ import torch
 
 from nova_data.errors import ConfigError
 
-__all__ = ["ADDABLE_PARTS", "load_init_weights", "open_metrics", "save_checkpoint"]
+__all__ = [
+    "ADDABLE_PARTS",
+    "load_init_weights",
+    "open_metrics",
+    "pack_run",
+    "run_record_config",
+    "save_checkpoint",
+]
 
 log = logging.getLogger(__name__)
 
@@ -93,3 +101,53 @@ def load_init_weights(model: torch.nn.Module, path: Path, device) -> set[str]:
             f"{' ...' if len(other) > 6 else ''}); train with the same model options"
         )
     return set(missing)
+
+
+def run_record_config(run: Path) -> dict:
+    """The record config (a dict, as in a manifest) of the shards a run was trained on:
+    from the run's config.json, or, for runs trained before config.json held it, from the
+    manifest of its first training folder (several folders share one record config: the
+    dataset checks it). ConfigError naming the run and the folder when neither has it."""
+    config = json.loads((run / "config.json").read_text())
+    if "record" in config:
+        return config["record"]
+    data = config["train"]["data"]
+    first = Path(data if isinstance(data, str) else data[0])
+    manifest = first / "manifest.json"
+    if not manifest.is_file():
+        raise ConfigError(
+            f"{run}: its config.json predates the record config in it, and the manifest "
+            f"of its training shards ({manifest}) is not there to read it from"
+        )
+    return json.loads(manifest.read_text())["config"]["record"]
+
+
+def pack_run(run: Path, out: Path) -> Path:
+    """A copy of the training run ``run`` to share or ship: ``config.json`` (with the record
+    config in it, read from the training manifest for a run from before config.json held
+    it), ``summary.json`` and ``metrics.jsonl`` as they are, and ``checkpoint.pt`` with the
+    model's weights and step alone (no optimizer state: about a third of the size). It
+    scores, loads as a Policy and starts another run (``--init``) as the run does; it
+    cannot be resumed. Written beside ``out`` and renamed into place; refuses an ``out``
+    that exists. Returns ``out``."""
+    run, out = Path(run), Path(out)
+    if out.exists():
+        raise ConfigError(f"{out}: already exists; choose a new folder to pack {run} into")
+    config = json.loads((run / "config.json").read_text())
+    config["record"] = run_record_config(run)
+    state = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=True)
+    tmp = out.with_name(out.name + ".partial")
+    tmp.mkdir(parents=True, exist_ok=True)
+    try:
+        (tmp / "config.json").write_text(json.dumps(config, indent=1))
+        for name in ("summary.json", "metrics.jsonl"):
+            if (run / name).is_file():
+                (tmp / name).write_bytes((run / name).read_bytes())
+        torch.save({"model": state["model"], "step": state["step"]}, tmp / "checkpoint.pt")
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            for f in tmp.iterdir():
+                f.unlink()
+            tmp.rmdir()
+    return out

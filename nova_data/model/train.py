@@ -318,6 +318,11 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     step, epoch, skip = 0, 0, 0
     if cfg.resume and ckpt_path.is_file():
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
+        if "optimizer" not in state:
+            raise ConfigError(
+                f"{ckpt_path}: holds the weights alone (a packed run), so it cannot be "
+                "resumed; start a new run from it with --init"
+            )
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         step, epoch, skip = int(state["step"]), int(state["epoch"]), int(state["samples_in_epoch"])

@@ -7,7 +7,6 @@ code build-shards uses) and then into tensors with ``dataset.to_tensors``.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -156,6 +155,8 @@ class ModelDriver:
         if name is None:
             name = cls.name + " + safety override" * brake_override
             name += " + red-light hold" * light_hold
+        from nova_data.model.run_files import run_record_config
+
         record_cfg = RecordConfig.from_dict(run_record_config(Path(run)))
         driver = cls(policy, record_cfg, name, light_hold=light_hold)
         driver._from_run = from_run
@@ -238,25 +239,6 @@ class ModelDriver:
                 self.events.append(f"{obs.t_s:.2f}s: red-light hold {what}")
             self.holding = holding
         return pred["steer_rad"], speed
-
-
-def run_record_config(run: Path) -> dict:
-    """The record config (a dict, as in a manifest) of the shards a run was trained on:
-    from the run's config.json, or, for runs trained before config.json held it, from the
-    manifest of its first training folder (several folders share one record config: the
-    dataset checks it). ConfigError naming the run and the folder when neither has it."""
-    config = json.loads((run / "config.json").read_text())
-    if "record" in config:
-        return config["record"]
-    data = config["train"]["data"]
-    first = Path(data if isinstance(data, str) else data[0])
-    manifest = first / "manifest.json"
-    if not manifest.is_file():
-        raise ConfigError(
-            f"{run}: its config.json predates the record config in it, and the manifest "
-            f"of its training shards ({manifest}) is not there to read it from"
-        )
-    return json.loads(manifest.read_text())["config"]["record"]
 
 
 def _driver_from_run(
