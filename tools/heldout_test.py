@@ -14,7 +14,8 @@ sign test gives p < 0.05).
     python tools/heldout_test.py compare heldout/hold heldout/lf --first 150 --episodes 100
 
 Each chunk is ``OUT/episodes-FIRST-LAST.json`` (a summarize() row, per-episode details
-included); a chunk already written is refused rather than driven twice. ``compare``
+included: success, SPL, reason, events; the driven paths only with ``--keep-paths``, they
+are ~50 kB an episode); a chunk already written is refused rather than driven twice. ``compare``
 fails unless both sides hold exactly the episodes asked for.
 """
 
@@ -48,6 +49,10 @@ def _drive(args: argparse.Namespace) -> None:
             first_episode=args.first,
             workers=args.workers,
         )
+    if not args.keep_paths:  # the paths are most of the bytes; the test needs none of them
+        for episode in row["episodes_detail"]:
+            episode.pop("trajectory", None)
+            episode.pop("route_xy", None)
     args.out.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial")
     tmp.write_text(json.dumps(row, indent=1))
@@ -101,6 +106,9 @@ def main() -> None:
     drive.add_argument("--episodes", type=int, required=True)
     drive.add_argument("--out", type=Path, required=True)
     drive.add_argument("--workers", type=int, default=1)
+    drive.add_argument(
+        "--keep-paths", action="store_true", help="keep each episode's trajectory and route"
+    )
     compare = sub.add_parser("compare", help="join the chunks and apply the paired test")
     compare.add_argument("model", type=Path)
     compare.add_argument("baseline", type=Path)
