@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop bench-score-workers clean
+.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -71,6 +71,10 @@ bench-closed-loop: install
 
 bench-score-workers: install
 	$(PY) benchmarks/bench_score_workers.py $(if $(RUN),--run $(RUN))
+
+# DATA: town shards; INIT: a checkpoint of the recipe's options without a light head.
+bench-reader-steps: install
+	$(PY) benchmarks/bench_reader_steps.py --data $(DATA) --init $(INIT)
 
 bench-scale: install
 	$(PY) benchmarks/bench_scale.py

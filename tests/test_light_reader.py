@@ -62,6 +62,48 @@ def test_a_reader_added_to_a_run_leaves_its_driving_as_it_was(town_shards, tmp_p
     assert new["light"] in LIGHT_CLASSES
 
 
+def test_a_reader_trained_alone_skips_the_policy_and_learns_the_same_weights(
+    town_shards, tmp_path, monkeypatch
+):
+    """Its steps run the reader alone (train.READER_ONLY_STEPS): the weights are those the
+    whole model's steps give, bit for bit, and do not depend on the frozen policy's; the
+    final validation still runs the whole model."""
+    from nova_data.model import train
+
+    base, other = tmp_path / "base", tmp_path / "other"
+    _train(town_shards, base, "--steps", "2", "--ego-history", "--speed-target", "next")
+    _train(town_shards, other, "--steps", "1", "--ego-history", "--speed-target", "next")
+    reader = ["--light-loss", "1", "--light-from", "camera", "--train-added-only"]
+    reader += ["--steps", "4", "--lr", "1e-2", "--ego-history", "--speed-target", "next"]
+
+    def weights(run):
+        state = torch.load(run / "checkpoint.pt", weights_only=True)["model"]
+        return {k: v for k, v in state.items() if k.startswith("light_head.")}
+
+    calls = []
+    forward = NovaDrive.forward
+    monkeypatch.setattr(NovaDrive, "forward", lambda self, b: calls.append(1) or forward(self, b))
+    _train(town_shards, tmp_path / "fast", "--init", str(base / "checkpoint.pt"), *reader)
+    fast_calls = len(calls)
+    _train(town_shards, tmp_path / "fast2", "--init", str(other / "checkpoint.pt"), *reader)
+    monkeypatch.setattr(train, "READER_ONLY_STEPS", False)
+    calls.clear()
+    _train(town_shards, tmp_path / "whole", "--init", str(base / "checkpoint.pt"), *reader)
+    assert fast_calls < len(calls)  # the whole model's steps: two forwards each
+    fast, whole = weights(tmp_path / "fast"), weights(tmp_path / "whole")
+    assert fast and fast.keys() == whole.keys()
+    assert all(torch.equal(fast[k], whole[k]) for k in fast)
+    assert all(torch.equal(fast[k], v) for k, v in weights(tmp_path / "fast2").items())
+
+    def validation(run):
+        summary = json.loads((run / "summary.json").read_text())
+        return {k: v for k, v in summary.items() if k.startswith("val_")}
+
+    fast_val = validation(tmp_path / "fast")
+    assert {"val_action_mse", "val_light_acc"} <= fast_val.keys()
+    assert fast_val == validation(tmp_path / "whole")
+
+
 def test_train_added_only_needs_an_init_run_and_something_added(town_shards, tmp_path):
     base = tmp_path / "base"
     _train(town_shards, base, "--steps", "1")

@@ -35,7 +35,13 @@ from nova_data.model.config import (
     apply_ablation,
 )
 from nova_data.model.light_labels import FolderTagged, LightLabels, inverse_sqrt_class_weights
-from nova_data.model.losses import LossWeights, coded_actions, target_actions, total_loss
+from nova_data.model.losses import (
+    LossWeights,
+    coded_actions,
+    light_loss,
+    target_actions,
+    total_loss,
+)
 from nova_data.model.novadrive import NovaDrive
 from nova_data.model.run_files import load_init_weights, open_metrics, save_checkpoint
 from nova_data.model.validation import evaluate, to_device
@@ -96,6 +102,10 @@ class TrainConfig:
             raise ConfigError("train_added_only: needs init (the run whose weights stay)")
         if self.epochs is None and self.steps is None:
             object.__setattr__(self, "epochs", 10)
+
+
+# Off only in the test that compares the reader-only steps with the whole model's.
+READER_ONLY_STEPS = True
 
 
 class _EpochSampler(Sampler):
@@ -303,6 +313,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         return w
 
     model = NovaDrive(mcfg).to(device)
+    added: set[str] = set()
     if cfg.init is not None:
         added = load_init_weights(model, cfg.init, device)
         if cfg.train_added_only:
@@ -314,6 +325,19 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
             for name, p in model.named_parameters():
                 p.requires_grad_(name in added)
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
+    # A camera light reader trained alone (--train-added-only, the reader the one part
+    # added): the policy is frozen and the reader sees the image alone, so the policy's
+    # two forward passes a step (the frame, and the one before it for smoothness) cannot
+    # change what it learns. Such steps compute the reader and its loss term alone, as
+    # total_loss computes that term, and the weights come out the same (tested bit for
+    # bit) in a fraction of the time; validation still runs the whole model.
+    reader_only = (
+        READER_ONLY_STEPS
+        and world == 1
+        and cfg.train_added_only
+        and mcfg.light_from == "camera"
+        and all(name.startswith("light_head.") for name in added)
+    )
     ckpt_path = out / "checkpoint.pt"
     step, epoch, skip = 0, 0, 0
     if cfg.resume and ckpt_path.is_file():
@@ -364,6 +388,24 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
             light_weight,
         )
 
+    def step_loss(cur: dict, prev: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        """The training loss of a batch and its parts (losses.total_loss)."""
+        out_cur = ddp(cur)
+        with torch.no_grad():
+            out_prev = ddp(prev) if weights.smoothness else None
+        return total_loss(
+            out_cur,
+            cur,
+            weights,
+            prev_out=out_prev,
+            v_max_mps=mcfg.v_max_mps,
+            wheelbase_m=mcfg.wheelbase_m,
+            action_scale=action_scale,
+            sample_weight=sample_weight(cur),
+            speed_space=cfg.speed_loss,
+            light_weight=light_weight,
+        )
+
     start, seen = time.perf_counter(), 0
     while step < total_steps:
         sampler = _EpochSampler(len(indices), cfg.seed, epoch, skip, rank, world)
@@ -378,21 +420,11 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         for prev, cur in loader:
             prev, cur = to_device(prev, device), prepare(to_device(cur, device))
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda"):
-                out_cur = ddp(cur)
-                with torch.no_grad():
-                    out_prev = ddp(prev) if weights.smoothness else None
-                loss, parts = total_loss(
-                    out_cur,
-                    cur,
-                    weights,
-                    prev_out=out_prev,
-                    v_max_mps=mcfg.v_max_mps,
-                    wheelbase_m=mcfg.wheelbase_m,
-                    action_scale=action_scale,
-                    sample_weight=sample_weight(cur),
-                    speed_space=cfg.speed_loss,
-                    light_weight=light_weight,
-                )
+                if reader_only:
+                    light = light_loss(model.light_head(cur["image"]), cur["light"], light_weight)
+                    loss, parts = weights.light * light, {"light": float(light.detach())}
+                else:
+                    loss, parts = step_loss(cur, prev)
             for group in opt.param_groups:
                 group["lr"] = learning_rate(cfg, step, total_steps)
             opt.zero_grad(set_to_none=True)
