@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 from pathlib import Path
 from typing import IO
 
@@ -146,8 +147,6 @@ def pack_run(run: Path, out: Path) -> Path:
         torch.save({"model": state["model"], "step": state["step"]}, tmp / "checkpoint.pt")
         os.replace(tmp, out)
     finally:
-        if tmp.exists():
-            for f in tmp.iterdir():
-                f.unlink()
-            tmp.rmdir()
+        if tmp.exists():  # a failed pack leaves no half folder
+            shutil.rmtree(tmp)
     return out
