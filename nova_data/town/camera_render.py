@@ -82,7 +82,7 @@ def render_camera(
         t_ground = np.where(dz < -1e-9, -C[2] / dz, np.inf)
     on_ground = t_ground * np.hypot(dx, dy) < FAR_GROUND_M
     t_safe = np.where(on_ground, t_ground, 0.0)
-    col, row = texture.pixel_coords(np.stack([C[0] + t_safe * dx, C[1] + t_safe * dy], -1))
+    col, row = texture.pixel_coords(C[0] + t_safe * dx, C[1] + t_safe * dy)
     ground_rgb = cv2.remap(
         texture.rgb,
         col,
@@ -92,8 +92,8 @@ def render_camera(
         borderValue=GRASS_RGB,
     )
     elev = dz / np.sqrt(dx * dx + dy * dy + dz * dz)
-    sky = _SKY_LUT[np.clip((elev * 2.5 * 255).astype(np.int32), 0, 255)]
-    rgb = np.where(on_ground[..., None], ground_rgb, sky)
+    rgb = _SKY_LUT[np.clip((elev * 2.5 * 255).astype(np.int32), 0, 255)]  # a new array
+    np.copyto(rgb, ground_rgb, where=on_ground[..., None])
     instance = np.full((height, width), -1, np.int32)
     camera_from_world = world_from_camera.inverse()
     zbuf = np.where(on_ground, t_ground, np.inf)
@@ -101,7 +101,8 @@ def render_camera(
     for box, keep in zip(boxes, in_view):
         if keep:
             _draw_box(box, camera_from_world, K, rays, zbuf, rgb, instance)
-    depth = np.where(np.isfinite(zbuf), zbuf, 0.0).astype(np.float32)
+    zbuf[~np.isfinite(zbuf)] = 0.0  # no surface (sky)
+    depth = zbuf.astype(np.float32)
     return CameraImage(np.ascontiguousarray(rgb, dtype=np.uint8), depth, instance)
 
 
@@ -209,5 +210,8 @@ def _draw_box(box, camera_from_world: SE3, K, rays, zbuf, rgb, instance) -> None
             continue
         roi_z[win] = z[win]
         shade = 0.55 + 0.45 * max(0.0, float(normal @ _SUN))
-        rgb[v0 : v1 + 1, u0 : u1 + 1][win] = np.array(box.rgb, np.float64) * shade
+        # Cast once to the uint8 a float assignment would truncate to (shade <= 1), and
+        # write through a mask: the same pixels, without a per-pixel float cast.
+        colour = (np.array(box.rgb, np.float64) * shade).astype(np.uint8)
+        np.copyto(rgb[v0 : v1 + 1, u0 : u1 + 1], colour, where=win[..., None])
         instance[v0 : v1 + 1, u0 : u1 + 1][win] = box.instance

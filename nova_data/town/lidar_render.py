@@ -138,7 +138,7 @@ def cast_rays(
     inten = np.zeros(len(d))
     ground = which == GROUND
     if ground.any():
-        col, row = texture.pixel_coords(pts[ground, :2])
+        col, row = texture.pixel_coords(pts[ground, 0], pts[ground, 1])
         ci = np.clip(np.round(col).astype(int), 0, texture.intensity.shape[1] - 1)
         ri = np.clip(np.round(row).astype(int), 0, texture.intensity.shape[0] - 1)
         inten[ground] = texture.intensity[ri, ci]

@@ -43,10 +43,14 @@ class GroundTexture:
     y_max: float
     res_m: float
 
-    def pixel_coords(self, xy: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
-        """Fractional (col, row) for cv2.remap of world points (..., 2)."""
-        col = (xy[..., 0] - self.x_min) / self.res_m - 0.5
-        row = (self.y_max - xy[..., 1]) / self.res_m - 0.5
+    def pixel_coords(
+        self, x: NDArray[np.float64], y: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Fractional (col, row) float32 for cv2.remap of world points, x and y (m) of
+        any one shape. Taken as two arrays rather than one (..., 2): the camera has one of
+        each per pixel, and stacking them first cost a quarter of a frame's render."""
+        col = (x - self.x_min) / self.res_m - 0.5
+        row = (self.y_max - y) / self.res_m - 0.5
         return col.astype(np.float32), row.astype(np.float32)
 
 
