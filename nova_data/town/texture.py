@@ -48,7 +48,8 @@ class GroundTexture:
     ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """Fractional (col, row) float32 for cv2.remap of world points, x and y (m) of
         any one shape. Taken as two arrays rather than one (..., 2): the camera has one of
-        each per pixel, and stacking them first cost a quarter of a frame's render."""
+        each per pixel, and stacking them first cost a full-frame copy (about 4 % of a
+        1600 x 900 render)."""
         col = (x - self.x_min) / self.res_m - 0.5
         row = (self.y_max - y) / self.res_m - 0.5
         return col.astype(np.float32), row.astype(np.float32)
