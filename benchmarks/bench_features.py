@@ -55,7 +55,7 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="nova-bench-features-"))
     config = TownConfig(grid=(args.grid, args.grid), scene_duration_s=3.0, camera_hz=2.0)
     root = export_nuscenes(tmp / "nus", config, 0, 1)
-    scene = NuScenesSource(root, "v1.0-mini").load("scene-0001")
+    scene = NuScenesSource(root, "v1.0-mini").load("scene-0061")
     cfg = RecordConfig()
     frames = scene.frames
     xy = scene.ego_track.xyz_m[:, :2]

@@ -65,7 +65,11 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     help="Dataset folder to build, or a filesystem URI (s3://, gs://, hdfs://, fsspec URIs).",
 )
 @click.option(
-    "--version", "version", default="v1.0-mini", show_default=True, help="nuScenes version folder."
+    "--version",
+    "version",
+    default=None,
+    help="nuScenes version folder [default: v1.0-mini; the synthetic town: v1.0-mini up to "
+    "10 scenes, v1.0-trainval above].",
 )
 @click.option(
     "--scenes", default=None, help="Scene names (comma-separated) or a file with one per line."
@@ -87,11 +91,20 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     help='JSON {"train": [...], "val": [...], "test": [...]} of log or scene names.',
 )
 @click.option(
+    "--split-by",
+    type=click.Choice(["official", "log-hash"]),
+    default="official",
+    show_default=True,
+    help="Splits of scenes no --split-file names: nuScenes' official scene lists for the "
+    "version (mini_train / mini_val, train / val / test) and Waymo's split folders, the log "
+    "hash for scenes none names; or the log hash for every scene.",
+)
+@click.option(
     "--val-fraction",
     type=click.FloatRange(0.0, 1.0),
     default=0.2,
     show_default=True,
-    help="Share of logs put in val when no split file names them (by log hash).",
+    help="Share of logs put in val by the log hash.",
 )
 @click.option(
     "--format",
@@ -200,6 +213,7 @@ def build_shards_cmd(
     workers,
     config_file,
     split_file,
+    split_by,
     val_fraction,
     fmt,
     sweeps,
@@ -236,6 +250,7 @@ def build_shards_cmd(
             on_error=on_error,
             max_error_rate=max_error_rate,
             val_fraction=val_fraction,
+            split_by=split_by,
             format=fmt,
             sweeps=sweeps,
             allow_empty_map=allow_empty_map,

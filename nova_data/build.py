@@ -30,6 +30,7 @@ from nova_data.records import RecordConfig, iter_scene_records
 from nova_data.sinks.packer import pack, parts_digest
 from nova_data.sinks.parquet import write_parquet_shard
 from nova_data.sources.nuscenes.source import NuScenesSource
+from nova_data.sources.nuscenes.splits import OFFICIAL_ROLE, official_split
 from nova_data.store import Store
 
 __all__ = ["BuildConfig", "BuildResult", "build_shards"]
@@ -37,6 +38,7 @@ __all__ = ["BuildConfig", "BuildResult", "build_shards"]
 log = logging.getLogger(__name__)
 MANIFEST = "manifest.json"
 SPLITS = ("train", "val", "test")
+SPLIT_BY = ("official", "log-hash")
 WAYMO_SPLITS = {"training": "train", "validation": "val", "testing": "test"}  # Waymo's own folders
 
 
@@ -47,13 +49,19 @@ class BuildConfig:
     out: Path | str  # a local folder or a filesystem URI (s3://..., gs://..., memory://...)
     source: str = "town"
     root: Path | None = None
-    version: str = "v1.0-mini"
+    # nuScenes version folder; None: v1.0-mini, or for the town the folder of its export
+    # (v1.0-mini up to 10 scenes, v1.0-trainval above: town.nuscenes_export.town_version).
+    version: str | None = None
     scenes: tuple[str, ...] | None = None
     workers: int = 1
     on_error: str = "skip"
     max_error_rate: float = 0.1
     val_fraction: float = 0.2
     split_file: Path | None = None
+    # How a scene's split is chosen when no split file names it: "official" (nuScenes'
+    # official scene lists for the version, the log hash for a scene none names; Waymo's
+    # split folders) or "log-hash" (val for a deterministic val_fraction of logs).
+    split_by: str = "official"
     row_group_size: int = 16
     max_shard_mb: float = 512.0  # a new shard starts once the current one holds this much
     format: str = "parquet"  # parquet | mcap | both
@@ -79,6 +87,13 @@ class BuildConfig:
             raise ConfigError(f"format: {self.format!r} is not parquet, mcap or both")
         if self.on_error not in ("skip", "fail"):
             raise ConfigError(f"on_error: {self.on_error!r} is not skip or fail")
+        if self.split_by not in SPLIT_BY:
+            raise ConfigError(f"split_by: {self.split_by!r} is not one of {list(SPLIT_BY)}")
+        if self.version is None:
+            from nova_data.town.nuscenes_export import town_version
+
+            version = town_version(self.town_scenes) if self.source == "town" else "v1.0-mini"
+            object.__setattr__(self, "version", version)
 
     def content(self) -> dict[str, Any]:
         """The parts of the config that shape the output (paths and workers excluded)."""
@@ -111,6 +126,27 @@ class BuildResult:
 
 def _file_sha(path: Path | None) -> str | None:
     return None if path is None else hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def split_of_scene(
+    cfg: BuildConfig, name: str, log_rec: dict, assigned: dict[str, str]
+) -> tuple[str, str]:
+    """(split, what chose it) of scene ``name``: a split file naming the scene or its log
+    ("split-file"), Waymo's split folder ("waymo:<folder>"), the official nuScenes list
+    for the version ("official:<list>"), else the log hash ("log-hash")."""
+    if name in assigned:
+        return assigned[name], "split-file"
+    if log_rec["logfile"] in assigned:
+        return assigned[log_rec["logfile"]], "split-file"
+    if cfg.split_by == "official":
+        folder = log_rec.get("split", "")
+        if folder in WAYMO_SPLITS:
+            return WAYMO_SPLITS[folder], f"waymo:{folder}"
+        if cfg.source != "waymo":
+            listed = official_split(name, cfg.version)
+            if listed is not None:
+                return OFFICIAL_ROLE[listed], f"official:{listed}"
+    return split_of_log(log_rec["logfile"], cfg.val_fraction, {}), "log-hash"
 
 
 def split_of_log(log_id: str, val_fraction: float, assigned: dict[str, str]) -> str:
@@ -238,8 +274,7 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     }
     try:
         log_rec = source.log_of(name)
-        split = ctx["assigned"].get(name) or WAYMO_SPLITS.get(log_rec.get("split", ""))
-        split = split or split_of_log(log_rec["logfile"], cfg.val_fraction, ctx["assigned"])
+        split, split_from = split_of_scene(cfg, name, log_rec, ctx["assigned"])
         scene = source.load(name, sweeps=cfg.sweeps)
         if not scene.frames:
             raise SourceError(f"scene {name}: no key frames")
@@ -265,7 +300,7 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
                 "split": split,
                 "log_id": scene.log_id,
                 "part": asdict(part),
-                "episode": {**summary.episode, "split": split},
+                "episode": {**summary.episode, "split": split, "split_from": split_from},
                 "stats": summary.stats,
             }
         )

@@ -27,7 +27,7 @@ def test_shards_manifest_and_layout(built_dataset):
         split, name = shard["path"].split("/")
         assert split == shard["split"] == "train" and name == "shard-00000.parquet"
         assert (
-            shard["scenes"] == ["scene-0001", "scene-0002", "scene-0003"]
+            shard["scenes"] == ["scene-0061", "scene-0103", "scene-0553"]
             and len(shard["logs"]) == 3
         )
         pf = pq.ParquetFile(built_dataset / shard["path"])
@@ -51,7 +51,7 @@ def test_parquet_round_trip_gives_back_the_record(
     from nova_data.records import scene_records
     from nova_data.sources.nuscenes.source import NuScenesSource
 
-    scene = NuScenesSource(nuscenes_root3, "v1.0-mini").load("scene-0002")
+    scene = NuScenesSource(nuscenes_root3, "v1.0-mini").load("scene-0103")
     fresh = scene_records(scene, small_record_config, split="train")
     manifest = json.loads((built_dataset / "manifest.json").read_text())
     (shard,) = manifest["shards"]
@@ -59,7 +59,7 @@ def test_parquet_round_trip_gives_back_the_record(
     back = [
         r
         for r in table_to_records(table, load_contract(), small_record_config.dims)
-        if r["scene_id"] == "scene-0002"
+        if r["scene_id"] == "scene-0103"
     ]
     assert len(back) == len(fresh)
     for a, b in zip(fresh, back):
@@ -85,7 +85,7 @@ def test_same_bytes_for_one_and_two_workers_and_rerun_does_nothing(
                 root=nuscenes_root3,
                 workers=workers,
                 record=small_record_config,
-                scenes=("scene-0001", "scene-0003"),
+                scenes=("scene-0061", "scene-0553"),
             )
         )
 
@@ -195,7 +195,7 @@ def test_build_shards_cli_with_a_toml_config(nuscenes_root3, tmp_path):
             "--out",
             str(out),
             "--scenes",
-            "scene-0001",
+            "scene-0061",
             "--config",
             str(config),
             "--workers",
@@ -262,7 +262,7 @@ def test_mcap_mirror_reads_back_with_foxglove_schemas_and_losslessly(
             source="nuscenes",
             root=nuscenes_root3,
             record=small_record_config,
-            scenes=("scene-0002",),
+            scenes=("scene-0103",),
             format="both",
         )
     )
@@ -338,7 +338,7 @@ def test_shards_are_sized_by_bytes(nuscenes_root3, small_record_config, tmp_path
     assert result.shards == len(manifest["shards"]) > 1
     assert sum(s["rows"] for s in manifest["shards"]) == 21
     scenes = [scene for s in manifest["shards"] for scene in s["scenes"]]
-    assert sorted(scenes) == ["scene-0001", "scene-0002", "scene-0003"]  # each scene in one shard
+    assert sorted(scenes) == ["scene-0061", "scene-0103", "scene-0553"]  # each scene in one shard
     assert validate_dataset(tmp_path / "ds") == []
 
 

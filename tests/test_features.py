@@ -27,7 +27,7 @@ AREA_LAYERS = ("drivable_area", "lane", "ped_crossing", "walkway", "stop_line", 
 
 @pytest.fixture(scope="module")
 def scene(nuscenes_root):
-    return NuScenesSource(nuscenes_root, "v1.0-mini").load("scene-0001")
+    return NuScenesSource(nuscenes_root, "v1.0-mini").load("scene-0061")
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +167,7 @@ def test_next_goal_is_a_waypoint_ahead_with_ccw_yaw():
 
 def test_path_steering_matches_the_expert_steering(nuscenes_root, records):
     steer = json.loads(
-        (nuscenes_root / "can_bus" / "scene-0001_steeranglefeedback.json").read_text()
+        (nuscenes_root / "can_bus" / "scene-0061_steeranglefeedback.json").read_text()
     )
     t = np.array([m["utime"] for m in steer])
     truth = np.array([m["value"] for m in steer]) / STEERING_RATIO
@@ -218,8 +218,8 @@ def test_sweeps_are_accumulated_motion_compensated(nuscenes_root, small_town_con
     from nova_data.town.world import Town
 
     src = NuScenesSource(nuscenes_root, "v1.0-mini")
-    key_only = src.load("scene-0001").frames[4]
-    frame = src.load("scene-0001", sweeps=4).frames[4]
+    key_only = src.load("scene-0061").frames[4]
+    frame = src.load("scene-0061", sweeps=4).frames[4]
     assert len(frame.lidar.points) > 4 * len(key_only.lidar.points)
     world_from_lidar = frame.lidar.ego_pose.world_from_ego @ frame.lidar.ego_from_lidar
     world = world_from_lidar.apply(frame.lidar.points[:, :3].astype(np.float64))

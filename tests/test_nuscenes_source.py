@@ -22,11 +22,11 @@ def source(nuscenes_root) -> NuScenesSource:
 
 
 def test_scene_frames_poses_agents_and_can(source):
-    assert source.scene_names() == ["scene-0001"]
-    assert source.scene_names("scene-0001") == ["scene-0001"]
+    assert source.scene_names() == ["scene-0061"]
+    assert source.scene_names("scene-0061") == ["scene-0061"]
     with pytest.raises(SourceError, match="scene-9999"):
         source.scene_names(["scene-9999"])
-    scene = source.load("scene-0001")
+    scene = source.load("scene-0061")
     assert len(scene.frames) == 11 and scene.location == "boston-seaport"
     for f in scene.frames:
         assert f.lidar.timestamp_us == f.timestamp_us
@@ -41,8 +41,8 @@ def test_scene_frames_poses_agents_and_can(source):
 
 def test_split_file_selects_scenes(source, tmp_path):
     split = tmp_path / "val.txt"
-    split.write_text("scene-0001\n")
-    assert source.scene_names(str(split)) == ["scene-0001"]
+    split.write_text("scene-0061\n")
+    assert source.scene_names(str(split)) == ["scene-0061"]
 
 
 def test_json_index_streams_and_reads_back(tmp_path, monkeypatch):
@@ -92,16 +92,16 @@ def test_truncated_pcd_bin_is_named(broken):
     path = broken / sd["filename"]
     path.write_bytes(path.read_bytes()[:-7])
     with pytest.raises(SourceError, match=sd["filename"].split("/")[-1] + ".*truncated"):
-        NuScenesSource(broken, VERSION).load("scene-0001")
+        NuScenesSource(broken, VERSION).load("scene-0061")
     path.unlink()
     with pytest.raises(SourceError, match="missing"):
-        NuScenesSource(broken, VERSION).load("scene-0001")
+        NuScenesSource(broken, VERSION).load("scene-0061")
 
 
 def test_corrupt_jpeg_is_named(broken):
     sd = _first_key(broken, ".jpg")
     (broken / sd["filename"]).write_bytes(b"\xff\xd8 not really a jpeg")
-    scene = NuScenesSource(broken, VERSION).load("scene-0001")
+    scene = NuScenesSource(broken, VERSION).load("scene-0061")
     with pytest.raises(SourceError, match=sd["token"]):
         scene_records(scene, RecordConfig(), split="train")
 
@@ -118,7 +118,7 @@ def test_dangling_token_is_named(broken):
         lambda rows: rows[0].update(ego_pose_token="deadbeef" * 4),
     )
     with pytest.raises(SourceError, match=r"deadbeef.*referenced by sample_data"):
-        NuScenesSource(broken, VERSION).load("scene-0001")
+        NuScenesSource(broken, VERSION).load("scene-0061")
 
 
 @pytest.mark.parametrize("rotation", [[float("nan"), 0, 0, 0], [2.0, 0.0, 0.0, 0.0]])
@@ -129,7 +129,7 @@ def test_bad_quaternion_is_named(broken, rotation):
 
     _rewrite(broken / VERSION / "ego_pose.json", damage)
     with pytest.raises(SourceError, match=damage.token):
-        NuScenesSource(broken, VERSION).load("scene-0001")
+        NuScenesSource(broken, VERSION).load("scene-0061")
 
 
 def test_old_map_version_is_refused(broken):
@@ -138,13 +138,13 @@ def test_old_map_version_is_refused(broken):
     data["version"] = "1.2"
     path.write_text(json.dumps(data))
     with pytest.raises(SourceError, match=r"boston-seaport.json.*below 1\.3"):
-        NuScenesSource(broken, VERSION).load("scene-0001")
+        NuScenesSource(broken, VERSION).load("scene-0061")
 
 
 def test_scene_without_can_falls_back_to_the_path(broken):
-    for f in (broken / "can_bus").glob("scene-0001_*.json"):
+    for f in (broken / "can_bus").glob("scene-0061_*.json"):
         f.unlink()
-    scene = NuScenesSource(broken, VERSION).load("scene-0001")
+    scene = NuScenesSource(broken, VERSION).load("scene-0061")
     assert all(f.can is None for f in scene.frames)
     records = scene_records(scene, RecordConfig(), split="train")
     assert all(r["steer_can_rad"] is None for r in records)

@@ -11,6 +11,7 @@ import pytest
 
 from nova_data.build import BuildConfig, build_shards
 from nova_data.town.config import TownConfig
+from nova_data.town.nuscenes_export import town_scene_names
 
 BUDGET_MB = 1536  # the documented per-worker bound (docs/scaling.md)
 
@@ -34,7 +35,7 @@ def test_peak_worker_rss_is_flat_as_scenes_grow(large_town, small_record_config,
     assert elements > 1000 and len(expansion["node"]) > 100_000
     peaks = {}
     for n in (2, 8):
-        scenes = tuple(f"scene-{i:04d}" for i in range(1, n + 1))
+        scenes = tuple(town_scene_names(n, "v1.0-mini"))
         result = build_shards(
             BuildConfig(
                 out=tmp_path / f"n{n}",

@@ -52,7 +52,7 @@ def test_a_build_to_a_filesystem_uri_equals_the_local_build(
             source="nuscenes",
             root=nuscenes_root3,
             workers=1,
-            scenes=("scene-0001", "scene-0002"),
+            scenes=("scene-0061", "scene-0103"),
             format="both",
             record=small_record_config,
         )

@@ -52,3 +52,56 @@ def test_devkit_projected_box_points_fall_on_the_box(devkit_report):
     assert r["projected_points"] > 1000
     assert r["box_points"] > 20, "no annotated box fully in CAM_FRONT"
     assert r["box_points_in_box_image"] > 0.98
+
+
+def test_num_lidar_pts_is_the_devkits_points_in_box_count(devkit_report):
+    r = devkit_report
+    assert r["boxes"] > 20
+    assert r["box_count_max_diff"] <= 1
+
+
+def test_can_pose_at_every_key_frame_is_the_ego_pose(devkit_report):
+    assert devkit_report["can_pose_max_m"] < 0.01
+    assert devkit_report["can_pose_max_dt_us"] == 0
+
+
+def test_every_can_message_type_reads(devkit_report):
+    (counts,) = devkit_report["can_messages"].values()
+    assert set(counts) == {
+        "ms_imu",
+        "pose",
+        "steeranglefeedback",
+        "vehicle_monitor",
+        "zoesensors",
+        "zoe_veh_info",
+        "meta",
+        "route",
+    }
+    assert all(n > 0 for n in counts.values()), counts
+    assert devkit_report["can_meta_keys"] == [
+        "message_count",
+        "message_freq",
+        "timespan",
+        "var_stats",
+    ]
+
+
+def test_instance_chains_are_whole(devkit_report):
+    assert devkit_report["instances"] > 0
+    assert devkit_report["broken_instance_chains"] == 0
+
+
+def test_get_next_roads_follows_every_lane(devkit_report):
+    assert devkit_report["lanes"] > 10
+    assert devkit_report["lanes_without_next_road"] == 0
+
+
+def test_official_split_lists_are_the_devkits_and_select_the_export(devkit_report):
+    from nova_data.sources.nuscenes.splits import official_split, official_splits
+
+    devkit = devkit_report["official_splits"]
+    ours = official_splits()["splits"]
+    for name, scenes in ours.items():
+        assert sorted(devkit[name]) == scenes, name
+    assert official_split("scene-0061", "v1.0-mini") == "mini_train"
+    assert "scene-0061" in devkit["mini_train"]

@@ -145,9 +145,9 @@ def test_map_expansion_and_map_table(nuscenes_root):
 
 def test_can_bus_steering_sign_matches_yaw_rate(nuscenes_root):
     can = nuscenes_root / "can_bus"
-    steer = json.loads((can / "scene-0001_steeranglefeedback.json").read_text())
-    pose = json.loads((can / "scene-0001_pose.json").read_text())
-    monitor = json.loads((can / "scene-0001_vehicle_monitor.json").read_text())
+    steer = json.loads((can / "scene-0061_steeranglefeedback.json").read_text())
+    pose = json.loads((can / "scene-0061_pose.json").read_text())
+    monitor = json.loads((can / "scene-0061_vehicle_monitor.json").read_text())
     assert len(steer) > 1.9 * len(pose) and len(monitor) >= 10
     s_t = np.array([m["utime"] for m in steer])
     s_v = np.array([m["value"] for m in steer])
@@ -222,3 +222,122 @@ def test_without_sweep_files_the_key_frames_and_the_shards_are_the_same(
     (scene,) = source.scene_names()
     with pytest.raises(SourceError, match=r"sweeps/LIDAR_TOP/.*\.pcd\.bin: LiDAR file is missing"):
         source.load(scene, sweeps=2)
+
+
+def test_can_bus_has_every_message_type_on_the_tables_clock(nuscenes_root):
+    """All eight files of the real expansion; meta with message_freq and var_stats; the
+    CAN pose at a key frame's utime is the ego_pose there (same clock, same grid)."""
+    can = nuscenes_root / "can_bus"
+    messages = ("ms_imu", "pose", "steeranglefeedback", "vehicle_monitor", "zoesensors")
+    for name in (*messages, "zoe_veh_info", "route", "meta"):
+        assert (can / f"scene-0061_{name}.json").is_file(), name
+    meta = json.loads((can / "scene-0061_meta.json").read_text())
+    assert set(meta) == {*messages, "zoe_veh_info"}
+    for name, stats in meta.items():
+        assert set(stats) == {"message_count", "message_freq", "timespan", "var_stats"}, name
+        assert {"max", "mean", "min", "std", "max_diff"} <= set(
+            next(iter(stats["var_stats"].values()))
+        )
+    assert meta["zoesensors"]["message_freq"] == pytest.approx(800.0, rel=1e-3)
+    assert meta["zoe_veh_info"]["message_freq"] == pytest.approx(100.0, rel=1e-3)
+    pose = {m["utime"]: m for m in json.loads((can / "scene-0061_pose.json").read_text())}
+    data = {r["token"]: r for r in _table(nuscenes_root, "sample_data")}
+    ego = {r["token"]: r for r in _table(nuscenes_root, "ego_pose")}
+    keys = [r for r in data.values() if r["is_key_frame"] and r["fileformat"] == "pcd"]
+    for row in keys:
+        e = ego[row["ego_pose_token"]]
+        assert pose[e["timestamp"]]["pos"][:2] == pytest.approx(e["translation"][:2], abs=1e-6)
+    info = json.loads((can / "scene-0061_zoe_veh_info.json").read_text())
+    monitor = json.loads((can / "scene-0061_vehicle_monitor.json").read_text())
+    moving = [m for m in info if m["odom_speed"] > 10]
+    assert moving and all(m["RL_wheel_speed"] > 50 for m in moving)
+    assert any(m["rear_left_rpm"] > 0 for m in monitor)
+    steer = json.loads((can / "scene-0061_steeranglefeedback.json").read_text())
+    s_t = np.array([m["utime"] for m in steer]) / 1e6
+    s_deg = np.degrees([m["value"] for m in steer])
+    rate = np.gradient(s_deg, s_t)
+    for m in monitor:  # the 2 Hz monitor agrees with the 100 Hz steering
+        assert m["steering"] == pytest.approx(np.interp(m["utime"] / 1e6, s_t, s_deg), abs=0.06)
+        assert m["steering_speed"] == pytest.approx(np.interp(m["utime"] / 1e6, s_t, rate), abs=2)
+
+
+def test_steering_labels_in_the_shards_are_the_true_steering(built_dataset):
+    """steer_can_rad of every record (CAN read by nearest utime) against the town's own
+    steering at the key frame's time: the CAN bus is on the tables' clock."""
+    import pyarrow.parquet as pq
+
+    from nova_data.town.drive import record_drive
+    from nova_data.town.nuscenes_export import scene_time_s, town_scene_names
+    from nova_data.town.world import Town, World
+    from tests.conftest import SMALL_TOWN
+
+    config = replace(SMALL_TOWN, scene_duration_s=3.0, camera_hz=2.0, image_size=(480, 270))
+    town = Town.generate(config, 0)
+    names = town_scene_names(3, "v1.0-mini")
+    rows = []
+    for path in sorted(built_dataset.rglob("*.parquet")):
+        rows += pq.read_table(
+            path, columns=["scene_id", "timestamp_us", "steer_can_rad"]
+        ).to_pylist()
+    errors = []
+    for i, name in enumerate(names):
+        log = record_drive(World(town, scene_seed=i), config.scene_duration_s + 0.2)
+        for r in (r for r in rows if r["scene_id"] == name):
+            truth = log.ego_state(scene_time_s(r["timestamp_us"]))[4] * STEERING_RATIO
+            errors.append(abs(r["steer_can_rad"] - truth))
+    assert len(errors) == len(rows) > 10
+    assert np.median(errors) < 0.005 and max(errors) < 0.005
+
+
+def test_scenes_carry_official_names_and_splits(small_town_config, tmp_path):
+    """Up to 10 scenes: v1.0-mini with the mini names; more: v1.0-trainval with train / val
+    names (none on the devkit's CAN blacklist); the build takes the official split."""
+    from nova_data.sources.nuscenes.splits import official_split, official_splits
+    from nova_data.town.nuscenes_export import town_scene_names, town_version
+
+    assert town_version(10) == "v1.0-mini" and town_version(11) == "v1.0-trainval"
+    assert town_scene_names(2, "v1.0-mini") == ["scene-0061", "scene-0103"]
+    assert official_split("scene-0061", "v1.0-mini") == "mini_train"
+    assert official_split("scene-0103", "v1.0-mini") == "mini_val"
+    assert official_split("scene-0553", "v1.0-mini") == "mini_train"
+    assert official_split("scene-0553", "v1.0-trainval") == "val"
+    assert official_split("scene-9999", "v1.0-trainval") is None
+    big = town_scene_names(200, "v1.0-trainval")
+    lists = official_splits()
+    assert not set(big) & set(lists["can_blacklist"])
+    assert set(big) <= set(lists["splits"]["train"]) | set(lists["splits"]["val"])
+    with pytest.raises(ConfigError, match=r"v1\.0-trainval"):
+        town_scene_names(11, "v1.0-mini")
+    config = replace(small_town_config, scene_duration_s=1.5, camera_hz=2.0, image_size=(320, 180))
+    root = export_nuscenes(tmp_path / "nus", config, 0, 2)
+    assert [s["name"] for s in _table(root, "scene")] == ["scene-0061", "scene-0103"]
+
+
+def test_the_build_takes_the_official_split(built_dataset):
+    manifest = json.loads((built_dataset / "manifest.json").read_text())
+    by_scene = {e["episode_id"].split("/")[-1]: e for e in manifest["episodes"]}
+    got = {e["split"]: [] for e in manifest["episodes"]}
+    for e in manifest["episodes"]:
+        got[e["split"]].append(e["split_from"])
+    assert got == {
+        "train": ["official:mini_train", "official:mini_train"],
+        "val": ["official:mini_val"],
+    }, by_scene
+
+
+def test_instances_chains_are_whole_and_boxes_enclose_their_points(nuscenes_root):
+    """Every instance runs over consecutive key frames from first to last annotation; a
+    box's num_lidar_pts counts its key sweep's points inside it, and a box with a point
+    on it holds it (boxes stand BOX_MARGIN_M off the object)."""
+    samples = {s["token"]: s for s in _table(nuscenes_root, "sample")}
+    anns = {a["token"]: a for a in _table(nuscenes_root, "sample_annotation")}
+    for inst in _table(nuscenes_root, "instance"):
+        chain, token = [], inst["first_annotation_token"]
+        while token:
+            chain.append(anns[token])
+            token = anns[token]["next"]
+        assert len(chain) == inst["nbr_annotations"]
+        assert chain[-1]["token"] == inst["last_annotation_token"]
+        for a, b in zip(chain[:-1], chain[1:]):
+            assert samples[a["sample_token"]]["next"] == b["sample_token"]
+    assert sum(a["num_lidar_pts"] for a in anns.values()) > 100

@@ -21,7 +21,10 @@ __all__ = [
 # from a cache folder (build.py).
 # 2: stop signs are held for stop_sign_wait_s (3 s) instead of 1 s.
 # 3: traffic-signal heads are rendered (town/signals.py), and the map's lights hang there.
-DRIVE_REVISION = 3
+# 4: the nuScenes export's CAN bus on the tables' clock with every message type, boxes
+#    that enclose their points, whole instance chains, official scene names, shared map
+#    nodes.
+DRIVE_REVISION = 4
 
 THREE_WAY_CONTROLS = ("stop_sign", "traffic_light")
 

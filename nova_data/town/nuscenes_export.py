@@ -24,6 +24,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from nova_data.errors import ConfigError
+from nova_data.sources.nuscenes.splits import official_splits
 from nova_data.sources.nuscenes.tables import TABLES
 from nova_data.town.atomic_dir import (
     finish_output,
@@ -41,10 +43,19 @@ from nova_data.town.texture import paint_ground
 from nova_data.town.tokens import Tokens
 from nova_data.town.world import Town, World
 
-__all__ = ["NUSCENES_TABLES", "export_nuscenes", "scene_time_s"]
+__all__ = [
+    "MINI_SCENES",
+    "NUSCENES_TABLES",
+    "export_nuscenes",
+    "scene_time_s",
+    "town_scene_names",
+    "town_version",
+]
 
 # The 13 tables, as the reader expects them (one list for writer and reader).
 NUSCENES_TABLES = TABLES
+# The official mini split holds 10 scenes; a larger export is written as v1.0-trainval.
+MINI_SCENES = 10
 # 2018-08-01 19:26:43.547590 UTC: scenes start an hour apart from here.
 BASE_TIMESTAMP_US = 1533151603547590
 SCENE_SPACING_US = 3_600_000_000
@@ -75,23 +86,58 @@ def _write_json(path: Path, content: Any) -> None:
     path.write_text(json.dumps(content, indent=0, separators=(",", ":")))
 
 
+def town_version(scenes: int) -> str:
+    """The version folder of an export of ``scenes`` scenes: v1.0-mini up to the mini
+    split's 10 scenes, v1.0-trainval above."""
+    return "v1.0-mini" if scenes <= MINI_SCENES else "v1.0-trainval"
+
+
+def town_scene_names(scenes: int, version: str) -> list[str]:
+    """Official nuScenes scene names for an export's ``scenes`` scenes, in scene order.
+
+    v1.0-mini: the 10 mini scenes in name order (scene-0061 mini_train, scene-0103
+    mini_val, ...), so any official tool's mini split selects them; another version: the
+    train and val scenes in name order, leaving out those the devkit's CAN bus API refuses
+    (its ``can_blacklist``). A scene's split is then the official one of its name.
+    """
+    data = official_splits()
+    splits = data["splits"]
+    if version.endswith("mini"):
+        names = sorted(splits["mini_train"] + splits["mini_val"])
+    else:
+        blacklist = set(data["can_blacklist"])
+        names = sorted(n for n in splits["train"] + splits["val"] if n not in blacklist)
+    if scenes > len(names):
+        hint = f"; write more than {MINI_SCENES} under v1.0-trainval" if len(names) < 20 else ""
+        raise ConfigError(
+            f"scenes: {version} has {len(names)} official scene names for the town, "
+            f"{scenes} asked for{hint}"
+        )
+    return names[:scenes]
+
+
 def export_nuscenes(
     out_dir: Path,
     config: TownConfig,
     seed: int,
     scenes: int,
     *,
-    version: str = "v1.0-mini",
+    version: str | None = None,
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
 ) -> Path:
     """Synthesise ``scenes`` drives in the town of ``seed`` and write them to ``out_dir``.
 
-    Returns ``out_dir``. Raises ConfigError if ``out_dir`` exists and is not empty.
-    ``progress(n)`` is called after each scene with the number of scenes finished. A run
-    killed part-way is resumed by the same call (town.atomic_dir).
+    ``version``: the tables' folder; by default :func:`town_version` of ``scenes``. Scenes
+    carry official names (:func:`town_scene_names`). Returns ``out_dir``. Raises
+    ConfigError if ``out_dir`` exists and is not empty, or if ``version`` has fewer
+    official names than ``scenes``. ``progress(n)`` is called after each scene with the
+    number of scenes finished. A run killed part-way is resumed by the same call
+    (town.atomic_dir).
     """
     out_dir = Path(out_dir)
+    version = version or town_version(scenes)
+    names = town_scene_names(scenes, version)
     key = town_output_key("nuscenes", config, seed, scenes, version=version)
     tmp = start_output(out_dir, scenes, key)
     tok = Tokens(f"nuscenes/{seed}/{config.location}")
@@ -102,7 +148,9 @@ def export_nuscenes(
     map_png = f"maps/{spec.map_png_hash}.png"
     _write_semantic_prior(tmp / map_png, town)
     _write_json(tmp / "maps" / "expansion" / f"{config.location}.json", build_map_expansion(town))
-    jobs = map_scenes_resumable(tmp, _setup, (config, seed, tmp), _scene_job, scenes, workers)
+    jobs = map_scenes_resumable(
+        tmp, _setup, (config, seed, tmp, names), _scene_job, scenes, workers
+    )
     for i, (scene_tables, can_files) in enumerate(jobs):
         for name, rows in scene_tables.items():
             tables[name].extend(rows)
@@ -130,7 +178,7 @@ def scene_time_s(timestamp_us: int) -> float:
     return ((int(timestamp_us) - BASE_TIMESTAMP_US) % SCENE_SPACING_US) / 1e6
 
 
-def _setup(config: TownConfig, seed: int, root: Path) -> dict[str, Any]:
+def _setup(config: TownConfig, seed: int, root: Path, names: list[str]) -> dict[str, Any]:
     town = Town.generate(config, seed)
     rig = SensorRig(town, paint_ground(town.layout, town.network), config)
     return {
@@ -138,6 +186,7 @@ def _setup(config: TownConfig, seed: int, root: Path) -> dict[str, Any]:
         "rig": rig,
         "config": config,
         "root": root,
+        "names": names,
         "tok": Tokens(f"nuscenes/{seed}/{config.location}"),
     }
 
@@ -148,12 +197,12 @@ def _scene_job(ctx: dict[str, Any], i: int) -> tuple[dict[str, list], dict[str, 
     start_us = BASE_TIMESTAMP_US + i * SCENE_SPACING_US
     log = record_drive(World(ctx["town"], scene_seed=i), config.scene_duration_s + 0.2)
     tables: dict[str, list] = {name: [] for name in NUSCENES_TABLES}
-    writer = SceneWriter(ctx["root"], tables, ctx["tok"], ctx["rig"], config, i, start_us)
-    t0, t1 = writer.write(log)
-    name = f"scene-{i + 1:04d}"
+    name = ctx["names"][i]
+    writer = SceneWriter(ctx["root"], tables, ctx["tok"], ctx["rig"], config, i, start_us, name)
+    t0, t1, t_key = writer.write(log)
     can = {
         f"{name}_{message}.json": content
-        for message, content in can_messages(log, start_us, t0, t1).items()
+        for message, content in can_messages(log, start_us, t0, t1, t_key).items()
     }
     return tables, can
 

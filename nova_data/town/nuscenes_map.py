@@ -42,35 +42,82 @@ _LIST_LAYERS = (
 )
 
 
+# Points closer than this share one node (m): the elements of the map meet where their
+# geometry meets, as in the real map expansion (get_next_roads follows shared nodes).
+SNAP_M = 0.01
+
+
 class _MapBuilder:
-    def __init__(self, tokens: Tokens) -> None:
+    """Nodes, lines and polygons. A node is shared by every element that has a vertex in
+    its ``SNAP_M`` grid cell; ``joints`` are points (lane and road ends) that become a
+    vertex of every polygon whose boundary passes within ``SNAP_M`` of them."""
+
+    def __init__(self, tokens: Tokens, joints: np.ndarray) -> None:
         self.tok = tokens
         self.layers: dict[str, list[dict[str, Any]]] = {name: [] for name in _LIST_LAYERS}
         self._n = 0
+        self._cells: dict[tuple[int, int], str] = {}
+        self.joints = np.asarray(joints, np.float64).reshape(-1, 2)
 
-    def _node(self, x: float, y: float) -> str:
-        self._n += 1
-        token = self.tok("node", self._n)
-        self.layers["node"].append(
-            {"token": token, "x": round(float(x), 4), "y": round(float(y), 4)}
-        )
-        return token
+    def _nodes(self, points) -> list[str]:
+        """The node tokens of the (N, 2) points (m), new nodes made where none is."""
+        points = np.asarray(points, np.float64).reshape(-1, 2)
+        # Points computed by different formulas for one place differ by ~1e-12 m, so the
+        # SNAP_M grid cell alone tells whether a node is there already.
+        cells = np.round(points / SNAP_M).astype(np.int64).tolist()
+        coords = np.round(points, 4).tolist()
+        tokens = []
+        for cell, (x, y) in zip(map(tuple, cells), coords):
+            token = self._cells.get(cell)
+            if token is None:
+                self._n += 1
+                token = self._cells[cell] = self.tok("node", self._n)
+                self.layers["node"].append({"token": token, "x": x, "y": y})
+            tokens.append(token)
+        return tokens
+
+    def _ring_with_joints(self, ring: np.ndarray) -> np.ndarray:
+        """``ring`` (N, 2, open) with every joint that lies on one of its edges (within
+        SNAP_M, not at a vertex) inserted as a vertex, in order along the edge."""
+        if not len(self.joints):
+            return ring
+        lo, hi = ring.min(axis=0) - SNAP_M, ring.max(axis=0) + SNAP_M
+        near = self.joints[np.all((self.joints >= lo) & (self.joints <= hi), axis=1)]
+        if len(near):
+            on_ring = shapely.distance(shapely.points(near), shapely.LinearRing(ring)) <= SNAP_M
+            near = near[on_ring]
+        if len(near):
+            to_vertex = np.linalg.norm(near[:, None, :] - ring[None], axis=-1).min(axis=1)
+            near = near[to_vertex > SNAP_M]
+        if not len(near):
+            return ring
+        a, b = ring, np.roll(ring, -1, axis=0)
+        ab = b - a
+        length2 = np.maximum((ab**2).sum(axis=1), 1e-18)
+        t = np.clip(((near[:, None, :] - a[None]) * ab[None]).sum(-1) / length2, 0.0, 1.0)
+        dist = np.linalg.norm(a[None] + t[..., None] * ab[None] - near[:, None, :], axis=-1)
+        edges = dist.argmin(axis=1)
+        inserts: dict[int, list[tuple[float, np.ndarray]]] = {}
+        for j, edge in enumerate(edges):
+            inserts.setdefault(int(edge), []).append((float(t[j, edge]), near[j]))
+        out = []
+        for i, vertex in enumerate(ring):
+            out.append(vertex)
+            out += [p for _, p in sorted(inserts.get(i, []), key=lambda e: e[0])]
+        return np.asarray(out)
 
     def polygon(self, key: str, poly: shapely.Polygon) -> str:
-        ext = np.asarray(poly.exterior.coords)[:-1]
+        ext = self._ring_with_joints(np.asarray(poly.exterior.coords)[:-1])
         token = self.tok("polygon", key)
-        holes = [
-            {"node_tokens": [self._node(*p) for p in np.asarray(r.coords)[:-1]]}
-            for r in poly.interiors
-        ]
+        holes = [{"node_tokens": self._nodes(np.asarray(r.coords)[:-1])} for r in poly.interiors]
         self.layers["polygon"].append(
-            {"token": token, "exterior_node_tokens": [self._node(*p) for p in ext], "holes": holes}
+            {"token": token, "exterior_node_tokens": self._nodes(ext), "holes": holes}
         )
         return token
 
     def line(self, key: str, coords) -> tuple[str, list[str]]:
         token = self.tok("line", key)
-        nodes = [self._node(*p) for p in np.asarray(coords)]
+        nodes = self._nodes(coords)
         self.layers["line"].append({"token": token, "node_tokens": nodes})
         return token, nodes
 
@@ -99,12 +146,33 @@ def _straight_arclines(points: np.ndarray) -> list[dict[str, Any]]:
     return out
 
 
+def _end_edge(centerline: np.ndarray, half_width_m: float, end: int) -> np.ndarray:
+    """(2, 2) the edge line across a lane or road at its start (``end`` 0) or end (-1):
+    left point, then right, relative to the direction of travel."""
+    h = float(heading_at(centerline, 0.0 if end == 0 else 1e9))
+    n = np.array([-math.sin(h), math.cos(h)]) * half_width_m
+    c = centerline[end]
+    return np.stack([c + n, c - n])
+
+
+def _joints(net: RoadNetwork) -> np.ndarray:
+    """The corners of every lane's and road's end edges: where lanes meet junctions and
+    each other."""
+    points = []
+    for lane in net.lanes.values():
+        if not lane.is_connector:
+            points += [_end_edge(lane.centerline, lane.width_m / 2, end) for end in (0, -1)]
+    for road in net.roads.values():
+        points += [_end_edge(road.centerline, road.half_width_m, end) for end in (0, -1)]
+    return np.concatenate(points) if points else np.zeros((0, 2))
+
+
 def build_map_expansion(town: Town) -> dict[str, Any]:
     """The map expansion JSON (as a dict) for ``town``, under its configured location."""
     net: RoadNetwork = town.network
     lay = town.layout
     tok = Tokens(f"map/{town.seed}/{town.config.location}")
-    mb = _MapBuilder(tok)
+    mb = _MapBuilder(tok, _joints(net))
     L = mb.layers
     drivable_token = tok("drivable_area")
     parts = list(getattr(lay.drivable_area, "geoms", [lay.drivable_area]))
@@ -115,7 +183,13 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
         }
     )
     segment_of: dict[str, str] = {}
+    # Road segments tile the road as in the real map: an intersection is its junction's
+    # area outside the roads, so its boundary runs along the road ends, where the lanes
+    # end (get_next_roads finds a lane's next road by the nodes of its end edge).
+    roads = shapely.union_all([poly for _, poly, is_int in lay.road_segments if not is_int])
     for sid, poly, is_int in lay.road_segments:
+        if is_int:
+            poly = poly.difference(roads)
         token = tok("road_segment", sid)
         segment_of[sid] = token
         L["road_segment"].append(
@@ -129,13 +203,12 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
     block_of: dict[str, str] = {}
     for rid, road in net.roads.items():
         poly = next(p for s, p, _ in lay.road_segments if s == rid)
-        hw = road.half_width_m
-        edges = []
-        for end in (0, -1):
-            h = float(heading_at(road.centerline, 0.0 if end == 0 else 1e9))
-            n = np.array([-math.sin(h), math.cos(h)])
-            c = road.centerline[end]
-            edges.append(mb.line(f"block-edge-{rid}-{end}", np.stack([c + hw * n, c - hw * n]))[0])
+        edges = [
+            mb.line(f"block-edge-{rid}-{end}", _end_edge(road.centerline, road.half_width_m, end))[
+                0
+            ]
+            for end in (0, -1)
+        ]
         token = tok("road_block", rid)
         block_of[rid] = token
         L["road_block"].append(
@@ -159,12 +232,12 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
                 {"token": token, "polygon_token": mb.polygon(f"lane-{lid}", poly)}
             )
         else:
-            edge_lines = []
-            for end in (0, -1):
-                h = float(heading_at(lane.centerline, 0.0 if end == 0 else 1e9))
-                n = np.array([-math.sin(h), math.cos(h)]) * lane.width_m / 2
-                c = lane.centerline[end]
-                edge_lines.append(mb.line(f"lane-edge-{lid}-{end}", np.stack([c + n, c - n]))[0])
+            edge_lines = [
+                mb.line(
+                    f"lane-edge-{lid}-{end}", _end_edge(lane.centerline, lane.width_m / 2, end)
+                )[0]
+                for end in (0, -1)
+            ]
             L["lane"].append(
                 {
                     "token": token,

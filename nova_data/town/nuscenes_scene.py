@@ -27,6 +27,9 @@ __all__ = ["CAMERA_LEAD_S", "SceneWriter"]
 CAMERA_LEAD_S = 0.035
 KEY_EVERY = 10  # LiDAR sweeps per key frame
 ANNOTATION_RANGE_M = 60.0
+# Each face of a written box stands this far out from the object the LiDAR hits (m), so
+# the box encloses its returns after float32 rounding, as real annotations do.
+BOX_MARGIN_M = 0.05
 JPEG_QUALITY = 92
 
 
@@ -44,18 +47,21 @@ class SceneWriter:
         config: TownConfig,
         index: int,
         start_us: int,
+        name: str,
     ) -> None:
+        """``name``: the scene's name (an official nuScenes one, nuscenes_export)."""
         self.root, self.tables, self.tok, self.rig = root, tables, tok, rig
         self.config, self.index, self.start_us = config, index, start_us
-        self.name = f"scene-{index + 1:04d}"
+        self.name = name
         stamp = dt.datetime.fromtimestamp(start_us / 1e6, dt.timezone(dt.timedelta(hours=-4)))
         self.logfile = f"{config.spec.log_prefix}-{stamp:%Y-%m-%d-%H-%M-%S}-0400"
 
     def _ts(self, t: float) -> int:
         return self.start_us + round(t * 1e6)
 
-    def write(self, log: DriveLog) -> tuple[float, float]:
-        """Write the scene; returns the (first, last) scene time covered, s."""
+    def write(self, log: DriveLog) -> tuple[float, float, float]:
+        """Write the scene; returns the (first, last) scene time covered and the first
+        key frame's time, s."""
         tok, T = self.tok, self.tables
         n_lidar = round(self.config.scene_duration_s * self.config.lidar_hz) + 1
         n_lidar = (n_lidar - 1) // KEY_EVERY * KEY_EVERY + 1
@@ -134,7 +140,7 @@ class SceneWriter:
             if key:
                 visible[j // per_key] = img.instance
         self._annotations(log, key_t, sample_tokens, lidar_scans, visible)
-        return t_first - CAMERA_LEAD_S, lidar_t[-1]
+        return t_first - CAMERA_LEAD_S, lidar_t[-1], key_t[0]
 
     def _file(self, channel: str, t: float, key: bool, ext: str) -> str:
         folder = "samples" if key else "sweeps"
@@ -197,42 +203,60 @@ class SceneWriter:
             self.tables["sample_data"][-2]["next"] = token
 
     def _annotations(self, log, key_t, sample_tokens, lidar_scans, visible) -> None:
+        """sample_annotation and instance rows. An instance is annotated at every key frame
+        from the first to the last at which the LiDAR hits it (within range), so its chain
+        is whole and boxes with no point between are kept with ``num_lidar_pts = 0``. The
+        written box is the object grown by ``BOX_MARGIN_M`` on every face, as annotators
+        draw them round their points; ``num_lidar_pts`` counts the key sweep's float32
+        points inside it, as the devkit's ``points_in_box`` does."""
         tok, T = self.tok, self.tables
+        hit = np.zeros((len(key_t), len(log.actor_ids)), bool)
+        for k, t in enumerate(key_t):
+            seen = lidar_scans[k].actor_index
+            hit[k, np.unique(seen[seen >= 0])] = True
+            ego = log.ego_state(t)
+            for a_idx, box in enumerate(log.boxes(t)):
+                hit[k, a_idx] &= math.dist(box.center[:2], ego[:2]) <= ANNOTATION_RANGE_M
         per_instance: dict[str, list[str]] = {}
         kinds = {}
-        for k, t in enumerate(key_t):
-            ego = log.ego_state(t)
-            counts = np.bincount(
-                lidar_scans[k].actor_index[lidar_scans[k].actor_index >= 0],
-                minlength=len(log.actor_ids),
+        rows = []
+        for a_idx in range(len(log.actor_ids)):
+            frames = np.flatnonzero(hit[:, a_idx])
+            if len(frames):
+                rows += [(int(k), a_idx) for k in range(frames[0], frames[-1] + 1)]
+        points_world: dict[int, np.ndarray] = {}
+        for k, a_idx in sorted(rows):
+            t = key_t[k]
+            box = log.boxes(t)[a_idx]
+            length, w, h = (v + 2 * BOX_MARGIN_M for v in box.size_lwh)
+            if k not in points_world:
+                # The float32 points of the file, moved to the world in float64.
+                world_from_lidar = log.world_from_ego(t) @ self.rig.ego_from_lidar
+                pts = lidar_scans[k].points_lidar[:, :3].astype(np.float64)
+                points_world[k] = world_from_lidar.apply(pts)
+            n_points = _points_in_box(points_world[k], box.center, (length, w, h), box.yaw_rad)
+            ann = tok("sample_annotation", self.index, box.actor_id, k)
+            per_instance.setdefault(box.actor_id, []).append(ann)
+            kinds[box.actor_id] = box.kind
+            speed = math.hypot(*box.velocity)
+            T["sample_annotation"].append(
+                {
+                    "token": ann,
+                    "sample_token": sample_tokens[k],
+                    "instance_token": tok("instance", self.index, box.actor_id),
+                    "visibility_token": self._visibility(
+                        log, t - CAMERA_LEAD_S, a_idx, visible.get(k), n_points
+                    ),
+                    "attribute_tokens": [tok("attribute", _attribute(box.kind, speed))],
+                    "translation": list(box.center),
+                    "size": [w, length, h],
+                    "rotation": _q(box.yaw_rad),
+                    "prev": "",
+                    "next": "",
+                    "num_lidar_pts": n_points,
+                    "num_radar_pts": 0,
+                }
             )
-            cam_t = t - CAMERA_LEAD_S
-            for a_idx, box in enumerate(log.boxes(t)):
-                if math.dist(box.center[:2], ego[:2]) > ANNOTATION_RANGE_M or counts[a_idx] == 0:
-                    continue
-                ann = tok("sample_annotation", self.index, box.actor_id, k)
-                per_instance.setdefault(box.actor_id, []).append(ann)
-                kinds[box.actor_id] = box.kind
-                speed = math.hypot(*box.velocity)
-                length, w, h = box.size_lwh
-                T["sample_annotation"].append(
-                    {
-                        "token": ann,
-                        "sample_token": sample_tokens[k],
-                        "instance_token": tok("instance", self.index, box.actor_id),
-                        "visibility_token": self._visibility(
-                            log, cam_t, a_idx, visible.get(k), int(counts[a_idx])
-                        ),
-                        "attribute_tokens": [tok("attribute", _attribute(box.kind, speed))],
-                        "translation": list(box.center),
-                        "size": [w, length, h],
-                        "rotation": _q(box.yaw_rad),
-                        "prev": "",
-                        "next": "",
-                        "num_lidar_pts": int(counts[a_idx]),
-                        "num_radar_pts": 0,
-                    }
-                )
         by_token = {r["token"]: r for r in T["sample_annotation"]}
         for actor_id, anns in per_instance.items():
             for a, b in zip(anns[:-1], anns[1:]):
@@ -268,6 +292,20 @@ class SceneWriter:
                     share = float((instance == a_idx).sum()) / hull.area
                     return str(1 + sum(share >= f for f in (0.4, 0.6, 0.8)))
         return str(1 + sum(n_points >= n for n in (3, 10, 30)))
+
+
+def _points_in_box(points_world: np.ndarray, center, size_lwh, yaw_rad: float) -> int:
+    """How many of the (N, 3) world points (m, float64) lie inside the upright box (world
+    centre, length / width / height, yaw), boundary included: the devkit's
+    ``points_in_box`` on the key sweep's float32 points and the box ``get_sample_data``
+    moves into the sensor frame (the same test in another rigid frame)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    d = points_world - np.asarray(center, np.float64)
+    along = d[:, 0] * c + d[:, 1] * s
+    across = -d[:, 0] * s + d[:, 1] * c
+    half = np.asarray(size_lwh, np.float64) / 2
+    inside = (np.abs(along) <= half[0]) & (np.abs(across) <= half[1]) & (np.abs(d[:, 2]) <= half[2])
+    return int(inside.sum())
 
 
 def _attribute(kind: str, speed: float) -> str:

@@ -130,9 +130,12 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
     seg_col = pa.array([segment] * n)
     ts_col = pa.array(ts, pa.int64())
     images, vel, ang, ranges, ranges2, pose_px, boxes = [], [], [], [], [], [], []
+    camera_types: list[list[int]] = []  # per frame: the type of each object a camera sees
     for t, pose in zip(times, poses):
         actors = log.boxes(t)
         img = rig.camera(pose, actors, t)
+        seen = np.unique(img.instance[(img.instance >= 0) & (img.instance < len(actors))])
+        camera_types.append([WAYMO_TYPE[actors[int(k)].kind] for k in seen])
         images.append(
             cv2.imencode(".jpg", img.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes()
         )
@@ -254,7 +257,7 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
         },
     )
     _write(root, split, "lidar_box", segment, _box_columns(segment, boxes))
-    _write(root, split, "stats", segment, _stats_columns(segment, ts, boxes))
+    _write(root, split, "stats", segment, _stats_columns(segment, ts, boxes, camera_types))
     v1 = [
         {
             "ts": t,
@@ -330,13 +333,24 @@ def _box_columns(segment: str, per_frame: list[list[dict]]) -> dict:
     return col
 
 
-def _stats_columns(segment: str, ts: list[int], per_frame: list[list[dict]]) -> dict:
-    S = "[StatsComponent]."
+def _object_counts(per_frame: list[list[int]]) -> tuple[list[list[int]], list[list[int]]]:
+    """Per frame: the object types present (ascending) and how many of each."""
     types, counts = [], []
     for frame in per_frame:
-        kinds = sorted({b["type"] for b in frame})
+        kinds = sorted(set(frame))
         types.append(kinds)
-        counts.append([sum(b["type"] == k for b in frame) for k in kinds])
+        counts.append([frame.count(k) for k in kinds])
+    return types, counts
+
+
+def _stats_columns(
+    segment: str, ts: list[int], per_frame: list[list[dict]], camera_types: list[list[int]]
+) -> dict:
+    """The stats component; lidar_object_counts count the labelled boxes (those with a
+    TOP return), camera_object_counts the objects with a pixel in a written camera."""
+    S = "[StatsComponent]."
+    types, counts = _object_counts([[b["type"] for b in frame] for frame in per_frame])
+    cam_types, cam_counts = _object_counts(camera_types)
     n = len(ts)
     return {
         "key.segment_context_name": pa.array([segment] * n),
@@ -346,4 +360,6 @@ def _stats_columns(segment: str, ts: list[int], per_frame: list[list[dict]]) -> 
         S + "weather": pa.array(["sunny"] * n),
         S + "lidar_object_counts.types": pa.array(types, pa.list_(pa.int8())),
         S + "lidar_object_counts.counts": pa.array(counts, pa.list_(pa.int32())),
+        S + "camera_object_counts.types": pa.array(cam_types, pa.list_(pa.int8())),
+        S + "camera_object_counts.counts": pa.array(cam_counts, pa.list_(pa.int32())),
     }

@@ -2,6 +2,8 @@
 
 Runs in the devkit's own virtual environment (numpy < 2), not in nova-data's:
 ``python check_nuscenes.py DATAROOT VERSION LOCATION`` prints one JSON object on stdout.
+Every figure is the devkit's own: its table loader, points_in_box, map API (get_next_roads,
+connectivity), CAN bus API and split lists; tests/test_town_devkit.py asserts on them.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from nuscenes.map_expansion.map_api import NuScenesMap
 from nuscenes.nuscenes import NuScenes
 from nuscenes.utils.data_classes import LidarPointCloud
 from nuscenes.utils.geometry_utils import BoxVisibility, points_in_box, view_points
+from nuscenes.utils.splits import create_splits_scenes
 from pyquaternion import Quaternion
 
 
@@ -83,6 +86,19 @@ def main(dataroot: str, version: str, location: str) -> dict:
             inside = points_in_box(lidar_by_token[box.token], pc.points[:3])
             if best is None or inside.sum() > best[1].sum():
                 best = (box, inside, pc, lidar_token, cam_token, K)
+    report.update(box_point_counts(nusc))
+    report.update(can_against_ego_pose(nusc, can))
+    report.update(instance_chains(nusc))
+    report.update(next_roads(nmap))
+    report["can_messages"] = {
+        scene["name"]: {m: _count(can.get_messages(scene["name"], m)) for m in can.all_messages}
+        for scene in nusc.scene
+    }
+    report["can_meta_keys"] = sorted(
+        {k for m in can.get_messages(nusc.scene[0]["name"], "meta").values() for k in m}
+    )
+    report["official_splits"] = create_splits_scenes()
+    report["cameras"] = cameras(nusc)
     report["box_points"] = 0
     if best is not None and best[1].sum() > 0:
         box, inside, pc, lidar_token, cam_token, K = best
@@ -94,6 +110,114 @@ def main(dataroot: str, version: str, location: str) -> dict:
         report["box_points_in_box_image"] = float(ok.mean())
         report["box_category"] = nusc.get("sample_annotation", box.token)["category_name"]
     return report
+
+
+def _count(messages) -> int:
+    return len(messages)
+
+
+def box_point_counts(nusc) -> dict:
+    """Every annotation's num_lidar_pts against the devkit's points_in_box count on its key
+    LIDAR_TOP sweep (the box from get_sample_data, in the sensor frame)."""
+    diffs, empty, n = [], 0, 0
+    for sample in nusc.sample:
+        lidar_token = sample["data"]["LIDAR_TOP"]
+        _, boxes, _ = nusc.get_sample_data(lidar_token)
+        pc = LidarPointCloud.from_file(nusc.get_sample_data_path(lidar_token))
+        for box in boxes:
+            inside = int(points_in_box(box, pc.points[:3]).sum())
+            claimed = nusc.get("sample_annotation", box.token)["num_lidar_pts"]
+            diffs.append(abs(inside - claimed))
+            empty += claimed == 0
+            n += 1
+    return {"boxes": n, "box_count_max_diff": max(diffs, default=0), "boxes_without_points": empty}
+
+
+def can_against_ego_pose(nusc, can) -> dict:
+    """At every key frame: distance from the LIDAR_TOP ego_pose to the CAN pose nearest in
+    utime, and the time between them."""
+    worst_m, worst_us = 0.0, 0
+    for scene in nusc.scene:
+        poses = can.get_messages(scene["name"], "pose")
+        utimes = np.array([m["utime"] for m in poses])
+        token = scene["first_sample_token"]
+        while token:
+            sample = nusc.get("sample", token)
+            sd = nusc.get("sample_data", sample["data"]["LIDAR_TOP"])
+            ego = nusc.get("ego_pose", sd["ego_pose_token"])
+            i = int(np.argmin(np.abs(utimes - ego["timestamp"])))
+            dist = float(np.linalg.norm(np.array(poses[i]["pos"][:2]) - ego["translation"][:2]))
+            worst_m = max(worst_m, dist)
+            worst_us = max(worst_us, abs(int(utimes[i]) - ego["timestamp"]))
+            token = sample["next"]
+    return {"can_pose_max_m": worst_m, "can_pose_max_dt_us": worst_us}
+
+
+def instance_chains(nusc) -> dict:
+    """Instances whose prev / next chain does not run from first to last annotation over
+    nbr_annotations consecutive samples."""
+    broken = []
+    for inst in nusc.instance:
+        token, seen, samples = inst["first_annotation_token"], 0, []
+        last = ""
+        while token:
+            ann = nusc.get("sample_annotation", token)
+            samples.append(ann["sample_token"])
+            seen, last, token = seen + 1, token, ann["next"]
+        consecutive = all(
+            nusc.get("sample", a)["next"] == b for a, b in zip(samples[:-1], samples[1:])
+        )
+        whole = seen == inst["nbr_annotations"] and last == inst["last_annotation_token"]
+        if not (whole and consecutive):
+            broken.append(inst["token"])
+    return {"instances": len(nusc.instance), "broken_instance_chains": len(broken)}
+
+
+def next_roads(nmap) -> dict:
+    """For every lane, from a point inside it: does get_next_roads name what the lane flows
+    into? A successor lane by itself, a lane connector (not a road layer) by the road
+    segment its middle lies in (the intersection)."""
+    missing, lanes = [], 0
+    for lane in nmap.lane:
+        lanes += 1
+        x, y = _inside_point(nmap, "lane", lane["token"])
+        found = nmap.get_next_roads(x, y)
+        for succ in nmap.connectivity.get(lane["token"], {}).get("outgoing", []):
+            if any(r["token"] == succ for r in nmap.lane):
+                ok = succ in found["lane"]
+            else:
+                px, py = _inside_point(nmap, "lane_connector", succ)
+                ok = nmap.layers_on_point(px, py)["road_segment"] in found["road_segment"]
+            if not ok:
+                missing.append(lane["token"])
+    return {"lanes": lanes, "lanes_without_next_road": len(set(missing))}
+
+
+def _inside_point(nmap, layer: str, token: str) -> tuple[float, float]:
+    """A point inside the element: the middle of its discretised centre line."""
+    poses = nmap.discretize_lanes([token], 0.5)[token]
+    x, y, _ = poses[len(poses) // 2]
+    return float(x), float(y)
+
+
+def cameras(nusc) -> dict:
+    """Per camera channel of the first sample: its image size, the boxes get_sample_data
+    gives, and how many LiDAR points map_pointcloud_to_image puts in its image."""
+    out = {}
+    sample = nusc.sample[0]
+    for channel, token in sample["data"].items():
+        sd = nusc.get("sample_data", token)
+        if not channel.startswith("CAM"):
+            continue
+        _, boxes, K = nusc.get_sample_data(token)
+        points, _, _ = nusc.explorer.map_pointcloud_to_image(sample["data"]["LIDAR_TOP"], token)
+        out[channel] = {
+            "size": [sd["width"], sd["height"]],
+            "boxes": len(boxes),
+            "projected_points": int(points.shape[1]),
+            "fx": float(np.array(K)[0, 0]),
+        }
+    return out
 
 
 if __name__ == "__main__":
