@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from nova_data.errors import NovaDataError
-from nova_data.town.config import LOCATIONS, TownConfig
+from nova_data.town.config import CAMERA_SETS, LOCATIONS, TownConfig
 from nova_data.town.synth import FORMATS, synthesize
 
 
@@ -98,6 +98,14 @@ def _size(text: str) -> tuple[int, int]:
     help="nuScenes CAM_FRONT rate (key frames stay at 2 Hz).",
 )
 @click.option(
+    "--cameras",
+    type=click.Choice(CAMERA_SETS),
+    default="front",
+    show_default=True,
+    help="front: CAM_FRONT (Waymo: FRONT) alone; all: nuScenes' six cameras with real "
+    "calibrations, or Waymo's five.",
+)
+@click.option(
     "--workers",
     type=click.IntRange(min=1),
     default=os.cpu_count() or 1,
@@ -116,6 +124,7 @@ def synth(
     parked,
     image_size,
     camera_hz,
+    cameras,
     workers,
 ) -> None:
     """Drive the synthetic town and write the logs in a real dataset format."""
@@ -130,6 +139,7 @@ def synth(
             pedestrians=pedestrians,
             parked_per_road=parked,
             camera_hz=camera_hz,
+            cameras=cameras,
             **kwargs,
         )
         with click.progressbar(length=scenes, label=f"synth {fmt}", file=sys.stderr) as bar:

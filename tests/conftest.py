@@ -87,6 +87,9 @@ def built_dataset(nuscenes_root3, small_record_config, tmp_path_factory) -> Path
         source="nuscenes",
         root=nuscenes_root3,
         record=small_record_config,
+        # Every scene in train, one shard: the layout tests below count on it (the
+        # official split of the town's names is tested in test_town_nuscenes.py).
+        split_by="log-hash",
         val_fraction=0.0,
         row_group_size=3,
     )

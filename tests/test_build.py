@@ -136,7 +136,8 @@ def test_a_bad_scene_is_reported_and_the_rest_goes_on(
     )
     result = build_shards(cfg)
     assert len(result.errors) == 1 and "truncated" in result.errors[0]["reason"]
-    assert result.shards == 1 and result.records == 14 and not result.failed
+    # The two scenes left are in mini_val and mini_train (official splits): two shards.
+    assert result.shards == 2 and result.records == 14 and not result.failed
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert manifest["errors"][0]["scene"] == result.errors[0]["scene"]
     # Fixing the input and rerunning retries the failed scene only.

@@ -17,20 +17,42 @@ import pytest
 SCRIPT = Path(__file__).parent / "devkit" / "check_nuscenes.py"
 
 
-@pytest.fixture(scope="module")
-def devkit_report(nuscenes_root) -> dict:
+def _devkit_check(root: Path) -> dict:
     python = os.environ.get("NOVA_DEVKIT_PYTHON")
     if not python:
         pytest.skip("NOVA_DEVKIT_PYTHON is not set (make test sets it up)")
     assert Path(python).exists(), f"NOVA_DEVKIT_PYTHON={python} does not exist"
     out = subprocess.run(
-        [python, str(SCRIPT), str(nuscenes_root), "v1.0-mini", "boston-seaport"],
+        [python, str(SCRIPT), str(root), "v1.0-mini", "boston-seaport"],
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def devkit_report(nuscenes_root) -> dict:
+    return _devkit_check(nuscenes_root)
+
+
+@pytest.fixture(scope="module")
+def surround_report(small_town_config, tmp_path_factory) -> dict:
+    """A 2 s export with ``cameras="all"`` (six cameras at 480x270), as the devkit sees it."""
+    from dataclasses import replace
+
+    from nova_data.town.nuscenes_export import export_nuscenes
+
+    config = replace(
+        small_town_config,
+        scene_duration_s=2.0,
+        camera_hz=2.0,
+        image_size=(480, 270),
+        cameras="all",
+    )
+    root = export_nuscenes(tmp_path_factory.mktemp("six") / "nuscenes", config, 0, 1)
+    return _devkit_check(root)
 
 
 def test_nuscenes_map_and_can_bus_load(devkit_report):
@@ -105,3 +127,17 @@ def test_official_split_lists_are_the_devkits_and_select_the_export(devkit_repor
         assert sorted(devkit[name]) == scenes, name
     assert official_split("scene-0061", "v1.0-mini") == "mini_train"
     assert "scene-0061" in devkit["mini_train"]
+
+
+def test_six_cameras_load_and_project_with_the_devkit(surround_report, devkit_report):
+    from nova_data.town.surround import CAMERA_CHANNELS
+
+    cams = surround_report["cameras"]
+    assert sorted(cams) == sorted(CAMERA_CHANNELS)
+    for channel, cam in cams.items():
+        assert cam["size"] == [480, 270], channel
+        assert cam["projected_points"] > 500, channel
+    assert cams["CAM_BACK"]["fx"] < 0.7 * cams["CAM_FRONT"]["fx"]  # the wide rear camera
+    assert sum(cam["boxes"] for cam in cams.values()) > cams["CAM_FRONT"]["boxes"]
+    assert list(devkit_report["cameras"]) == ["CAM_FRONT"]  # the default writes one
+    assert surround_report["box_count_max_diff"] <= 1

@@ -313,8 +313,13 @@ def test_scenes_carry_official_names_and_splits(small_town_config, tmp_path):
     assert [s["name"] for s in _table(root, "scene")] == ["scene-0061", "scene-0103"]
 
 
-def test_the_build_takes_the_official_split(built_dataset):
-    manifest = json.loads((built_dataset / "manifest.json").read_text())
+def test_the_build_takes_the_official_split(nuscenes_root3, small_record_config, tmp_path):
+    from nova_data.build import BuildConfig, build_shards
+
+    out = tmp_path / "ds"
+    cfg = BuildConfig(out=out, source="nuscenes", root=nuscenes_root3, record=small_record_config)
+    assert not build_shards(cfg).errors
+    manifest = json.loads((out / "manifest.json").read_text())
     by_scene = {e["episode_id"].split("/")[-1]: e for e in manifest["episodes"]}
     got = {e["split"]: [] for e in manifest["episodes"]}
     for e in manifest["episodes"]:

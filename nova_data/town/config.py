@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, replace
 from nova_data.errors import ConfigError
 
 __all__ = [
+    "CAMERA_SETS",
     "DRIVE_REVISION",
     "LOCATIONS",
     "THREE_WAY_CONTROLS",
@@ -27,6 +28,8 @@ __all__ = [
 DRIVE_REVISION = 4
 
 THREE_WAY_CONTROLS = ("stop_sign", "traffic_light")
+# front: CAM_FRONT (Waymo: FRONT) alone; all: nuScenes' six cameras, Waymo's five.
+CAMERA_SETS = ("front", "all")
 
 
 @dataclass(frozen=True)
@@ -117,6 +120,9 @@ class TownConfig:
             reader that asks for a sweep's points gets a missing-file error naming it.
             build-shards synthesises its town so unless it accumulates sweeps (9 in 10
             LiDAR renders and ~90 % of the source's bytes are sweeps it never reads).
+        cameras: "front" writes CAM_FRONT (Waymo: FRONT) alone; "all" writes nuScenes'
+            six cameras (town/surround.py: real calibrations) or Waymo's five, each at
+            ``image_size`` / ``waymo_image_size``, scaled as CAM_FRONT is.
     """
 
     grid: tuple[int, int] = (3, 3)
@@ -138,6 +144,7 @@ class TownConfig:
     stop_sign_wait_s: float = 3.0
     three_way_control: str = "stop_sign"
     lidar_sweep_files: bool = True
+    cameras: str = "front"
 
     def __post_init__(self) -> None:
         if self.location not in LOCATIONS:
@@ -156,6 +163,8 @@ class TownConfig:
             raise ConfigError(
                 f"stop_sign_wait_s: must not be negative, got {self.stop_sign_wait_s}"
             )
+        if self.cameras not in CAMERA_SETS:
+            raise ConfigError(f"cameras: {self.cameras!r} is not one of {list(CAMERA_SETS)}")
         if self.three_way_control not in THREE_WAY_CONTROLS:
             raise ConfigError(
                 f"three_way_control: {self.three_way_control!r} is not one of "

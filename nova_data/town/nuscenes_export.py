@@ -39,6 +39,7 @@ from nova_data.town.drive import record_drive
 from nova_data.town.nuscenes_map import build_map_expansion
 from nova_data.town.nuscenes_scene import SceneWriter
 from nova_data.town.sensors import SensorRig
+from nova_data.town.surround import SURROUND
 from nova_data.town.texture import paint_ground
 from nova_data.town.tokens import Tokens
 from nova_data.town.world import Town, World
@@ -143,7 +144,7 @@ def export_nuscenes(
     tok = Tokens(f"nuscenes/{seed}/{config.location}")
     town = Town.generate(config, seed)
     tables: dict[str, list[dict[str, Any]]] = {name: [] for name in NUSCENES_TABLES}
-    _static_tables(tables, tok)
+    _static_tables(tables, tok, config)
     spec = config.spec
     map_png = f"maps/{spec.map_png_hash}.png"
     _write_semantic_prior(tmp / map_png, town)
@@ -207,8 +208,11 @@ def _scene_job(ctx: dict[str, Any], i: int) -> tuple[dict[str, list], dict[str, 
     return tables, can
 
 
-def _static_tables(tables: dict[str, list], tok: Tokens) -> None:
-    for channel, modality in (("CAM_FRONT", "camera"), ("LIDAR_TOP", "lidar")):
+def _static_tables(tables: dict[str, list], tok: Tokens, config: TownConfig) -> None:
+    sensors = [("CAM_FRONT", "camera"), ("LIDAR_TOP", "lidar")]
+    if config.cameras == "all":
+        sensors += [(channel, "camera") for channel in SURROUND]
+    for channel, modality in sensors:
         tables["sensor"].append(
             {"token": tok("sensor", channel), "channel": channel, "modality": modality}
         )

@@ -123,22 +123,24 @@ class SceneWriter:
         n_cam = math.floor((lidar_t[-1] - t_first + CAMERA_LEAD_S + 1e-9) / cam_dt) + 1
         n_cam = (n_cam - 1) // per_key * per_key + 1
         visible: dict[int, np.ndarray] = {}
-        for j in range(n_cam):
-            t = t_first - CAMERA_LEAD_S + j * cam_dt
-            actors = log.boxes(t)
-            img = self.rig.camera(log.world_from_ego(t), actors, t)
-            key = j % per_key == 0
-            fname = self._file("CAM_FRONT", t, key, "jpg")
-            _ok, buf = cv2.imencode(
-                ".jpg", img.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
-            )
-            (self.root / fname).write_bytes(buf.tobytes())
-            w, h = self.config.image_size
-            self._sample_data(
-                "CAM_FRONT", j, t, key, fname, sample_tokens, key_t, cams["CAM_FRONT"], log, w, h
-            )
-            if key:
-                visible[j // per_key] = img.instance
+        w, h = self.config.image_size
+        # Channel by channel (CAM_FRONT first), so each channel's rows chain in order.
+        for channel in self.rig.cameras:
+            for j in range(n_cam):
+                t = t_first - CAMERA_LEAD_S + j * cam_dt
+                actors = log.boxes(t)
+                img = self.rig.camera(log.world_from_ego(t), actors, t, channel)
+                key = j % per_key == 0
+                fname = self._file(channel, t, key, "jpg")
+                _ok, buf = cv2.imencode(
+                    ".jpg", img.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+                )
+                (self.root / fname).write_bytes(buf.tobytes())
+                self._sample_data(
+                    channel, j, t, key, fname, sample_tokens, key_t, cams[channel], log, w, h
+                )
+                if key and channel == "CAM_FRONT":
+                    visible[j // per_key] = img.instance
         self._annotations(log, key_t, sample_tokens, lidar_scans, visible)
         return t_first - CAMERA_LEAD_S, lidar_t[-1], key_t[0]
 
@@ -150,10 +152,12 @@ class SceneWriter:
 
     def _calibration(self, log_token: str) -> dict[str, str]:
         rig, out = self.rig, {}
-        for channel, pose, K in (
-            ("CAM_FRONT", rig.ego_from_camera, rig.K.tolist()),
-            ("LIDAR_TOP", rig.ego_from_lidar, []),
-        ):
+        sensors = [("CAM_FRONT", rig.ego_from_camera, rig.K.tolist())]
+        sensors.append(("LIDAR_TOP", rig.ego_from_lidar, []))
+        sensors += [
+            (ch, pose, K.tolist()) for ch, (K, pose) in rig.cameras.items() if ch != "CAM_FRONT"
+        ]
+        for channel, pose, K in sensors:
             token = self.tok("calibrated_sensor", self.index, channel)
             self.tables["calibrated_sensor"].append(
                 {

@@ -25,6 +25,7 @@ from nova_data.town.signals import (
     light_phase,
     signal_heads,
 )
+from nova_data.town.surround import SURROUND
 from nova_data.town.texture import GroundTexture
 from nova_data.town.world import ActorBox, Town
 
@@ -63,6 +64,19 @@ class SensorRig:
             ]
         )
         self.ego_from_camera = SE3.from_quaternion(spec.cam_rotation_wxyz, spec.cam_translation)
+        # channel -> (K, ego_from_camera) of every camera the config writes.
+        self.cameras = {"CAM_FRONT": (self.K, self.ego_from_camera)}
+        if config.cameras == "all":
+            for channel, cal in SURROUND.items():
+                K = np.array(
+                    [
+                        [cal.fx * sx, 0.0, (cal.cx + 0.5) * sx - 0.5],
+                        [0.0, cal.fx * sy, (cal.cy + 0.5) * sy - 0.5],
+                        [0.0, 0.0, 1.0],
+                    ]
+                )
+                pose = SE3.from_quaternion(cal.rotation_wxyz, cal.translation)
+                self.cameras[channel] = (K, pose)
         # LIDAR_TOP is mounted yawed -90 deg: its x points right, y forward.
         self.ego_from_lidar = SE3.from_quaternion(
             quaternion_from_yaw(-np.pi / 2), spec.lidar_translation
@@ -111,15 +125,19 @@ class SensorRig:
             )
         return boxes
 
-    def camera(self, world_from_ego: SE3, actors: list[ActorBox], t_s: float) -> CameraImage:
-        """CAM_FRONT image, exact depth and per-pixel actor index (row in ``actors``) at
-        scene time ``t_s`` (s; it sets the colours the traffic lights show)."""
+    def camera(
+        self, world_from_ego: SE3, actors: list[ActorBox], t_s: float, channel: str = "CAM_FRONT"
+    ) -> CameraImage:
+        """A camera's image (``channel``, one of ``self.cameras``), exact depth and
+        per-pixel actor index (row in ``actors``) at scene time ``t_s`` (s; it sets the
+        colours the traffic lights show)."""
+        K, ego_from_camera = self.cameras[channel]
         boxes = self.static_boxes(t_s) + [
             RenderBox(a.center, a.size_lwh, a.yaw_rad, actor_colour(a.actor_id, a.kind), i)
             for i, a in enumerate(actors)
         ]
         return render_camera(
-            self.K, self.image_size, world_from_ego @ self.ego_from_camera, self.texture, boxes
+            K, self.image_size, world_from_ego @ ego_from_camera, self.texture, boxes
         )
 
     def actor_boxset(self, actors: list[ActorBox]) -> BoxSet:
