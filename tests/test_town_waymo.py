@@ -103,3 +103,51 @@ def test_protobuf_round_trip_and_crc32c_check_value(tmp_path):
     path.write_bytes(bytes(raw))
     with pytest.raises(SourceError, match=r"bad data CRC.*byte 0"):
         list(read_records(path))
+
+
+def test_stats_component_has_lidar_and_camera_object_counts(waymo_root):
+    _, stats = _component(waymo_root, "stats")
+    S = "[StatsComponent]."
+    for kind in ("lidar", "camera"):
+        assert stats.schema.field(f"{S}{kind}_object_counts.types").type == pa.list_(pa.int8())
+        assert stats.schema.field(f"{S}{kind}_object_counts.counts").type == pa.list_(pa.int32())
+    types = stats.column(S + "camera_object_counts.types").to_pylist()
+    counts = stats.column(S + "camera_object_counts.counts").to_pylist()
+    assert all(len(t) == len(c) and t == sorted(t) for t, c in zip(types, counts))
+    assert sum(map(sum, counts)) > 0 and set().union(*types) <= {1, 2}
+
+
+def test_five_cameras_leave_the_front_records_unchanged(small_town_config, tmp_path):
+    """cameras="all" writes FRONT, FRONT_LEFT, FRONT_RIGHT (full height) and SIDE_LEFT /
+    SIDE_RIGHT (886/1280 of it), in v2 and in the v1 context; the source still reads
+    FRONT, so the shards are byte-identical to a FRONT-only export's."""
+    from dataclasses import replace
+
+    from nova_data.build import BuildConfig, build_shards
+    from nova_data.town.waymo_export import export_waymo
+    from tests.build_helpers import tree_digest
+
+    config = replace(small_town_config, scene_duration_s=1.5, waymo_image_size=(320, 214))
+    roots = {
+        cams: export_waymo(tmp_path / cams, replace(config, cameras=cams), 0, 1)
+        for cams in ("front", "all")
+    }
+    _, cal = _component(roots["all"], "camera_calibration")
+    assert cal.column("key.camera_name").to_pylist() == [1, 2, 3, 4, 5]
+    heights = cal.column("[CameraCalibrationComponent].height").to_pylist()
+    assert heights == [214, 214, 214, 148, 148]
+    _, img = _component(roots["all"], "camera_image")
+    _, front = _component(roots["front"], "camera_image")
+    assert img.num_rows == 5 * front.num_rows
+    (tfrecord,) = (roots["all"] / "tfrecord").rglob("*.tfrecord")
+    frame = [(f, v) for f, _, v in decode_fields(next(iter(read_records(tfrecord))))]
+    (context,) = [v for f, v in frame if f == 1]
+    calibrations = [v for f, _, v in decode_fields(context) if f == 2]
+    assert len(calibrations) == 5 and sum(f == 4 for f, _ in frame) == 5
+    digests = {}
+    for cams, root in roots.items():
+        out = tmp_path / f"ds-{cams}"
+        result = build_shards(BuildConfig(out=out, source="waymo", root=root, allow_empty_map=True))
+        assert not result.errors and result.records > 0
+        digests[cams] = {k: v for k, v in tree_digest(out).items() if k != "manifest.json"}
+    assert digests["front"] == digests["all"]

@@ -31,10 +31,5 @@ def synthesize(
     if fmt == "waymo":
         from nova_data.town.waymo_export import export_waymo
 
-        if config.cameras != "front":
-            raise ConfigError(
-                "cameras: the Waymo export writes the FRONT camera only; "
-                "--cameras all is for --format nuscenes"
-            )
         return export_waymo(out_dir, config, seed, scenes, workers=workers, progress=progress)
     raise ConfigError(f"format: {fmt!r} is not one of {FORMATS}")

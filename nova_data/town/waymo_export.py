@@ -97,7 +97,7 @@ def _setup(config: TownConfig, seed: int, root: Path, split: str) -> dict:
     base = SensorRig(town, paint_ground(town.layout, town.network), config)
     return {
         "town": town,
-        "rig": WaymoRig(base, config.waymo_image_size),
+        "rig": WaymoRig(base, config.waymo_image_size, config.cameras),
         "config": config,
         "root": root,
         "split": split,
@@ -133,12 +133,18 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
     camera_types: list[list[int]] = []  # per frame: the type of each object a camera sees
     for t, pose in zip(times, poses):
         actors = log.boxes(t)
-        img = rig.camera(pose, actors, t)
-        seen = np.unique(img.instance[(img.instance >= 0) & (img.instance < len(actors))])
-        camera_types.append([WAYMO_TYPE[actors[int(k)].kind] for k in seen])
-        images.append(
-            cv2.imencode(".jpg", img.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes()
-        )
+        jpegs, seen = [], set()
+        for camera in rig.cameras:
+            img = rig.camera(pose, actors, t, camera)
+            jpegs.append(
+                cv2.imencode(".jpg", img.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92])[
+                    1
+                ].tobytes()
+            )
+            ids = img.instance[(img.instance >= 0) & (img.instance < len(actors))]
+            seen.update(int(k) for k in np.unique(ids))
+        images.append(jpegs)
+        camera_types.append([WAYMO_TYPE[actors[k].kind] for k in sorted(seen)])
         x, y, yaw, v, _, _, r = log.ego_state(t)
         vel.append((v * math.cos(yaw), v * math.sin(yaw)))
         ang.append(r)
@@ -155,48 +161,9 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
         split,
         "camera_image",
         segment,
-        {
-            "key.segment_context_name": seg_col,
-            "key.frame_timestamp_micros": ts_col,
-            "key.camera_name": pa.array([FRONT] * n, pa.int8()),
-            CAM + "image": pa.array(images, pa.binary()),
-            CAM + "pose.transform": _transforms(mats),
-            CAM + "velocity.linear_velocity.x": pa.array([a for a, _ in vel], pa.float32()),
-            CAM + "velocity.linear_velocity.y": pa.array([b for _, b in vel], pa.float32()),
-            CAM + "velocity.linear_velocity.z": pa.array([0.0] * n, pa.float32()),
-            CAM + "velocity.angular_velocity.x": pa.array([0.0] * n, pa.float64()),
-            CAM + "velocity.angular_velocity.y": pa.array([0.0] * n, pa.float64()),
-            CAM + "velocity.angular_velocity.z": pa.array(ang, pa.float64()),
-            CAM + "pose_timestamp": pa.array([v / 1e6 for v in ts], pa.float64()),
-            CAM + "rolling_shutter_params.shutter": pa.array([0.0] * n, pa.float64()),
-            CAM + "rolling_shutter_params.camera_trigger_time": pa.array(
-                [v / 1e6 for v in ts], pa.float64()
-            ),
-            CAM + "rolling_shutter_params.camera_readout_done_time": pa.array(
-                [v / 1e6 for v in ts], pa.float64()
-            ),
-        },
+        _camera_image_columns(segment, ts, rig, images, mats, vel, ang),
     )
-    cal = "[CameraCalibrationComponent]."
-    w, h = rig.image_size
-    _write(
-        root,
-        split,
-        "camera_calibration",
-        segment,
-        {
-            "key.segment_context_name": pa.array([segment]),
-            "key.camera_name": pa.array([FRONT], pa.int8()),
-            **{
-                cal + f"intrinsic.{k}": pa.array([v], pa.float64())
-                for k, v in rig.intrinsic.items()
-            },
-            cal + "extrinsic.transform": _transforms([rig.vehicle_from_camera.matrix]),
-            cal + "width": pa.array([w], pa.int32()),
-            cal + "height": pa.array([h], pa.int32()),
-            cal + "rolling_shutter_direction": pa.array([5], pa.int8()),  # GLOBAL_SHUTTER
-        },
-    )
+    _write(root, split, "camera_calibration", segment, _calibration_columns(segment, rig))
     shape = [*RANGE_IMAGE_SHAPE, 4]
     _write(
         root,
@@ -262,7 +229,7 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
         {
             "ts": t,
             "pose": m,
-            "jpeg": jpeg,
+            "jpegs": jpegs,
             "velocity": v,
             "yaw_rate": w,
             "ri": r.reshape(*RANGE_IMAGE_SHAPE, 4),
@@ -270,7 +237,7 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
             "pixel_pose": p.reshape(*RANGE_IMAGE_SHAPE, 6),
             "boxes": b,
         }
-        for t, m, jpeg, v, w, r, r2, p, b in zip(
+        for t, m, jpegs, v, w, r, r2, p, b in zip(
             ts, mats, images, vel, ang, ranges, ranges2, pose_px, boxes
         )
     ]
@@ -341,6 +308,56 @@ def _object_counts(per_frame: list[list[int]]) -> tuple[list[list[int]], list[li
         types.append(kinds)
         counts.append([frame.count(k) for k in kinds])
     return types, counts
+
+
+def _camera_image_columns(segment, ts, rig: WaymoRig, images, mats, vel, ang) -> dict:
+    """camera_image rows, frame by frame and in each frame camera by camera (FRONT first);
+    every camera of a frame carries that frame's pose and velocity."""
+    n_cam = len(rig.cameras)
+
+    def each(values: list) -> list:
+        return [v for v in values for _ in range(n_cam)]
+
+    times = each(ts)
+    return {
+        "key.segment_context_name": pa.array([segment] * len(times)),
+        "key.frame_timestamp_micros": pa.array(times, pa.int64()),
+        "key.camera_name": pa.array([c.name for _ in ts for c in rig.cameras], pa.int8()),
+        CAM + "image": pa.array([jpeg for frame in images for jpeg in frame], pa.binary()),
+        CAM + "pose.transform": _transforms(each(mats)),
+        CAM + "velocity.linear_velocity.x": pa.array([a for a, _ in each(vel)], pa.float32()),
+        CAM + "velocity.linear_velocity.y": pa.array([b for _, b in each(vel)], pa.float32()),
+        CAM + "velocity.linear_velocity.z": pa.array([0.0] * len(times), pa.float32()),
+        CAM + "velocity.angular_velocity.x": pa.array([0.0] * len(times), pa.float64()),
+        CAM + "velocity.angular_velocity.y": pa.array([0.0] * len(times), pa.float64()),
+        CAM + "velocity.angular_velocity.z": pa.array(each(ang), pa.float64()),
+        CAM + "pose_timestamp": pa.array([v / 1e6 for v in times], pa.float64()),
+        CAM + "rolling_shutter_params.shutter": pa.array([0.0] * len(times), pa.float64()),
+        CAM + "rolling_shutter_params.camera_trigger_time": pa.array(
+            [v / 1e6 for v in times], pa.float64()
+        ),
+        CAM + "rolling_shutter_params.camera_readout_done_time": pa.array(
+            [v / 1e6 for v in times], pa.float64()
+        ),
+    }
+
+
+def _calibration_columns(segment: str, rig: WaymoRig) -> dict:
+    cal = "[CameraCalibrationComponent]."
+    cams = rig.cameras
+    return {
+        "key.segment_context_name": pa.array([segment] * len(cams)),
+        "key.camera_name": pa.array([c.name for c in cams], pa.int8()),
+        **{
+            cal + f"intrinsic.{k}": pa.array([c.intrinsic[k] for c in cams], pa.float64())
+            for k in cams[0].intrinsic
+        },
+        cal + "extrinsic.transform": _transforms([c.vehicle_from_camera.matrix for c in cams]),
+        cal + "width": pa.array([c.size[0] for c in cams], pa.int32()),
+        cal + "height": pa.array([c.size[1] for c in cams], pa.int32()),
+        # GLOBAL_SHUTTER
+        cal + "rolling_shutter_direction": pa.array([5] * len(cams), pa.int8()),
+    }
 
 
 def _stats_columns(

@@ -31,7 +31,7 @@ from nova_data.town.waymo_map import map_feature_messages
 
 __all__ = ["matrix_float", "write_v1_segment"]
 
-FRONT, TOP = 1, 1
+TOP = 1  # LaserName.TOP
 INTRINSIC_ORDER = ("f_u", "f_v", "c_u", "c_v", "k1", "k2", "p1", "p2", "k3")
 
 
@@ -47,14 +47,18 @@ def _transform(matrix: np.ndarray) -> Message:
 
 
 def _context(segment: str, rig) -> Message:
-    w, h = rig.image_size
-    cam = Message().int(1, FRONT)
-    cam.packed_doubles(2, [float(rig.intrinsic[k]) for k in INTRINSIC_ORDER])
-    cam.message(3, _transform(rig.vehicle_from_camera.matrix)).int(4, w).int(5, h).int(6, 5)
+    context = Message().string(1, segment)
+    for camera in rig.cameras:  # one CameraCalibration per camera, FRONT first
+        w, h = camera.size
+        cam = Message().int(1, camera.name)
+        cam.packed_doubles(2, [float(camera.intrinsic[k]) for k in INTRINSIC_ORDER])
+        cam.message(3, _transform(camera.vehicle_from_camera.matrix))
+        cam.int(4, w).int(5, h).int(6, 5)
+        context.message(2, cam)
     laser = Message().int(1, TOP).packed_doubles(2, [float(v) for v in rig.inclinations])
     laser.double(3, float(rig.inclinations[0])).double(4, float(rig.inclinations[-1]))
     laser.message(5, _transform(rig.vehicle_from_top.matrix))
-    return Message().string(1, segment).message(2, cam).message(3, laser)
+    return context.message(3, laser)
 
 
 def _label(box: dict) -> Message:
@@ -78,7 +82,8 @@ def write_v1_segment(
 ) -> None:
     """Write one segment's Frames to ``path``.
 
-    ``frames``: per frame, ``ts`` (µs), ``pose`` (4x4 world_from_vehicle), ``jpeg``,
+    ``frames``: per frame, ``ts`` (µs), ``pose`` (4x4 world_from_vehicle), ``jpegs`` (one
+    per camera of ``rig.cameras``),
     ``velocity`` (vx, vy) m/s world frame, ``yaw_rate`` rad/s, ``ri`` (H, W, 4) and ``ri2``
     float32 range images, ``pixel_pose`` (H, W, 6) float32, ``boxes`` (vehicle frame).
     """
@@ -93,9 +98,11 @@ def write_v1_segment(
         frame = Message().message(1, context).int(2, f["ts"]).message(3, _transform(f["pose"]))
         vel = Message().float(1, f["velocity"][0]).float(2, f["velocity"][1]).float(3, 0.0)
         vel.double(4, 0.0).double(5, 0.0).double(6, f["yaw_rate"])
-        image = Message().int(1, FRONT).bytes(2, f["jpeg"]).message(3, _transform(f["pose"]))
-        image.message(4, vel).double(5, t_s).double(6, 0.0).double(7, t_s).double(8, t_s)
-        frame.message(4, image)
+        for camera, jpeg in zip(rig.cameras, f["jpegs"]):
+            image = Message().int(1, camera.name).bytes(2, jpeg)
+            image.message(3, _transform(f["pose"])).message(4, vel)
+            image.double(5, t_s).double(6, 0.0).double(7, t_s).double(8, t_s)
+            frame.message(4, image)
         r1 = Message().bytes(2, matrix_float(f["ri"], f["ri"].shape))
         r1.bytes(4, matrix_float(f["pixel_pose"], f["pixel_pose"].shape))
         r2 = Message().bytes(2, matrix_float(f["ri2"], f["ri2"].shape))
