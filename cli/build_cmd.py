@@ -115,6 +115,12 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     help="Shard files: Parquet, the MCAP mirror (opens in Foxglove), or both.",
 )
 @click.option(
+    "--camera",
+    default=None,
+    help="Camera the records use [default: the front one, CAM_FRONT / Waymo FRONT]: a "
+    "nuScenes channel (CAM_BACK, ...) or a Waymo camera (FRONT_LEFT, SIDE_LEFT, ...).",
+)
+@click.option(
     "--sweeps",
     type=click.IntRange(min=0),
     default=0,
@@ -216,6 +222,7 @@ def build_shards_cmd(
     split_by,
     val_fraction,
     fmt,
+    camera,
     sweeps,
     allow_empty_map,
     max_shard_mb,
@@ -252,6 +259,7 @@ def build_shards_cmd(
             val_fraction=val_fraction,
             split_by=split_by,
             format=fmt,
+            camera=camera,
             sweeps=sweeps,
             allow_empty_map=allow_empty_map,
             max_shard_mb=max_shard_mb,

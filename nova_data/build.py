@@ -62,6 +62,8 @@ class BuildConfig:
     # official scene lists for the version, the log hash for a scene none names; Waymo's
     # split folders) or "log-hash" (val for a deterministic val_fraction of logs).
     split_by: str = "official"
+    # The camera records use; None: the front one (nuScenes / town CAM_FRONT, Waymo FRONT).
+    camera: str | None = None
     row_group_size: int = 16
     max_shard_mb: float = 512.0  # a new shard starts once the current one holds this much
     format: str = "parquet"  # parquet | mcap | both
@@ -89,6 +91,8 @@ class BuildConfig:
             raise ConfigError(f"on_error: {self.on_error!r} is not skip or fail")
         if self.split_by not in SPLIT_BY:
             raise ConfigError(f"split_by: {self.split_by!r} is not one of {list(SPLIT_BY)}")
+        if self.camera is None:
+            object.__setattr__(self, "camera", "FRONT" if self.source == "waymo" else "CAM_FRONT")
         if self.version is None:
             from nova_data.town.nuscenes_export import town_version
 
@@ -188,6 +192,10 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     sweep_files = cfg.sweeps > 0
     if not sweep_files:
         name += "-keyframes"
+    # A build that reads a camera other than CAM_FRONT needs the town's six.
+    cameras = "front" if cfg.camera == "CAM_FRONT" else "all"
+    if cameras == "all":
+        name += "-cams6"
     if store.local is not None:
         root = store.local / "_source" / name
     else:
@@ -201,6 +209,7 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
             cfg.town_drift_m,
             cfg.town_three_way,
             sweep_files=sweep_files,
+            cameras=cameras,
         )
         log.info("synthesising %d town scenes into %s", cfg.town_scenes, root)
         export_nuscenes(
@@ -213,10 +222,10 @@ def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
     if cfg.source == "waymo":
         from nova_data.sources.waymo.source import WaymoSource
 
-        source = WaymoSource(root, allow_empty_map=cfg.allow_empty_map)
+        source = WaymoSource(root, allow_empty_map=cfg.allow_empty_map, camera=cfg.camera)
     else:
         label = "synthetic" if cfg.source == "town" else "nuscenes"
-        source = NuScenesSource(root, cfg.version, dataset=label)
+        source = NuScenesSource(root, cfg.version, dataset=label, camera=cfg.camera)
     return {
         "cfg": cfg,
         "store": Store(cfg.out),

@@ -149,3 +149,45 @@ def test_scene_without_can_falls_back_to_the_path(broken):
     records = scene_records(scene, RecordConfig(), split="train")
     assert all(r["steer_can_rad"] is None for r in records)
     assert all(np.isfinite(r["steer_rad"]) for r in records)
+
+
+def test_records_from_another_camera(small_town_config, small_record_config, tmp_path):
+    """build-shards --camera reads a surround camera through the same code: its own
+    calibration (CAM_BACK's wide lens) and depth projected into it; a camera the dataroot
+    lacks is an error naming the sample and channel."""
+    from dataclasses import replace
+
+    import pyarrow.parquet as pq
+
+    from nova_data import ShardDataset
+    from nova_data.build import BuildConfig, build_shards
+    from nova_data.check_dataset import validate_dataset
+    from nova_data.errors import ConfigError
+    from nova_data.town.nuscenes_export import export_nuscenes
+
+    config = replace(small_town_config, scene_duration_s=1.5, camera_hz=2.0, image_size=(480, 270))
+    six = export_nuscenes(tmp_path / "six", replace(config, cameras="all"), 0, 1)
+    (name,) = NuScenesSource(six, VERSION).scene_names()
+    back = NuScenesSource(six, VERSION, camera="CAM_BACK").load(name)
+    assert {f.camera.channel for f in back.frames} == {"CAM_BACK"}
+    fx = {}
+    for camera in ("CAM_FRONT", "CAM_BACK"):
+        out = tmp_path / camera
+        cfg = BuildConfig(
+            out=out, source="nuscenes", root=six, camera=camera, record=small_record_config
+        )
+        result = build_shards(cfg)
+        assert not result.errors and result.records > 0
+        assert validate_dataset(out) == []
+        record = ShardDataset(out)[0]
+        table = pq.read_table(sorted(out.rglob("*.parquet"))[0], columns=["camera_intrinsics"])
+        fx[camera] = table.column("camera_intrinsics")[0].as_py()[0]  # row-major 3x3
+        assert float(record["depth_coverage"].float().mean()) > 0.05, camera
+    assert fx["CAM_BACK"] == pytest.approx(
+        fx["CAM_FRONT"] * 809.2209905677063 / 1252.8131, rel=1e-3
+    )
+    with pytest.raises(ConfigError, match="CAM_SIDE"):
+        NuScenesSource(six, VERSION, camera="CAM_SIDE")
+    front_only = export_nuscenes(tmp_path / "front", config, 0, 1)
+    with pytest.raises(SourceError, match="no key-frame CAM_BACK sample_data"):
+        NuScenesSource(front_only, VERSION, camera="CAM_BACK").load(name)

@@ -151,3 +151,23 @@ def test_five_cameras_leave_the_front_records_unchanged(small_town_config, tmp_p
         assert not result.errors and result.records > 0
         digests[cams] = {k: v for k, v in tree_digest(out).items() if k != "manifest.json"}
     assert digests["front"] == digests["all"]
+    # Another camera through the same reader, from v2 and from the v1 TFRecord alone.
+    import shutil
+
+    from nova_data.sources.waymo.source import WaymoSource
+
+    v1_only = tmp_path / "v1"
+    shutil.copytree(roots["all"] / "tfrecord", v1_only / "tfrecord")
+    jpegs = []
+    for root in (roots["all"], v1_only):
+        source = WaymoSource(root, camera="SIDE_LEFT", allow_empty_map=True)
+        (name,) = source.scene_names()
+        frame = source.load(name).frames[2]
+        assert frame.camera.channel == "SIDE_LEFT" and frame.camera.height_px == 148
+        jpegs.append(bytes(frame.camera.image_jpeg.get()))
+    assert (
+        jpegs[0] == jpegs[1] and cv2.imdecode(np.frombuffer(jpegs[0], np.uint8), 1).shape[0] == 148
+    )
+    with pytest.raises(SourceError, match="SIDE_LEFT"):
+        source = WaymoSource(roots["front"], camera="SIDE_LEFT", allow_empty_map=True)
+        source.load(source.scene_names()[0])

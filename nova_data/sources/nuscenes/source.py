@@ -2,8 +2,9 @@
 
 Reads the 13 tables (indexed, see :mod:`tables`), the map expansion and, when present,
 the CAN bus expansion, without the devkit. One scene at a time is materialised: its key
-frames (CAM_FRONT + LIDAR_TOP, each with the ego pose at its own timestamp), the full-rate
-LIDAR_TOP ego path, annotations and CAN signals aligned by nearest utime.
+frames (CAM_FRONT, or the camera asked for, and LIDAR_TOP, each with the ego pose at its
+own timestamp), the full-rate LIDAR_TOP ego path, annotations and CAN signals aligned by
+nearest utime.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nova_data.errors import SourceError
+from nova_data.errors import ConfigError, SourceError
 from nova_data.geometry import SE3
 from nova_data.log_objects import (
     AgentBox,
@@ -36,6 +37,14 @@ __all__ = ["NUSCENES_WHEELBASE_M", "NuScenesSource", "read_pcd_bin"]
 log = logging.getLogger(__name__)
 NUSCENES_WHEELBASE_M = 2.588  # Renault Zoe
 CAMERA, LIDAR = "CAM_FRONT", "LIDAR_TOP"
+CAMERA_CHANNELS = (
+    "CAM_FRONT",
+    "CAM_FRONT_LEFT",
+    "CAM_FRONT_RIGHT",
+    "CAM_BACK",
+    "CAM_BACK_LEFT",
+    "CAM_BACK_RIGHT",
+)
 
 
 def read_pcd_bin(path: Path) -> np.ndarray:
@@ -63,9 +72,18 @@ class NuScenesSource:
     """Scenes of ``<dataroot>/<version>``. ``scenes()`` lists names; ``load(name)`` builds one."""
 
     def __init__(
-        self, dataroot: Path, version: str = "v1.0-trainval", *, dataset: str = "nuscenes"
+        self,
+        dataroot: Path,
+        version: str = "v1.0-trainval",
+        *,
+        dataset: str = "nuscenes",
+        camera: str = CAMERA,
     ) -> None:
-        """``dataset`` labels the records: nuscenes, or synthetic for the town's export."""
+        """``dataset`` labels the records: nuscenes, or synthetic for the town's export;
+        ``camera``: the camera channel records use (CAM_FRONT, or any of the other five)."""
+        if camera not in CAMERA_CHANNELS:
+            raise ConfigError(f"camera: {camera!r} is not a nuScenes camera {CAMERA_CHANNELS}")
+        self.camera = camera
         self.dataset = dataset
         self.dataroot = Path(dataroot)
         self.version = version
@@ -124,7 +142,7 @@ class NuScenesSource:
             for r in rows:
                 if t.channel_of_calib.get(r["calibrated_sensor_token"]) == LIDAR:
                     track_rows.append(r)
-            cam = self._key(rows, CAMERA, sample)
+            cam = self._key(rows, self.camera, sample)
             lidar = self._key(rows, LIDAR, sample)
             frames.append(self._frame(index, sample, cam, lidar, can, sweeps))
         track_rows.sort(key=lambda r: r["timestamp"])
@@ -203,7 +221,7 @@ class NuScenesSource:
             referrer=f"sample_data {lidar_sd['token']}",
         )
         camera = CameraFrame(
-            CAMERA,
+            self.camera,
             int(cam_sd["timestamp"]),
             np.array(cam_cal["camera_intrinsic"], np.float64),
             int(cam_sd["width"]),

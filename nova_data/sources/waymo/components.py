@@ -24,13 +24,23 @@ from nova_data.errors import SourceError
 if TYPE_CHECKING:
     from nova_data.sources.waymo.v1_frames import V1Index
 
-__all__ = ["REQUIRED", "Segment", "TopScan", "component_columns", "discover", "read_columns"]
+__all__ = [
+    "CAMERA_NAMES",
+    "REQUIRED",
+    "Segment",
+    "TopScan",
+    "component_columns",
+    "discover",
+    "read_columns",
+]
 
 # Column-name prefixes of the v2 components, and the sensors records use.
 CAM, LID = "[CameraImageComponent].", "[LiDARComponent]."
 CAL, LCAL = "[CameraCalibrationComponent].", "[LiDARCalibrationComponent]."
 BOX = "[LiDARBoxComponent]."
 FRONT, TOP = 1, 1  # CameraName.FRONT, LaserName.TOP
+# CameraName values of the five cameras (dataset.proto).
+CAMERA_NAMES = {1: "FRONT", 2: "FRONT_LEFT", 3: "FRONT_RIGHT", 4: "SIDE_LEFT", 5: "SIDE_RIGHT"}
 INTRINSICS = ("f_u", "f_v", "c_u", "c_v", "k1", "k2", "p1", "p2", "k3")
 # One TOP return as read: (flat float32 range-image values, shape [H, W, C], flat float32
 # per-pixel poses), each None when absent.

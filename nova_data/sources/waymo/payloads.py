@@ -3,13 +3,15 @@
 Decoded whole, a 20 s segment's TOP range images and per-pixel poses are about 1.4 GB
 (64 x 2650 x 4 and x 6 float32 per frame, 199 frames), and its five cameras' JPEGs
 several hundred MB more. The source therefore reads only small columns up front (keys,
-poses, calibration, boxes) and fetches a frame's FRONT JPEG, TOP range image and pixel
+poses, calibration, boxes) and fetches a frame's JPEG of the camera records use, its TOP
+range image and pixel
 poses when that frame's record is built (:class:`nova_data.log_objects.Deferred`).
 
 v2: :class:`RowFetcher` reads the payload columns of a component file forward in small
 batches, row group by row group (records are built in time order, the files' row order),
 so each row is decoded once and a worker holds one batch. v1: each frame's record is
-re-read at the byte offset the index pass noted and only its FRONT image or TOP laser is
+re-read at the byte offset the index pass noted and only that camera's image or TOP laser
+is
 decoded.
 """
 
@@ -26,7 +28,7 @@ import pyarrow.parquet as pq
 from nova_data.errors import SourceError
 from nova_data.formats.tfrecord import read_record_at
 from nova_data.sources.waymo.components import CAM, LID, Segment, TopScan
-from nova_data.sources.waymo.v1_frames import front_jpeg, top_scan
+from nova_data.sources.waymo.v1_frames import camera_jpeg, top_scan
 
 __all__ = ["RowFetcher", "TopScan", "V1Payloads", "V2Payloads", "open_payloads"]
 
@@ -97,10 +99,10 @@ def _floats(batch: pa.RecordBatch, name: str) -> np.ndarray | None:
 
 
 class V2Payloads:
-    """FRONT JPEGs and TOP scans of a v2 segment, fetched by frame timestamp.
+    """One camera's JPEGs and TOP scans of a v2 segment, fetched by frame timestamp.
 
-    ``image_rows`` / ``lidar_rows`` / ``pose_rows``: timestamp -> row number of the FRONT
-    image, the TOP range image and the TOP pixel poses in their component files.
+    ``image_rows`` / ``lidar_rows`` / ``pose_rows``: timestamp -> row number of the
+    camera's image, the TOP range image and the TOP pixel poses in their component files.
     """
 
     def __init__(
@@ -119,7 +121,7 @@ class V2Payloads:
             else None
         )
 
-    def front_jpeg(self, t: int) -> bytes:
+    def camera_jpeg(self, t: int) -> bytes:
         return self._images.row(self._rows[0][t]).column(0)[0].as_py()
 
     def top(self, t: int) -> TopScan:
@@ -133,14 +135,14 @@ class V2Payloads:
 
 
 class V1Payloads:
-    """FRONT JPEGs and TOP scans of a v1 segment, by frame timestamp.
+    """One camera's JPEGs and TOP scans of a v1 segment, by frame timestamp.
 
-    ``frames``: timestamp -> (byte offset of the frame's record, frame index). The last
-    record read is kept, so a frame's image and scan cost one read.
+    ``frames``: timestamp -> (byte offset of the frame's record, frame index); ``camera``:
+    CameraName. The last record read is kept, so a frame's image and scan cost one read.
     """
 
-    def __init__(self, seg: Segment, frames: dict[int, tuple[int, int]]) -> None:
-        self.seg, self._frames = seg, frames
+    def __init__(self, seg: Segment, frames: dict[int, tuple[int, int]], camera: int) -> None:
+        self.seg, self._frames, self._camera = seg, frames, camera
         self._last: tuple[int, bytes] | None = None
 
     def _record(self, t: int) -> tuple[bytes, str]:
@@ -150,15 +152,16 @@ class V1Payloads:
             self._last = (offset, read_record_at(self.seg.tfrecord, offset, verify=False))
         return self._last[1], f"{self.seg.tfrecord} segment {self.seg.name} frame {k}"
 
-    def front_jpeg(self, t: int) -> bytes:
-        return front_jpeg(*self._record(t))
+    def camera_jpeg(self, t: int) -> bytes:
+        return camera_jpeg(*self._record(t), self._camera)
 
     def top(self, t: int) -> TopScan:
         return top_scan(*self._record(t))
 
 
-def open_payloads(seg: Segment, **rows: dict[int, int]) -> V1Payloads | V2Payloads:
-    """The payload reader of ``seg`` (v1: from its index; v2: from the given row maps)."""
+def open_payloads(seg: Segment, camera: int, **rows: dict[int, int]) -> V1Payloads | V2Payloads:
+    """The payload reader of ``seg`` for camera ``camera`` (CameraName; v1: from its index;
+    v2: from the given row maps, whose image rows are that camera's)."""
     if seg.v1:
-        return V1Payloads(seg, seg.v1_index().frames)
+        return V1Payloads(seg, seg.v1_index().frames, camera)
     return V2Payloads(seg, rows["image_rows"], rows["lidar_rows"], rows["pose_rows"])

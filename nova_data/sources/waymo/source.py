@@ -1,7 +1,7 @@
 """Waymo source: one segment (v2 Parquet or v1 TFRecord) at a time as a :class:`Scene`.
 
-Per frame (10 Hz, every frame is a key frame): the FRONT camera (JPEG bytes, pose at its
-own timestamp, Waymo intrinsics / distortion converted to OpenCV), the TOP range image
+Per frame (10 Hz, every frame is a key frame): one camera, FRONT unless asked (JPEG bytes,
+pose at its own timestamp, Waymo intrinsics / distortion converted to OpenCV), the TOP range image
 turned into vehicle-frame points with its per-pixel poses (:mod:`.range_image`), the
 lidar boxes as world-frame agents. The JPEG and the points are deferred: read when the
 frame is converted (:mod:`.payloads`), so memory is one frame's, not the segment's.
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from nova_data.errors import SourceError
+from nova_data.errors import ConfigError, SourceError
 from nova_data.geometry import SE3
 from nova_data.log_objects import (
     AgentBox,
@@ -36,7 +36,7 @@ from nova_data.sources.waymo.components import (
     BOX,
     CAL,
     CAM,
-    FRONT,
+    CAMERA_NAMES,
     INTRINSICS,
     LCAL,
     TOP,
@@ -70,8 +70,19 @@ class WaymoSource:
     """Segments under a Waymo v2 root. ``allow_empty_map``: build without a TFRecord map."""
 
     def __init__(
-        self, root: Path, *, allow_empty_map: bool = False, dataset: str = "waymo"
+        self,
+        root: Path,
+        *,
+        allow_empty_map: bool = False,
+        dataset: str = "waymo",
+        camera: str = "FRONT",
     ) -> None:
+        """``camera``: the camera records use (FRONT, FRONT_LEFT, FRONT_RIGHT, SIDE_LEFT,
+        SIDE_RIGHT)."""
+        by_name = {v: k for k, v in CAMERA_NAMES.items()}
+        if camera not in by_name:
+            raise ConfigError(f"camera: {camera!r} is not a Waymo camera ({sorted(by_name)})")
+        self.camera, self.camera_name = camera, by_name[camera]
         self.root = Path(root)
         self.segments = discover(self.root)
         if not self.segments:
@@ -130,31 +141,32 @@ class WaymoSource:
             )
         }
         # Small columns now; each frame's JPEG and TOP scan when its record is built.
-        images = self._front_images(seg)
+        images = self._camera_images(seg)
         top_rows = _rows_of(seg, "lidar", "key.laser_name", TOP)
         pose_rows = _rows_of(seg, "lidar_pose", "key.laser_name", TOP, required=False)
         payloads = open_payloads(
             seg,
+            self.camera_name,
             image_rows={t: row for t, (row, _) in images.items()},
             lidar_rows=top_rows,
             pose_rows=pose_rows,
         )
-        camera = self._front_camera(seg)
+        camera = self._camera_calibration(seg)
         top = self._top_calibration(seg)
         boxes = self._boxes(seg, frame_pose)
         frames = []
         for index, t in enumerate(sorted(frame_pose)):
             if t not in images or t not in top_rows:
                 raise SourceError(
-                    f"segment {name}: frame {t} lacks a FRONT image or a TOP range image"
+                    f"segment {name}: frame {t} lacks a {self.camera} image or a TOP range image"
                 )
             ego = EgoPose(int(t), SE3.from_matrix(frame_pose[t], name=f"vehicle_pose {t}"))
-            jpeg = Deferred(partial(payloads.front_jpeg, t), f"{seg.file('camera_image')} {t}")
+            jpeg = Deferred(partial(payloads.camera_jpeg, t), f"{seg.file('camera_image')} {t}")
             cam = replace(
                 camera,
                 timestamp_us=images[t][1].timestamp_us,
                 ego_pose=images[t][1],
-                token=f"{name} FRONT {t}",
+                token=f"{name} {self.camera} {t}",
                 image_jpeg=jpeg,
             )
             points = Deferred(
@@ -182,8 +194,8 @@ class WaymoSource:
             self.root,
         )
 
-    def _front_camera(self, seg: Segment) -> CameraFrame:
-        """The FRONT camera's calibration as a CameraFrame template (pose and image unset)."""
+    def _camera_calibration(self, seg: Segment) -> CameraFrame:
+        """The camera's calibration as a CameraFrame template (pose and image unset)."""
         cal = read_columns(
             seg,
             "camera_calibration",
@@ -195,17 +207,20 @@ class WaymoSource:
                 CAL + "height": pa.int32(),
             },
         )
-        i = _calibration_row(seg, "camera_calibration", cal["key.camera_name"], FRONT, "FRONT")
+        i = _calibration_row(
+            seg, "camera_calibration", cal["key.camera_name"], self.camera_name, self.camera
+        )
         g = {k.split(".")[-1]: v[i] for k, v in cal.items()}
         K = np.array(
             [[g["f_u"], 0.0, g["c_u"] - 0.5], [0.0, g["f_v"], g["c_v"] - 0.5], [0.0, 0.0, 1.0]]
         )
         ego_from_cam = SE3.from_matrix(
-            as_matrix(cal[CAL + "extrinsic.transform"][i], "FRONT extrinsic") @ WAYMO_FROM_OPENCV
+            as_matrix(cal[CAL + "extrinsic.transform"][i], f"{self.camera} extrinsic")
+            @ WAYMO_FROM_OPENCV
         )
         dist = np.array([g["k1"], g["k2"], g["p1"], g["p2"], g["k3"]])
         return CameraFrame(
-            "FRONT",
+            self.camera,
             0,
             K,
             int(g["width"]),
@@ -216,8 +231,8 @@ class WaymoSource:
             distortion=dist,
         )
 
-    def _front_images(self, seg: Segment) -> dict[int, tuple[int, EgoPose]]:
-        """Frame timestamp -> (row of its FRONT image in camera_image, pose at capture)."""
+    def _camera_images(self, seg: Segment) -> dict[int, tuple[int, EgoPose]]:
+        """Frame timestamp -> (row of the camera's image in camera_image, pose at capture)."""
         img = read_columns(
             seg,
             "camera_image",
@@ -230,7 +245,7 @@ class WaymoSource:
         )
         out = {}
         for row, (t, cam, pose, pose_t) in enumerate(zip(*img.values())):
-            if cam == FRONT:
+            if cam == self.camera_name:
                 m = as_matrix(pose, f"camera pose {t}")
                 out[t] = (row, EgoPose(round(pose_t * 1e6), SE3.from_matrix(m)))
         return out

@@ -3,13 +3,14 @@
 v2 is a columnar re-encoding of v1's ``Frame`` protos, so a v1 segment is indexed in one
 pass (CRC-checked TFRecord framing, the project's own wire-format decoder; field numbers
 in nova_data/town/waymo_v1.py) into Arrow tables with v2's component and column names:
-``vehicle_pose``, ``camera_calibration``, ``camera_image`` (FRONT: keys and pose),
+``vehicle_pose``, ``camera_calibration``, ``camera_image`` (every camera: keys and pose),
 ``lidar`` and ``lidar_pose`` (TOP: keys), ``lidar_calibration`` and ``lidar_box`` (laser
-labels), plus each frame's byte offset. A frame's FRONT JPEG and TOP first return (range
-image and per-pixel poses, zlib MatrixFloat) are decoded from its record when its record
-is built (:mod:`nova_data.sources.waymo.payloads`). Everything downstream — geometry,
-features, records — is the v2 code, unchanged. Only FRONT and TOP are decoded (what
-records use); proto2 repeated scalars are accepted packed or unpacked.
+labels), plus each frame's byte offset. A frame's JPEG of the camera records use and its
+TOP first return (range image and per-pixel poses, zlib MatrixFloat) are decoded from its
+record when its record is built (:mod:`nova_data.sources.waymo.payloads`). Everything
+downstream — geometry, features, records — is the v2 code, unchanged. Only TOP among the
+lasers is decoded (what records use); proto2 repeated scalars are accepted packed or
+unpacked.
 """
 
 from __future__ import annotations
@@ -30,13 +31,14 @@ from nova_data.sources.waymo.components import (
     BOX,
     CAL,
     CAM,
+    CAMERA_NAMES,
     FRONT,
     INTRINSICS,
     LCAL,
     TOP,
 )
 
-__all__ = ["V1Index", "front_jpeg", "read_v1_index", "top_scan"]
+__all__ = ["V1Index", "camera_jpeg", "read_v1_index", "top_scan"]
 
 
 def _doubles(values: list) -> list[float]:
@@ -78,7 +80,7 @@ class V1Index:
 
     ``frames``: timestamp -> (byte offset of the frame's record, frame index). The large
     payloads (FRONT JPEG, TOP range image and pixel poses) are not in ``tables``: they are
-    read per frame (:func:`front_jpeg`, :func:`top_scan`).
+    read per frame (:func:`camera_jpeg`, :func:`top_scan`).
     """
 
     tables: dict[str, pa.Table]
@@ -106,8 +108,7 @@ def read_v1_index(path: Path, segment: str) -> V1Index:
             calibration = _calibrations(ctx, where)
         for img in f.get(4, []):
             g = _fields(img, f"{where} image")
-            if g.get(1, [0])[0] == FRONT:
-                images.append((t, _transform(g[3][0], where), _double(g, 5)))
+            images.append((t, g.get(1, [0])[0], _transform(g[3][0], where), _double(g, 5)))
         top = _top_laser(f, where)
         if top is not None:
             lidar.append(t)
@@ -129,13 +130,13 @@ def _top_laser(f: dict, where: str) -> dict | None:
     return None
 
 
-def front_jpeg(record: bytes, where: str) -> bytes:
-    """The FRONT camera's JPEG of one Frame record."""
+def camera_jpeg(record: bytes, where: str, camera: int = FRONT) -> bytes:
+    """The JPEG of camera ``camera`` (CameraName, default FRONT) in one Frame record."""
     for img in _fields(record, where).get(4, []):
         g = _fields(img, f"{where} image")
-        if g.get(1, [0])[0] == FRONT:
+        if g.get(1, [0])[0] == camera:
             return bytes(g[2][0])
-    raise SourceError(f"{where}: no FRONT image")
+    raise SourceError(f"{where}: no image of camera {CAMERA_NAMES.get(camera, camera)}")
 
 
 def top_scan(
@@ -209,9 +210,9 @@ def _tables(poses, images, lidar, lidar_pose, boxes, cal) -> dict[str, pa.Table]
         "camera_image": pa.table(
             {
                 "key.frame_timestamp_micros": pa.array([i[0] for i in images], pa.int64()),
-                "key.camera_name": pa.array([FRONT] * len(images), pa.int8()),
-                CAM + "pose.transform": _transforms([i[1] for i in images]),
-                CAM + "pose_timestamp": _f64([i[2] for i in images]),
+                "key.camera_name": pa.array([i[1] for i in images], pa.int8()),
+                CAM + "pose.transform": _transforms([i[2] for i in images]),
+                CAM + "pose_timestamp": _f64([i[3] for i in images]),
             }
         ),
         "lidar": pa.table(
