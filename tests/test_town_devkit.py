@@ -125,8 +125,19 @@ def test_official_split_lists_are_the_devkits_and_select_the_export(devkit_repor
     ours = official_splits()["splits"]
     for name, scenes in ours.items():
         assert sorted(devkit[name]) == scenes, name
-    assert official_split("scene-0061", "v1.0-mini") == "mini_train"
-    assert "scene-0061" in devkit["mini_train"]
+    scenes = list(devkit_report["can_messages"])
+    assert scenes == ["scene-0061"]
+    for name in scenes:  # the devkit's list holds each scene where the export puts it
+        assert name in devkit[official_split(name, "v1.0-mini")]
+
+
+def test_lane_graph_and_can_route_apis_walk_the_export(devkit_report):
+    r = devkit_report
+    assert r["closest_lane"] and r["closest_lane_arclines"] > 0
+    assert r["closest_lane_outgoing"] > 0 and r["outgoing_incoming_agree"]
+    assert r["records_in_radius"]["lane"] > 0 and r["records_in_radius"]["road_segment"] > 0
+    (pose_route,) = r["can_pose_and_route"]
+    assert all(n > 0 for n in pose_route)
 
 
 def test_six_cameras_load_and_project_with_the_devkit(surround_report, devkit_report):

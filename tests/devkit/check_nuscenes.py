@@ -98,6 +98,10 @@ def main(dataroot: str, version: str, location: str) -> dict:
         {k for m in can.get_messages(nusc.scene[0]["name"], "meta").values() for k in m}
     )
     report["official_splits"] = create_splits_scenes()
+    report.update(map_api_walk(nmap, pose["translation"][:2]))
+    report["can_pose_and_route"] = [
+        [len(a) for a in can.get_pose_and_route(scene["name"])] for scene in nusc.scene
+    ]
     report["cameras"] = cameras(nusc)
     report["box_points"] = 0
     if best is not None and best[1].sum() > 0:
@@ -191,6 +195,22 @@ def next_roads(nmap) -> dict:
             if not ok:
                 missing.append(lane["token"])
     return {"lanes": lanes, "lanes_without_next_road": len(set(missing))}
+
+
+def map_api_walk(nmap, xy) -> dict:
+    """The lane-graph API from the ego's first position: the closest lane, its arcline
+    path, and outgoing / incoming lanes that agree with each other."""
+    lane = nmap.get_closest_lane(float(xy[0]), float(xy[1]), radius=5)
+    outgoing = nmap.get_outgoing_lane_ids(lane) if lane else []
+    back = all(lane in nmap.get_incoming_lane_ids(o) for o in outgoing)
+    near = nmap.get_records_in_radius(float(xy[0]), float(xy[1]), 30, ["lane", "road_segment"])
+    return {
+        "closest_lane": lane,
+        "closest_lane_arclines": len(nmap.get_arcline_path(lane)) if lane else 0,
+        "closest_lane_outgoing": len(outgoing),
+        "outgoing_incoming_agree": bool(back),
+        "records_in_radius": {k: len(v) for k, v in near.items()},
+    }
 
 
 def _inside_point(nmap, layer: str, token: str) -> tuple[float, float]:
