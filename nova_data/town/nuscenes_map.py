@@ -42,53 +42,55 @@ _LIST_LAYERS = (
 )
 
 
-# Points closer than this share one node (m): the elements of the map meet where their
-# geometry meets, as in the real map expansion (get_next_roads follows shared nodes).
-SNAP_M = 0.01
+# Node coordinates are written to 4 decimals (0.1 mm); points written alike share one
+# node, so the elements of the map meet where their geometry meets, as in the real map
+# expansion (get_next_roads follows shared nodes). Points computed by different formulas
+# for one place differ by ~1e-12 m, far below the written precision.
+NODE_DECIMALS = 4
+# A joint within this distance of a polygon's edge becomes a vertex of it (m).
+JOINT_TOLERANCE_M = 1e-3
 
 
 class _MapBuilder:
-    """Nodes, lines and polygons. A node is shared by every element that has a vertex in
-    its ``SNAP_M`` grid cell; ``joints`` are points (lane and road ends) that become a
-    vertex of every polygon whose boundary passes within ``SNAP_M`` of them."""
+    """Nodes, lines and polygons. A node is shared by every element with a vertex at its
+    written coordinates; ``joints`` are points (lane and road ends) that become a vertex
+    of the road-layer polygons whose boundary passes within ``JOINT_TOLERANCE_M`` of them
+    (the rendered layers keep their vertices, so their rasters do not move)."""
 
     def __init__(self, tokens: Tokens, joints: np.ndarray) -> None:
         self.tok = tokens
         self.layers: dict[str, list[dict[str, Any]]] = {name: [] for name in _LIST_LAYERS}
         self._n = 0
-        self._cells: dict[tuple[int, int], str] = {}
+        self._by_xy: dict[tuple[float, float], str] = {}
         self.joints = np.asarray(joints, np.float64).reshape(-1, 2)
 
     def _nodes(self, points) -> list[str]:
         """The node tokens of the (N, 2) points (m), new nodes made where none is."""
-        points = np.asarray(points, np.float64).reshape(-1, 2)
-        # Points computed by different formulas for one place differ by ~1e-12 m, so the
-        # SNAP_M grid cell alone tells whether a node is there already.
-        cells = np.round(points / SNAP_M).astype(np.int64).tolist()
-        coords = np.round(points, 4).tolist()
+        coords = np.round(np.asarray(points, np.float64).reshape(-1, 2), NODE_DECIMALS)
         tokens = []
-        for cell, (x, y) in zip(map(tuple, cells), coords):
-            token = self._cells.get(cell)
+        for x, y in coords.tolist():
+            token = self._by_xy.get((x, y))
             if token is None:
                 self._n += 1
-                token = self._cells[cell] = self.tok("node", self._n)
+                token = self._by_xy[(x, y)] = self.tok("node", self._n)
                 self.layers["node"].append({"token": token, "x": x, "y": y})
             tokens.append(token)
         return tokens
 
     def _ring_with_joints(self, ring: np.ndarray) -> np.ndarray:
         """``ring`` (N, 2, open) with every joint that lies on one of its edges (within
-        SNAP_M, not at a vertex) inserted as a vertex, in order along the edge."""
+        JOINT_TOLERANCE_M, not at a vertex) inserted as a vertex, in order along the edge."""
         if not len(self.joints):
             return ring
-        lo, hi = ring.min(axis=0) - SNAP_M, ring.max(axis=0) + SNAP_M
+        tol = JOINT_TOLERANCE_M
+        lo, hi = ring.min(axis=0) - tol, ring.max(axis=0) + tol
         near = self.joints[np.all((self.joints >= lo) & (self.joints <= hi), axis=1)]
         if len(near):
-            on_ring = shapely.distance(shapely.points(near), shapely.LinearRing(ring)) <= SNAP_M
+            on_ring = shapely.distance(shapely.points(near), shapely.LinearRing(ring)) <= tol
             near = near[on_ring]
         if len(near):
             to_vertex = np.linalg.norm(near[:, None, :] - ring[None], axis=-1).min(axis=1)
-            near = near[to_vertex > SNAP_M]
+            near = near[to_vertex > tol]
         if not len(near):
             return ring
         a, b = ring, np.roll(ring, -1, axis=0)
@@ -106,12 +108,25 @@ class _MapBuilder:
             out += [p for _, p in sorted(inserts.get(i, []), key=lambda e: e[0])]
         return np.asarray(out)
 
-    def polygon(self, key: str, poly: shapely.Polygon) -> str:
-        ext = self._ring_with_joints(np.asarray(poly.exterior.coords)[:-1])
+    def _ring_nodes(self, ring: np.ndarray) -> list[str]:
+        """Node tokens of an open ring, vertices that snap onto their neighbour's node
+        dropped (a ring never repeats a node in a row, nor ends on its first)."""
+        tokens = self._nodes(ring)
+        kept = [t for i, t in enumerate(tokens) if i == 0 or t != tokens[i - 1]]
+        return kept[:-1] if len(kept) > 1 and kept[-1] == kept[0] else kept
+
+    def polygon(self, key: str, poly: shapely.Polygon, *, joints: bool = False) -> str:
+        """A polygon record; ``joints``: insert the joints on its edges as vertices (the
+        road layers get_next_roads walks: road_segment, road_block, lane)."""
+        ext = np.asarray(poly.exterior.coords)[:-1]
+        if joints:
+            ext = self._ring_with_joints(ext)
         token = self.tok("polygon", key)
-        holes = [{"node_tokens": self._nodes(np.asarray(r.coords)[:-1])} for r in poly.interiors]
+        holes = [
+            {"node_tokens": self._ring_nodes(np.asarray(r.coords)[:-1])} for r in poly.interiors
+        ]
         self.layers["polygon"].append(
-            {"token": token, "exterior_node_tokens": self._nodes(ext), "holes": holes}
+            {"token": token, "exterior_node_tokens": self._ring_nodes(ext), "holes": holes}
         )
         return token
 
@@ -195,7 +210,7 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
         L["road_segment"].append(
             {
                 "token": token,
-                "polygon_token": mb.polygon(sid, _largest(poly)),
+                "polygon_token": mb.polygon(sid, _largest(poly), joints=True),
                 "is_intersection": bool(is_int),
                 "drivable_area_token": drivable_token,
             }
@@ -214,7 +229,7 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
         L["road_block"].append(
             {
                 "token": token,
-                "polygon_token": mb.polygon(f"block-{rid}", _largest(poly)),
+                "polygon_token": mb.polygon(f"block-{rid}", _largest(poly), joints=True),
                 "from_edge_line_token": edges[0],
                 "to_edge_line_token": edges[1],
                 "road_segment_token": segment_of[rid],
@@ -241,7 +256,7 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
             L["lane"].append(
                 {
                     "token": token,
-                    "polygon_token": mb.polygon(f"lane-{lid}", poly),
+                    "polygon_token": mb.polygon(f"lane-{lid}", poly, joints=True),
                     "lane_type": "CAR",
                     "from_edge_line_token": edge_lines[0],
                     "to_edge_line_token": edge_lines[1],

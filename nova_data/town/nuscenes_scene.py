@@ -152,8 +152,11 @@ class SceneWriter:
 
     def _calibration(self, log_token: str) -> dict[str, str]:
         rig, out = self.rig, {}
-        sensors = [("CAM_FRONT", rig.ego_from_camera, rig.K.tolist())]
-        sensors.append(("LIDAR_TOP", rig.ego_from_lidar, []))
+        # CAM_FRONT and LIDAR_TOP first, in the order front-only exports have always had.
+        sensors = [
+            ("CAM_FRONT", rig.ego_from_camera, rig.K.tolist()),
+            ("LIDAR_TOP", rig.ego_from_lidar, []),
+        ]
         sensors += [
             (ch, pose, K.tolist()) for ch, (K, pose) in rig.cameras.items() if ch != "CAM_FRONT"
         ]
@@ -215,11 +218,12 @@ class SceneWriter:
         points inside it, as the devkit's ``points_in_box`` does."""
         tok, T = self.tok, self.tables
         hit = np.zeros((len(key_t), len(log.actor_ids)), bool)
+        boxes = [log.boxes(t) for t in key_t]
         for k, t in enumerate(key_t):
             seen = lidar_scans[k].actor_index
             hit[k, np.unique(seen[seen >= 0])] = True
             ego = log.ego_state(t)
-            for a_idx, box in enumerate(log.boxes(t)):
+            for a_idx, box in enumerate(boxes[k]):
                 hit[k, a_idx] &= math.dist(box.center[:2], ego[:2]) <= ANNOTATION_RANGE_M
         per_instance: dict[str, list[str]] = {}
         kinds = {}
@@ -231,7 +235,7 @@ class SceneWriter:
         points_world: dict[int, np.ndarray] = {}
         for k, a_idx in sorted(rows):
             t = key_t[k]
-            box = log.boxes(t)[a_idx]
+            box = boxes[k][a_idx]
             length, w, h = (v + 2 * BOX_MARGIN_M for v in box.size_lwh)
             if k not in points_world:
                 # The float32 points of the file, moved to the world in float64.
