@@ -129,6 +129,8 @@ def test_official_split_lists_are_the_devkits_and_select_the_export(devkit_repor
     assert scenes == ["scene-0061"]
     for name in scenes:  # the devkit's list holds each scene where the export puts it
         assert name in devkit[official_split(name, "v1.0-mini")]
+    # The detection benchmark's loader selects the scene's 11 key frames by split name.
+    assert devkit_report["load_gt_samples"] == {"mini_train": 11}
 
 
 def test_lane_graph_and_can_route_apis_walk_the_export(devkit_report):

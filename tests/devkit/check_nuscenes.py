@@ -98,6 +98,7 @@ def main(dataroot: str, version: str, location: str) -> dict:
         {k for m in can.get_messages(nusc.scene[0]["name"], "meta").values() for k in m}
     )
     report["official_splits"] = create_splits_scenes()
+    report["load_gt_samples"] = detection_gt(nusc, report["official_splits"])
     report.update(map_api_walk(nmap, pose["translation"][:2]))
     report["can_pose_and_route"] = [
         [len(a) for a in can.get_pose_and_route(scene["name"])] for scene in nusc.scene
@@ -195,6 +196,21 @@ def next_roads(nmap) -> dict:
             if not ok:
                 missing.append(lane["token"])
     return {"lanes": lanes, "lanes_without_next_road": len(set(missing))}
+
+
+def detection_gt(nusc, splits: dict) -> dict:
+    """Samples the detection benchmark's own ground-truth loader selects per mini split
+    (only splits that hold an exported scene: the loader asserts on an empty one)."""
+    from nuscenes.eval.common.loaders import load_gt
+    from nuscenes.eval.detection.data_classes import DetectionBox
+
+    names = {s["name"] for s in nusc.scene}
+    out = {}
+    for split in ("mini_train", "mini_val"):
+        if names & set(splits[split]):
+            gt = load_gt(nusc, split, DetectionBox, verbose=False)
+            out[split] = len(gt.sample_tokens)
+    return out
 
 
 def map_api_walk(nmap, xy) -> dict:
