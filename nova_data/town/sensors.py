@@ -45,6 +45,18 @@ class LidarScan:
     actor_index: NDArray[np.int64]
 
 
+def _scaled_intrinsics(fx: float, cx: float, cy: float, sx: float, sy: float) -> np.ndarray:
+    """(3, 3) K of a 1600x900 calibration (fx = fy, principal point px) for an image
+    scaled by ``sx`` / ``sy`` (pixel centres scale about the image corner)."""
+    return np.array(
+        [
+            [fx * sx, 0.0, (cx + 0.5) * sx - 0.5],
+            [0.0, fx * sy, (cy + 0.5) * sy - 0.5],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+
+
 class SensorRig:
     """Renders the front camera and the roof LiDAR of the ego for a :class:`Town`."""
 
@@ -56,25 +68,13 @@ class SensorRig:
         sx = config.image_size[0] / 1600.0
         sy = config.image_size[1] / 900.0
         # Real CAM_FRONT intrinsics, scaled if a smaller image is asked for.
-        self.K = np.array(
-            [
-                [spec.cam_fx * sx, 0.0, (spec.cam_cx + 0.5) * sx - 0.5],
-                [0.0, spec.cam_fx * sy, (spec.cam_cy + 0.5) * sy - 0.5],
-                [0.0, 0.0, 1.0],
-            ]
-        )
+        self.K = _scaled_intrinsics(spec.cam_fx, spec.cam_cx, spec.cam_cy, sx, sy)
         self.ego_from_camera = SE3.from_quaternion(spec.cam_rotation_wxyz, spec.cam_translation)
         # channel -> (K, ego_from_camera) of every camera the config writes.
         self.cameras = {"CAM_FRONT": (self.K, self.ego_from_camera)}
         if config.cameras == "all":
             for channel, cal in SURROUND.items():
-                K = np.array(
-                    [
-                        [cal.fx * sx, 0.0, (cal.cx + 0.5) * sx - 0.5],
-                        [0.0, cal.fx * sy, (cal.cy + 0.5) * sy - 0.5],
-                        [0.0, 0.0, 1.0],
-                    ]
-                )
+                K = _scaled_intrinsics(cal.fx, cal.cx, cal.cy, sx, sy)
                 pose = SE3.from_quaternion(cal.rotation_wxyz, cal.translation)
                 self.cameras[channel] = (K, pose)
         # LIDAR_TOP is mounted yawed -90 deg: its x points right, y forward.

@@ -3,9 +3,10 @@
 ``<out>/<split>/<component>/<segment>.parquet`` for camera_image, camera_calibration,
 lidar, lidar_calibration, lidar_pose, vehicle_pose, lidar_box and stats, with Waymo's
 column names; ``<out>/tfrecord/<split>/segment-<segment>_with_camera_labels.tfrecord``
-holds the same segment as v1 ``Frame`` messages (calibrations, FRONT image, TOP range
+holds the same segment as v1 ``Frame`` messages (calibrations, camera images, TOP range
 images with per-pixel poses, laser labels, map_pose_offset; the map features in the first;
-nova_data/town/waymo_v1.py), as a v1 download has it. Only FRONT and TOP are synthesised.
+nova_data/town/waymo_v1.py), as a v1 download has it. The cameras are FRONT, or all five
+with ``TownConfig.cameras = "all"``; of the lasers only TOP is synthesised.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ COMPONENTS = (
     "stats",
 )
 BASE_TIMESTAMP_US = 1557855899000000  # 2019-05-14, the era of the real perception segments
-FRONT, TOP = 1, 1
+TOP = 1  # LaserName.TOP
 WAYMO_TYPE = {"car": 1, "parked_car": 1, "pedestrian": 2}
 CAM, LID = "[CameraImageComponent].", "[LiDARComponent]."
 MAP_POSE_OFFSET = np.array([-1000.0, -500.0, 0.0])
@@ -310,9 +311,19 @@ def _object_counts(per_frame: list[list[int]]) -> tuple[list[list[int]], list[li
     return types, counts
 
 
-def _camera_image_columns(segment, ts, rig: WaymoRig, images, mats, vel, ang) -> dict:
-    """camera_image rows, frame by frame and in each frame camera by camera (FRONT first);
-    every camera of a frame carries that frame's pose and velocity."""
+def _camera_image_columns(
+    segment: str,
+    ts: list[int],
+    rig: WaymoRig,
+    images: list[list[bytes]],
+    mats: list[np.ndarray],
+    vel: list[tuple[float, float]],
+    ang: list[float],
+) -> dict:
+    """camera_image rows, frame by frame and in each frame camera by camera (FRONT first):
+    ``images`` per frame one JPEG per ``rig.cameras``; ``mats`` (4, 4) world_from_vehicle,
+    ``vel`` (vx, vy) m/s world frame, ``ang`` yaw rate rad/s, per frame. Every camera of a
+    frame carries that frame's pose and velocity."""
     n_cam = len(rig.cameras)
 
     def each(values: list) -> list:
