@@ -178,7 +178,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     show_default=True,
     help="Synthetic default: what controls 3-way junctions (traffic-light: a training "
     "town where most routes meet a light; it did not raise the tiny model's SR: "
-    "docs/scoring.md).",
+    "docs/experiments/scoring-studies.md).",
 )
 @click.option(
     "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."

@@ -14,7 +14,8 @@ token shows a stop of 3 to 3.5 s (a stop sign's wait), 34 of 142 pull away; the 
 (at a red light, behind a queue). The tiny model, trained unweighted, learnt "once stopped,
 stay stopped" from the token: at a stop sign with no one about, and at a red light that
 has turned green, it commanded < 0.1 m/s for whatever stop the token showed, and 0.9-1.6 m/s
-when the token was made to show the ego moving (docs/scoring.md). ``StartBalance`` weights,
+when the token was made to show the ego moving (docs/experiments/scoring-studies.md).
+``StartBalance`` weights,
 within each stop length the token can show, the rarer of pulling away and waiting up to the
 commoner, so that the scene (the light's colour, the empty junction) has to decide.
 """

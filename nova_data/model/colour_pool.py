@@ -10,11 +10,11 @@ d_model.
 
 Why: the ViT sees a traffic light's lit plate as part of one or two of its 256 patches,
 and the action reads ``<act>`` after attention over ~600 tokens; a lamp that decides a
-stop from a handful of training frames (docs/scoring.md: the tiny model never learnt the
-colour) is a small, bright, saturated blob, which a max-pooled convolution picks up
+stop from a handful of training frames (docs/experiments/scoring-studies.md: the tiny model never
+learnt the colour) is a small, bright, saturated blob, which a max-pooled convolution picks up
 wherever in its cell it is. The grid keeps where it is roughly (a light hangs above the
-horizon, a red car stands on the road). Measured in the town (docs/scoring.md, "A
-max-pooled colour feature"): it did not make the tiny model read the light.
+horizon, a red car stands on the road). Measured in the town (docs/experiments/scoring-studies.md,
+"A max-pooled colour feature"): it did not make the tiny model read the light.
 """
 
 from __future__ import annotations

@@ -189,8 +189,8 @@ class EgoHistory(nn.Module):
     the token is the same whatever its speed and history.
 
     Why so little: a policy shown its own recent motion learns to repeat it (the copycat or
-    inertia failure of behaviour cloning). Measured (docs/scoring.md): with the full
-    stopped/moving pattern of the last 5 s, the tiny model's validation error fell to ~30 %,
+    inertia failure of behaviour cloning). Measured (docs/experiments/scoring-studies.md): with the
+    full stopped/moving pattern of the last 5 s, the tiny model's validation error fell to ~30 %,
     and in closed loop it drove through every stop sign at ~8 m/s ("it was moving, so it
     keeps moving"). What the rules need and the scene cannot show is how long a stop has
     lasted.
@@ -258,8 +258,8 @@ class GoalSkip(nn.Module):
 
     In the town the steering is close to a pure-pursuit function of the bearing to the
     next waypoint, which the backbone has to carry from the goal tokens to ``<act>`` through
-    attention; in bends the tiny model under-fits it (docs/scoring.md). Its last layer
-    starts at zero, so at initialisation the model's output is the same as without it.
+    attention; in bends the tiny model under-fits it (docs/experiments/scoring-studies.md). Its
+    last layer starts at zero, so at initialisation the model's output is the same as without it.
     """
 
     def __init__(self, cfg: ModelConfig) -> None:

@@ -10,8 +10,8 @@ Why a reader apart from the policy: the head on ``<act>`` (``--light-from act``)
 ego-history token too, and in the training drives a car that has stood for a while is
 mostly waiting at red, and in closed loop that head went on naming red for a car standing
 at the line after the light had turned green, so a hold gated on it never let go
-(docs/scoring.md, "A light reader apart from the policy"). This one sees the pixels
-alone, so only what the camera shows can decide its answer; and its loss trains nothing
+(docs/experiments/scoring-studies.md, "A light reader apart from the policy"). This one sees the
+pixels alone, so only what the camera shows can decide its answer; and its loss trains nothing
 else, so adding it to a trained run (``--init RUN --train-added-only``) leaves the
 driving exactly as it was.
 """

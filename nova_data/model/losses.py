@@ -11,8 +11,8 @@ steps (4 s in the town's records). The action is one speed 0.5 s ahead, and at 2
 light it is nearly the same whether the light is red or green; the path 4 s ahead is not
 (it stops at the line, or crosses the junction), so that loss rewards the encoders for
 what decides the stop well before the next step's speed shows it. Measured in the town
-(docs/scoring.md, "The expert's 4 s path as a second target"): it did not teach the
-colour.
+(docs/experiments/scoring-studies.md, "The expert's 4 s path as a second target"): it did not teach
+the colour.
 
 ``light`` (0 by default; ``nova-data train --light-loss W``) weighs the cross-entropy of
 the model's light head against the town's light state ahead (:func:`light_loss`,

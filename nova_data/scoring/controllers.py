@@ -101,8 +101,8 @@ def light_hold_speed(
 ) -> float:
     """The red-light hold: the commanded speed (m/s), or 0 while :func:`holds_at_light`.
     Why: a model that stops at a red line and then creeps (commands of 0.03-0.2 m/s)
-    carries its bumper over the line at red (docs/scoring.md); the hold makes its stop a
-    stop until the head sees green."""
+    carries its bumper over the line at red (docs/experiments/scoring-studies.md); the hold makes
+    its stop a stop until the head sees green."""
     return 0.0 if holds_at_light(ego_speed_mps, light_probs) else speed_mps
 
 

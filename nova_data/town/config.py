@@ -107,7 +107,7 @@ class TownConfig:
         stop_sign_wait_s: how long every driver holds its full stop at a stop sign before
             it may take the junction, s. 3 s rather than a bare 1 s: records are 2 Hz key
             frames, so the stop is 6 frames, not 2, of a scene a memoryless policy sees
-            both while waiting and while pulling away (docs/scoring.md).
+            both while waiting and while pulling away (docs/experiments/scoring-studies.md).
         three_way_control: what controls 3-way junctions: "stop_sign" (the default) or
             "traffic_light". 4-way junctions always get lights and bends nothing. Lights
             at 3-way junctions make a training town where most routes meet a light
