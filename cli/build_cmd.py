@@ -133,6 +133,21 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     help="Waymo: build segments that have no TFRecord map (records say map_available=false).",
 )
 @click.option(
+    "--index-cache",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="nuScenes: folder of the cached table index, shared by every build of a dataroot "
+    "[default: $XDG_CACHE_HOME/nova-data, else ~/.cache/nova-data].",
+)
+@click.option(
+    "--index-fingerprint",
+    type=click.Choice(["quick", "full"]),
+    default="quick",
+    show_default=True,
+    help="nuScenes: how the cache recognises unchanged tables: size, mtime and a hash of "
+    "each table's first and last MiB (quick), or a hash of every byte (full).",
+)
+@click.option(
     "--max-shard-mb",
     type=click.FloatRange(min=0.001),
     default=512.0,
@@ -225,6 +240,8 @@ def build_shards_cmd(
     camera,
     sweeps,
     allow_empty_map,
+    index_cache,
+    index_fingerprint,
     max_shard_mb,
     on_error,
     max_error_rate,
@@ -262,6 +279,8 @@ def build_shards_cmd(
             camera=camera,
             sweeps=sweeps,
             allow_empty_map=allow_empty_map,
+            index_cache=index_cache,
+            index_fingerprint=index_fingerprint,
             max_shard_mb=max_shard_mb,
             split_file=split_file,
             record=record,

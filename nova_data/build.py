@@ -16,13 +16,13 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from nova_data import __version__
+from nova_data.cache_dir import cache_root
 from nova_data.contract import load_contract
 from nova_data.engine import EngineConfig, peak_rss_mb, run_scenes
 from nova_data.errors import ConfigError, NovaDataError, SourceError
@@ -31,6 +31,7 @@ from nova_data.sinks.packer import pack, parts_digest
 from nova_data.sinks.parquet import write_parquet_shard
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.sources.nuscenes.splits import OFFICIAL_ROLE, official_split
+from nova_data.sources.nuscenes.table_index import FINGERPRINTS
 from nova_data.store import Store
 
 __all__ = ["BuildConfig", "BuildResult", "build_shards"]
@@ -79,6 +80,10 @@ class BuildConfig:
     # What controls the town's 3-way junctions: stop_sign | traffic_light (TownConfig).
     town_three_way: str = "stop_sign"
     engine: EngineConfig = field(default_factory=EngineConfig)
+    # nuScenes table index: its cache folder (None: nova_data.cache_dir.cache_root()) and
+    # how tables are recognised there ("quick": size, mtime and both ends; "full": sha256).
+    index_cache: Path | None = None
+    index_fingerprint: str = "quick"
 
     def __post_init__(self) -> None:
         if self.source not in ("nuscenes", "waymo", "town"):
@@ -89,6 +94,10 @@ class BuildConfig:
             raise ConfigError(f"format: {self.format!r} is not parquet, mcap or both")
         if self.on_error not in ("skip", "fail"):
             raise ConfigError(f"on_error: {self.on_error!r} is not skip or fail")
+        if self.index_fingerprint not in FINGERPRINTS:
+            raise ConfigError(
+                f"index_fingerprint: {self.index_fingerprint!r} is not one of {list(FINGERPRINTS)}"
+            )
         if self.split_by not in SPLIT_BY:
             raise ConfigError(f"split_by: {self.split_by!r} is not one of {list(SPLIT_BY)}")
         if self.camera is None:
@@ -105,6 +114,7 @@ class BuildConfig:
             k: v
             for k, v in asdict(self).items()
             if k not in ("out", "root", "workers", "split_file", "engine")
+            and k not in ("index_cache", "index_fingerprint")
         }
         keep["scenes"] = list(self.scenes) if self.scenes else None
         keep["split_file_sha256"] = _file_sha(self.split_file)
@@ -196,12 +206,9 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     cameras = "front" if cfg.camera == "CAM_FRONT" else "all"
     if cameras == "all":
         name += "-cams6"
-    if store.local is not None:
-        root = store.local / "_source" / name
-    else:
-        # The town is read by every worker from a local path: beside a remote output it
-        # lives in the user's cache (on a cluster, use --root on shared storage instead).
-        root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "nova-data" / name
+    # The town is read by every worker from a local path: beside a remote output it
+    # lives in the user's cache (on a cluster, use --root on shared storage instead).
+    root = store.local / "_source" / name if store.local is not None else cache_root() / name
     if not (root / cfg.version).is_dir():
         town = build_town_config(
             cfg.town_grid,
@@ -225,7 +232,14 @@ def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
         source = WaymoSource(root, allow_empty_map=cfg.allow_empty_map, camera=cfg.camera)
     else:
         label = "synthetic" if cfg.source == "town" else "nuscenes"
-        source = NuScenesSource(root, cfg.version, dataset=label, camera=cfg.camera)
+        source = NuScenesSource(
+            root,
+            cfg.version,
+            dataset=label,
+            camera=cfg.camera,
+            index_cache=cfg.index_cache,
+            index_fingerprint=cfg.index_fingerprint,
+        )
     return {
         "cfg": cfg,
         "store": Store(cfg.out),
@@ -402,6 +416,7 @@ def _absolute_paths(cfg: BuildConfig) -> BuildConfig:
         out=out,
         root=None if cfg.root is None else Path(cfg.root).absolute(),
         split_file=None if cfg.split_file is None else Path(cfg.split_file).absolute(),
+        index_cache=None if cfg.index_cache is None else Path(cfg.index_cache).absolute(),
     )
 
 

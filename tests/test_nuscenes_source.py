@@ -10,7 +10,6 @@ import pytest
 
 from nova_data.errors import SourceError
 from nova_data.records import RecordConfig, scene_records
-from nova_data.sources.nuscenes.json_index import JsonTable, iter_json_array
 from nova_data.sources.nuscenes.source import NuScenesSource
 
 VERSION = "v1.0-mini"
@@ -43,29 +42,6 @@ def test_split_file_selects_scenes(source, tmp_path):
     split = tmp_path / "val.txt"
     split.write_text("scene-0061\n")
     assert source.scene_names(str(split)) == ["scene-0061"]
-
-
-def test_json_index_streams_and_reads_back(tmp_path, monkeypatch):
-    import nova_data.sources.nuscenes.json_index as ji
-
-    rows = [
-        {"token": f"{i:032x}", "name": "é" * (i % 3), "sample_token": str(i % 7)}
-        for i in range(3000)
-    ]
-    path = tmp_path / "t.json"
-    path.write_text(json.dumps(rows, indent=1, ensure_ascii=False))
-    monkeypatch.setattr(ji, "_CHUNK", 777)  # many chunk boundaries, split UTF-8 sequences
-    assert [r for _, _, r in iter_json_array(path)] == rows
-    table = JsonTable(path, keys=("sample_token",))
-    assert table.get(f"{1234:032x}") == rows[1234]
-    assert len(table.rows_where("sample_token", "3")) == len(
-        [r for r in rows if r["sample_token"] == "3"]
-    )
-    with pytest.raises(SourceError, match="no record with token 'nope'"):
-        table.get("nope", referrer="sample x")
-    path.write_text(json.dumps(rows)[:-50])
-    with pytest.raises(SourceError, match=r"t\.json"):
-        list(iter_json_array(path))
 
 
 @pytest.fixture

@@ -78,16 +78,22 @@ class NuScenesSource:
         *,
         dataset: str = "nuscenes",
         camera: str = CAMERA,
+        index_cache: Path | None = None,
+        index_fingerprint: str = "quick",
     ) -> None:
         """``dataset`` labels the records: nuscenes, or synthetic for the town's export;
-        ``camera``: the camera channel records use (CAM_FRONT, or any of the other five)."""
+        ``camera``: the camera channel records use (CAM_FRONT, or any of the other five);
+        ``index_cache`` / ``index_fingerprint``: where the table index is cached and how
+        its tables are recognised (:class:`NuScenesTables`)."""
         if camera not in CAMERA_CHANNELS:
             raise ConfigError(f"camera: {camera!r} is not a nuScenes camera {CAMERA_CHANNELS}")
         self.camera = camera
         self.dataset = dataset
         self.dataroot = Path(dataroot)
         self.version = version
-        self.tables = NuScenesTables(self.dataroot, version)
+        self.tables = NuScenesTables(
+            self.dataroot, version, index_cache=index_cache, fingerprint=index_fingerprint
+        )
         self._by_name = {r["name"]: r for r in self.tables.small["scene"].values()}
         self._maps: dict[str, VectorMap | None] = {}
 
@@ -138,7 +144,7 @@ class NuScenesSource:
         can = load_can(self.dataroot / "can_bus", name)
         track_rows, frames = [], []
         for index, sample in enumerate(samples):
-            rows = t.sample_data_of(sample["token"])
+            rows = t.sample_data_of(sample["token"], channels=(LIDAR, self.camera))
             for r in rows:
                 if t.channel_of_calib.get(r["calibrated_sensor_token"]) == LIDAR:
                     track_rows.append(r)
@@ -277,8 +283,9 @@ class NuScenesSource:
     def _velocity(self, ann: dict) -> np.ndarray:
         """World-frame (vx, vy) m/s from the neighbouring annotations (as the devkit does)."""
         t = self.tables
-        prev = t.indexed["sample_annotation"].get(ann["prev"]) if ann["prev"] else ann
-        nxt = t.indexed["sample_annotation"].get(ann["next"]) if ann["next"] else ann
+        via = f"sample_annotation {ann['token']}"
+        prev = t.get("sample_annotation", ann["prev"], referrer=via) if ann["prev"] else ann
+        nxt = t.get("sample_annotation", ann["next"], referrer=via) if ann["next"] else ann
         if prev is nxt:
             return np.zeros(2)
         t0 = t.get("sample", prev["sample_token"])["timestamp"]

@@ -1,21 +1,27 @@
 """The 13 nuScenes tables of a version folder: small ones in memory, large ones indexed.
 
 Small tables (scene, log, sensor, calibrated_sensor, category, attribute, visibility,
-map, instance, sample) are loaded as token -> record dicts. sample_data, ego_pose and
-sample_annotation are :class:`JsonTable` byte-offset indexes, so memory is bounded by
-one scene plus compact indexes even for trainval (2.6 M sample_data rows).
+map) are decoded into token -> record dicts. sample, instance, sample_data, ego_pose and
+sample_annotation are found through the cached :class:`TableIndex` and each record is
+read from its JSON file by byte offset when asked for, so a process holds the index's
+mapped pages and the records of the scene it converts, whatever the tables' size.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from nova_data.errors import SourceError
-from nova_data.sources.nuscenes.json_index import JsonTable, iter_json_array
+import numpy as np
 
-__all__ = ["TABLES", "NuScenesTables"]
+from nova_data.cache_dir import cache_root
+from nova_data.errors import SourceError
+from nova_data.sources.nuscenes.json_chunks import decode_json_file, decode_record
+from nova_data.sources.nuscenes.table_index import INDEXED, TableIndex
+
+__all__ = ["TABLES", "NuScenesTables", "read_json"]
 
 TABLES = (
     "attribute",
@@ -32,17 +38,24 @@ TABLES = (
     "sensor",
     "visibility",
 )
-_INDEXED = {
-    "sample_data": ("sample_token", "calibrated_sensor_token", "is_key_frame"),
-    "ego_pose": (),
-    "sample_annotation": ("sample_token",),
-}
 
 
 class NuScenesTables:
-    """Tables of ``<dataroot>/<version>``; a missing table raises SourceError naming it."""
+    """Tables of ``<dataroot>/<version>``; a missing table raises SourceError naming it.
 
-    def __init__(self, dataroot: Path, version: str) -> None:
+    ``index_cache``: the cache folder of the table index (default
+    :func:`nova_data.cache_dir.cache_root`); ``fingerprint``: ``quick`` or ``full`` (see
+    :mod:`nova_data.sources.nuscenes.table_index`).
+    """
+
+    def __init__(
+        self,
+        dataroot: Path,
+        version: str,
+        *,
+        index_cache: Path | None = None,
+        fingerprint: str = "quick",
+    ) -> None:
         self.folder = Path(dataroot) / version
         if not self.folder.is_dir():
             raise SourceError(f"{self.folder}: no such nuScenes version folder")
@@ -53,44 +66,101 @@ class NuScenesTables:
             )
         self.small: dict[str, dict[str, dict[str, Any]]] = {}
         for name in TABLES:
-            if name in _INDEXED:
-                continue
-            rows: dict[str, dict[str, Any]] = {}
-            for offset, _, rec in iter_json_array(self.folder / f"{name}.json"):
-                token = rec.get("token")
-                if token is None:
-                    raise SourceError(
-                        f"{self.folder / name}.json: record at byte {offset} has no token"
-                    )
-                rows[token] = rec
-            self.small[name] = rows
-        self.indexed = {
-            name: JsonTable(self.folder / f"{name}.json", keys) for name, keys in _INDEXED.items()
-        }
+            if name not in INDEXED:
+                self.small[name] = self._load_small(name)
+        self.index = TableIndex.open(self.folder, cache_root(index_cache), fingerprint)
+        self._files: dict[str, Any] = {}
         self.channel_of_calib = {
             token: self.get("sensor", rec["sensor_token"], referrer=f"calibrated_sensor {token}")[
                 "channel"
             ]
             for token, rec in self.small["calibrated_sensor"].items()
         }
+        # Channel of each row of the index's sorted calibrated_sensor tokens.
+        channels = np.full(self.index.rows("calibrated_sensor"), "", dtype=object)
+        for token, channel in self.channel_of_calib.items():
+            channels[self.index.find("calibrated_sensor", token)] = channel
+        self._channel_of_row = channels
+
+    def _load_small(self, name: str) -> dict[str, dict[str, Any]]:
+        path = self.folder / f"{name}.json"
+        rows = decode_json_file(path)
+        if not isinstance(rows, list):
+            raise SourceError(f"{path}: expected a JSON array of records")
+        table: dict[str, dict[str, Any]] = {}
+        for i, rec in enumerate(rows):
+            if not isinstance(rec, dict) or not isinstance(rec.get("token"), str):
+                raise SourceError(f"{path}: record {i} is not an object with a token")
+            table[rec["token"]] = rec
+        return table
+
+    def _read(self, table: str, row: int, token: str) -> dict[str, Any]:
+        offset, length = self.index.span(table, row)
+        fh = self._files.get(table)
+        if fh is None:
+            fh = self._files[table] = open(self.folder / f"{table}.json", "rb")  # noqa: SIM115
+        fh.seek(offset)
+        raw = fh.read(length)
+        try:
+            rec = decode_record(raw)
+        except ValueError:
+            rec = None
+        if not isinstance(rec, dict) or rec.get("token") != token:
+            raise SourceError(
+                f"{self.folder / table}.json: the record of token {token} is not at byte "
+                f"{offset} where the table index has it: the file changed after it was "
+                f"indexed ({self.index.path}); rerun with --index-fingerprint full"
+            )
+        return rec
 
     def get(self, table: str, token: str, *, referrer: str = "") -> dict[str, Any]:
         """One record by token; a dangling token raises SourceError naming both ends."""
-        if table in self.indexed:
-            return self.indexed[table].get(token, referrer=referrer)
-        try:
+        if table in INDEXED:
+            row = self.index.find(table, token)
+            if row is not None:
+                return self._read(table, row, token)
+        elif token in self.small[table]:
             return self.small[table][token]
-        except KeyError:
-            via = f" (referenced by {referrer})" if referrer else ""
-            raise SourceError(
-                f"{self.folder / table}.json: no record with token {token!r}{via}"
-            ) from None
+        via = f" (referenced by {referrer})" if referrer else ""
+        raise SourceError(f"{self.folder / table}.json: no record with token {token!r}{via}")
 
-    def sample_data_of(self, sample_token: str) -> list[dict[str, Any]]:
-        return self.indexed["sample_data"].rows_where("sample_token", sample_token)
+    def _of_sample(self, table: str, sample_token: str, rows_filter=None) -> list[dict[str, Any]]:
+        sample_row = self.index.find("sample", sample_token)
+        if sample_row is None:
+            raise SourceError(
+                f"{self.folder / 'sample'}.json: no record with token {sample_token!r}"
+            )
+        rows = self.index.of_sample(table, sample_row)
+        if rows_filter is not None:
+            rows = rows[rows_filter(rows)]
+        tokens = self.index.tokens(table, rows)
+        return [self._read(table, int(r), t) for r, t in zip(rows, tokens)]
+
+    def sample_data_of(
+        self, sample_token: str, channels: Iterable[str] | None = None
+    ) -> list[dict[str, Any]]:
+        """The sample_data records of a sample (key frames and sweeps), in token order;
+        ``channels``: only those of these sensor channels."""
+        if channels is None:
+            return self._of_sample("sample_data", sample_token)
+        wanted = set(channels)
+
+        def keep(rows: np.ndarray) -> np.ndarray:
+            calib = self.index.calibration_row(rows)
+            return np.array(
+                [c >= 0 and self._channel_of_row[c] in wanted for c in calib], dtype=bool
+            ).reshape(-1)
+
+        return self._of_sample("sample_data", sample_token, keep)
 
     def annotations_of(self, sample_token: str) -> list[dict[str, Any]]:
-        return self.indexed["sample_annotation"].rows_where("sample_token", sample_token)
+        """The sample_annotation records of a sample, in token order."""
+        return self._of_sample("sample_annotation", sample_token)
+
+    def close(self) -> None:
+        for fh in self._files.values():
+            fh.close()
+        self._files.clear()
 
 
 def read_json(path: Path) -> Any:
