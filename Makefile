@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps clean
+.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -78,6 +78,10 @@ bench-reader-steps: install
 
 bench-scale: install
 	$(PY) benchmarks/bench_scale.py
+
+# FRACTION: of nuScenes v1.0-trainval's table rows (1.0 writes ~2.6 GB of JSON).
+bench-tables: install devkit
+	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python $(PY) benchmarks/bench_nuscenes_tables.py $(if $(FRACTION),--fraction $(FRACTION))
 
 bench-waymo: install
 	$(PY) benchmarks/bench_waymo.py

@@ -109,3 +109,57 @@ def test_waymo_worker_memory_does_not_grow_with_segment_length(waymo_segments, t
     assert 0 < peaks[6.0] <= BUDGET_MB
     added = frames[6.0] - frames[1.5]
     assert peaks[6.0] - peaks[1.5] < 1.5 * added, peaks  # < 1.5 MB per added frame
+
+
+# A two-worker build of one scene in a fresh driver process: the driver builds the
+# table index (with the indexing child), the worker converts the scene.
+BUILD_NUSCENES = """
+import json, sys
+from pathlib import Path
+from nova_data.build import BuildConfig, build_shards
+from nova_data.engine import peak_rss_mb
+from nova_data.features.depth import DepthConfig
+from nova_data.features.map_raster import MapRasterConfig
+from nova_data.records import RecordConfig
+record = RecordConfig(
+    image_size=(64, 64), depth=DepthConfig(width=320, height=180), map=MapRasterConfig(size_px=64)
+)
+r = build_shards(BuildConfig(out=Path(sys.argv[2]), source="nuscenes", root=Path(sys.argv[1]),
+                             scenes=tuple(sys.argv[3].split(",")), workers=2, record=record,
+                             index_cache=Path(sys.argv[4])))
+print(json.dumps({"records": r.records, "errors": r.errors, "driver": peak_rss_mb(),
+                  "worker": r.peak_worker_rss_mb}))
+"""
+# Stated bounds on how per-process memory may grow with the tables' size, per table row
+# (rows of all 13 tables). The driver indexes sample_data (37 bytes a row and its sort;
+# the indexing child the other tables); a worker holds the index's fences and its
+# per-sample arrays (about 0.3 bytes a row), plus allocator noise.
+DRIVER_BYTES_PER_ROW = 60
+WORKER_BYTES_PER_ROW = 8
+
+
+def test_nuscenes_memory_grows_with_table_size_at_most_the_stated_slope(nuscenes_root3, tmp_path):
+    from nova_data.town.inflate_tables import inflate_tables
+
+    scenes = "scene-0061"
+    peaks, rows = {}, {}
+    for fraction in (0.004, 0.03):
+        big = inflate_tables(nuscenes_root3, tmp_path / f"big{fraction}", fraction)
+        rows[fraction] = sum(big.rows.values())
+        out, cache = tmp_path / f"out{fraction}", tmp_path / f"cache{fraction}"
+        run = subprocess.run(
+            [sys.executable, "-c", BUILD_NUSCENES, str(big.root), str(out), scenes, str(cache)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        result = json.loads(run.stdout.strip().splitlines()[-1])
+        assert not result["errors"] and result["records"] > 0
+        peaks[fraction] = result
+    added = rows[0.03] - rows[0.004]
+    assert added > 150_000  # 3 % of trainval: ~190,000 more rows
+    driver = (peaks[0.03]["driver"] - peaks[0.004]["driver"]) * 2**20 / added
+    worker = (peaks[0.03]["worker"] - peaks[0.004]["worker"]) * 2**20 / added
+    assert driver <= DRIVER_BYTES_PER_ROW, (driver, peaks)
+    assert worker <= WORKER_BYTES_PER_ROW, (worker, peaks)
+    assert 0 < peaks[0.03]["worker"] <= BUDGET_MB
