@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+from nova_data_cli.params import FiniteFloat, FiniteFloatRange, NonEmptyPath
 
 # Torch-free imports only at module level: every command (and every worker that build-shards
 # spawns from the CLI) imports this module.
@@ -16,11 +17,11 @@ from nova_data.model.config import PRESETS, VARIANTS
 @click.command("ablate")
 @click.option(
     "--data",
-    type=click.Path(path_type=Path, exists=True, file_okay=False),
+    type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
     required=True,
     help="Shards to train every variant on (build-shards output).",
 )
-@click.option("--out", type=click.Path(path_type=Path), required=True, help="Folder for runs.")
+@click.option("--out", type=NonEmptyPath(path_type=Path), required=True, help="Folder for runs.")
 @click.option(
     "--variants",
     default=",".join(VARIANTS),
@@ -30,12 +31,12 @@ from nova_data.model.config import PRESETS, VARIANTS
 @click.option("--preset", type=click.Choice(sorted(PRESETS)), default="tiny", show_default=True)
 @click.option("--steps", type=click.IntRange(min=1), default=100, show_default=True)
 @click.option("--batch-size", type=click.IntRange(min=1), default=16, show_default=True)
-@click.option("--lr", type=float, default=1e-3, show_default=True)
+@click.option("--lr", type=FiniteFloat, default=1e-3, show_default=True)
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Training and town seed.")
 @click.option(
     "--max-episode-s",
-    type=click.FloatRange(min=1.0),
+    type=FiniteFloatRange(min=1.0),
     default=None,
     help="Cap every episode's time limit (smoke runs).",
 )

@@ -9,6 +9,7 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 import click
+from nova_data_cli.params import FiniteFloatRange, NonEmptyPath, NonEmptyText
 
 try:
     import tomllib
@@ -26,7 +27,10 @@ _SECTIONS = ("depth", "map", "goal", "motion")
 
 def record_config_from_toml(path: Path) -> RecordConfig:
     """[record] keys, and [depth] / [map] / [goal] / [motion] tables, over the defaults."""
-    data = tomllib.loads(Path(path).read_text())
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     base = RecordConfig()
     top = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.get("record", {}).items()}
     for section in _SECTIONS:
@@ -38,12 +42,23 @@ def record_config_from_toml(path: Path) -> RecordConfig:
                 raise ConfigError(
                     f"{path}: [{section}] has unknown keys {sorted(unknown)}; known {sorted(known)}"
                 )
+            if not isinstance(data[section], dict):
+                raise ConfigError(f"{path}: {section} must be a table ([{section}])")
             values = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data[section].items()}
-            top[section] = replace(current, **values)
+            try:
+                top[section] = replace(current, **values)
+            except (ConfigError, TypeError, ValueError) as exc:
+                raise ConfigError(f"{path}: [{section}]: {exc}") from None
     unknown = set(data) - {"record", *_SECTIONS}
     if unknown:
         raise ConfigError(f"{path}: unknown tables {sorted(unknown)}")
-    return replace(base, **top)
+    try:
+        # RecordConfig checks every value's type and range (nova_data.config_check).
+        return replace(base, **top)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    except TypeError as exc:  # e.g. a key given as a table
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 @click.command("build-shards")
@@ -55,12 +70,13 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option(
     "--root",
-    type=click.Path(path_type=Path, exists=True, file_okay=False),
+    type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
     default=None,
     help="Dataset root: nuScenes dataroot (version folder, maps/, can_bus/) or Waymo v2 root.",
 )
 @click.option(
     "--out",
+    type=NonEmptyText,
     required=True,
     help="Dataset folder to build, or a filesystem URI (s3://, gs://, hdfs://, fsspec URIs).",
 )
@@ -80,13 +96,13 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 @click.option(
     "--config",
     "config_file",
-    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
     default=None,
     help="TOML with [record], [depth], [map], [goal], [motion] settings.",
 )
 @click.option(
     "--split-file",
-    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
     default=None,
     help='JSON {"train": [...], "val": [...], "test": [...]} of log or scene names.',
 )
@@ -101,7 +117,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option(
     "--val-fraction",
-    type=click.FloatRange(0.0, 1.0),
+    type=FiniteFloatRange(0.0, 1.0),
     default=0.2,
     show_default=True,
     help="Share of logs put in val by the log hash.",
@@ -134,7 +150,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option(
     "--index-cache",
-    type=click.Path(path_type=Path, file_okay=False),
+    type=NonEmptyPath(path_type=Path, file_okay=False),
     default=None,
     help="nuScenes: folder of the cached table index, shared by every build of a dataroot "
     "[default: $XDG_CACHE_HOME/nova-data, else ~/.cache/nova-data].",
@@ -149,7 +165,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option(
     "--max-shard-mb",
-    type=click.FloatRange(min=0.001),
+    type=FiniteFloatRange(min=0.001),
     default=512.0,
     show_default=True,
     help="Shard size: a new shard starts once the current one holds this many MB.",
@@ -157,7 +173,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 @click.option("--on-error", type=click.Choice(["skip", "fail"]), default="skip", show_default=True)
 @click.option(
     "--max-error-rate",
-    type=click.FloatRange(0.0, 1.0),
+    type=FiniteFloatRange(0.0, 1.0),
     default=0.1,
     show_default=True,
     help="With --on-error skip: fail the run when more scenes than this share fail.",
@@ -169,10 +185,10 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     show_default=True,
     help="Synthetic default: scenes to drive.",
 )
-@click.option("--town-duration", type=click.FloatRange(min=2.0), default=20.0, show_default=True)
+@click.option("--town-duration", type=FiniteFloatRange(min=2.0), default=20.0, show_default=True)
 @click.option(
     "--town-drift",
-    type=click.FloatRange(0.0, 2.0),
+    type=FiniteFloatRange(0.0, 2.0),
     default=0.0,
     show_default=True,
     help="Synthetic default: largest sideways push of the ego, m (recovery data; 0 = none).",
@@ -213,7 +229,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option(
     "--task-memory-mb",
-    type=click.FloatRange(min=1),
+    type=FiniteFloatRange(min=1),
     default=1536.0,
     show_default=True,
     help="Ray: memory reserved per scene task.",
@@ -347,11 +363,11 @@ def validate_cmd(root: str, no_records: bool) -> None:
 
 
 @click.command("inspect")
-@click.argument("root", type=click.Path(path_type=Path, exists=True, file_okay=False))
+@click.argument("root", type=NonEmptyPath(path_type=Path, exists=True, file_okay=False))
 @click.option("--record", "record_id", default=None, help="One record id.")
 @click.option("--episode", "episode_id", default=None, help="Every frame of one episode.")
 @click.option(
-    "--out", type=click.Path(path_type=Path, dir_okay=False), required=True, help="PNG to write."
+    "--out", type=NonEmptyPath(path_type=Path, dir_okay=False), required=True, help="PNG to write."
 )
 def inspect_cmd(root: Path, record_id: str | None, episode_id: str | None, out: Path) -> None:
     """Draw a contact sheet (one row per frame) of a record or an episode."""

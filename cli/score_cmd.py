@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import click
+from nova_data_cli.params import FiniteFloatRange, NonEmptyPath
 
 # Shared with `ablate`, which scores its variants the same way.
 episode_workers_option = click.option(
@@ -21,7 +22,7 @@ episode_workers_option = click.option(
 @click.option(
     "--checkpoint",
     "run",
-    type=click.Path(path_type=Path, exists=True, file_okay=False),
+    type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
     default=None,
     help="Training run folder (config.json + checkpoint.pt). Without it only the reference rows.",
 )
@@ -30,7 +31,7 @@ episode_workers_option = click.option(
 )
 @click.option(
     "--data",
-    type=click.Path(path_type=Path, exists=True, file_okay=False),
+    type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
     default=None,
     help="Open loop on these shards instead.",
 )
@@ -44,7 +45,7 @@ episode_workers_option = click.option(
     help="Closed loop: number of the first episode; a later range is held out in the same town.",
 )
 @click.option(
-    "--out", type=click.Path(path_type=Path), default=Path("score_out"), show_default=True
+    "--out", type=NonEmptyPath(path_type=Path), default=Path("score_out"), show_default=True
 )
 @click.option(
     "--baselines/--no-baselines",
@@ -61,7 +62,7 @@ episode_workers_option = click.option(
 @click.option("--mcap", is_flag=True, help="Closed loop: also write episodes.mcap for Foxglove.")
 @click.option(
     "--max-episode-s",
-    type=click.FloatRange(min=1.0),
+    type=FiniteFloatRange(min=1.0),
     default=None,
     help="Cap every episode's time limit (smoke runs; SR then means reached within the cap).",
 )

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import click
+from nova_data_cli.params import FiniteFloatRange, NonEmptyPath
 
 from nova_data.errors import NovaDataError
 from nova_data.town.config import CAMERA_SETS, LOCATIONS, TownConfig
@@ -32,7 +33,7 @@ def _size(text: str) -> tuple[int, int]:
 )
 @click.option(
     "--out",
-    type=click.Path(path_type=Path),
+    type=NonEmptyPath(path_type=Path),
     required=True,
     help="Output folder (must not exist or be empty).",
 )
@@ -52,7 +53,7 @@ def _size(text: str) -> tuple[int, int]:
 )
 @click.option(
     "--duration",
-    type=click.FloatRange(min=1.0),
+    type=FiniteFloatRange(min=1.0),
     default=20.0,
     show_default=True,
     help="Seconds per scene.",
@@ -80,7 +81,7 @@ def _size(text: str) -> tuple[int, int]:
 )
 @click.option(
     "--parked",
-    type=click.FloatRange(min=0.0),
+    type=FiniteFloatRange(min=0.0),
     default=2.0,
     show_default=True,
     help="Mean parked cars per road.",
@@ -92,7 +93,7 @@ def _size(text: str) -> tuple[int, int]:
 )
 @click.option(
     "--camera-hz",
-    type=click.FloatRange(min=2.0, max=12.0),
+    type=FiniteFloatRange(min=2.0, max=12.0),
     default=12.0,
     show_default=True,
     help="nuScenes CAM_FRONT rate (key frames stay at 2 Hz).",

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import click
+from nova_data_cli.params import FiniteFloat, FiniteFloatRange, NonEmptyPath
 
 from nova_data.errors import NovaDataError
 from nova_data.model.config import (
@@ -21,13 +22,13 @@ from nova_data.model.config import (
 @click.command("train")
 @click.option(
     "--data",
-    type=click.Path(path_type=Path, exists=True, file_okay=False),
+    type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
     required=True,
     multiple=True,
     help="Dataset folder from build-shards; give it more than once to train on several "
     "built with the same record settings.",
 )
-@click.option("--out", type=click.Path(path_type=Path), required=True, help="Run folder.")
+@click.option("--out", type=NonEmptyPath(path_type=Path), required=True, help="Run folder.")
 @click.option("--preset", type=click.Choice(sorted(PRESETS)), default="tiny", show_default=True)
 @click.option(
     "--epochs",
@@ -39,13 +40,13 @@ from nova_data.model.config import (
     "--steps", type=click.IntRange(min=1), default=None, help="Optimiser steps (instead of epochs)."
 )
 @click.option("--batch-size", type=click.IntRange(min=1), default=32, show_default=True)
-@click.option("--lr", type=float, default=2e-4, show_default=True)
+@click.option("--lr", type=FiniteFloat, default=2e-4, show_default=True)
 @click.option("--ablation", type=click.Choice(ABLATIONS), default=None, help="A Table II ablation.")
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, cuda:1, ...")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
 @click.option(
     "--init",
-    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
     default=None,
     help="Start from this checkpoint's weights (e.g. fine-tune the top layers).",
 )
@@ -60,14 +61,14 @@ from nova_data.model.config import (
 )
 @click.option(
     "--balance-steer",
-    type=click.FloatRange(min=0.0, max=1.0),
+    type=FiniteFloatRange(min=0.0, max=1.0),
     default=0.0,
     show_default=True,
     help="Weight frames by inverse frequency of |steer| to this power (0 off, 1 balanced).",
 )
 @click.option(
     "--balance-start",
-    type=click.FloatRange(min=0.0, max=1.0),
+    type=FiniteFloatRange(min=0.0, max=1.0),
     default=0.0,
     show_default=True,
     help="With --ego-history: weight pulling away against waiting at each stop length to "
@@ -106,7 +107,7 @@ from nova_data.model.config import (
 )
 @click.option(
     "--future-loss",
-    type=click.FloatRange(min=0.0),
+    type=FiniteFloatRange(min=0.0),
     default=0.0,
     show_default=True,
     help="Weight of an auxiliary loss on a head that predicts the expert's future path "
@@ -119,7 +120,7 @@ from nova_data.model.config import (
 )
 @click.option(
     "--light-loss",
-    type=click.FloatRange(min=0.0),
+    type=FiniteFloatRange(min=0.0),
     default=0.0,
     show_default=True,
     help="Weight of an auxiliary loss on a head that names the light ahead (none, green, "

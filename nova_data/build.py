@@ -22,10 +22,12 @@ from pathlib import Path
 from typing import Any
 
 from nova_data import __version__
+from nova_data.build_lock import build_lock
 from nova_data.cache_dir import cache_root
+from nova_data.confine import confined
 from nova_data.contract import load_contract
 from nova_data.engine import EngineConfig, peak_rss_mb, run_scenes
-from nova_data.errors import ConfigError, NovaDataError, SourceError
+from nova_data.errors import ConfigError, NovaDataError, ShardError, SourceError
 from nova_data.records import RecordConfig, iter_scene_records
 from nova_data.sinks.packer import pack, parts_digest
 from nova_data.sinks.parquet import write_parquet_shard
@@ -280,21 +282,25 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     name = ctx["names"][index]
     store: Store = ctx["store"]
     marker = f".state/{name}.json"
-    if store.exists(marker):
-        done = json.loads(store.read_text(marker))
+    done = _read_marker(store, marker)
+    if done is not None:
         # Reuse finished scenes only: failed ones are retried (the input may have been
         # fixed), and a part that went missing is rebuilt.
         part = done.get("part")
-        intact = part is not None and store.size(part["path"]) == part["bytes"]
-        if done.get("config_hash") == cfg.config_hash and not done.get("error") and intact:
-            done["resumed"] = True
-            return done
+        if done.get("config_hash") == cfg.config_hash and not done.get("error") and part:
+            # A part is reused only when its bytes are the ones the marker certified.
+            path = confined(part.get("path"), store.local, what=f"part path in {marker}")
+            if store.size(path) == part.get("bytes") and store.sha256(path) == part.get("sha256"):
+                done["resumed"] = True
+                return done
+            log.warning("%s: part differs from its marker; converting the scene again", path)
     source: NuScenesSource = ctx["source"]
     result: dict[str, Any] = {
         "scene": name,
         "config_hash": cfg.config_hash,
         "error": None,
     }
+    scene, summary = None, _SceneSummary()
     try:
         log_rec = source.log_of(name)
         split, split_from = split_of_scene(cfg, name, log_rec, ctx["assigned"])
@@ -306,7 +312,6 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
             "nova_data.v_max_mps": str(cfg.record.motion.v_max_mps),
             "nova_data.config_hash": cfg.config_hash,
         }
-        summary = _SceneSummary()
         # Records stream into the part one row group at a time: a worker holds one frame's
         # sensor data and one row group, however long the scene (Waymo: 200 frames).
         part = write_parquet_shard(
@@ -327,12 +332,56 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
                 "stats": summary.stats,
             }
         )
-    except NovaDataError as exc:
-        log.error("scene %s failed: %s", name, exc)
-        result["error"] = f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # one scene's failure, of any kind, never stops the others
+        result.update(_failure(name, exc, scene, summary.stats["n"]))
     result["peak_rss_mb"] = peak_rss_mb()  # of this worker process so far: what a task needs
-    store.write_text(marker, json.dumps(result, sort_keys=True))
+    store.write_text(marker, json.dumps({**result, "checksum": _checksum(result)}, sort_keys=True))
     return result
+
+
+def _read_marker(store: Store, marker: str) -> dict[str, Any] | None:
+    """A scene's done marker, or None when there is none or it is damaged (then the scene
+    is converted again: a marker is trusted only whole)."""
+    if not store.exists(marker):
+        return None
+    try:
+        done = json.loads(store.read_text(marker))
+    except ValueError:
+        done = None
+    if not isinstance(done, dict) or done.pop("checksum", None) != _checksum(done):
+        log.warning("%s: damaged done marker; converting the scene again", store.path(marker))
+        return None
+    return done
+
+
+def _checksum(result: dict[str, Any]) -> str:
+    """sha256 of a marker's content (keys sorted): a marker is trusted only whole."""
+    return hashlib.sha256(json.dumps(result, sort_keys=True).encode()).hexdigest()
+
+
+def _failure(name: str, exc: Exception, scene, frames_done: int) -> dict[str, str]:
+    """What the marker and the manifest record of a failed scene.
+
+    nova-data's own errors name their file or token; any other exception (a bug, or
+    input no check foresaw) is logged with its traceback and located by the frame being
+    converted: its source token and files.
+    """
+    kind = type(exc).__name__
+    if scene is None:
+        at = "loading the scene"
+    elif frames_done < len(scene.frames):
+        frame = scene.frames[frames_done]
+        files = [str(p) for p in (frame.camera.image_path, frame.lidar.source_path) if p]
+        at = f"frame {frame.index} (token {frame.token}; {', '.join(files) or 'in memory'})"
+    else:
+        at = "writing the scene's part"
+    if isinstance(exc, NovaDataError):
+        log.error("scene %s failed: %s", name, exc)
+        reason = f"{kind}: {exc}"
+    else:
+        log.error("scene %s failed at %s: %s: %s", name, at, kind, exc, exc_info=exc)
+        reason = f"{kind}: {exc} (at {at})"
+    return {"error": reason, "error_type": kind, "error_at": at}
 
 
 def build_shards(
@@ -347,7 +396,23 @@ def build_shards(
     cfg = _absolute_paths(cfg)
     store = Store(cfg.out)
     if store.local is not None:
-        store.local.mkdir(parents=True, exist_ok=True)
+        if store.local.exists() and not store.local.is_dir():
+            raise ConfigError(f"{store.local}: --out is a file, not a folder")
+        try:
+            store.local.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"{store.local}: cannot create the output ({exc.strerror})") from None
+    try:
+        with build_lock(store.local):
+            return _build(cfg, store, progress)
+    except OSError as exc:  # a full disk, a read-only folder: nothing half is published
+        where = exc.filename or store.path("")
+        raise ShardError(f"{where}: cannot write the dataset ({exc.strerror or exc})") from exc
+
+
+def _build(
+    cfg: BuildConfig, store: Store, progress: Callable[[int, int, int], None] | None
+) -> BuildResult:
     root = _dataroot(cfg, store)
     names = _setup(cfg, root)["names"]
     by_index: dict[int, dict] = {}
@@ -361,7 +426,16 @@ def build_shards(
         if progress is not None:
             progress(len(by_index), records, len(names))
     results = [by_index[i] for i in range(len(names))]
-    errors = [{"scene": r["scene"], "reason": r["error"]} for r in results if r.get("error")]
+    errors = [
+        {
+            "scene": r["scene"],
+            "reason": r["error"],
+            "error_type": r.get("error_type", ""),
+            "at": r.get("error_at", ""),
+        }
+        for r in results
+        if r.get("error")
+    ]
     ok = [r for r in results if not r.get("error")]
     settings = {
         "config_hash": cfg.config_hash,
@@ -390,7 +464,8 @@ def build_shards(
     text = json.dumps(manifest, indent=1, sort_keys=True)
     if not store.exists(MANIFEST) or store.read_text(MANIFEST) != text:
         store.write_text(MANIFEST, text)
-    # Every task of this build has ended: a .partial left now is from a killed writer.
+    # Every task of this build has ended, and the build lock keeps other builds out of a
+    # local folder: a .partial left now is from a killed writer.
     for folder in (".state", ".state/parts", *store.dirs()):
         store.remove_partials(folder)
     rate = len(errors) / max(len(names), 1)
@@ -424,13 +499,23 @@ def _reuse(store: Store, digest: str) -> list[dict] | None:
     """The shards of an existing manifest built from the same parts, if all are intact."""
     if not store.exists(MANIFEST):
         return None
-    manifest = json.loads(store.read_text(MANIFEST))
-    if manifest.get("parts_digest") != digest:
+    try:
+        manifest = json.loads(store.read_text(MANIFEST))
+    except ValueError:  # JSONDecodeError, UnicodeDecodeError
+        log.warning("%s: not valid JSON; packing the shards again", store.path(MANIFEST))
         return None
-    shards = manifest["shards"]
-    if all(store.size(s["path"]) == s["bytes"] for s in shards):
-        return shards
-    return None
+    if not isinstance(manifest, dict) or manifest.get("parts_digest") != digest:
+        return None
+    shards = manifest.get("shards")
+    if not isinstance(shards, list):
+        return None
+    for s in shards:
+        path = confined(s.get("path"), store.local, what=f"shard path in {MANIFEST}")
+        # Reused only when every shard still holds the bytes the manifest certified.
+        if store.size(path) != s.get("bytes") or store.sha256(path) != s.get("sha256"):
+            log.warning("%s: differs from the manifest; packing the shards again", path)
+            return None
+    return shards
 
 
 def _manifest(

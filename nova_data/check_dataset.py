@@ -7,8 +7,10 @@ import os
 
 import pyarrow.parquet as pq
 
+from nova_data.confine import confined
 from nova_data.contract import load_contract, validate_table
 from nova_data.contract.arrow import METADATA_VERSION_KEY
+from nova_data.errors import NovaDataError, ShardError
 from nova_data.store import Store
 
 __all__ = ["validate_dataset"]
@@ -25,13 +27,27 @@ def validate_dataset(root: str | os.PathLike, *, records: bool = True) -> list[s
         return [f"{path}: no manifest (the build did not finish)"]
     try:
         manifest = json.loads(store.read_text("manifest.json"))
-    except json.JSONDecodeError as exc:
-        return [f"{path}: not valid JSON ({exc.msg})"]
-    contract = load_contract(manifest.get("schema_version", 1))
+    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
+        return [f"{path}: not valid JSON ({exc})"]
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("shards"), list):
+        return [f"{path}: no list of shards (not a nova-data manifest)"]
+    try:
+        contract = load_contract(manifest.get("schema_version", 1))
+    except NovaDataError as exc:
+        return [f"{path}: {exc}"]
     problems: list[str] = []
     listed = set()
+    if not manifest["shards"] or not any(s.get("rows") for s in manifest["shards"]):
+        problems.append(f"{path}: the dataset holds no records")
     for shard in manifest["shards"]:
-        rel = shard["path"]
+        try:
+            rel = confined(shard.get("path"), store.local, what="shard path in manifest.json")
+            for key in ("bytes", "sha256", "rows"):
+                if key not in shard:
+                    raise ShardError(f"{rel}: manifest entry has no {key!r}")
+        except (ShardError, AttributeError) as exc:
+            problems.append(f"{path}: {exc}")
+            continue
         listed.add(rel)
         size = store.size(rel)
         if size < 0:
@@ -50,13 +66,12 @@ def validate_dataset(root: str | os.PathLike, *, records: bool = True) -> list[s
         except Exception as exc:  # pyarrow raises several types for a damaged file
             problems.append(f"{rel}: unreadable Parquet ({exc})")
             continue
-        if (
-            pf.metadata.num_rows != shard["rows"]
-            or pf.metadata.num_row_groups != shard["row_groups"]
+        if pf.metadata.num_rows != shard["rows"] or pf.metadata.num_row_groups != shard.get(
+            "row_groups"
         ):
             problems.append(
                 f"{rel}: {pf.metadata.num_rows} rows / {pf.metadata.num_row_groups} row groups, "
-                f"manifest says {shard['rows']} / {shard['row_groups']}"
+                f"manifest says {shard['rows']} / {shard.get('row_groups')}"
             )
         version = (pf.schema_arrow.metadata or {}).get(METADATA_VERSION_KEY, b"").decode()
         if version != str(manifest["schema_version"]):

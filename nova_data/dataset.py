@@ -28,11 +28,20 @@ import pyarrow.parquet as pq
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
+from nova_data.confine import confined
 from nova_data.contract import load_contract
 from nova_data.contract.arrow import decode_columns
-from nova_data.errors import ShardError
+from nova_data.errors import ConfigError, ShardError
+from nova_data.store import sha256_of
 
-__all__ = ["ShardDataset", "ShardIterableDataset", "collate", "model_columns", "to_tensors"]
+__all__ = [
+    "ShardDataset",
+    "ShardIterableDataset",
+    "collate",
+    "model_columns",
+    "read_manifest",
+    "to_tensors",
+]
 
 # The columns to_tensors uses: the default projection when transform is to_tensors, so the
 # depth image, its mask and the provenance strings are not read or decoded for training.
@@ -122,11 +131,25 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _read_manifest(root: Path) -> dict[str, Any]:
+def read_manifest(root: Path) -> dict[str, Any]:
+    """The manifest of a local dataset folder, checked: a ShardError names a missing or
+    invalid manifest and a shard path that leaves the folder (nova_data.confine)."""
+    root = Path(root)
     path = root / "manifest.json"
     if not path.is_file():
         raise ShardError(f"{path}: no manifest; run nova-data build-shards first")
-    return json.loads(path.read_text())
+    try:
+        manifest = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ShardError(f"{path}: not valid JSON ({exc})") from None
+    for key, kind in (("shards", list), ("dims", dict), ("schema_version", int)):
+        if not isinstance(manifest, dict) or not isinstance(manifest.get(key), kind):
+            raise ShardError(f"{path}: no {key!r} ({kind.__name__}): not a nova-data manifest")
+    for shard in manifest["shards"]:
+        if not isinstance(shard, dict):
+            raise ShardError(f"{path}: a shard entry is not an object")
+        shard["path"] = confined(shard.get("path"), root, what=f"shard path in {path}")
+    return manifest
 
 
 def _check_same_records(root_a: Path, a: dict, root_b: Path, b: dict) -> None:
@@ -146,14 +169,19 @@ class _Shards:
     or of several built with the same record settings (read as one, in the given order)."""
 
     def __init__(
-        self, root: Path | Sequence[Path], split: str | None, fmt: str = "parquet"
+        self,
+        root: Path | Sequence[Path],
+        split: str | None,
+        fmt: str = "parquet",
+        verify: bool = True,
     ) -> None:
+        self.verify = verify
         self.roots = [Path(r) for r in ([root] if isinstance(root, (str, Path)) else root)]
         if not self.roots:
             raise ShardError("no dataset folder given")
         self.root = self.roots[0]
         self.format = fmt
-        manifests = [_read_manifest(r) for r in self.roots]
+        manifests = [read_manifest(r) for r in self.roots]
         self.manifest = manifests[0]
         for r, m in zip(self.roots[1:], manifests[1:], strict=True):
             _check_same_records(self.root, self.manifest, r, m)
@@ -161,7 +189,7 @@ class _Shards:
         self.shards, self.shard_root = [], []
         for i, m in enumerate(manifests):
             for s in m["shards"]:
-                if (split is None or s["split"] == split) and s.get("format", "parquet") == fmt:
+                if (split is None or s.get("split") == split) and s.get("format", "parquet") == fmt:
                     self.shards.append(s)
                     self.shard_root.append(i)
         if not self.shards:
@@ -174,11 +202,21 @@ class _Shards:
             if fmt == "mcap":  # one unit per MCAP file
                 self.units.append((k, 0, shard["rows"]))
                 continue
-            meta = pq.read_metadata(self.path(k))
+            size = self.path(k).stat().st_size if self.path(k).is_file() else -1
+            if size != shard.get("bytes"):
+                raise ShardError(
+                    f"{self.path(k)}: {'missing' if size < 0 else f'{size} bytes'}, "
+                    f"the manifest says {shard.get('bytes')} bytes"
+                )
+            try:
+                meta = pq.read_metadata(self.path(k))
+            except (OSError, pa.ArrowException) as exc:
+                raise ShardError(f"{self.path(k)}: unreadable Parquet footer ({exc})") from None
             for g in range(meta.num_row_groups):
                 self.units.append((k, g, meta.row_group(g).num_rows))
         self._pid = None
         self._files: dict[int, pq.ParquetFile] = {}
+        self._verified: set[int] = set()
         self._cache: OrderedDict = OrderedDict()
 
     def path(self, k: int) -> Path:
@@ -195,10 +233,27 @@ class _Shards:
         if self._pid != os.getpid():  # a new (worker) process: never share file handles
             self._pid, self._files, self._cache = os.getpid(), {}, OrderedDict()
 
+    def _check(self, k: int) -> None:
+        """Shard ``k``'s sha256 against the manifest, once per process (``verify``)."""
+        if not self.verify or k in self._verified:
+            return
+        path = self.path(k)
+        try:
+            digest = sha256_of(path)
+        except OSError as exc:
+            raise ShardError(f"{path}: cannot be read ({exc.strerror})") from None
+        if digest != self.shards[k].get("sha256"):
+            raise ShardError(f"{path}: sha256 differs from the manifest (damaged or replaced)")
+        self._verified.add(k)
+
     def file(self, k: int) -> pq.ParquetFile:
         self._own_process()
         if k not in self._files:
-            self._files[k] = pq.ParquetFile(self.path(k))
+            self._check(k)
+            try:
+                self._files[k] = pq.ParquetFile(self.path(k), page_checksum_verification=True)
+            except (OSError, pa.ArrowException) as exc:
+                raise ShardError(f"{self.path(k)}: unreadable Parquet ({exc})") from None
         return self._files[k]
 
     def _group(self, k: int, g: int, columns: list[str] | None) -> _RowGroup:
@@ -211,11 +266,15 @@ class _Shards:
         if self.format == "mcap":
             from nova_data.sinks.mcap_sink import read_mcap_tables
 
+            self._check(k)
             table = read_mcap_tables(self.path(k))
             table = table.select(columns) if columns else table
         else:
             # One thread: the DataLoader's workers are the parallelism (one core each).
-            table = self.file(k).read_row_group(g, columns=columns, use_threads=False)
+            try:
+                table = self.file(k).read_row_group(g, columns=columns, use_threads=False)
+            except (OSError, pa.ArrowException) as exc:
+                raise ShardError(f"{self.path(k)}: row group {g} unreadable ({exc})") from None
         group = self._cache[key] = _RowGroup(table)
         while len(self._cache) > 4:
             self._cache.popitem(last=False)
@@ -246,6 +305,22 @@ class _Shards:
         return [{name: values[i] for name, values in cols.items()} for i in range(table.num_rows)]
 
 
+def _checked_columns(columns: list[str] | None, names: Sequence[str]) -> None:
+    if columns is None:
+        return
+    if isinstance(columns, str) or not all(isinstance(c, str) for c in columns):
+        raise ConfigError(f"columns: {columns!r} is not a list of column names")
+    unknown = sorted(set(columns) - set(names))
+    if unknown:
+        raise ConfigError(f"columns: {unknown} are not fields of the record contract")
+
+
+def _checked_index(index: Any) -> int:
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)):
+        raise TypeError(f"record index {index!r} is not an integer")
+    return int(index)
+
+
 class _RowGroup:
     """A row group's Arrow table and, once decoded whole, its rows."""
 
@@ -272,8 +347,12 @@ class ShardDataset(Dataset):
         transform=to_tensors,
         pairs: bool = False,
         format: str = "parquet",
+        verify: bool = True,
     ) -> None:
-        self.shards = _Shards(root, split, format)
+        """``verify``: check each shard's sha256 against the manifest when a process first
+        opens it (False: trusted storage, skip the read of every shard's bytes)."""
+        self.shards = _Shards(root, split, format, verify)
+        _checked_columns(columns, self.shards.contract.names)
         if columns is None and transform is to_tensors:
             columns = model_columns(self.shards.contract.names)
         self.columns = (
@@ -287,6 +366,7 @@ class ShardDataset(Dataset):
         return int(self._starts[-1])
 
     def _record(self, index: int) -> dict[str, Any]:
+        index = _checked_index(index)
         if not 0 <= index < len(self):
             raise IndexError(index)
         u = int(np.searchsorted(self._starts, index, side="right") - 1)
@@ -358,8 +438,17 @@ class ShardIterableDataset(IterableDataset):
         batch_size: int = 1,
         transform=to_tensors,
         format: str = "parquet",
+        verify: bool = True,
     ) -> None:
-        self.shards = _Shards(root, split, format)
+        for name, value in (("rank", rank), ("world_size", world_size), ("batch_size", batch_size)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ConfigError(f"{name}: {value!r} is not an integer")
+        if world_size < 1 or not 0 <= rank < world_size:
+            raise ConfigError(f"rank {rank} / world_size {world_size}: need 0 <= rank < world_size")
+        if batch_size < 1:
+            raise ConfigError(f"batch_size: {batch_size} is not positive")
+        self.shards = _Shards(root, split, format, verify)
+        _checked_columns(columns, self.shards.contract.names)
         if columns is None and transform is to_tensors:
             columns = model_columns(self.shards.contract.names)
         self.columns = None if columns is None else sorted(set(columns) | {"record_id"})

@@ -17,9 +17,11 @@ engine or the number of workers: callers order results by index.
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.connection
 import os
 import resource
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -86,7 +88,21 @@ def peak_rss_mb() -> float:
     return peak / 2**20 if sys.platform == "darwin" else peak / 1024  # bytes on macOS
 
 
+def _exit_with_parent() -> None:
+    """End this worker when the process that started it is gone (killed driver)."""
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        multiprocessing.connection.wait([parent.sentinel])
+        os._exit(1)  # the driver is gone: its queued scenes are never collected
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def _init(setup: Callable[..., Any], args: tuple) -> None:
+    _exit_with_parent()
     limit_threads()
     _STATE["ctx"] = setup(*args)
 

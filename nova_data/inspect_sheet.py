@@ -14,6 +14,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from nova_data.contract import load_contract
@@ -110,13 +111,17 @@ def records_from_dataset(
     root: Path, *, record_id: str | None = None, episode_id: str | None = None
 ) -> list[dict]:
     """Decoded records of one record or one episode, read from the shards of ``root``."""
-    import json
+    from nova_data.dataset import read_manifest
 
-    manifest = json.loads((Path(root) / "manifest.json").read_text())
+    manifest = read_manifest(Path(root))
     contract = load_contract(manifest["schema_version"])
     found = []
     for shard in manifest["shards"]:
-        table = pq.read_table(Path(root) / shard["path"])
+        path = Path(root) / shard["path"]
+        try:
+            table = pq.read_table(path)
+        except (OSError, pa.ArrowException) as exc:
+            raise ShardError(f"{path}: unreadable Parquet ({exc})") from None
         ids = table.column("record_id").to_pylist()
         eps = table.column("episode_id").to_pylist()
         rows = [i for i, (r, e) in enumerate(zip(ids, eps)) if r == record_id or e == episode_id]

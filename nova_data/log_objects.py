@@ -17,8 +17,9 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-from nova_data.errors import SourceError
+from nova_data.errors import NovaDataError, SourceError
 from nova_data.geometry import SE3
+from nova_data.sources.plausibility import check_focal
 
 __all__ = [
     "AgentBox",
@@ -77,7 +78,12 @@ class Deferred(Generic[T]):
         self.what = what
 
     def get(self) -> T:
-        return self._read()
+        try:
+            return self._read()
+        except NovaDataError:
+            raise
+        except Exception as exc:  # a damaged payload: named by what it is and where
+            raise SourceError(f"{self.what}: unreadable ({type(exc).__name__}: {exc})") from exc
 
     def __repr__(self) -> str:
         return f"Deferred({self.what})"
@@ -155,6 +161,7 @@ class CameraFrame:
             "intrinsics",
             _frozen_array(owner, "intrinsics", self.intrinsics, np.float64, (3, 3)),
         )
+        check_focal(self.intrinsics, owner)
         given = [v is not None for v in (self.image_path, self.image_rgb, self.image_jpeg)]
         if sum(given) != 1:
             raise SourceError(

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from nova_data import __version__
+from nova_data.config_check import check_config
 from nova_data.contract import check_record, load_contract
 from nova_data.contract.image_headers import jpeg_size
 from nova_data.errors import SourceError
@@ -37,7 +38,7 @@ from nova_data.features.goals import (
     next_goal,
     path_arclength,
 )
-from nova_data.features.map_raster import MapRasterConfig, SceneRaster
+from nova_data.features.map_raster import MapRasterConfig, SceneTiles
 from nova_data.features.motion import (
     MotionConfig,
     future_trajectory,
@@ -60,6 +61,9 @@ class RecordConfig:
     motion: MotionConfig = field(default_factory=MotionConfig)
     goal_k: int = 8
     rationale_k: int = 16
+
+    def __post_init__(self) -> None:
+        check_config(self, "record.")  # types, finite numbers, ranges (config_check.RANGES)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -150,7 +154,7 @@ def _load_image(frame: Frame, target_wh: tuple[int, int]) -> np.ndarray:
 def frame_features(
     frame: Frame,
     cfg: RecordConfig,
-    raster: SceneRaster | None,
+    raster: SceneTiles | None,
     path_xy: np.ndarray,
     s_ego_m: float,
     goal_tok: GoalTokenizer,
@@ -239,8 +243,7 @@ def iter_scene_records(
     raster = None
     if scene.vector_map is not None:
         pad = cfg.map.radius_m * 1.5 + 2.0
-        lo, hi = kin.xy.min(0) - pad, kin.xy.max(0) + pad
-        raster = SceneRaster(scene.vector_map, (lo[0], lo[1], hi[0], hi[1]), cfg.map)
+        raster = SceneTiles(scene.vector_map, kin.xy, cfg.map, pad)
     episode = episode_id or scene.scene_id
     goal_tok, why_tok = GoalTokenizer(cfg.goal_k), RationaleTokenizer(cfg.rationale_k)
     speeds_all = np.gradient(kin.speed, kin.t_s) if len(kin.t_s) > 2 else np.zeros(len(kin.t_s))

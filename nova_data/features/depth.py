@@ -81,7 +81,8 @@ def project_sparse(
     key = (pix << 32) | depth.view(np.uint32).astype(np.int64)
     order = np.argsort(key, kind="stable")
     pix_sorted = pix[order]
-    first = np.concatenate([[True], pix_sorted[1:] != pix_sorted[:-1]])
+    # The first of each pixel's run (none at all when no point lands in the image).
+    first = np.concatenate([[True], pix_sorted[1:] != pix_sorted[:-1]])[: len(pix_sorted)]
     sparse = np.zeros(height * width, np.float32)
     sparse[pix_sorted[first]] = depth[order][first]
     return sparse.reshape(height, width), uv[inside]

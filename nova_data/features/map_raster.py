@@ -31,8 +31,10 @@ from nova_data.log_objects import VectorMap
 __all__ = [
     "DEFAULT_MAP_LAYERS",
     "LAYER_SOURCES",
+    "MAX_RASTER_EXTENT_M",
     "MapRasterConfig",
     "SceneRaster",
+    "SceneTiles",
     "rasterize_vector",
 ]
 
@@ -126,6 +128,49 @@ def rasterize_vector(
             for geom in vmap.query(src, bounds):
                 _draw(out[k], geom.intersection(clip), to_px, line_px)
     return out.astype(bool)
+
+
+MAX_RASTER_EXTENT_M = 600.0  # side of the largest pre-drawn map region (~38 MB packed)
+
+
+class SceneTiles:
+    """Map tiles of one scene from pre-drawn regions whose size is bounded by the tile's.
+
+    A scene whose track (padded by ``pad_m``) fits in ``max_extent_m`` x ``max_extent_m``
+    is drawn once over that box (one :class:`SceneRaster`). A longer one is drawn in
+    square windows of ``max_extent_m`` centred where a tile is asked for and redrawn
+    when a tile leaves the current one, so memory never grows with the scene's extent
+    (a pose glitch of kilometres cannot ask for gigabytes).
+    """
+
+    def __init__(
+        self,
+        vmap: VectorMap,
+        track_xy: NDArray[np.float64],
+        cfg: MapRasterConfig,
+        pad_m: float,
+        max_extent_m: float = MAX_RASTER_EXTENT_M,
+    ) -> None:
+        self.vmap, self.cfg, self.max_extent_m = vmap, cfg, max_extent_m
+        # What a tile reaches from its centre: its corner, plus a pixel.
+        self.reach_m = cfg.radius_m * math.sqrt(2.0) + 2.0 * cfg.resolution_m
+        lo, hi = track_xy.min(0) - pad_m, track_xy.max(0) + pad_m
+        self._box: tuple[float, float, float, float] | None = None
+        self._raster: SceneRaster | None = None
+        if np.all(hi - lo <= max_extent_m):
+            self._box = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+            self._raster = SceneRaster(vmap, self._box, cfg)
+
+    def tile(self, x_m: float, y_m: float, yaw_rad: float) -> NDArray[np.bool_]:
+        """(L, N, N) bool tile at ego pose (x, y, yaw), as :meth:`SceneRaster.tile`."""
+        x0, y0, x1, y1 = self._box or (np.inf, np.inf, -np.inf, -np.inf)
+        r = self.reach_m
+        if not (x0 + r <= x_m <= x1 - r and y0 + r <= y_m <= y1 - r):
+            half = self.max_extent_m / 2.0
+            self._box = (x_m - half, y_m - half, x_m + half, y_m + half)
+            self._raster = None  # the old window's memory goes before the new one's
+            self._raster = SceneRaster(self.vmap, self._box, self.cfg)
+        return self._raster.tile(x_m, y_m, yaw_rad)
 
 
 class SceneRaster:

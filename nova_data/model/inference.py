@@ -14,6 +14,7 @@ from nova_data.errors import ConfigError
 from nova_data.features.context import RationaleTokenizer
 from nova_data.model.config import LIGHT_CLASSES, ModelConfig
 from nova_data.model.novadrive import NovaDrive
+from nova_data.model.run_files import load_weights, read_checkpoint
 from nova_data.model.safety import safety_check
 
 __all__ = ["Policy"]
@@ -44,8 +45,8 @@ class Policy:
             **{k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items() if k in names}
         )
         model = NovaDrive(cfg)
-        state = torch.load(run / "checkpoint.pt", map_location=device, weights_only=True)
-        model.load_state_dict(state["model"])
+        state = read_checkpoint(run / "checkpoint.pt", device)
+        load_weights(model, state["model"], run / "checkpoint.pt")
         return cls(model.to(device), **kwargs)
 
     @torch.no_grad()

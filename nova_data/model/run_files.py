@@ -82,6 +82,37 @@ def open_metrics(path: Path, resume_step: int | None) -> IO[str]:
     return open(path, "a", buffering=1)
 
 
+def read_checkpoint(path: Path, device="cpu", need: tuple[str, ...] = ("model",)) -> dict:
+    """A checkpoint's dict (tensors only: ``weights_only``), or ConfigError naming the file.
+
+    ``need``: keys it must hold. Garbage, a truncated file, a file of another kind or one
+    without the keys is an error that says so, never a raw unpickling traceback.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no checkpoint there")
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:  # torch raises several types for a damaged file
+        raise ConfigError(
+            f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})"
+        ) from None
+    if not isinstance(state, dict) or not isinstance(state.get("model"), dict):
+        raise ConfigError(f"{path}: not a nova-data checkpoint (no 'model' state dict)")
+    missing = [k for k in need if k not in state]
+    if missing:
+        raise ConfigError(f"{path}: checkpoint lacks {missing}")
+    return state
+
+
+def load_weights(model: torch.nn.Module, state: dict, path: Path, strict: bool = True):
+    """``model.load_state_dict``, with a mismatch named as the checkpoint's fault."""
+    try:
+        return model.load_state_dict(state, strict=strict)
+    except RuntimeError as exc:  # a missing, unexpected or reshaped parameter
+        raise ConfigError(f"{path}: its weights do not fit this model: {exc}") from None
+
+
 # Parts a run may add to the weights it starts from (--init); they start fresh.
 ADDABLE_PARTS = ("future_head.", "colour_pool.", "light_head.")
 
@@ -90,11 +121,8 @@ def load_init_weights(model: torch.nn.Module, path: Path, device) -> set[str]:
     """Start from another run's weights. A part this run adds (the future head, the colour
     pool, the light head) starts fresh; any other difference in the parameters is an error
     that names the checkpoint. Returns the names of the fresh parameters."""
-    state = torch.load(path, map_location=device, weights_only=True)["model"]
-    try:
-        missing, unexpected = model.load_state_dict(state, strict=False)
-    except RuntimeError as exc:  # a parameter of another shape
-        raise ConfigError(f"init {path}: its weights do not fit this model: {exc}") from exc
+    state = read_checkpoint(path, device)["model"]
+    missing, unexpected = load_weights(model, state, path, strict=False)
     other = [k for k in missing if not k.startswith(ADDABLE_PARTS)] + list(unexpected)
     if other:
         raise ConfigError(
@@ -136,7 +164,7 @@ def pack_run(run: Path, out: Path) -> Path:
         raise ConfigError(f"{out}: already exists; choose a new folder to pack {run} into")
     config = json.loads((run / "config.json").read_text())
     config["record"] = run_record_config(run)
-    state = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=True)
+    state = read_checkpoint(run / "checkpoint.pt", need=("model", "step"))
     tmp = out.with_name(out.name + ".partial")
     tmp.mkdir(parents=True, exist_ok=True)
     try:

@@ -43,7 +43,13 @@ from nova_data.model.losses import (
     total_loss,
 )
 from nova_data.model.novadrive import NovaDrive
-from nova_data.model.run_files import load_init_weights, open_metrics, save_checkpoint
+from nova_data.model.run_files import (
+    load_init_weights,
+    load_weights,
+    open_metrics,
+    read_checkpoint,
+    save_checkpoint,
+)
 from nova_data.model.validation import evaluate, to_device
 
 __all__ = ["TrainConfig", "learning_rate", "model_config_for", "train"]
@@ -341,14 +347,17 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     ckpt_path = out / "checkpoint.pt"
     step, epoch, skip = 0, 0, 0
     if cfg.resume and ckpt_path.is_file():
-        state = torch.load(ckpt_path, map_location=device, weights_only=True)
+        state = read_checkpoint(ckpt_path, device)
         if "optimizer" not in state:
             raise ConfigError(
                 f"{ckpt_path}: holds the weights alone (a packed run), so it cannot be "
                 "resumed; start a new run from it with --init"
             )
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
+        load_weights(model, state["model"], ckpt_path)
+        try:
+            opt.load_state_dict(state["optimizer"])
+        except (KeyError, ValueError, RuntimeError) as exc:
+            raise ConfigError(f"{ckpt_path}: optimizer state does not fit ({exc})") from None
         step, epoch, skip = int(state["step"]), int(state["epoch"]), int(state["samples_in_epoch"])
     ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     (out / "config.json").write_text(

@@ -50,6 +50,9 @@ def _options(schema: pa.Schema, contract: Contract) -> dict[str, Any]:
         "compression_level": {n: 1 for n, c in compression.items() if c == "ZSTD"},
         "use_dictionary": [s.name for s in contract.fields if s.dictionary],
         "write_statistics": False,
+        # A CRC per page: readers with page_checksum_verification (ShardDataset) refuse a
+        # damaged page instead of decoding it.
+        "write_page_checksum": True,
     }
 
 

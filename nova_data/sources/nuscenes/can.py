@@ -39,19 +39,44 @@ def load_can(can_dir: Path, scene_name: str) -> CanBus | None:
     pose_path = Path(can_dir) / f"{scene_name}_pose.json"
     if not steer_path.is_file():
         return None
-    steer = read_json(steer_path)
-    if not steer:
-        raise SourceError(f"{steer_path}: no messages")
+    steer = _messages(steer_path, ("utime", "value"))
     if monitor_path.is_file():
-        speed_msgs = read_json(monitor_path)
+        speed_msgs = _messages(monitor_path, ("utime", "vehicle_speed"))
         speed = [(m["utime"], m["vehicle_speed"] / 3.6) for m in speed_msgs]
     elif pose_path.is_file():
-        speed = [(m["utime"], math.hypot(*m["vel"][:2])) for m in read_json(pose_path)]
+        pose_msgs = _messages(pose_path, ("utime", "vel"))
+        try:
+            speed = [(m["utime"], math.hypot(*m["vel"][:2])) for m in pose_msgs]
+        except (TypeError, ValueError):
+            raise SourceError(f"{pose_path}: 'vel' is not a list of numbers") from None
     else:
         raise SourceError(f"{can_dir}: {scene_name} has steering but no vehicle_monitor or pose")
+    utime = np.array([u for u, _ in speed], np.int64)
+    if np.any(np.diff(np.array([m["utime"] for m in steer], np.int64)) < 0):
+        raise SourceError(f"{steer_path}: utime goes backwards")
     return CanBus(
         np.array([m["utime"] for m in steer], np.int64),
         np.array([m["value"] for m in steer], np.float64),
-        np.array([u for u, _ in speed], np.int64),
-        np.array([v for _, v in speed]),
+        utime,
+        np.array([v for _, v in speed], np.float64),
     )
+
+
+def _messages(path: Path, keys: tuple[str, ...]) -> list[dict]:
+    """A CAN file's messages: a non-empty list of objects holding ``keys``; the first key
+    an integer time, the others numbers (or, for 'vel', a list). SourceError otherwise."""
+    messages = read_json(path)
+    if not isinstance(messages, list) or not messages:
+        raise SourceError(f"{path}: expected a non-empty list of CAN messages")
+    for i, m in enumerate(messages):
+        if not isinstance(m, dict) or any(k not in m for k in keys):
+            raise SourceError(f"{path}: message {i} lacks {[k for k in keys if k not in m]}")
+        utime, *rest = (m[k] for k in keys)
+        numbers = all(
+            isinstance(v, (int, float)) and not isinstance(v, bool)
+            for v in rest
+            if not isinstance(v, list)
+        )
+        if isinstance(utime, bool) or not isinstance(utime, int) or not numbers:
+            raise SourceError(f"{path}: message {i} has a non-numeric {keys}")
+    return messages

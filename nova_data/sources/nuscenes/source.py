@@ -31,6 +31,7 @@ from nova_data.log_objects import (
 from nova_data.sources.nuscenes.can import load_can
 from nova_data.sources.nuscenes.map_expansion import load_vector_map
 from nova_data.sources.nuscenes.tables import NuScenesTables
+from nova_data.sources.plausibility import check_ego_track, check_pose_near_track
 
 __all__ = ["NUSCENES_WHEELBASE_M", "NuScenesSource", "read_pcd_bin"]
 
@@ -62,10 +63,16 @@ def read_pcd_bin(path: Path) -> np.ndarray:
 
 
 def _pose(rec: dict, name: str) -> SE3:
-    q = np.asarray(rec["rotation"], dtype=np.float64)
+    try:
+        q = np.asarray(rec["rotation"], dtype=np.float64)
+        t = np.asarray(rec["translation"], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SourceError(f"{name}: rotation / translation are not lists of numbers") from None
+    if q.shape != (4,) or t.shape != (3,):
+        raise SourceError(f"{name}: rotation {q.shape} / translation {t.shape}: need 4 / 3 numbers")
     if not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > 1e-3:
         raise SourceError(f"{name}: rotation {rec['rotation']} is not a unit quaternion")
-    return SE3.from_quaternion(q, rec["translation"], name=name)
+    return SE3.from_quaternion(q, t, name=name)
 
 
 class NuScenesSource:
@@ -131,6 +138,17 @@ class NuScenesSource:
         ``sweeps``: also accumulate up to this many preceding LIDAR_TOP sweeps into each key
         frame's point cloud, motion-compensated into the key sweep's LiDAR frame.
         """
+        try:
+            return self._load(name, with_map, sweeps)
+        except (TypeError, ValueError, IndexError, AttributeError) as exc:
+            # A field of the wrong type in some record (a string where numbers belong):
+            # named by the scene, the chain of errors keeps where it was read.
+            raise SourceError(
+                f"{self.tables.folder}: scene {name}: a record field has the wrong type or "
+                f"shape ({type(exc).__name__}: {exc})"
+            ) from exc
+
+    def _load(self, name: str, with_map: bool, sweeps: int) -> Scene:
         if name not in self._by_name:
             raise SourceError(f"{self.tables.folder}: no scene named {name!r}")
         scene = self._by_name[name]
@@ -156,9 +174,19 @@ class NuScenesSource:
             t.get("ego_pose", r["ego_pose_token"], referrer=f"sample_data {r['token']}")
             for r in track_rows
         ]
+        track_t = np.array([p["timestamp"] for p in poses], np.int64)
+        track_xyz = np.array([p["translation"] for p in poses], np.float64)
+        where = f"{t.folder / 'ego_pose.json'} (scene {name})"
+        check_ego_track(track_t, track_xyz, [p["token"] for p in poses], where)
+        for f in frames:  # the cameras' own ego poses, at their own times
+            ego = f.camera.ego_pose
+            xyz = ego.world_from_ego.translation
+            check_pose_near_track(
+                ego.timestamp_us, xyz, track_t, track_xyz, f"of {f.camera.token}", where
+            )
         track = PoseTrack(
-            np.array([p["timestamp"] for p in poses], np.int64),
-            np.array([p["translation"] for p in poses], np.float64),
+            track_t,
+            track_xyz,
             np.array([_pose(p, f"ego_pose {p['token']}").yaw_rad for p in poses]),
         )
         location = log_rec["location"]

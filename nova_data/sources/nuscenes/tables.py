@@ -91,7 +91,7 @@ class NuScenesTables:
         for i, rec in enumerate(rows):
             if not isinstance(rec, dict) or not isinstance(rec.get("token"), str):
                 raise SourceError(f"{path}: record {i} is not an object with a token")
-            table[rec["token"]] = rec
+            table[rec["token"]] = Record(rec, f"{path}: record {rec['token']}")
         return table
 
     def _read(self, table: str, row: int, token: str) -> dict[str, Any]:
@@ -111,7 +111,7 @@ class NuScenesTables:
                 f"{offset} where the table index has it: the file changed after it was "
                 f"indexed ({self.index.path}); rerun with --index-fingerprint full"
             )
-        return rec
+        return Record(rec, f"{self.folder / table}.json: record {token}")
 
     def get(self, table: str, token: str, *, referrer: str = "") -> dict[str, Any]:
         """One record by token; a dangling token raises SourceError naming both ends."""
@@ -164,9 +164,26 @@ class NuScenesTables:
 
 
 def read_json(path: Path) -> Any:
+    """A whole JSON file (CAN bus, map expansion); SourceError names the file."""
     try:
-        return json.loads(Path(path).read_text())
+        return json.loads(Path(path).read_bytes())
     except FileNotFoundError:
         raise SourceError(f"{path}: file is missing") from None
     except json.JSONDecodeError as exc:
         raise SourceError(f"{path}: invalid JSON ({exc.msg} at line {exc.lineno})") from exc
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise SourceError(f"{path}: not valid UTF-8 JSON ({exc})") from exc
+
+
+class Record(dict):
+    """A table record: a dict whose missing field raises SourceError naming the table and
+    the record's token (a raw KeyError would name neither)."""
+
+    __slots__ = ("where",)
+
+    def __init__(self, data: dict[str, Any], where: str) -> None:
+        super().__init__(data)
+        self.where = where
+
+    def __missing__(self, key: str) -> Any:
+        raise SourceError(f"{self.where}: no field {key!r}")

@@ -110,7 +110,7 @@ def component_columns(seg: Segment, component: str) -> list[str] | None:
         return None
     try:
         return pq.read_schema(path).names
-    except (OSError, pa.ArrowInvalid) as exc:
+    except (OSError, pa.ArrowException, ValueError) as exc:
         raise SourceError(f"{path}: unreadable Parquet for segment {seg.name} ({exc})") from exc
 
 
@@ -139,13 +139,21 @@ def read_columns(
     missing = [c for c in columns if c not in names]
     if missing:
         raise SourceError(f"{path}: segment {seg.name} lacks column(s) {', '.join(missing)}")
-    table = table.select(list(columns)) if seg.v1 else pq.read_table(path, columns=list(columns))
-    out = {}
-    for name, cast in columns.items():
-        col = table.column(name)
-        if cast is not None and not col.type.equals(cast):
-            col = col.cast(cast)
-        out[name] = col.to_pylist()
+    try:
+        if seg.v1:
+            table = table.select(list(columns))
+        else:
+            table = pq.read_table(path, columns=list(columns))
+        out = {}
+        for name, cast in columns.items():
+            col = table.column(name)
+            if cast is not None and not col.type.equals(cast):
+                col = col.cast(cast)
+            out[name] = col.to_pylist()
+    except (OSError, pa.ArrowException, ValueError) as exc:  # damaged pages, bad UTF-8
+        raise SourceError(
+            f"{path}: unreadable {component} data of segment {seg.name} ({exc})"
+        ) from exc
     return out
 
 

@@ -49,7 +49,7 @@ class RowFetcher:
         self.path = Path(path)
         try:
             self._file = pq.ParquetFile(self.path, buffer_size=1 << 20)  # stream column chunks
-        except (OSError, pa.ArrowInvalid) as exc:
+        except (OSError, pa.ArrowException, ValueError) as exc:
             raise SourceError(f"{self.path}: unreadable Parquet ({exc})") from exc
         meta = self._file.metadata
         sizes = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
@@ -78,7 +78,10 @@ class RowFetcher:
             )
             self._group, self._next_start = group, self._starts[group]
         while True:
-            b = next(self._batches, None)
+            try:
+                b = next(self._batches, None)
+            except (OSError, pa.ArrowException, ValueError) as exc:  # a damaged page
+                raise SourceError(f"{self.path}: row group {group} unreadable ({exc})") from exc
             if b is None:
                 raise SourceError(f"{self.path}: row group {group} ended before row {row}")
             self._batch, self._batch_start = b, self._next_start

@@ -32,6 +32,7 @@ from nova_data.log_objects import (
     PoseTrack,
     Scene,
 )
+from nova_data.sources.plausibility import check_ego_track
 from nova_data.sources.waymo.components import (
     BOX,
     CAL,
@@ -181,6 +182,8 @@ class WaymoSource:
             )
         times = np.array(sorted(frame_pose), np.int64)
         xyz = np.array([frame_pose[t][:3, 3] for t in times])
+        poses_file = f"{seg.file('vehicle_pose')} (segment {name})"
+        check_ego_track(times, xyz, [f"frame {int(t)}" for t in times], poses_file)
         yaw = np.array([math.atan2(frame_pose[t][1, 0], frame_pose[t][0, 0]) for t in times])
         return Scene(
             self.dataset,

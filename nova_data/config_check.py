@@ -1,0 +1,93 @@
+"""Type and range checks of frozen config dataclasses, for values from TOML, JSON or code.
+
+A config read from a file is checked before any work starts: every field has its
+annotated type (``int`` not ``float`` or ``bool``; ``float`` finite, an ``int`` accepted),
+tuples have their length and element types, nested configs are checked in turn, and the
+ranges :data:`RANGES` states hold. Errors name the key: ``record.depth.width``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from typing import Any
+
+from nova_data.errors import ConfigError
+
+__all__ = ["RANGES", "check_config"]
+
+# (low, high) inclusive bounds per dotted key below the record config; None: unbounded.
+RANGES: dict[str, tuple[float | None, float | None]] = {
+    "jpeg_quality": (1, 100),
+    "image_size": (1, 8192),
+    "goal_k": (1, None),
+    "rationale_k": (1, None),
+    "depth.width": (1, 16384),
+    "depth.height": (1, 16384),
+    "depth.grid": (1, 1024),
+    "depth.max_depth_m": (1e-3, None),
+    "depth.completion_scale": (1, 64),
+    "depth.coverage_gap_px": (0, None),
+    "map.radius_m": (1e-3, None),
+    "map.size_px": (1, 8192),
+    "map.line_width_m": (0, None),
+    "goal.spacing_m": (1e-3, None),
+    "goal.lookahead_m": (0, None),
+    "motion.smooth_s": (0, None),
+    "motion.min_speed_mps": (0, None),
+    "motion.v_max_mps": (1e-3, None),
+    "motion.future_steps": (1, None),
+    "motion.future_dt_s": (1e-3, None),
+    "motion.past_steps": (1, None),
+    "motion.past_dt_s": (1e-3, None),
+}
+
+
+def _check_value(value: Any, hint: Any, key: str) -> None:
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: {value!r} is not true or false")
+    elif hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: {value!r} is not an integer")
+    elif hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: {value!r} is not a number")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: {value!r} is not a finite number")
+    elif hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: {value!r} is not a string")
+    elif origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, tuple):
+            raise ConfigError(f"{key}: {value!r} is not a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            args = (args[0],) * len(value)
+        elif len(args) != len(value):
+            raise ConfigError(f"{key}: {value!r} does not have {len(args)} items")
+        for i, (item, item_hint) in enumerate(zip(value, args)):
+            _check_value(item, item_hint, f"{key}[{i}]")
+    elif dataclasses.is_dataclass(hint) and not isinstance(value, hint):
+        raise ConfigError(f"{key}: {value!r} is not a table of {hint.__name__} settings")
+
+
+def check_config(config: Any, prefix: str = "") -> None:
+    """Raise ConfigError naming the first field of ``config`` (a dataclass) that is wrong."""
+    hints = typing.get_type_hints(type(config))
+    for field in dataclasses.fields(config):
+        key = f"{prefix}{field.name}"
+        value = getattr(config, field.name)
+        _check_value(value, hints[field.name], key)
+        if dataclasses.is_dataclass(value):
+            check_config(value, f"{key}.")
+            continue
+        bounds = RANGES.get(key.split(".", 1)[1] if key.startswith("record.") else key)
+        if bounds is None:
+            continue
+        low, high = bounds
+        for item in value if isinstance(value, tuple) else (value,):
+            if (low is not None and item < low) or (high is not None and item > high):
+                raise ConfigError(f"{key}: {item!r} is outside [{low}, {high or 'inf'}]")
