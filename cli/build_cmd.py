@@ -164,6 +164,14 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     "each table's first and last MiB (quick), or a hash of every byte (full).",
 )
 @click.option(
+    "--max-speed-mps",
+    type=FiniteFloatRange(min=0.1, max=1000.0),
+    default=70.0,
+    show_default=True,
+    help="Fastest ego step between two poses a source accepts; a faster one is a pose "
+    "glitch and fails its scene, naming the poses.",
+)
+@click.option(
     "--max-shard-mb",
     type=FiniteFloatRange(min=0.001),
     default=512.0,
@@ -258,6 +266,7 @@ def build_shards_cmd(
     allow_empty_map,
     index_cache,
     index_fingerprint,
+    max_speed_mps,
     max_shard_mb,
     on_error,
     max_error_rate,
@@ -297,6 +306,7 @@ def build_shards_cmd(
             allow_empty_map=allow_empty_map,
             index_cache=index_cache,
             index_fingerprint=index_fingerprint,
+            max_speed_mps=max_speed_mps,
             max_shard_mb=max_shard_mb,
             split_file=split_file,
             record=record,

@@ -34,6 +34,7 @@ from nova_data.sinks.parquet import write_parquet_shard
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.sources.nuscenes.splits import OFFICIAL_ROLE, official_split
 from nova_data.sources.nuscenes.table_index import FINGERPRINTS
+from nova_data.sources.plausibility import MAX_SPEED_MPS
 from nova_data.store import Store
 
 __all__ = ["BuildConfig", "BuildResult", "build_shards"]
@@ -86,6 +87,9 @@ class BuildConfig:
     # how tables are recognised there ("quick": size, mtime and both ends; "full": sha256).
     index_cache: Path | None = None
     index_fingerprint: str = "quick"
+    # The fastest ego step between poses a source accepts (faster: a pose glitch, and the
+    # scene fails naming the poses): nova_data.sources.plausibility.
+    max_speed_mps: float = MAX_SPEED_MPS
 
     def __post_init__(self) -> None:
         if self.source not in ("nuscenes", "waymo", "town"):
@@ -96,6 +100,8 @@ class BuildConfig:
             raise ConfigError(f"format: {self.format!r} is not parquet, mcap or both")
         if self.on_error not in ("skip", "fail"):
             raise ConfigError(f"on_error: {self.on_error!r} is not skip or fail")
+        if not (isinstance(self.max_speed_mps, (int, float)) and 0 < self.max_speed_mps < 1e4):
+            raise ConfigError(f"max_speed_mps: {self.max_speed_mps!r} is not in (0, 10000) m/s")
         if self.index_fingerprint not in FINGERPRINTS:
             raise ConfigError(
                 f"index_fingerprint: {self.index_fingerprint!r} is not one of {list(FINGERPRINTS)}"
@@ -231,7 +237,12 @@ def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
     if cfg.source == "waymo":
         from nova_data.sources.waymo.source import WaymoSource
 
-        source = WaymoSource(root, allow_empty_map=cfg.allow_empty_map, camera=cfg.camera)
+        source = WaymoSource(
+            root,
+            allow_empty_map=cfg.allow_empty_map,
+            camera=cfg.camera,
+            max_speed_mps=cfg.max_speed_mps,
+        )
     else:
         label = "synthetic" if cfg.source == "town" else "nuscenes"
         source = NuScenesSource(
@@ -241,6 +252,7 @@ def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
             camera=cfg.camera,
             index_cache=cfg.index_cache,
             index_fingerprint=cfg.index_fingerprint,
+            max_speed_mps=cfg.max_speed_mps,
         )
     return {
         "cfg": cfg,

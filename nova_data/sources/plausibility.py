@@ -34,9 +34,14 @@ _SLACK_M = 2.0  # pose noise allowed on top of MAX_SPEED_MPS * dt
 
 
 def check_ego_track(
-    timestamps_us: np.ndarray, xyz: np.ndarray, tokens: list[str], where: str
+    timestamps_us: np.ndarray,
+    xyz: np.ndarray,
+    tokens: list[str],
+    where: str,
+    max_speed_mps: float = MAX_SPEED_MPS,
 ) -> None:
-    """Every ego position finite and local, and no step faster than MAX_SPEED_MPS.
+    """Every ego position finite and local, and no step faster than ``max_speed_mps``
+    (build-shards ``--max-speed-mps``, default MAX_SPEED_MPS).
 
     ``tokens``: the source token of each pose (for the message); ``where``: the table or
     file ("ego_pose.json", "vehicle_pose of segment X").
@@ -54,14 +59,14 @@ def check_ego_track(
         return
     step = np.linalg.norm(np.diff(xyz[:, :2], axis=0), axis=1)
     dt = np.diff(np.asarray(timestamps_us, np.int64)) / 1e6
-    too_fast = step > MAX_SPEED_MPS * np.maximum(dt, 0.0) + _SLACK_M
+    too_fast = step > max_speed_mps * np.maximum(dt, 0.0) + _SLACK_M
     if too_fast.any():
         i = int(np.argmax(too_fast))
         raise SourceError(
             f"{where}: the ego moves {step[i]:.1f} m in {dt[i] * 1e3:.0f} ms between pose "
             f"{tokens[i]} and pose {tokens[i + 1]} ({step[i] / max(dt[i], 1e-9):.0f} m/s), "
-            f"faster than the limit of {MAX_SPEED_MPS:g} m/s "
-            "(nova_data.sources.plausibility.MAX_SPEED_MPS): a pose glitch"
+            f"faster than the limit of {max_speed_mps:g} m/s (build-shards "
+            "--max-speed-mps): a pose glitch"
         )
 
 
@@ -72,6 +77,7 @@ def check_pose_near_track(
     track_xyz: np.ndarray,
     token: str,
     where: str,
+    max_speed_mps: float = MAX_SPEED_MPS,
 ) -> None:
     """A pose (a camera's ego pose) no farther from the ego track than the speed limit
     allows over the time to the track's nearest sample."""
@@ -81,11 +87,11 @@ def check_pose_near_track(
     i = int(np.argmin(np.abs(track_t_us - timestamp_us)))
     dt = abs(int(track_t_us[i]) - int(timestamp_us)) / 1e6
     gap = float(np.linalg.norm(xyz[:2] - track_xyz[i, :2]))
-    if gap > MAX_SPEED_MPS * dt + _SLACK_M:
+    if gap > max_speed_mps * dt + _SLACK_M:
         raise SourceError(
             f"{where}: pose {token} (t={timestamp_us} us) is {gap:.1f} m from the ego track "
-            f"{dt * 1e3:.0f} ms away, more than the limit of {MAX_SPEED_MPS:g} m/s allows "
-            "(nova_data.sources.plausibility.MAX_SPEED_MPS): a pose glitch"
+            f"{dt * 1e3:.0f} ms away, more than the limit of {max_speed_mps:g} m/s allows "
+            "(build-shards --max-speed-mps): a pose glitch"
         )
 
 

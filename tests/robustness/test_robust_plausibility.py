@@ -75,3 +75,26 @@ def test_map_tiles_of_a_long_scene_use_bounded_windows(nuscenes_root, small_reco
     a, b = one.tile(x, y, 0.3), windows.tile(x, y, 0.3)
     assert windows._raster.packed.shape[0] <= 150 / windows._raster.res + 1
     assert np.mean(a != b) < 0.01  # sub-pixel placement of the two regions' grids only
+
+
+def test_the_speed_limit_is_a_build_setting(
+    nuscenes_root3, small_record_config, tmp_path, monkeypatch
+):
+    import nova_data.sources.plausibility as plausibility
+    from nova_data.build import BuildConfig, build_shards
+
+    monkeypatch.setattr(plausibility, "_SLACK_M", 0.0)  # no noise allowance: speed alone
+
+    result = build_shards(
+        BuildConfig(
+            out=tmp_path / "out",
+            source="nuscenes",
+            root=nuscenes_root3,
+            scenes=("scene-0061",),
+            record=small_record_config,
+            max_speed_mps=0.1,  # the town's ego drives faster: every step is "a glitch"
+            max_error_rate=1.0,
+        )
+    )
+    (error,) = result.errors
+    assert "limit of 0.1 m/s (build-shards --max-speed-mps)" in error["reason"]

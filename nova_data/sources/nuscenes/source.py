@@ -31,7 +31,11 @@ from nova_data.log_objects import (
 from nova_data.sources.nuscenes.can import load_can
 from nova_data.sources.nuscenes.map_expansion import load_vector_map
 from nova_data.sources.nuscenes.tables import NuScenesTables
-from nova_data.sources.plausibility import check_ego_track, check_pose_near_track
+from nova_data.sources.plausibility import (
+    MAX_SPEED_MPS,
+    check_ego_track,
+    check_pose_near_track,
+)
 
 __all__ = ["NUSCENES_WHEELBASE_M", "NuScenesSource", "read_pcd_bin"]
 
@@ -87,11 +91,14 @@ class NuScenesSource:
         camera: str = CAMERA,
         index_cache: Path | None = None,
         index_fingerprint: str = "quick",
+        max_speed_mps: float = MAX_SPEED_MPS,
     ) -> None:
         """``dataset`` labels the records: nuscenes, or synthetic for the town's export;
         ``camera``: the camera channel records use (CAM_FRONT, or any of the other five);
         ``index_cache`` / ``index_fingerprint``: where the table index is cached and how
-        its tables are recognised (:class:`NuScenesTables`)."""
+        its tables are recognised (:class:`NuScenesTables`); ``max_speed_mps``: the fastest
+        ego step between poses that is not a glitch (:mod:`nova_data.sources.plausibility`)."""
+        self.max_speed_mps = max_speed_mps
         if camera not in CAMERA_CHANNELS:
             raise ConfigError(f"camera: {camera!r} is not a nuScenes camera {CAMERA_CHANNELS}")
         self.camera = camera
@@ -177,12 +184,19 @@ class NuScenesSource:
         track_t = np.array([p["timestamp"] for p in poses], np.int64)
         track_xyz = np.array([p["translation"] for p in poses], np.float64)
         where = f"{t.folder / 'ego_pose.json'} (scene {name})"
-        check_ego_track(track_t, track_xyz, [p["token"] for p in poses], where)
+        tokens = [p["token"] for p in poses]
+        check_ego_track(track_t, track_xyz, tokens, where, self.max_speed_mps)
         for f in frames:  # the cameras' own ego poses, at their own times
             ego = f.camera.ego_pose
             xyz = ego.world_from_ego.translation
             check_pose_near_track(
-                ego.timestamp_us, xyz, track_t, track_xyz, f"of {f.camera.token}", where
+                ego.timestamp_us,
+                xyz,
+                track_t,
+                track_xyz,
+                f"of {f.camera.token}",
+                where,
+                self.max_speed_mps,
             )
         track = PoseTrack(
             track_t,

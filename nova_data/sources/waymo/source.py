@@ -32,7 +32,7 @@ from nova_data.log_objects import (
     PoseTrack,
     Scene,
 )
-from nova_data.sources.plausibility import check_ego_track
+from nova_data.sources.plausibility import MAX_SPEED_MPS, check_ego_track
 from nova_data.sources.waymo.components import (
     BOX,
     CAL,
@@ -77,9 +77,12 @@ class WaymoSource:
         allow_empty_map: bool = False,
         dataset: str = "waymo",
         camera: str = "FRONT",
+        max_speed_mps: float = MAX_SPEED_MPS,
     ) -> None:
         """``camera``: the camera records use (FRONT, FRONT_LEFT, FRONT_RIGHT, SIDE_LEFT,
-        SIDE_RIGHT)."""
+        SIDE_RIGHT); ``max_speed_mps``: the fastest ego step between frames that is not a
+        pose glitch (:mod:`nova_data.sources.plausibility`)."""
+        self.max_speed_mps = max_speed_mps
         by_name = {v: k for k, v in CAMERA_NAMES.items()}
         if camera not in by_name:
             raise ConfigError(f"camera: {camera!r} is not a Waymo camera ({sorted(by_name)})")
@@ -183,7 +186,8 @@ class WaymoSource:
         times = np.array(sorted(frame_pose), np.int64)
         xyz = np.array([frame_pose[t][:3, 3] for t in times])
         poses_file = f"{seg.file('vehicle_pose')} (segment {name})"
-        check_ego_track(times, xyz, [f"frame {int(t)}" for t in times], poses_file)
+        frames_named = [f"frame {int(t)}" for t in times]
+        check_ego_track(times, xyz, frames_named, poses_file, self.max_speed_mps)
         yaw = np.array([math.atan2(frame_pose[t][1, 0], frame_pose[t][0, 0]) for t in times])
         return Scene(
             self.dataset,
