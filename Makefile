@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables clean
+.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -78,6 +78,9 @@ bench-reader-steps: install
 
 bench-scale: install
 	$(PY) benchmarks/bench_scale.py
+
+bench-stages: install
+	$(PY) benchmarks/bench_stages.py
 
 # FRACTION: of nuScenes v1.0-trainval's table rows (1.0 writes ~2.6 GB of JSON).
 bench-tables: install devkit

@@ -474,7 +474,7 @@ def _build(
         )
     manifest = _manifest(cfg, store, root, results, errors, shards, digest)
     text = json.dumps(manifest, indent=1, sort_keys=True)
-    if not store.exists(MANIFEST) or store.read_text(MANIFEST) != text:
+    if not store.exists(MANIFEST) or store.read_bytes(MANIFEST) != text.encode():
         store.write_text(MANIFEST, text)
     # Every task of this build has ended, and the build lock keeps other builds out of a
     # local folder: a .partial left now is from a killed writer.

@@ -13,6 +13,7 @@ import json
 import random
 import shutil
 import time
+import zlib
 from pathlib import Path
 
 import pytest
@@ -117,8 +118,8 @@ def test_fuzzed_inputs_raise_only_nova_data_errors(
 def test_fuzzed_outputs_are_refused_or_repaired(
     built, nuscenes_root3, small_record_config, tmp_path, target
 ):
-    rng = random.Random(hash(target) % 1000)
-    for trial in range(3):
+    rng = random.Random(zlib.crc32(target.encode()))  # the same cases in every run
+    for trial in range(6):
         ds = tmp_path / f"ds{trial}"
         shutil.copytree(built, ds, symlinks=True)
         manifest = json.loads((ds / "manifest.json").read_text())
