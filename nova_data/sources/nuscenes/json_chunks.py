@@ -1,17 +1,19 @@
 """A JSON array of objects read in chunks of whole records, with each record's byte span.
 
 nuScenes tables are single JSON arrays (trainval's sample_data.json: 2.6 M records,
-1.3 GB). :func:`iter_json_chunks` reads such a file in blocks of about ``chunk_bytes``,
-cuts each block after the last complete record, and hands back the block as a JSON array
-(``body``) with the file offset and byte length of every record in it, so a caller can
-decode the columns it needs from the block in one compiled call (msgspec) and later read
-any single record again by its offset.
+1.2 GB). :func:`iter_json_chunks` reads such a file in blocks of about ``chunk_bytes``,
+cuts each block after the last complete record, decodes the block's records with the
+caller's msgspec decoder in one compiled call (only the fields it names) and gives the
+file offset and byte length of every record, so that any single record can be read again
+by its offset later.
 
 How a block is cut: at a ``}`` followed by ``,`` or ``]``, tried from the block's end.
 A cut inside a string or a nested object leaves an unterminated prefix, which the strict
 decoder rejects at the block's last byte; such a cut is retried one ``}`` earlier. An
-error anywhere before the block's end is a real one and raises :class:`SourceError`
-with the file offset.
+error before the block's end is either a literal that Python's json (the devkit's
+reader) accepts and msgspec does not (NaN, Infinity: that block is then read record by
+record by Python's json) or a real error, raised as :class:`SourceError` with the file
+offset.
 """
 
 from __future__ import annotations

@@ -379,7 +379,8 @@ class _NpyFile:
         if len(shape) != 1 or dtype.hasobject:
             raise _CorruptIndexError(f"{path.name} is not a 1-D array of plain values")
         self.path, self.dtype, self.size = path, dtype, shape[0]
-        self._fd = os.open(path, os.O_RDONLY)
+        # A file object (not a bare descriptor): it is closed when the index is dropped.
+        self._fh = open(path, "rb", buffering=0)  # noqa: SIM115
 
     def __len__(self) -> int:
         return self.size
@@ -390,7 +391,7 @@ class _NpyFile:
         if stop <= start:
             return np.zeros(0, self.dtype)
         item = self.dtype.itemsize
-        raw = os.pread(self._fd, (stop - start) * item, self.header + start * item)
+        raw = os.pread(self._fh.fileno(), (stop - start) * item, self.header + start * item)
         if len(raw) != (stop - start) * item:
             raise _CorruptIndexError(f"{self.path.name} is shorter than its header says")
         return np.frombuffer(raw, self.dtype)
@@ -406,7 +407,7 @@ class _NpyFile:
         return np.concatenate([self.read(int(r), 1) for r in rows])
 
     def close(self) -> None:
-        os.close(self._fd)
+        self._fh.close()
 
 
 class TableIndex:
