@@ -226,12 +226,13 @@ class _Shards:
     def __getstate__(self) -> dict[str, Any]:
         # Open files and cached rows stay in their process (spawned workers reopen lazily).
         state = dict(self.__dict__)
-        state.update(_pid=None, _files={}, _cache=OrderedDict())
+        state.update(_pid=None, _files={}, _cache=OrderedDict(), _verified=set())
         return state
 
     def _own_process(self) -> None:
         if self._pid != os.getpid():  # a new (worker) process: never share file handles
             self._pid, self._files, self._cache = os.getpid(), {}, OrderedDict()
+            self._verified = set()  # each process checks the bytes it reads itself
 
     def _check(self, k: int) -> None:
         """Shard ``k``'s sha256 against the manifest, once per process (``verify``)."""

@@ -18,7 +18,7 @@ Files of one index (``<cache>/nuscenes-index/<key>/``; rows in token order):
 * ``<table>.offset.npy`` (N,) int64 and ``<table>.length.npy`` (N,) int32: the record's
   byte span in ``<table>.json``;
 * ``sample_data.calib.npy`` (N,) int32: row of the record's calibrated sensor in
-  ``calibrated_sensor.token.npy`` (-1: none); ``sample_data.key.npy`` (N,) bool;
+  ``calibrated_sensor.token.npy`` (-1: none);
 * ``<table>.by_sample.npy`` (M,) int32 and ``<table>.by_sample_start.npy`` (S + 1,) int64
   for sample_data and sample_annotation: rows of sample row s are
   ``by_sample[start[s]:start[s + 1]]``, in token order;
@@ -61,7 +61,7 @@ from nova_data.sources.nuscenes.json_chunks import (
 __all__ = ["FINGERPRINTS", "INDEX_FORMAT", "TableIndex", "table_fingerprint"]
 
 log = logging.getLogger(__name__)
-INDEX_FORMAT = 1
+INDEX_FORMAT = 2
 FINGERPRINTS = ("quick", "full")
 _EDGE = 1 << 20  # bytes hashed at each end of a table by the quick fingerprint
 _BLOCK = 1 << 20  # hashing reads: a bounded buffer, not a whole index file
@@ -72,13 +72,13 @@ FENCE = 512  # every FENCE-th token is kept in memory: a lookup reads one block 
 _WHOLE = ("sample.", "calibrated_sensor.")
 _WHOLE_SUFFIXES = (".fence.npy", ".by_sample_start.npy")
 _EXIT_NOT_HEX = 3  # exit status of an indexing child that met a token the hex codec refuses
-# Columns kept per indexed table (besides token and byte span); sample comes first: the
-# others' rows are grouped by sample row.
+# Token fields kept per indexed table (besides its token and byte span), each as the row
+# of the token in its own table; sample comes first: the others' rows refer to it.
 INDEXED = {
     "sample": {},
     "instance": {},
     "ego_pose": {},
-    "sample_data": {"sample_token": str, "calibrated_sensor_token": str, "is_key_frame": bool},
+    "sample_data": {"sample_token": str, "calibrated_sensor_token": str},
     "sample_annotation": {"sample_token": str},
 }
 _SOURCES = (*INDEXED, "calibrated_sensor")
@@ -224,12 +224,9 @@ def _build_table(
             parts["token"].append(codec.column(list(map(attrgetter("token"), rows)), path))
             parts["offset"].append(chunk.offsets)
             parts["length"].append(chunk.lengths)
-            for name, kind in INDEXED[table].items():
+            for name in INDEXED[table]:  # a token of another table, kept as its row there
                 values = list(map(attrgetter(name), rows))
-                if kind is bool:
-                    parts[name].append(np.array(values, np.bool_))
-                else:  # a token of another table: kept as that table's row
-                    parts[name].append(_lookup(others[name], codec.column(values, path)))
+                parts[name].append(_lookup(others[name], codec.column(values, path)))
             del rows
     except RecordValidationError:
         if codec.kind == "hex":
@@ -250,7 +247,6 @@ def _build_table(
     if table == "sample_data":
         calib_rows = _concat(parts.pop("calibrated_sensor_token"), np.int32)[order]
         _save(dest, "sample_data.calib", calib_rows)
-        _save(dest, "sample_data.key", _concat(parts.pop("is_key_frame"), np.bool_)[order])
         summary["no_calibrated_sensor"] = int(np.sum(calib_rows < 0))
     if table in _GROUPED:
         owner = _concat(parts.pop("sample_token"), np.int32)[order]
@@ -538,9 +534,6 @@ class TableIndex:
     def calibration_row(self, sd_rows: np.ndarray) -> np.ndarray:
         """Row in the sorted calibrated_sensor tokens of each sample_data row (-1: none)."""
         return self._take("sample_data.calib", sd_rows)
-
-    def is_key_frame(self, sd_rows: np.ndarray) -> np.ndarray:
-        return self._take("sample_data.key", sd_rows)
 
     def close(self) -> None:
         for column in self._a.values():
