@@ -26,7 +26,9 @@ from nova_data.model.config import PRESETS, VARIANTS
     "--variants",
     default=",".join(VARIANTS),
     show_default=True,
-    help="Comma-separated variants; full (no ablation) is the reference row.",
+    help="Comma-separated variants; full (no ablation) is the reference row. Also "
+    "goal-command, goal-intent, goal-route-text: the full model trained and driven with "
+    "the goal in that mode (docs/goal-prompt.md).",
 )
 @click.option("--preset", type=click.Choice(sorted(PRESETS)), default="tiny", show_default=True)
 @click.option("--steps", type=click.IntRange(min=1), default=100, show_default=True)

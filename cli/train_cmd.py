@@ -9,6 +9,7 @@ import click
 from nova_data_cli.params import DatasetLocation, FiniteFloat, FiniteFloatRange, NonEmptyPath
 
 from nova_data.errors import NovaDataError
+from nova_data.features.goals import GOAL_MODES
 from nova_data.model.config import (
     ABLATIONS,
     LIGHT_SOURCES,
@@ -137,6 +138,14 @@ from nova_data.model.config import (
     "from the policy; docs/model.md).",
 )
 @click.option(
+    "--goal-mode",
+    type=click.Choice(GOAL_MODES),
+    default=None,
+    help="The goal prompt's form to train on: waypoint, command, intent or route_text, "
+    "written from the records' goal columns [default: the mode the shards were built in] "
+    "(docs/goal-prompt.md).",
+)
+@click.option(
     "--train-added-only",
     is_flag=True,
     help="With --init: train only the parts this run adds (a head, the pool); the init "
@@ -168,6 +177,7 @@ def train_cmd(
     colour_pool,
     light_loss,
     light_from,
+    goal_mode,
     train_added_only,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
@@ -200,6 +210,7 @@ def train_cmd(
             colour_pool=colour_pool,
             light_loss=light_loss,
             light_from=light_from,
+            goal_mode=goal_mode,
             train_added_only=train_added_only,
         )
     except NovaDataError as exc:

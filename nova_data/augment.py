@@ -35,12 +35,24 @@ import numpy as np
 
 from nova_data.errors import ConfigError
 from nova_data.features.context import RationaleTokenizer
-from nova_data.features.goals import GoalTokenizer, goal_prompt
+from nova_data.features.goals import GOAL_COLUMNS, GoalTokenizer, render_goal
 
 __all__ = ["Augment", "AugmentConfig", "mirror_record"]
 
 # What a flip or a camera transform needs beyond what the model reads.
-_FLIP_COLUMNS = ("ego_pose", "goal_east_m", "goal_north_m", "goal_yaw_deg", "rationale")
+_FLIP_COLUMNS = ("ego_pose", *GOAL_COLUMNS, "rationale")
+# Each mirrored goal value: (column, {value: its mirror}); the others map to themselves.
+_MIRRORED_VALUES = (
+    ("goal_command", {0: 1, 1: 0}),  # turn right <-> turn left
+    ("goal_intent", {2: 3, 3: 2}),  # GO_LEFT <-> GO_RIGHT
+    ("goal_route_turn", {1: 2, 2: 1}),  # left <-> right
+)
+_MODE_COLUMNS = {
+    "waypoint": ("goal_east_m", "goal_north_m", "goal_yaw_deg"),
+    "command": ("goal_command",),
+    "intent": ("goal_intent",),
+    "route_text": ("goal_route_turn", "goal_route_distance_m"),
+}
 
 
 @dataclass(frozen=True)
@@ -97,19 +109,25 @@ def _yaw_of(pose7: np.ndarray) -> float:
 
 
 @functools.lru_cache(maxsize=8)
-def _tokenizers(goal_k: int, rationale_k: int) -> tuple[GoalTokenizer, RationaleTokenizer]:
+def _tokenizers(
+    goal_k: int, rationale_k: int, goal_mode: str = "waypoint"
+) -> tuple[GoalTokenizer, RationaleTokenizer]:
     """The built-in tokenizers, loaded once per process (they read their vocabularies)."""
-    return GoalTokenizer(goal_k), RationaleTokenizer(rationale_k)
+    return GoalTokenizer(goal_k, goal_mode), RationaleTokenizer(rationale_k)
 
 
 def _swap_sides(text: str) -> str:
     return re.sub(r"\b(left|right)\b", lambda m: "right" if m[1] == "left" else "left", text)
 
 
-def mirror_record(rec: dict[str, Any], goal_k: int, rationale_k: int) -> dict[str, Any]:
+def mirror_record(
+    rec: dict[str, Any], goal_k: int, rationale_k: int, goal_mode: str = "waypoint"
+) -> dict[str, Any]:
     """A decoded record mirrored across the ego's heading line (see the module doc);
     the fields it does not hold are left out. ``camera_rgb``, when present, is the decoded
-    (H, W, 3) uint8 camera image (flipped instead of the JPEG)."""
+    (H, W, 3) uint8 camera image (flipped instead of the JPEG). The goal's command, intent
+    and next turn swap left and right; the prompt and its ids are written again in
+    ``goal_mode`` (the shards' goal mode) when the record holds that mode's columns."""
     out = dict(rec)
     widths = {}  # image width (px) of each intrinsics field, for cx -> W - 1 - cx
     if "camera_rgb" in rec:
@@ -152,14 +170,18 @@ def mirror_record(rec: dict[str, Any], goal_k: int, rationale_k: int) -> dict[st
         v = np.array([float(rec["goal_east_m"]), float(rec["goal_north_m"])])
         east, north = 2 * float(v @ h) * h - v
         yaw = -float(rec["goal_yaw_deg"])
-        prompt = goal_prompt(east, north, yaw)
         out.update(
             goal_east_m=np.float32(east),
             goal_north_m=np.float32(north),
             goal_yaw_deg=np.float32(yaw),
-            goal_prompt=prompt,
-            goal_token_ids=_tokenizers(goal_k, rationale_k)[0].encode(prompt),
         )
+    for name, mirror in _MIRRORED_VALUES:
+        if name in rec:
+            out[name] = np.int8(mirror.get(int(rec[name]), int(rec[name])))
+    if all(c in out for c in _MODE_COLUMNS[goal_mode]):
+        prompt = render_goal(goal_mode, out)
+        out["goal_prompt"] = prompt
+        out["goal_token_ids"] = _tokenizers(goal_k, rationale_k, goal_mode)[0].encode(prompt)
     if "rationale" in rec and rec["rationale"] is not None:
         text = _swap_sides(rec["rationale"])
         out["rationale"] = text
@@ -171,10 +193,19 @@ class Augment:
     """A dataset transform: decode the camera, draw and apply the augmentations, then
     ``then`` (default :func:`nova_data.dataset.to_tensors`; None: the augmented record)."""
 
-    def __init__(self, cfg: AugmentConfig, *, goal_k: int, rationale_k: int, then="tensors"):
+    def __init__(
+        self,
+        cfg: AugmentConfig,
+        *,
+        goal_k: int,
+        rationale_k: int,
+        goal_mode: str = "waypoint",
+        then="tensors",
+    ):
         from nova_data.dataset import to_tensors
 
         self.cfg, self.goal_k, self.rationale_k = cfg, goal_k, rationale_k
+        self.goal_mode = goal_mode
         self.then = to_tensors if then == "tensors" else then
         self.epoch = 0
 
@@ -197,7 +228,7 @@ class Augment:
             bgr = cv2.imdecode(np.frombuffer(rec["camera_jpeg"], np.uint8), cv2.IMREAD_COLOR)
             out["camera_rgb"] = self._photometric(bgr, rng)[:, :, ::-1]
         if flip:
-            out = mirror_record(out, self.goal_k, self.rationale_k)
+            out = mirror_record(out, self.goal_k, self.rationale_k, self.goal_mode)
         if "camera_rgb" in out:
             out.pop("camera_jpeg", None)
         return self.then(out) if self.then else out

@@ -34,6 +34,11 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "map.line_width_m": (0, None),
     "goal.spacing_m": (1e-3, None),
     "goal.lookahead_m": (0, None),
+    "goal.command_horizon_s": (0, None),
+    "goal.command_lateral_m": (0, None),
+    "goal.turn_angle_deg": (1e-3, 180),
+    "goal.turn_window_m": (1, None),
+    "goal.intent_horizon_m": (0, None),
     "motion.smooth_s": (0, None),
     "motion.min_speed_mps": (0, None),
     "motion.v_max_mps": (1e-3, None),
@@ -46,6 +51,7 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
 # Allowed values of string settings, per dotted key below the record config.
 CHOICES: dict[str, tuple[str, ...]] = {
     "depth.png_filter": ("up", "adaptive"),  # features.depth.PNG_FILTERS
+    "goal.mode": ("waypoint", "command", "intent", "route_text"),  # features.goals.GOAL_MODES
 }
 
 

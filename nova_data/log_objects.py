@@ -494,6 +494,8 @@ class Scene:
         ego_track: ego poses at the source's full rate.
         vector_map: the location's vector map, or None when the source has none.
         wheelbase_m: the vehicle's wheelbase (Renault Zoe, Jaguar I-PACE), m.
+        ego_dimensions_m: the vehicle's box: length, width and rear overhang (rear
+            bumper to rear axle, the ego origin), m.
         source_root: dataset root the paths are relative to.
     """
 
@@ -505,6 +507,7 @@ class Scene:
     ego_track: PoseTrack
     vector_map: VectorMap | None
     wheelbase_m: float
+    ego_dimensions_m: tuple[float, float, float]
     source_root: Path | None = None
 
     def __post_init__(self) -> None:
@@ -516,4 +519,10 @@ class Scene:
         if not (np.isfinite(self.wheelbase_m) and self.wheelbase_m > 0):
             raise SourceError(
                 f"Scene({self.scene_id}): wheelbase_m must be positive, got {self.wheelbase_m}"
+            )
+        dims = self.ego_dimensions_m
+        if len(dims) != 3 or not all(np.isfinite(d) and d >= 0 for d in dims) or dims[0] <= 0:
+            raise SourceError(
+                f"Scene({self.scene_id}): ego_dimensions_m must be (length > 0, width, "
+                f"rear overhang) in m, got {dims}"
             )

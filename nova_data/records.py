@@ -34,9 +34,9 @@ from nova_data.features.depth import (
 from nova_data.features.goals import (
     GoalConfig,
     GoalTokenizer,
-    goal_prompt,
     next_goal,
     path_arclength,
+    render_goal,
 )
 from nova_data.features.map_raster import MapRasterConfig, SceneTiles
 from nova_data.features.motion import (
@@ -45,10 +45,11 @@ from nova_data.features.motion import (
     past_speeds,
     track_kinematics,
 )
+from nova_data.features.route_goal import RouteTurns, route_turns
 from nova_data.geometry import SE3, intrinsics_after_resize
 from nova_data.log_objects import Frame, Scene
 
-__all__ = ["RecordConfig", "iter_scene_records", "scene_records"]
+__all__ = ["RecordConfig", "iter_scene_records", "scene_goal_route", "scene_records"]
 
 
 @dataclass(frozen=True)
@@ -176,15 +177,18 @@ def frame_features(
     frame: Frame,
     cfg: RecordConfig,
     raster: SceneTiles | None,
-    path_xy: np.ndarray,
+    route: RouteTurns,
     s_ego_m: float,
+    ahead_m: float,
     goal_tok: GoalTokenizer,
 ) -> dict[str, Any]:
     """The sensor, map, goal and context fields of one frame: the part of a record that
     build-shards and the closed-loop scorer compute the same way.
 
-    ``path_xy`` (M, 2): the route the goal waypoints lie on; ``s_ego_m``: the ego's arc
-    length along it.
+    ``route``: the episode route (the path the goal waypoints lie on, and its turns);
+    ``s_ego_m``: the ego's arc length along it; ``ahead_m``: how far along the route the
+    driving command looks (:mod:`nova_data.features.route_goal`). The prompt is in
+    ``cfg.goal.mode`` and ``goal_tok`` is that mode's tokenizer.
     """
     pose = frame.ego_pose.world_from_ego
     x, y, yaw = float(pose.translation[0]), float(pose.translation[1]), pose.yaw_rad
@@ -211,8 +215,25 @@ def frame_features(
         if raster is not None
         else np.zeros((len(cfg.map.layers), n, n), bool)
     )
-    east, north, gyaw = next_goal(path_xy, s_ego_m, (x, y), yaw, cfg.goal)
-    prompt = goal_prompt(east, north, gyaw)
+    east, north, gyaw = next_goal(route.path_xy, s_ego_m, (x, y), yaw, cfg.goal)
+    rg = route.at(
+        s_ego_m,
+        (x, y),
+        yaw,
+        ahead_m,
+        intent_horizon_m=cfg.goal.intent_horizon_m,
+        command_lateral_m=cfg.goal.command_lateral_m,
+    )
+    goal = {
+        "goal_east_m": east,
+        "goal_north_m": north,
+        "goal_yaw_deg": gyaw,
+        "goal_command": np.int8(rg.command),
+        "goal_intent": np.int8(rg.intent),
+        "goal_route_turn": np.int8(rg.turn),
+        "goal_route_distance_m": np.float32(rg.distance_m),
+    }
+    prompt = render_goal(cfg.goal.mode, goal)
     agents = agents_in_ego(frame.agents, pose)
     points_ego = frame.lidar.ego_from_lidar.apply(points[:, :3].astype(np.float64))
     return {
@@ -224,9 +245,7 @@ def frame_features(
         "depth_tokens": tokens,
         "depth_coverage": coverage,
         "map_bits": tile,
-        "goal_east_m": east,
-        "goal_north_m": north,
-        "goal_yaw_deg": gyaw,
+        **goal,
         "goal_prompt": prompt,
         "goal_token_ids": goal_tok.encode(prompt),
         "agents": agents,
@@ -255,6 +274,8 @@ def iter_scene_records(
     path = kin.xy[inside] if inside.sum() >= 2 else kin.xy
     s_path = path_arclength(path)
     route_length = float(s_path[-1])
+    route = scene_goal_route(path, cfg.goal)
+    t_path = t_rel[inside] if inside.sum() >= 2 else t_rel
     last_pose = scene.frames[-1].ego_pose.world_from_ego
     goal_pose = np.array([*last_pose.translation[:2], last_pose.yaw_rad])
     raster = None
@@ -262,21 +283,19 @@ def iter_scene_records(
         pad = cfg.map.radius_m * 1.5 + 2.0
         raster = SceneTiles(scene.vector_map, kin.xy, cfg.map, pad)
     episode = episode_id or scene.scene_id
-    goal_tok, why_tok = GoalTokenizer(cfg.goal_k), RationaleTokenizer(cfg.rationale_k)
+    goal_tok = GoalTokenizer(cfg.goal_k, cfg.goal.mode)
+    why_tok = RationaleTokenizer(cfg.rationale_k)
     speeds_all = np.gradient(kin.speed, kin.t_s) if len(kin.t_s) > 2 else np.zeros(len(kin.t_s))
     prev_id, last = None, len(scene.frames) - 1
     for position, frame in enumerate(scene.frames):
         pose = frame.ego_pose.world_from_ego
         record_id = f"{scene.dataset}/{scene.log_id}/{episode}/{frame.index:06d}"
         t_frame = (frame.timestamp_us - kin.t0_us) / 1e6  # s on the kinematics' clock
-        s_ego = float(
-            np.interp(
-                t_frame,
-                t_rel[inside] if inside.sum() >= 2 else t_rel,
-                s_path,
-            )
-        )
-        f = frame_features(frame, cfg, raster, path, s_ego, goal_tok)
+        s_ego = float(np.interp(t_frame, t_path, s_path))
+        # The command's point: where the expert is command_horizon_s later (the route's
+        # end past the log's).
+        ahead = float(np.interp(t_frame + cfg.goal.command_horizon_s, t_path, s_path)) - s_ego
+        f = frame_features(frame, cfg, raster, route, s_ego, ahead, goal_tok)
         cam, agents = frame.camera, f["agents"]
         steer, speed = kin.at(frame.timestamp_us)
         accel = float(np.interp(t_frame, kin.t_s, speeds_all))
@@ -302,6 +321,7 @@ def iter_scene_records(
             "converter_version": __version__,
             "config_hash": cfg.config_hash,
             "ego_pose": _pose7(pose),
+            "ego_dimensions_m": np.array(scene.ego_dimensions_m, np.float32),
             "camera_jpeg": f["camera_jpeg"],
             "camera_intrinsics": f["camera_intrinsics"],
             "camera_size_original": np.array([cam.width_px, cam.height_px], np.int32),
@@ -320,6 +340,10 @@ def iter_scene_records(
             "goal_yaw_deg": np.float32(gyaw),
             "goal_prompt": prompt,
             "goal_token_ids": f["goal_token_ids"],
+            "goal_command": f["goal_command"],
+            "goal_intent": f["goal_intent"],
+            "goal_route_turn": f["goal_route_turn"],
+            "goal_route_distance_m": f["goal_route_distance_m"],
             "steer_rad": np.float32(steer),
             "steer_can_rad": None
             if frame.can is None
@@ -343,6 +367,11 @@ def iter_scene_records(
         check_record(record, contract, cfg.dims)
         yield record
         prev_id = record_id
+
+
+def scene_goal_route(path_xy: np.ndarray, cfg: GoalConfig) -> RouteTurns:
+    """The route the goals of an episode come from: (M, 2) world path, m, and its turns."""
+    return route_turns(path_xy, cfg.turn_angle_deg, cfg.turn_window_m)
 
 
 def _relative(path: Path | None, root: Path | None) -> str:

@@ -69,21 +69,34 @@ SMALL = {
 
 
 def test_contract_has_every_design_column(contract):
-    assert contract.version == 2
+    assert contract.version == 3
     missing = [c for c in DESIGN_COLUMNS if c not in contract.names]
     assert missing == []
     for spec in contract.fields:
         assert spec.description, spec.name
 
 
-def test_v1_still_loads_and_v2_only_adds_the_past_speeds(contract):
-    """Shards written before v2 name contract v1 in their manifest: it must still load, and
-    v2 differs from it by the one added field (and its dimension)."""
-    v1 = load_contract(1)
-    assert v1.version == 1
-    assert [n for n in contract.names if n not in v1.names] == ["past_speed_mps"]
-    assert [n for n in v1.names if n not in contract.names] == []
-    assert contract.dims == {**v1.dims, "past_steps": 10}
+def test_older_contracts_still_load_and_each_version_only_adds_fields(contract):
+    """Shards written before v3 name contract v1 or v2 in their manifest: both must still
+    load; v2 adds the past speeds (and their dimension) to v1, v3 the goal modes' columns
+    and the ego box to v2, nothing removed or renamed."""
+    v1, v2 = load_contract(1), load_contract(2)
+    assert (v1.version, v2.version) == (1, 2)
+    assert [n for n in v2.names if n not in v1.names] == ["past_speed_mps"]
+    assert [n for n in v1.names if n not in v2.names] == []
+    assert v2.dims == {**v1.dims, "past_steps": 10}
+    added = [n for n in contract.names if n not in v2.names]
+    assert added == [
+        "ego_dimensions_m",
+        "goal_command",
+        "goal_intent",
+        "goal_route_turn",
+        "goal_route_distance_m",
+    ]
+    assert [n for n in v2.names if n not in contract.names] == []
+    assert contract.dims == v2.dims
+    for name in v2.names:  # the older fields are specified alike
+        assert contract.field(name) == v2.field(name), name
 
 
 def test_unknown_version_is_a_clear_error():
@@ -100,7 +113,7 @@ def test_duplicate_field_is_rejected(contract):
 
 def test_arrow_schema_types_and_metadata(contract):
     schema = arrow_schema(contract)
-    assert schema.metadata[METADATA_VERSION_KEY] == b"2"
+    assert schema.metadata[METADATA_VERSION_KEY] == b"3"
     map_field = schema.field("map_bits")
     assert map_field.type == pa.binary(8 * 256 * 256 // 8)
     assert json.loads(map_field.metadata[b"shape"]) == [8, 256, 256]
@@ -161,7 +174,7 @@ def test_validator_reports_every_violation_by_field(contract):
     assert "steer_rad: null in a non-nullable field" in text
     assert "camera_jpeg: not a JPEG file" in text
     assert "goal_prompt: missing" in text
-    assert "goal_promt: not a field of contract v2" in text
+    assert "goal_promt: not a field of contract v3" in text
     assert len(problems) == 9
     with pytest.raises(SchemaError) as info:
         check_record(record, contract, SMALL)

@@ -129,4 +129,4 @@ def test_vector_map_query_uses_bounds():
 def test_scene_rejects_bad_wheelbase():
     track = PoseTrack(np.array([1]), np.zeros((1, 3)), np.zeros(1))
     with pytest.raises(SourceError, match=r"Scene\(scene-0001\): wheelbase_m"):
-        Scene("nuscenes", "log", "scene-0001", "boston-seaport", (), track, None, 0.0)
+        Scene("nuscenes", "log", "scene-0001", "boston-seaport", (), track, None, 0.0, (4, 2, 1))

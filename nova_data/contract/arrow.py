@@ -41,6 +41,7 @@ METADATA_DIMS_KEY = b"nova_data.dims"
 
 _ARROW_SCALARS = {
     "bool": pa.bool_(),
+    "int8": pa.int8(),
     "int32": pa.int32(),
     "int64": pa.int64(),
     "float32": pa.float32(),

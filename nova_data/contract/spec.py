@@ -22,7 +22,8 @@ __all__ = [
     "load_contract",
 ]
 
-SCHEMA_VERSION = 2  # v2 added past_speed_mps; v1 shards still read
+# v2 added past_speed_mps, v3 the goal modes' columns and the ego box; older shards read.
+SCHEMA_VERSION = 3
 
 # scalar: one numeric/bool value; string: UTF-8 text; vector: small fixed-size list;
 # tensor: raw little-endian array as fixed-size binary; bits: bool array packed with

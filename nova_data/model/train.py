@@ -21,8 +21,10 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from nova_data.dataset import ShardDataset, collate, remote_cache
+from nova_data.dataset import ShardDataset, collate, remote_cache, to_tensors
 from nova_data.errors import ConfigError, ShardError
+from nova_data.features.goals import GOAL_MODES, GoalTokenizer
+from nova_data.goal_view import GoalView, shards_goal_mode
 from nova_data.model.balance import StartBalance, SteerBalance
 from nova_data.model.config import (
     LIGHT_CLASSES,
@@ -86,6 +88,7 @@ class TrainConfig:
     light_loss: float = 0.0  # weight of the light head's loss (0: no head; light_labels.py)
     light_from: str = "act"  # act | camera: what the light head reads (model/light_reader.py)
     train_added_only: bool = False  # with init: train only the parts the init run lacks
+    goal_mode: str | None = None  # the goal prompt's form (GOAL_MODES); None: the shards'
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -105,6 +108,8 @@ class TrainConfig:
             raise ConfigError("light_loss: must be >= 0")
         if self.light_from not in LIGHT_SOURCES:
             raise ConfigError(f"light_from: {self.light_from!r} is not one of {LIGHT_SOURCES}")
+        if self.goal_mode is not None and self.goal_mode not in GOAL_MODES:
+            raise ConfigError(f"goal_mode: {self.goal_mode!r} is not one of {GOAL_MODES}")
         if self.train_added_only and self.init is None:
             raise ConfigError("train_added_only: needs init (the run whose weights stay)")
         if self.epochs is None and self.steps is None:
@@ -153,9 +158,12 @@ def model_config_for(
     colour_pool: bool = False,
     light_head: bool = False,
     light_from: str = "act",
+    goal_mode: str | None = None,
 ) -> ModelConfig:
-    """The preset sized to the shards' dimensions (from their manifest)."""
+    """The preset sized to the shards' dimensions (from their manifest), its goal
+    vocabulary that of ``goal_mode``'s built-in tokenizer (None: the shards' mode)."""
     dims = manifest["dims"]
+    mode = goal_mode or shards_goal_mode(manifest)
     if ego_history and "past_steps" not in dims:
         raise ConfigError(
             f"ego_history: these shards are record contract v{manifest.get('schema_version')} "
@@ -164,6 +172,7 @@ def model_config_for(
     base = replace(
         PRESETS[preset],
         goal_k=dims["goal_k"],
+        goal_vocab=GoalTokenizer(dims["goal_k"], mode).vocab_size,
         rationale_k=dims["rationale_k"],
         map_layers=dims["map_layers"],
         depth_grid=dims["depth_grid"],
@@ -179,6 +188,11 @@ def model_config_for(
         future_steps=dims.get("future_steps", PRESETS[preset].future_steps),
     )
     return apply_ablation(base, ablation)
+
+
+def _record_in_mode(record: dict, goal_mode: str) -> dict:
+    """A manifest's record config with its goal mode set to ``goal_mode``."""
+    return {**record, "goal": {**record.get("goal", {}), "mode": goal_mode}}
 
 
 def _folders_json(data: Path | str | tuple[Path | str, ...]) -> str | list[str]:
@@ -226,6 +240,18 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         torch.use_deterministic_algorithms(True)
     train_ds = ShardDataset(cfg.data, split="train", pairs=True, cache_dir=remote_cache(cfg.data))
     manifest = train_ds.shards.manifest
+    goal_mode = cfg.goal_mode or shards_goal_mode(manifest)
+    # Another goal mode than the shards': prompts and ids written again from the records'
+    # goal columns (goal_view.py).
+    view = (
+        None
+        if goal_mode == shards_goal_mode(manifest)
+        else GoalView(goal_mode, goal_k=manifest["dims"]["goal_k"])
+    )
+    if view is not None:
+        train_ds = ShardDataset(
+            cfg.data, split="train", pairs=True, transform=view, cache_dir=remote_cache(cfg.data)
+        )
     mcfg = model_config_for(
         cfg.preset,
         manifest,
@@ -237,6 +263,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         colour_pool=cfg.colour_pool,
         light_head=cfg.light_loss > 0,
         light_from=cfg.light_from,
+        goal_mode=goal_mode,
     )
     weights = LossWeights(
         smoothness=0.0 if cfg.ablation == "no-smoothness" else 0.1,
@@ -251,7 +278,13 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         else list(range(len(train_ds)))
     )
     try:
-        val_ds = ShardDataset(cfg.data, split="val", pairs=True, cache_dir=remote_cache(cfg.data))
+        val_ds = ShardDataset(
+            cfg.data,
+            split="val",
+            pairs=True,
+            transform=view or to_tensors,
+            cache_dir=remote_cache(cfg.data),
+        )
         val_note = "val split"
     except ShardError:  # no val shards: validate on train, and say so in the summary
         val_ds, val_note = train_ds, "train split (the dataset has no val split)"
@@ -380,7 +413,8 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                 # The record config the inputs were built with: a driver that builds
                 # records itself (score's closed loop) needs it, and with it here the
                 # run folder is scored without its training shards on the disk.
-                "record": manifest["config"]["record"],
+                # In the goal mode trained (goal_view.py), which may not be the shards'.
+                "record": _record_in_mode(manifest["config"]["record"], goal_mode),
             },
             default=str,
             indent=1,

@@ -6,6 +6,11 @@ closed-loop episodes. Table II reports each variant's SR and SPL and its SR diff
 from ``full`` with a paired bootstrap interval over episodes
 (:func:`nova_data.scoring.report.paired_delta`). A rerun resumes: finished trainings are
 not repeated (their checkpoints are at the step budget).
+
+Besides Table II's ablations, ``goal-command``, ``goal-intent`` and ``goal-route-text``
+train the full model on the same shards with the goal stated in that mode
+(:class:`nova_data.goal_view.GoalView`) and drive it with the same mode's prompts, so the
+goal modes are compared with the same paired intervals (``full`` is the shards' mode).
 """
 
 from __future__ import annotations
@@ -20,7 +25,15 @@ from nova_data.model.train import TrainConfig, train
 from nova_data.scoring.closed_loop import MODEL_TOWN, score_run
 from nova_data.town.config import TownConfig
 
-__all__ = ["VARIANTS", "AblationConfig", "run_ablations"]
+__all__ = ["GOAL_MODE_VARIANTS", "VARIANTS", "AblationConfig", "run_ablations"]
+
+# Variant -> the goal mode it trains and drives with (not in the default --variants).
+GOAL_MODE_VARIANTS = {
+    "goal-command": "command",
+    "goal-intent": "intent",
+    "goal-route-text": "route_text",
+}
+_KNOWN = (*VARIANTS, *GOAL_MODE_VARIANTS)
 
 
 @dataclass(frozen=True)
@@ -39,9 +52,9 @@ class AblationConfig:
     workers: int = 1  # processes driving the closed-loop episodes (same results as 1)
 
     def __post_init__(self) -> None:
-        unknown = [v for v in self.variants if v not in VARIANTS]
+        unknown = [v for v in self.variants if v not in _KNOWN]
         if unknown:
-            raise ConfigError(f"ablate: unknown variant(s) {unknown}; known {list(VARIANTS)}")
+            raise ConfigError(f"ablate: unknown variant(s) {unknown}; known {list(_KNOWN)}")
         if "full" not in self.variants:
             raise ConfigError("ablate: the variants must include full (the reference row)")
 
@@ -63,7 +76,8 @@ def run_ablations(
                 steps=cfg.steps,
                 batch_size=cfg.batch_size,
                 lr=cfg.lr,
-                ablation=None if variant == "full" else variant,
+                ablation=None if variant == "full" or variant in GOAL_MODE_VARIANTS else variant,
+                goal_mode=GOAL_MODE_VARIANTS.get(variant),
                 seed=cfg.seed,
                 resume=(run / "checkpoint.pt").is_file(),
                 val_every=max(cfg.steps, 1),
@@ -85,5 +99,5 @@ def run_ablations(
 
 
 def _ordered(variants: Sequence[str]) -> list[str]:
-    """``full`` first, then the rest in Table II order."""
-    return [v for v in VARIANTS if v in variants]
+    """``full`` first, then the rest in Table II order, then the goal modes."""
+    return [v for v in _KNOWN if v in variants]

@@ -16,7 +16,7 @@ from nova_data.features.goals import GoalTokenizer, path_arclength
 from nova_data.features.map_raster import SceneRaster
 from nova_data.features.motion import past_speeds
 from nova_data.log_objects import AgentBox, CameraFrame, EgoPose, Frame, LidarSweep
-from nova_data.records import RecordConfig, frame_features
+from nova_data.records import RecordConfig, frame_features, scene_goal_route
 from nova_data.town.closed_loop import ClosedLoopTown, Observation
 from nova_data.town.driver import Vehicle
 from nova_data.town.polyline import project_to_polyline
@@ -129,7 +129,7 @@ class ModelDriver:
             )
         self.policy, self.cfg, self.light_hold = policy, record_cfg, light_hold
         self.hold_steps, self.holding, self.events = 0, False, []
-        self.goal_tok = GoalTokenizer(record_cfg.goal_k)
+        self.goal_tok = GoalTokenizer(record_cfg.goal_k, record_cfg.goal.mode)
         self.name = name or self.name
         # from_run's arguments, which a scoring worker process rebuilds it from.
         self._from_run: tuple | None = None
@@ -175,6 +175,7 @@ class ModelDriver:
         lo, hi = route.min(0) - pad - 60.0, route.max(0) + pad + 60.0
         self.raster = SceneRaster(env.vector_map, (lo[0], lo[1], hi[0], hi[1]), self.cfg.map)
         self.route, self.s_route = route, path_arclength(route)
+        self.goal_route = scene_goal_route(route, self.cfg.goal)
         # The speeds driven so far, for the records' past_speed_mps (same definition).
         self.history_t: list[float] = []
         self.history_v: list[float] = []
@@ -211,8 +212,11 @@ class ModelDriver:
         )
         xy = obs.world_from_ego.translation[:2]
         s = float(self.s_route[int(np.argmin(np.linalg.norm(self.route - xy, axis=1)))])
+        # The future is unknown here: the command looks as far ahead as the ego's speed
+        # carries it in the command horizon (features.route_goal).
+        ahead = obs.speed_mps * self.cfg.goal.command_horizon_s
         f = frame_features(
-            self.frame(env, obs), self.cfg, self.raster, self.route, s, self.goal_tok
+            self.frame(env, obs), self.cfg, self.raster, self.goal_route, s, ahead, self.goal_tok
         )
         sample = to_tensors(
             {

@@ -38,10 +38,12 @@ from nova_data.sources.plausibility import (
     check_pose_near_track,
 )
 
-__all__ = ["NUSCENES_WHEELBASE_M", "NuScenesSource", "read_pcd_bin"]
+__all__ = ["NUSCENES_EGO_DIMENSIONS_M", "NUSCENES_WHEELBASE_M", "NuScenesSource", "read_pcd_bin"]
 
 log = logging.getLogger(__name__)
 NUSCENES_WHEELBASE_M = 2.588  # Renault Zoe
+# Renault Zoe (the manufacturer's figures): length, width without mirrors, rear overhang.
+NUSCENES_EGO_DIMENSIONS_M = (4.084, 1.730, 0.657)
 CAMERA, LIDAR = "CAM_FRONT", "LIDAR_TOP"
 CAMERA_CHANNELS = (
     "CAM_FRONT",
@@ -113,6 +115,17 @@ class NuScenesSource:
         )
         self._by_name = {r["name"]: r for r in self.tables.small["scene"].values()}
         self._maps: dict[str, VectorMap | None] = {}
+
+    def _ego_dimensions(self) -> tuple[float, float, float]:
+        """The ego box (length, width, rear overhang, m): the Renault Zoe of nuScenes, or,
+        for the town's export (dataset synthetic), the town's own vehicle, which nuScenes
+        tables have no field for."""
+        if self.dataset != "synthetic":
+            return NUSCENES_EGO_DIMENSIONS_M
+        from nova_data.town.driver import DriverParams
+
+        car = DriverParams()
+        return (car.length_m, car.width_m, car.rear_overhang_m)
 
     def scene_names(self, select: Iterable[str] | str | None = None) -> list[str]:
         """Scene names in name order: all, a list of names, or the lines of a split file."""
@@ -216,6 +229,7 @@ class NuScenesSource:
             track,
             self.vector_map(location) if with_map else None,
             NUSCENES_WHEELBASE_M,
+            self._ego_dimensions(),
             self.dataroot,
         )
 

@@ -51,9 +51,12 @@ from nova_data.sources.waymo.map_features import read_map
 from nova_data.sources.waymo.payloads import open_payloads
 from nova_data.sources.waymo.range_image import range_image_to_points, top_points
 
-__all__ = ["WAYMO_WHEELBASE_M", "WaymoSource", "range_image_to_points"]
+__all__ = ["WAYMO_EGO_DIMENSIONS_M", "WAYMO_WHEELBASE_M", "WaymoSource", "range_image_to_points"]
 
 WAYMO_WHEELBASE_M = 2.99  # Jaguar I-PACE
+# Jaguar I-PACE: length and width without mirrors (the manufacturer's figures); the rear
+# overhang is half of length minus wheelbase (not published, within ~0.1 m).
+WAYMO_EGO_DIMENSIONS_M = (4.682, 2.011, 0.846)
 CATEGORY = {
     1: "vehicle.car",
     2: "human.pedestrian.adult",
@@ -198,6 +201,7 @@ class WaymoSource:
             PoseTrack(times, xyz, yaw),
             vmap,
             WAYMO_WHEELBASE_M,
+            WAYMO_EGO_DIMENSIONS_M,
             self.root,
         )
 
