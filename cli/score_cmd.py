@@ -34,7 +34,8 @@ episode_workers_option = click.option(
     "--data",
     type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
     default=None,
-    help="Open loop on these shards instead.",
+    help="Open loop on these shards instead: the checkpoint's and / or the answers' errors, "
+    "and L2 / collision at 1, 2, 3 s in the ST-P3 and UniAD conventions (docs/scoring.md).",
 )
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Town seed.")
@@ -52,7 +53,8 @@ episode_workers_option = click.option(
     "--baselines/--no-baselines",
     default=True,
     show_default=True,
-    help="Also score the expert, constant velocity and goal-ignoring lane following.",
+    help="Also score the expert, constant velocity and goal-ignoring lane following "
+    "(open loop: the logged future and constant velocity).",
 )
 @click.option(
     "--plots/--no-plots",
@@ -108,7 +110,7 @@ def score_cmd(
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards (of
     a checkpoint and / or of text answers)."""
     if data is not None:
-        _score_open_loop(run, data, predictions, template, out)
+        _score_open_loop(run, data, predictions, template, out, baselines)
         return
     if predictions is not None or template is not None:
         raise click.UsageError("--predictions / --template score open loop: give --data SHARDS")
@@ -160,27 +162,34 @@ def score_cmd(
         click.echo(line)
 
 
-def _score_open_loop(run, data, predictions, template, out) -> None:
+def _score_open_loop(run, data, predictions, template, out, baselines) -> None:
     """Open loop: the model's actions (--checkpoint) and / or text answers (--predictions),
-    each into its own JSON and one Markdown table of both."""
-    from nova_data.scoring.open_loop import score_open_loop, score_text_answers
+    each into its own JSON and one Markdown table of both; then the planning metrics of
+    every method and the reference rows in both conventions (open_loop_planning.json)."""
+    from nova_data.scoring.open_loop import score_open_loop, score_planning, score_text_answers
 
-    if run is None and predictions is None:
-        raise click.UsageError("open-loop scoring (--data) needs --checkpoint or --predictions")
+    if run is None and predictions is None and not baselines:
+        raise click.UsageError(
+            "open-loop scoring (--data) needs --checkpoint, --predictions or --baselines"
+        )
     if template is not None and predictions is None:
         raise click.UsageError("--template is the answers' format: it needs --predictions")
     out.mkdir(parents=True, exist_ok=True)
-    rows = {}
+    rows, plans = {}, {}
     if run is not None:
         from nova_data.model.inference import Policy
 
-        result = score_open_loop(Policy.load(run), data)
+        name = f"model ({run.name})"
+        plans[name] = {}
+        result = score_open_loop(Policy.load(run), data, plans=plans[name])
         (out / "open_loop.json").write_text(json.dumps(result, indent=1))
-        rows[f"model ({run.name})"] = result["all"]
+        rows[name] = result["all"]
     if predictions is not None:
-        result = score_text_answers(data, predictions, template)
+        name = f"text answers ({predictions.name})"
+        plans[name] = {}
+        result = score_text_answers(data, predictions, template, plans=plans[name])
         (out / "open_loop_answers.json").write_text(json.dumps(result, indent=1))
-        rows[f"text answers ({predictions.name})"] = result["all"]
+        rows[name] = result["all"]
         a = result["answers"]
         share = a["unparseable_share"]
         click.echo(
@@ -192,9 +201,47 @@ def _score_open_loop(run, data, predictions, template, out) -> None:
         )
         for line in a["problems"]:
             click.echo(f"  {line}")
-    table = _open_loop_table(rows)
-    (out / "open_loop.md").write_text(table + "\n")
-    click.echo(table)
+    planning = score_planning(data, plans, references=baselines)
+    (out / "open_loop_planning.json").write_text(json.dumps(planning, indent=1))
+    tables = [_open_loop_table(rows)] if rows else []
+    tables.append(_planning_tables(planning))
+    (out / "open_loop.md").write_text("\n\n".join(tables) + "\n")
+    click.echo("\n\n".join(tables))
+
+
+def _planning_tables(results: dict) -> str:
+    """Markdown: L2 and collision at 1 / 2 / 3 s of every method, one table a convention."""
+    from nova_data.scoring.planning import CONVENTIONS, HORIZONS_S
+
+    tags = [f"{h:g}s" for h in HORIZONS_S]
+    out = []
+    for convention, meaning in CONVENTIONS.items():
+        head = [f"L2 {t} (m)" for t in tags] + ["L2 avg"]
+        head += [f"collision {t} (%)" for t in tags] + ["collision avg"]
+        lines = [f"Planning, {meaning} ({convention}):", ""]
+        lines.append("| method | records | " + " | ".join(head) + " |")
+        lines.append("| --- | ---: |" + " ---: |" * len(head))
+        for name, result in results.items():
+            m = result["all"]
+            if not m["records"]:
+                lines.append(f"| {name} | 0 |" + " - |" * len(head))
+                continue
+            m = m[convention]
+            keys = [f"l2_{t}_m" for t in tags] + ["l2_avg_m"]
+            cells = ["-" if m[k] is None else f"{m[k]:.3f}" for k in keys]
+            keys = [f"collision_{t}_pct" for t in tags] + ["collision_avg_pct"]
+            cells += ["-" if m[k] is None else f"{m[k]:.2f}" for k in keys]
+            lines.append(f"| {name} | {result['all']['records']} | " + " | ".join(cells) + " |")
+        out.append("\n".join(lines))
+    first = next(iter(results.values()), None)
+    if first is not None:
+        ex = first["excluded"]
+        out.append(
+            f"Excluded from collision: {ex['future_steps_without_a_record']} future steps "
+            f"without a record at their time (past an episode's end), "
+            f"{ex['agents_gone_from_a_later_record']} agent-steps gone from a later record."
+        )
+    return "\n\n".join(out)
 
 
 def _open_loop_table(rows: dict) -> str:

@@ -1,5 +1,7 @@
 """Open-loop scoring on any shards: action errors, 1 s / 2 s trajectory L2, predicted-path
-collisions against the logged agents and drivable-area compliance, by split and scene.
+collisions against the logged agents and drivable-area compliance, by split and scene;
+and the planning literature's L2 and collision rate at 1 / 2 / 3 s in both of its
+conventions (:mod:`nova_data.scoring.planning`, :func:`score_planning`).
 
 Two kinds of prediction are scored the same way: the reference model's actions
 (:func:`score_open_loop`) and a vision-language model's text answers, parsed with the
@@ -21,8 +23,18 @@ from nova_data.dataset import ShardDataset, collate, model_columns, to_tensors
 from nova_data.errors import ShardError
 from nova_data.model.config import ModelConfig
 from nova_data.model.safety import _sample, rollout_footprint
+from nova_data.scoring.planning import (
+    PLANNING_COLUMNS,
+    held_action_plan,
+    planning_records,
+    reference_plans,
+    score_plans,
+)
 
-__all__ = ["score_open_loop", "score_text_answers"]
+__all__ = ["score_open_loop", "score_planning", "score_text_answers"]
+
+# A method's plans: record id -> (T, 3) trajectory in the record's ego frame.
+Plans = dict[str, np.ndarray]
 
 
 def _rollout_xy(
@@ -125,10 +137,28 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def score_open_loop(policy, root: Path, batch_size: int = 32) -> dict:
-    """Metrics of the reference model's actions over every record at ``root`` (all splits)."""
+def _step_s(ds: ShardDataset) -> float:
+    """The spacing of the records' future steps, s (their record config's)."""
+    return float(ds.shards.manifest["config"]["record"]["motion"]["future_dt_s"])
+
+
+def _add_plans(plans: Plans | None, raw, steer, speed, wheelbase_m: float, step_s: float):
+    """Each record's held-action plan (:func:`held_action_plan`) into ``plans``."""
+    if plans is None:
+        return
+    for k, rec in enumerate(raw):
+        steps = len(rec["future_valid"])
+        plans[rec["record_id"]] = held_action_plan(
+            float(steer[k]), float(speed[k]), wheelbase_m, step_s, steps
+        )
+
+
+def score_open_loop(policy, root: Path, batch_size: int = 32, plans: Plans | None = None) -> dict:
+    """Metrics of the reference model's actions over every record at ``root`` (all splits);
+    ``plans``, when given, receives each record's plan for :func:`score_planning`."""
     ds = _dataset(root)
     cfg = policy.model.cfg
+    step_s = _step_s(ds)
     rows = []
     with torch.no_grad():
         for raw in _batches(ds, batch_size):
@@ -136,7 +166,23 @@ def score_open_loop(policy, root: Path, batch_size: int = 32) -> dict:
             action = policy.model(batch)["action"]
             speed = action[:, 1].clamp(0, 1) * cfg.v_max_mps
             rows += _metric_rows(raw, batch, action[:, 0], speed, _label, cfg.wheelbase_m)
+            _add_plans(plans, raw, action[:, 0], speed, cfg.wheelbase_m, step_s)
     return _summary(rows)
+
+
+def score_planning(
+    root: Path, methods: dict[str, Plans], *, references: bool = True
+) -> dict[str, dict]:
+    """The planning metrics (:func:`nova_data.scoring.planning.score_plans`) of each
+    method's plans over the records at ``root``, after the reference rows (the logged
+    future and constant velocity) when ``references``."""
+    names = ShardDataset(root, transform=None, columns=["record_id"]).shards.contract.names
+    ds = ShardDataset(root, transform=None, columns=[c for c in PLANNING_COLUMNS if c in names])
+    records = planning_records([ds[i] for i in range(len(ds))])
+    step_s = _step_s(ds)
+    every = dict(reference_plans(records, step_s)) if references else {}
+    every.update(methods)
+    return {name: score_plans(records, plans, step_s) for name, plans in every.items()}
 
 
 def _read_answers(path: Path) -> tuple[dict[str, Any], dict[str, int], list[str]]:
@@ -173,20 +219,26 @@ def _read_answers(path: Path) -> tuple[dict[str, Any], dict[str, int], list[str]
 
 
 def score_text_answers(
-    root: Path, predictions: Path, template: Path | None = None, batch_size: int = 64
+    root: Path,
+    predictions: Path,
+    template: Path | None = None,
+    batch_size: int = 64,
+    plans: Plans | None = None,
 ) -> dict:
     """Metrics of text answers (``predictions``: JSON lines ``{"id": record_id, "answer":
     text}``) over the records at ``root`` they answer, parsed with the conversation
     ``template`` (default: the built-in one). Action errors are against the action as an
     export states it (the label at the template's printed precision); the rollout
     metrics use the reference model's wheelbase. ``answers`` counts every record without
-    an answer, every answer that does not parse and every id the dataset does not have."""
+    an answer, every answer that does not parse and every id the dataset does not have.
+    ``plans``, when given, receives the held-action plan of each parsed answer."""
     from nova_data.export.conversation import load_template, parse_answer, stated_action
 
     tmpl = load_template(template)
     answers, counts, problems = _read_answers(predictions)
     ds = _dataset(root)
     wheelbase = ModelConfig().wheelbase_m
+    step_s = _step_s(ds)
     rows, seen, unparseable = [], set(), 0
     for raw in _batches(ds, batch_size):
         kept, steer, speed = [], [], []
@@ -217,6 +269,7 @@ def score_text_answers(
             wheelbase,
             list(zip(steer, speed)),
         )
+        _add_plans(plans, kept, steer, speed, wheelbase, step_s)
     answered = len(seen)
     result = _summary(rows)
     result["answers"] = {

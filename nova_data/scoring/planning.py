@@ -1,0 +1,325 @@
+"""Open-loop planning metrics as the nuScenes planning literature reports them: trajectory
+L2 (m) and box collision rate (%) at 1, 2 and 3 s, in its two conventions side by side.
+
+* ``stp3`` (ST-P3, VAD and the works that compare with them): the value at t is the mean
+  over the future steps up to t (at 2 Hz, 1 s averages the 0.5 s and 1 s steps). A record
+  counts at t when every step up to t can be scored.
+* ``uniad`` (UniAD's own tables): the value at the step at t alone. A record counts at t
+  when that step can be scored.
+
+A planned trajectory is (T, 3) x, y (m), yaw (rad) in the record's ego frame at the
+record's future steps (``future_xyyaw``'s times). L2 is against ``future_xyyaw`` at the
+steps ``future_valid`` marks. Collision at a step: the ego box (``ego_dimensions_m``:
+length, width, rear overhang; the box's centre is ``length / 2 - overhang`` ahead of the
+rear axle, which the trajectory follows) placed on the planned pose overlaps an agent box
+as the episode's record at that time holds it (every agent of that record, moved into the
+current record's ego frame through the two ego poses). The later record is the one within
+a quarter step of the step's time; a step with none (past the episode's end, or a gap) is
+excluded from collision and counted, and so is each agent of the current record that the
+later record no longer holds (matched by track id). Unlike ST-P3 and UniAD, which rasterise
+the boxes to a 0.5 m BEV grid and drop the steps where the logged trajectory itself
+collides, boxes are tested exactly and nothing is dropped: the expert row shows the floor.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from nova_data.geometry import bicycle_rollout
+
+__all__ = [
+    "CONVENTIONS",
+    "HORIZONS_S",
+    "PLANNING_COLUMNS",
+    "PlanningRecord",
+    "boxes_overlap",
+    "held_action_plan",
+    "planning_records",
+    "reference_plans",
+    "score_plans",
+]
+
+HORIZONS_S = (1.0, 2.0, 3.0)
+CONVENTIONS = {
+    "stp3": "ST-P3 / VAD: mean over the future steps up to t",
+    "uniad": "UniAD: at the step at t",
+}
+# What planning_records reads from the shards.
+PLANNING_COLUMNS = (
+    "record_id",
+    "split",
+    "episode_id",
+    "timestamp_us",
+    "ego_pose",
+    "ego_dimensions_m",
+    "agents",
+    "future_xyyaw",
+    "future_valid",
+    "speed_mps",
+    "steer_rad",
+    "dataset",
+)
+# The ego box of shards written before contract v3 (no ego_dimensions_m), by dataset.
+_OLDER_EGO_DIMENSIONS_M = {
+    "nuscenes": (4.084, 1.730, 0.657),
+    "waymo": (4.682, 2.011, 0.846),
+    "synthetic": (4.5, 1.9, 0.9),
+}
+
+
+@dataclass(frozen=True)
+class PlanningRecord:
+    """What scoring a plan needs of one record: ``pose`` (x m, y m, yaw rad) world; ``ego``
+    (length, width, rear overhang) m; ``track_ids`` (N,) and ``boxes`` (N, 5) x, y, yaw,
+    length, width in the record's ego frame; ``future`` (T, 3); ``valid`` (T,) bool."""
+
+    record_id: str
+    split: str
+    episode_id: str
+    timestamp_us: int
+    pose: tuple[float, float, float]
+    ego: tuple[float, float, float]
+    track_ids: tuple[str, ...]
+    boxes: NDArray[np.float64]
+    future: NDArray[np.float64]
+    valid: NDArray[np.bool_]
+    speed_mps: float
+    steer_rad: float
+
+
+def _pose_xyyaw(pose7: Sequence[float]) -> tuple[float, float, float]:
+    x, y, _, w, qx, qy, qz = (float(v) for v in pose7)
+    return x, y, math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+
+
+def planning_records(rows: Sequence[Mapping[str, Any]]) -> list[PlanningRecord]:
+    """PlanningRecords of decoded records holding PLANNING_COLUMNS (``ego_dimensions_m``
+    may be missing in shards older than contract v3: the dataset's vehicle is used)."""
+    out = []
+    for r in rows:
+        agents = r["agents"]
+        boxes = np.array(
+            [[a["x_m"], a["y_m"], a["yaw_rad"], a["length_m"], a["width_m"]] for a in agents],
+            np.float64,
+        ).reshape(-1, 5)
+        ego = r.get("ego_dimensions_m")
+        ego = _OLDER_EGO_DIMENSIONS_M[r["dataset"]] if ego is None else tuple(map(float, ego))
+        out.append(
+            PlanningRecord(
+                record_id=r["record_id"],
+                split=r["split"],
+                episode_id=r["episode_id"],
+                timestamp_us=int(r["timestamp_us"]),
+                pose=_pose_xyyaw(r["ego_pose"]),
+                ego=ego,
+                track_ids=tuple(a["track_id"] for a in agents),
+                boxes=boxes,
+                future=np.asarray(r["future_xyyaw"], np.float64).reshape(-1, 3),
+                valid=np.asarray(r["future_valid"], bool),
+                speed_mps=float(r["speed_mps"]),
+                steer_rad=float(r["steer_rad"]),
+            )
+        )
+    return out
+
+
+def _corners(boxes: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N, 4, 2) corners of (N, 5) boxes x, y, yaw, length, width."""
+    c, s = np.cos(boxes[:, 2]), np.sin(boxes[:, 2])
+    half_l, half_w = boxes[:, 3] / 2, boxes[:, 4] / 2
+    signs = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], np.float64)
+    dx = signs[None, :, 0] * half_l[:, None]
+    dy = signs[None, :, 1] * half_w[:, None]
+    x = boxes[:, None, 0] + dx * c[:, None] - dy * s[:, None]
+    y = boxes[:, None, 1] + dx * s[:, None] + dy * c[:, None]
+    return np.stack([x, y], -1)
+
+
+def boxes_overlap(box: NDArray[np.float64], others: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """(N,) whether the (5,) box overlaps each of the (N, 5) boxes (x, y, yaw, length,
+    width; separating-axis test; touching edges overlap)."""
+    if len(others) == 0:
+        return np.zeros(0, bool)
+    a = _corners(box[None])[0]  # (4, 2)
+    b = _corners(others)  # (N, 4, 2)
+    yaws = np.array([box[2], box[2] + math.pi / 2])
+    axes_a = np.stack([np.cos(yaws), np.sin(yaws)], -1)  # (2, 2)
+    axes_b = np.stack(
+        [np.cos(others[:, 2]), np.sin(others[:, 2]), -np.sin(others[:, 2]), np.cos(others[:, 2])],
+        -1,
+    ).reshape(-1, 2, 2)  # (N, 2, 2)
+    axes = np.concatenate([np.broadcast_to(axes_a, (len(others), 2, 2)), axes_b], 1)  # (N, 4, 2)
+    pa = np.einsum("kd,nad->nak", a, axes)  # (N, 4 axes, 4 corners)
+    pb = np.einsum("nkd,nad->nak", b, axes)
+    apart = (pa.max(-1) < pb.min(-1) - 1e-9) | (pb.max(-1) < pa.min(-1) - 1e-9)
+    return ~apart.any(-1)
+
+
+def _to_frame(
+    boxes: NDArray[np.float64], src: tuple[float, float, float], dst: tuple[float, float, float]
+) -> NDArray[np.float64]:
+    """(N, 5) boxes from the ego frame at world pose ``src`` to the one at ``dst``."""
+    out = boxes.copy()
+    c, s = math.cos(src[2]), math.sin(src[2])
+    wx = src[0] + c * boxes[:, 0] - s * boxes[:, 1]
+    wy = src[1] + s * boxes[:, 0] + c * boxes[:, 1]
+    c, s = math.cos(dst[2]), math.sin(dst[2])
+    dx, dy = wx - dst[0], wy - dst[1]
+    out[:, 0], out[:, 1] = c * dx + s * dy, -s * dx + c * dy
+    out[:, 2] = boxes[:, 2] + src[2] - dst[2]
+    return out
+
+
+@dataclass
+class _FutureWorld:
+    """Per record: for each future step, the agent boxes in its ego frame, or None."""
+
+    boxes: dict[str, list[NDArray[np.float64] | None]]
+    steps_without_record: int
+    agents_left: int
+
+
+def _future_world(records: Sequence[PlanningRecord], step_s: float) -> _FutureWorld:
+    by_episode: dict[str, list[PlanningRecord]] = defaultdict(list)
+    for r in records:
+        by_episode[r.episode_id].append(r)
+    world: dict[str, list[NDArray[np.float64] | None]] = {}
+    missing = left = 0
+    tolerance_us = step_s * 1e6 / 4
+    for recs in by_episode.values():
+        recs = sorted(recs, key=lambda r: r.timestamp_us)
+        times = np.array([r.timestamp_us for r in recs], np.int64)
+        for r in recs:
+            steps: list[NDArray[np.float64] | None] = []
+            for k in range(1, len(r.future) + 1):
+                want = r.timestamp_us + k * step_s * 1e6
+                j = int(np.argmin(np.abs(times - want)))
+                if abs(times[j] - want) > tolerance_us:
+                    steps.append(None)
+                    missing += 1
+                    continue
+                later = recs[j]
+                left += len(set(r.track_ids) - set(later.track_ids))
+                steps.append(_to_frame(later.boxes, later.pose, r.pose))
+            world[r.record_id] = steps
+    return _FutureWorld(world, missing, left)
+
+
+def _step_rows(
+    rec: PlanningRecord, plan: NDArray[np.float64], future: list[NDArray[np.float64] | None]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(T,) L2 (m) and (T,) collision (1.0 / 0.0) of one plan; NaN where not scored."""
+    plan = np.asarray(plan, np.float64).reshape(-1, 3)
+    steps = min(len(plan), len(rec.future))
+    l2 = np.full(len(rec.future), np.nan)
+    col = np.full(len(rec.future), np.nan)
+    length, width, overhang = rec.ego
+    ahead = length / 2 - overhang
+    for k in range(steps):
+        if rec.valid[k]:
+            l2[k] = float(np.hypot(*(plan[k, :2] - rec.future[k, :2])))
+        if future[k] is not None:
+            x, y, yaw = plan[k]
+            box = np.array(
+                [x + ahead * math.cos(yaw), y + ahead * math.sin(yaw), yaw, length, width]
+            )
+            col[k] = float(boxes_overlap(box, future[k]).any())
+    return l2, col
+
+
+def _aggregate(l2: NDArray, col: NDArray, step_s: float) -> dict[str, Any]:
+    """The two conventions' L2 (m) and collision rate (%) at each horizon, with the count
+    of records each value is over, from (R, T) per-step arrays (NaN: not scored)."""
+    out: dict[str, Any] = {}
+    for name in CONVENTIONS:
+        vals: dict[str, Any] = {}
+        for h in HORIZONS_S:
+            k = round(h / step_s)
+            tag = f"{h:g}s"
+            if k < 1 or k > l2.shape[1]:
+                vals[f"l2_{tag}_m"] = vals[f"collision_{tag}_pct"] = None
+                vals[f"records_{tag}"] = 0
+                continue
+            if name == "uniad":
+                a, c = l2[:, k - 1], col[:, k - 1]
+            else:
+                a, c = l2[:, :k].mean(1), col[:, :k].mean(1)  # NaN when any step is not scored
+            a, c = a[np.isfinite(a)], c[np.isfinite(c)]
+            vals[f"l2_{tag}_m"] = float(a.mean()) if len(a) else None
+            vals[f"collision_{tag}_pct"] = float(100 * c.mean()) if len(c) else None
+            vals[f"records_{tag}"] = int(min(len(a), len(c)))
+        l2s = [vals[f"l2_{h:g}s_m"] for h in HORIZONS_S]
+        cols = [vals[f"collision_{h:g}s_pct"] for h in HORIZONS_S]
+        vals["l2_avg_m"] = float(np.mean(l2s)) if None not in l2s else None
+        vals["collision_avg_pct"] = float(np.mean(cols)) if None not in cols else None
+        out[name] = vals
+    return out
+
+
+def held_action_plan(
+    steer_rad: float, speed_mps: float, wheelbase_m: float, step_s: float, steps: int
+) -> NDArray[np.float64]:
+    """(steps, 3) plan of an action held from the ego origin (kinematic bicycle, 0.05 s
+    integration steps): how a steer / speed prediction becomes a trajectory."""
+    sub = max(round(step_s / 0.05), 1)
+    states = bicycle_rollout(
+        [0.0, 0.0, 0.0],
+        steer_rad,
+        speed_mps,
+        wheelbase_m=wheelbase_m,
+        dt_s=step_s / sub,
+        steps=steps * sub,
+    )
+    return states[sub::sub]
+
+
+def reference_plans(
+    records: Sequence[PlanningRecord], step_s: float
+) -> dict[str, dict[str, NDArray[np.float64]]]:
+    """The reference rows' plans: ``expert`` (the logged future) and ``constant velocity``
+    (straight ahead at the record's speed)."""
+    expert = {r.record_id: r.future for r in records}
+    cv = {}
+    for r in records:
+        t = step_s * np.arange(1, len(r.future) + 1)
+        cv[r.record_id] = np.stack([r.speed_mps * t, 0 * t, 0 * t], 1)
+    return {"expert (logged future)": expert, "constant velocity": cv}
+
+
+def score_plans(
+    records: Sequence[PlanningRecord], plans: Mapping[str, NDArray[np.float64]], step_s: float
+) -> dict[str, Any]:
+    """Planning metrics of ``plans`` (record id -> (T, 3) trajectory) over ``records``
+    (all of them supply the future agents; those without a plan are not scored), overall
+    and per split, with the counts of what was excluded. ``step_s``: the future steps'
+    spacing (the record config's ``motion.future_dt_s``)."""
+    world = _future_world(records, step_s)
+    rows = defaultdict(list)
+    for r in records:
+        if r.record_id in plans:
+            rows[r.split].append(_step_rows(r, plans[r.record_id], world.boxes[r.record_id]))
+
+    def agg(group: list) -> dict[str, Any]:
+        if not group:
+            return {"records": 0}
+        l2 = np.stack([g[0] for g in group])
+        col = np.stack([g[1] for g in group])
+        return {"records": len(group), **_aggregate(l2, col, step_s)}
+
+    everything = [g for split in sorted(rows) for g in rows[split]]
+    return {
+        "all": agg(everything),
+        "by_split": {split: agg(rows[split]) for split in sorted(rows)},
+        "excluded": {
+            "future_steps_without_a_record": world.steps_without_record,
+            "agents_gone_from_a_later_record": world.agents_left,
+        },
+        "conventions": CONVENTIONS,
+    }
