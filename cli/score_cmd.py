@@ -222,16 +222,19 @@ def _planning_tables(results: dict) -> str:
         lines.append("| method | records | " + " | ".join(head) + " |")
         lines.append("| --- | ---: |" + " ---: |" * len(head))
         for name, result in results.items():
-            m = result["all"]
-            if not m["records"]:
-                lines.append(f"| {name} | 0 |" + " - |" * len(head))
-                continue
-            m = m[convention]
-            keys = [f"l2_{t}_m" for t in tags] + ["l2_avg_m"]
-            cells = ["-" if m[k] is None else f"{m[k]:.3f}" for k in keys]
-            keys = [f"collision_{t}_pct" for t in tags] + ["collision_avg_pct"]
-            cells += ["-" if m[k] is None else f"{m[k]:.2f}" for k in keys]
-            lines.append(f"| {name} | {result['all']['records']} | " + " | ".join(cells) + " |")
+            groups = [(name, result["all"])]
+            if len(result["by_split"]) > 1:  # and one row a split
+                groups += [(f"{name}, {s}", m) for s, m in result["by_split"].items()]
+            for label, m in groups:
+                if not m["records"]:
+                    lines.append(f"| {label} | 0 |" + " - |" * len(head))
+                    continue
+                v = m[convention]
+                keys = [f"l2_{t}_m" for t in tags] + ["l2_avg_m"]
+                cells = ["-" if v[k] is None else f"{v[k]:.3f}" for k in keys]
+                keys = [f"collision_{t}_pct" for t in tags] + ["collision_avg_pct"]
+                cells += ["-" if v[k] is None else f"{v[k]:.2f}" for k in keys]
+                lines.append(f"| {label} | {m['records']} | " + " | ".join(cells) + " |")
         out.append("\n".join(lines))
     first = next(iter(results.values()), None)
     if first is not None:

@@ -203,3 +203,38 @@ def test_one_build_serves_every_mode_and_workers_agree(
                 else (a[name] == b[name])
             )
             assert same, (name, a["record_id"])
+
+
+def test_a_run_trained_in_another_mode_is_driven_with_that_mode(town_shards, tmp_path):
+    """train --goal-mode intent on waypoint shards: the run's record config and goal
+    vocabulary are the intent mode's, and in closed loop the model is fed intent ids
+    built from the episode's route."""
+    import json
+
+    from click.testing import CliRunner
+    from nova_data_cli.main import cli
+
+    from nova_data.scoring.closed_loop import MODEL_TOWN, run_episodes
+    from nova_data.scoring.controllers import ModelDriver
+
+    run = tmp_path / "run"
+    args = ["train", "--data", str(town_shards), "--out", str(run), "--steps", "2"]
+    result = CliRunner().invoke(cli, [*args, "--batch-size", "4", "--goal-mode", "intent"])
+    assert result.exit_code == 0, result.output
+    config = json.loads((run / "config.json").read_text())
+    tok = GoalTokenizer(8, "intent")
+    assert config["record"]["goal"]["mode"] == "intent"
+    assert config["model"]["goal_vocab"] == tok.vocab_size
+    driver = ModelDriver.from_run(run)
+    seen = []
+    predict = driver.policy.predict
+    driver.policy.predict = lambda sample: (
+        seen.append(sample["goal_ids"].tolist()) or predict(sample)
+    )
+    run_episodes(driver, 1, max_episode_s=1.0, render=True, config=MODEL_TOWN)
+    assert seen
+    intents = range(tok.mode_offsets["intent"], tok.mode_offsets["intent"] + 4)
+    for ids in seen:
+        assert ids[0] == 1 and ids[1] in intents and ids[2] == 2 and set(ids[3:]) == {0}
+    bad = CliRunner().invoke(cli, [*args, "--goal-mode", "compass"])
+    assert bad.exit_code == 2 and "compass" in bad.output
