@@ -88,7 +88,11 @@ def plan_shards(
 
 def _part_tables(store: Store, group: list[dict]) -> Iterator[pa.Table]:
     for r in group:
-        yield pq.read_table(store.open_input(r["part"]["path"]))
+        # ParquetFile.read, not pq.read_table: that one loads pyarrow.dataset and with it
+        # pandas (~0.3 s of a build's start), for the same table.
+        with store.open_input(r["part"]["path"]) as f:
+            table = pq.ParquetFile(f).read()
+        yield table
 
 
 def _write(store, split, k, group, contract, dims, meta, row_group_size, fmt) -> list[dict]:

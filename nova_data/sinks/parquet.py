@@ -72,7 +72,8 @@ def write_parquet_tables(
     """
     with store.writing(rel) as tmp:
         with pq.ParquetWriter(tmp, schema, **_options(schema, contract)) as writer:
-            pending = schema.empty_table()
+            # from_batches, not schema.empty_table(): that one imports pandas (~0.3 s).
+            pending = pa.Table.from_batches([], schema=schema)
             for table in tables:
                 pending = pa.concat_tables([pending, table])
                 full = (pending.num_rows // row_group_size) * row_group_size
