@@ -313,6 +313,24 @@ class _Shards:
             self.cache.fetch, store, shard["path"], shard["sha256"], shard["bytes"]
         )
 
+    def prefetch_upcoming(self, upcoming: Sequence[int]) -> None:
+        """Queue the downloads of the remote shards in ``upcoming`` (shard numbers in the
+        order the stream first needs them) on the one download thread, in that order, so
+        that they arrive while the current shard is decoded. With a cache limit, only as
+        many not yet opened as fill half of it are queued (the rest on a later call)."""
+        if self.cache is None or not self.stores:
+            return
+        budget = None if self.cache.limit is None else self.cache.limit // 2
+        queued = 0
+        for k in upcoming:
+            if k in self._files:
+                continue
+            size = int(self.shards[k].get("bytes") or 0)
+            if budget is not None and queued and queued + size > budget:
+                return
+            self.prefetch(k)
+            queued += size
+
     def __getstate__(self) -> dict[str, Any]:
         # Open files and cached rows stay in their process (spawned workers reopen lazily).
         state = dict(self.__dict__)
@@ -653,6 +671,7 @@ class ShardIterableDataset(_ElasticStream):
         columns = _default_columns(columns, transform, self.shards.contract.names)
         self.columns = None if columns is None else sorted(set(columns) | {"record_id"})
         self.shuffle, self.transform = shuffle, transform
+        self._first_use: list[int] | None = None  # this pass's shards, in order of first use
 
     def epoch_order(self, epoch: int | None = None) -> list[tuple[int, int, int]]:
         """(shard, row group, row) of every record, in the global order of ``epoch``
@@ -676,14 +695,17 @@ class ShardIterableDataset(_ElasticStream):
         return self.transform(rec) if self.transform else rec
 
     def _ahead(self, items: list, index: int) -> None:
-        """Remote shards with a cache: when the stream enters a shard, start downloading the
-        next shard it will enter, so the download overlaps this shard's decoding."""
+        """Remote shards with a cache: when the stream enters a shard, queue the downloads
+        of the shards it enters after this one, in the order it first needs them (the
+        row groups of an epoch are shuffled across shards, so a stream soon needs many),
+        so that the downloads run while the shards already here are decoded."""
         if self.shards.cache is None or not self.shards.stores:
             return
         k = items[index][0]
         if index and items[index - 1][0] == k:
             return
-        for later in items[index + 1 :]:
-            if later[0] != k:
-                self.shards.prefetch(later[0])
-                return
+        if index == 0 or self._first_use is None:
+            # Shard numbers in order of first use, once per pass (a pass starts at 0).
+            self._first_use = list(dict.fromkeys(item[0] for item in items))
+        order = self._first_use
+        self.shards.prefetch_upcoming(order[order.index(k) + 1 :])

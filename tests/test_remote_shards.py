@@ -155,16 +155,34 @@ def test_train_data_option_takes_uris_and_checks_folders(tmp_path):
         kind.convert(str(tmp_path / "missing"), None, None)
 
 
-def test_the_stream_downloads_the_next_shard_while_it_reads_one(buckets, tmp_path):
+def test_the_stream_queues_the_shards_it_will_enter_in_order_of_first_use(buckets, tmp_path):
     uri, _ = buckets
     cache = tmp_path / "c"
-    ds = ShardIterableDataset(uri, columns=["record_id"], transform=None, cache_dir=cache,
-                              shuffle=False)  # fmt: skip
+    ds = ShardIterableDataset(uri, columns=["record_id"], transform=None, cache_dir=cache, seed=3)
+    shards = len(ds.shards.shards)
+    assert shards >= 3
+    first_use = list(dict.fromkeys(k for k, _, _ in ds.epoch_order()))
     stream = iter(ds)
     first = next(stream)
-    pending = list(ds.shards._fetches.values())
-    assert len(pending) == 1  # the next shard of the stream, started in the background
-    pending[0].result(timeout=60)
-    assert len(list(cache.glob("*.parquet"))) == 2
+    # The shard being read is fetched in the reader; every later one is queued, in the
+    # order the shuffled stream first needs them (dicts keep insertion order).
+    assert list(ds.shards._fetches) == first_use[1:]
+    for future in ds.shards._fetches.values():
+        future.result(timeout=60)
+    assert len(list(cache.glob("*.parquet"))) == shards
     rest = [r["record_id"] for r in stream]
     assert len({first["record_id"], *rest}) == 21
+    # With a cache limit only what fills half of it is queued at a time.
+    sizes = [s["bytes"] for s in ds.shards.shards]
+    small = ShardIterableDataset(
+        uri,
+        columns=["record_id"],
+        transform=None,
+        cache_dir=tmp_path / "small",
+        cache_limit_bytes=2 * max(sizes) + 1,
+        seed=3,
+    )
+    stream = iter(small)
+    next(stream)
+    assert list(small.shards._fetches) == first_use[1:2]
+    assert len({r["record_id"] for r in stream}) == 20
