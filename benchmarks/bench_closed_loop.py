@@ -23,8 +23,8 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from nova_data.drive.scoring.closed_loop import EPISODE_SEED_BASE, MODEL_TOWN
 from nova_data.engine import limit_threads
-from nova_data.scoring.closed_loop import EPISODE_SEED_BASE, MODEL_TOWN
 from nova_data.town.closed_loop import ClosedLoopTown
 
 
@@ -87,7 +87,7 @@ def main() -> None:
     env = ClosedLoopTown(MODEL_TOWN, 0, render=True)
     driver = None
     if args.run is not None:
-        from nova_data.scoring.controllers import ModelDriver
+        from nova_data.drive.scoring.controllers import ModelDriver
 
         driver = ModelDriver.from_run(args.run)
     passes = []

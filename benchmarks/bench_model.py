@@ -13,8 +13,8 @@ import time
 
 import torch
 
-from nova_data.model.config import PRESETS
-from nova_data.model.novadrive import NovaDrive
+from nova_data.drive.model.config import PRESETS
+from nova_data.drive.model.novadrive import NovaDrive
 
 
 def _batch(image: int) -> dict:

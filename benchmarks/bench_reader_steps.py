@@ -19,7 +19,7 @@ from pathlib import Path
 from click.testing import CliRunner
 from nova_data_cli.main import cli
 
-from nova_data.model import train
+from nova_data.drive.model import train
 
 # The recipe's options (docs/model.md, "A light reader on top").
 RECIPE = ["--preset", "tiny", "--batch-size", "16", "--lr", "2e-3", "--speed-loss", "sqrt"]

@@ -18,12 +18,12 @@ import json
 import time
 from pathlib import Path
 
+from nova_data.drive.scoring.closed_loop import MODEL_TOWN, run_episodes
 from nova_data.engine import limit_threads
-from nova_data.scoring.closed_loop import MODEL_TOWN, run_episodes
 
 
 def _controller(run: Path | None):
-    from nova_data.scoring.controllers import Expert, ModelDriver
+    from nova_data.drive.scoring.controllers import Expert, ModelDriver
 
     return Expert() if run is None else ModelDriver.from_run(run)
 

@@ -11,7 +11,7 @@ from nova_data_cli.params import FiniteFloat, FiniteFloatRange, NonEmptyPath
 # spawns from the CLI) imports this module.
 from nova_data_cli.score_cmd import episode_workers_option
 
-from nova_data.model.config import PRESETS, VARIANTS
+from nova_data.drive.model.config import PRESETS, VARIANTS
 
 
 @click.command("ablate")
@@ -47,9 +47,9 @@ def ablate_cmd(
     data, out, variants, preset, steps, batch_size, lr, episodes, seed, max_episode_s, workers
 ) -> None:
     """Train and score every Table II variant with the same seeds and budget."""
+    from nova_data.drive.scoring.ablate import AblationConfig, run_ablations
+    from nova_data.drive.scoring.report import write_figures, write_table2
     from nova_data.errors import NovaDataError
-    from nova_data.scoring.ablate import AblationConfig, run_ablations
-    from nova_data.scoring.report import write_figures, write_table2
 
     try:
         cfg = AblationConfig(

@@ -114,9 +114,9 @@ def score_cmd(
         return
     if predictions is not None or template is not None:
         raise click.UsageError("--predictions / --template score open loop: give --data SHARDS")
-    from nova_data.scoring.closed_loop import run_episodes, score_run, summarize
-    from nova_data.scoring.controllers import ConstantVelocity, Expert, LaneFollower
-    from nova_data.scoring.report import compare_sr, write_figures, write_report
+    from nova_data.drive.scoring.closed_loop import run_episodes, score_run, summarize
+    from nova_data.drive.scoring.controllers import ConstantVelocity, Expert, LaneFollower
+    from nova_data.drive.scoring.report import compare_sr, write_figures, write_report
 
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []
@@ -166,7 +166,11 @@ def _score_open_loop(run, data, predictions, template, out, baselines) -> None:
     """Open loop: the model's actions (--checkpoint) and / or text answers (--predictions),
     each into its own JSON and one Markdown table of both; then the planning metrics of
     every method and the reference rows in both conventions (open_loop_planning.json)."""
-    from nova_data.scoring.open_loop import score_open_loop, score_planning, score_text_answers
+    from nova_data.drive.scoring.open_loop import (
+        score_open_loop,
+        score_planning,
+        score_text_answers,
+    )
 
     if run is None and predictions is None and not baselines:
         raise click.UsageError(
@@ -177,7 +181,7 @@ def _score_open_loop(run, data, predictions, template, out, baselines) -> None:
     out.mkdir(parents=True, exist_ok=True)
     rows, plans = {}, {}
     if run is not None:
-        from nova_data.model.inference import Policy
+        from nova_data.drive.model.inference import Policy
 
         name = f"model ({run.name})"
         plans[name] = {}
@@ -211,7 +215,7 @@ def _score_open_loop(run, data, predictions, template, out, baselines) -> None:
 
 def _planning_tables(results: dict) -> str:
     """Markdown: L2 and collision at 1 / 2 / 3 s of every method, one table a convention."""
-    from nova_data.scoring.planning import CONVENTIONS, HORIZONS_S
+    from nova_data.drive.scoring.planning import CONVENTIONS, HORIZONS_S
 
     tags = [f"{h:g}s" for h in HORIZONS_S]
     out = []

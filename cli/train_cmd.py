@@ -8,9 +8,7 @@ from pathlib import Path
 import click
 from nova_data_cli.params import DatasetLocation, FiniteFloat, FiniteFloatRange, NonEmptyPath
 
-from nova_data.errors import NovaDataError
-from nova_data.features.goals import GOAL_MODES
-from nova_data.model.config import (
+from nova_data.drive.model.config import (
     ABLATIONS,
     LIGHT_SOURCES,
     LR_SCHEDULES,
@@ -18,6 +16,8 @@ from nova_data.model.config import (
     SPEED_SPACES,
     SPEED_TARGETS,
 )
+from nova_data.errors import NovaDataError
+from nova_data.features.goals import GOAL_MODES
 
 
 @click.command("train")
@@ -181,7 +181,7 @@ def train_cmd(
     train_added_only,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
-    from nova_data.model.train import TrainConfig, train
+    from nova_data.drive.model.train import TrainConfig, train
 
     try:  # a bad combination of options is the user's to fix: a message, not a traceback
         cfg = TrainConfig(

@@ -35,6 +35,7 @@ from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.sources.nuscenes.splits import OFFICIAL_ROLE, official_split
 from nova_data.sources.nuscenes.table_index import FINGERPRINTS
 from nova_data.sources.plausibility import MAX_SPEED_MPS
+from nova_data.sources.protocol import Source
 from nova_data.store import Store
 
 __all__ = ["BuildConfig", "BuildResult", "build_shards"]
@@ -306,7 +307,7 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
                 done["resumed"] = True
                 return done
             log.warning("%s: part differs from its marker; converting the scene again", path)
-    source: NuScenesSource = ctx["source"]
+    source: Source = ctx["source"]
     result: dict[str, Any] = {
         "scene": name,
         "config_hash": cfg.config_hash,

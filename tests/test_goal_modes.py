@@ -214,8 +214,8 @@ def test_a_run_trained_in_another_mode_is_driven_with_that_mode(town_shards, tmp
     from click.testing import CliRunner
     from nova_data_cli.main import cli
 
-    from nova_data.scoring.closed_loop import MODEL_TOWN, run_episodes
-    from nova_data.scoring.controllers import ModelDriver
+    from nova_data.drive.scoring.closed_loop import MODEL_TOWN, run_episodes
+    from nova_data.drive.scoring.controllers import ModelDriver
 
     run = tmp_path / "run"
     args = ["train", "--data", str(town_shards), "--out", str(run), "--steps", "2"]

@@ -8,14 +8,14 @@ import pytest
 from click.testing import CliRunner
 from nova_data_cli.main import cli
 
-from nova_data.errors import ConfigError
-from nova_data.scoring.closed_loop import MODEL_TOWN, run_episodes
-from nova_data.scoring.controllers import (
+from nova_data.drive.scoring.closed_loop import MODEL_TOWN, run_episodes
+from nova_data.drive.scoring.controllers import (
     HOLD_BELOW_MPS,
     ModelDriver,
     holds_at_light,
     light_hold_speed,
 )
+from nova_data.errors import ConfigError
 
 RED = {"none": 0.05, "green": 0.05, "yellow": 0.1, "red": 0.8}
 GREEN = {"none": 0.05, "green": 0.85, "yellow": 0.05, "red": 0.05}

@@ -11,10 +11,10 @@ import torch
 from click.testing import CliRunner
 
 from cli.main import cli
+from nova_data.drive.model.config import LIGHT_CLASSES
+from nova_data.drive.model.light_labels import LightLabels, inverse_sqrt_class_weights
+from nova_data.drive.model.losses import light_loss
 from nova_data.errors import ConfigError
-from nova_data.model.config import LIGHT_CLASSES
-from nova_data.model.light_labels import LightLabels, inverse_sqrt_class_weights
-from nova_data.model.losses import light_loss
 from nova_data.town.config import TownConfig
 from nova_data.town.nuscenes_export import BASE_TIMESTAMP_US, SCENE_SPACING_US, scene_time_s
 from nova_data.town.polyline import heading_at, point_at
@@ -121,7 +121,7 @@ def test_town_shards_get_a_label_per_record_and_the_light_head_trains(town_shard
     assert 0.0 <= summary["val_light_acc"] <= 1.0
     assert summary["light_label_counts"] == labels.counts
     # The run loads and drives; the head's reading comes with each prediction.
-    from nova_data.model.inference import Policy
+    from nova_data.drive.model.inference import Policy
 
     (pred,) = Policy.load(run).predict(ShardDataset(town_shards)[0])
     assert pred["light"] in LIGHT_CLASSES

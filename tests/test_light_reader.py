@@ -10,10 +10,10 @@ from click.testing import CliRunner
 from nova_data_cli.main import cli
 
 from nova_data import ShardDataset
-from nova_data.model.config import LIGHT_CLASSES, ModelConfig
-from nova_data.model.inference import Policy
-from nova_data.model.light_reader import LightReader
-from nova_data.model.novadrive import NovaDrive
+from nova_data.drive.model.config import LIGHT_CLASSES, ModelConfig
+from nova_data.drive.model.inference import Policy
+from nova_data.drive.model.light_reader import LightReader
+from nova_data.drive.model.novadrive import NovaDrive
 
 
 def test_the_reader_gives_four_logits_from_any_camera_size():
@@ -68,7 +68,7 @@ def test_a_reader_trained_alone_skips_the_policy_and_learns_the_same_weights(
     """Its steps run the reader alone (train.READER_ONLY_STEPS): the weights are those the
     whole model's steps give, bit for bit, and do not depend on the frozen policy's; the
     final validation still runs the whole model."""
-    from nova_data.model import train
+    from nova_data.drive.model import train
 
     base, other = tmp_path / "base", tmp_path / "other"
     _train(town_shards, base, "--steps", "2", "--ego-history", "--speed-target", "next")

@@ -12,12 +12,12 @@ from click.testing import CliRunner
 from nova_data_cli.main import cli
 
 from nova_data import ShardDataset, collate
+from nova_data.drive.model.config import ABLATIONS, PRESETS, apply_ablation
+from nova_data.drive.model.inference import Policy
+from nova_data.drive.model.losses import smoothness_loss
+from nova_data.drive.model.novadrive import NovaDrive
+from nova_data.drive.model.safety import collision_penalty, safety_check
 from nova_data.errors import ConfigError
-from nova_data.model.config import ABLATIONS, PRESETS, apply_ablation
-from nova_data.model.inference import Policy
-from nova_data.model.losses import smoothness_loss
-from nova_data.model.novadrive import NovaDrive
-from nova_data.model.safety import collision_penalty, safety_check
 
 
 def _batch(b: int = 2, image: int = 64, grid: int = 256, k: int = 8) -> dict:
@@ -147,7 +147,7 @@ def test_train_resume_checkpoint_and_inference(built_dataset, tmp_path):
 
 
 def test_training_is_deterministic_on_cpu(built_dataset, tmp_path):
-    from nova_data.model.train import TrainConfig, train
+    from nova_data.drive.model.train import TrainConfig, train
 
     a = train(TrainConfig(data=built_dataset, out=tmp_path / "a", steps=2, batch_size=4))
     b = train(TrainConfig(data=built_dataset, out=tmp_path / "b", steps=2, batch_size=4))
@@ -161,7 +161,7 @@ def test_training_is_deterministic_on_cpu(built_dataset, tmp_path):
     "ablation", ["data-fraction-0.25", "no-smoothness", "coarse-map", "concat-fusion"]
 )
 def test_ablations_train(built_dataset, tmp_path, ablation):
-    from nova_data.model.train import TrainConfig, train
+    from nova_data.drive.model.train import TrainConfig, train
 
     summary = train(
         TrainConfig(
@@ -172,7 +172,7 @@ def test_ablations_train(built_dataset, tmp_path, ablation):
 
 
 def test_action_loss_is_standardised_per_dimension():
-    from nova_data.model.losses import LossWeights, total_loss
+    from nova_data.drive.model.losses import LossWeights, total_loss
 
     target = torch.tensor([[0.05, 0.5], [-0.05, 0.5]])
     out = {"action": torch.tensor([[0.0, 0.5], [0.0, 0.5]])}  # steering ignored, speed exact
@@ -186,8 +186,8 @@ def test_action_loss_is_standardised_per_dimension():
 
 
 def test_goal_value_code_makes_neighbouring_bins_alike():
+    from nova_data.drive.model.encoders import GoalEmbedding, goal_value_code
     from nova_data.features.goals import GoalTokenizer
-    from nova_data.model.encoders import GoalEmbedding, goal_value_code
 
     tok = GoalTokenizer()
     code = goal_value_code(tok.vocab_size, 4)
@@ -213,7 +213,7 @@ def test_a_run_from_before_the_goal_value_code_still_loads(tmp_path):
 
 
 def test_area_shrinking_keeps_thin_map_lines_and_small_lights():
-    from nova_data.model.encoders import shrink_image, shrink_map
+    from nova_data.drive.model.encoders import shrink_image, shrink_map
 
     bits = torch.zeros(1, 1, 256, 256)
     bits[0, 0, 129:131] = 1.0  # a 0.4 m line across the tile, 2 px at 0.195 m/px
@@ -245,8 +245,8 @@ def test_a_run_from_before_area_shrinking_loads_with_point_sampling(tmp_path):
 def test_steer_balance_weights_rare_sharp_frames_up_and_keeps_the_mean():
     import numpy as np
 
-    from nova_data.model.balance import SteerBalance
-    from nova_data.model.losses import LossWeights, total_loss
+    from nova_data.drive.model.balance import SteerBalance
+    from nova_data.drive.model.losses import LossWeights, total_loss
 
     steer = np.array([0.0] * 90 + [0.2] * 10)  # 90 % straight, 10 % sharp
     flat = SteerBalance(steer, 0.0)
@@ -276,7 +276,7 @@ def test_steer_balance_weights_rare_sharp_frames_up_and_keeps_the_mean():
 def test_start_balance_weighs_pulling_away_up_to_waiting_at_each_stop_length():
     import numpy as np
 
-    from nova_data.model.balance import START_MPS, StartBalance, stopped_steps
+    from nova_data.drive.model.balance import START_MPS, StartBalance, stopped_steps
 
     def past(stopped: int) -> list[float]:  # stood still for the last `stopped` steps
         return [0.0] * stopped + [5.0] * (10 - stopped)
@@ -309,7 +309,7 @@ def test_start_balance_weighs_pulling_away_up_to_waiting_at_each_stop_length():
 
 
 def test_sqrt_speed_loss_weighs_slow_errors_and_pulls_a_stop_mix_below_its_mean():
-    from nova_data.model.losses import SQRT_SPEED_OFFSET, LossWeights, speed_code, total_loss
+    from nova_data.drive.model.losses import SQRT_SPEED_OFFSET, LossWeights, speed_code, total_loss
 
     v = torch.tensor([-0.01, 0.0, 0.02, 0.5, 1.0])
     code = speed_code(v, "sqrt")
@@ -345,7 +345,7 @@ def test_sqrt_speed_loss_weighs_slow_errors_and_pulls_a_stop_mix_below_its_mean(
 
 
 def test_cosine_schedule_runs_from_lr_to_a_twentieth_and_depends_on_the_step_only():
-    from nova_data.model.train import TrainConfig, learning_rate
+    from nova_data.drive.model.train import TrainConfig, learning_rate
 
     cos = TrainConfig(data=".", out=".", lr=1e-3, steps=11, lr_schedule="cosine")
     lrs = [learning_rate(cos, s, 11) for s in range(11)]
@@ -415,7 +415,7 @@ def test_ego_min_stop_steps_hides_a_stop_until_it_has_lasted():
     assert not torch.allclose(tok(2), tok(3)) and not torch.allclose(tok(3), tok(6))
     with pytest.raises(ConfigError, match="ego_min_stop_steps"):
         replace(PRESETS["tiny"], ego_min_stop_steps=11)
-    from nova_data.model.train import TrainConfig
+    from nova_data.drive.model.train import TrainConfig
 
     with pytest.raises(ConfigError, match="only means something with ego_history"):
         TrainConfig(data="d", out="o", ego_min_stop_steps=3)
@@ -424,7 +424,7 @@ def test_ego_min_stop_steps_hides_a_stop_until_it_has_lasted():
 
 
 def test_ego_history_needs_contract_v2_shards(built_dataset):
-    from nova_data.model.train import model_config_for
+    from nova_data.drive.model.train import model_config_for
 
     manifest = json.loads((built_dataset / "manifest.json").read_text())
     cfg = model_config_for("tiny", manifest, None, ego_history=True)
@@ -439,8 +439,8 @@ def test_ego_history_needs_contract_v2_shards(built_dataset):
 def test_ego_history_model_trains_and_drives_on_its_own_past_speeds(built_dataset, tmp_path):
     """Trained with --ego-history, the model drives in closed loop fed the speeds it has
     driven (past_speeds over the controller's history, the records' definition)."""
-    from nova_data.scoring.closed_loop import run_episodes
-    from nova_data.scoring.controllers import ModelDriver
+    from nova_data.drive.scoring.closed_loop import run_episodes
+    from nova_data.drive.scoring.controllers import ModelDriver
 
     run = tmp_path / "run"
     args = ["train", "--data", str(built_dataset), "--out", str(run), "--steps", "1"]
@@ -473,7 +473,7 @@ def test_ego_history_model_trains_and_drives_on_its_own_past_speeds(built_datase
 
 
 def test_next_speed_target_is_the_mean_speed_over_the_first_future_step():
-    from nova_data.model.losses import target_actions
+    from nova_data.drive.model.losses import target_actions
 
     action = torch.tensor([[0.1, 0.0], [0.0, 0.5], [0.2, 0.3]])
     future = torch.zeros(3, 8, 3)
@@ -536,7 +536,7 @@ def test_train_on_two_dataset_folders(built_dataset, tmp_path):
     2-step epoch of batch 21 becomes 21 + 21 samples), and the run drives."""
     import shutil
 
-    from nova_data.scoring.controllers import ModelDriver
+    from nova_data.drive.scoring.controllers import ModelDriver
 
     other = tmp_path / "other"
     shutil.copytree(built_dataset, other, ignore=shutil.ignore_patterns("_source"))
@@ -557,7 +557,7 @@ def test_a_run_folder_is_scored_without_its_training_shards(built_dataset, tmp_p
     and says which one it needs when it is not there."""
     import shutil
 
-    from nova_data.scoring.controllers import ModelDriver
+    from nova_data.drive.scoring.controllers import ModelDriver
 
     shards = tmp_path / "shards"
     shutil.copytree(built_dataset, shards, ignore=shutil.ignore_patterns("_source"))
@@ -582,7 +582,7 @@ def test_a_run_folder_is_scored_without_its_training_shards(built_dataset, tmp_p
 
 
 def test_future_loss_is_zero_on_the_path_and_skips_steps_past_the_log():
-    from nova_data.model.losses import future_loss
+    from nova_data.drive.model.losses import future_loss
 
     future = torch.zeros(1, 4, 3)
     future[0, :, 0] = torch.tensor([2.0, 4.0, 6.0, 8.0])  # straight ahead at 4 m/s
@@ -644,7 +644,7 @@ def test_future_head_trains_from_a_run_without_it_and_the_run_drives(
 def test_colour_pool_starts_at_zero_and_sees_a_lamp_anywhere_in_its_cell(
     built_dataset, plain_run, tmp_path
 ):
-    from nova_data.model.colour_pool import ColourPool
+    from nova_data.drive.model.colour_pool import ColourPool
 
     torch.manual_seed(0)
     model = NovaDrive(replace(PRESETS["tiny"], colour_pool=True)).eval()

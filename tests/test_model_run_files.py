@@ -8,9 +8,9 @@ import json
 import pytest
 import torch
 
+from nova_data.drive.model import run_files
+from nova_data.drive.model.run_files import open_metrics, save_checkpoint
 from nova_data.errors import ConfigError
-from nova_data.model import run_files
-from nova_data.model.run_files import open_metrics, save_checkpoint
 
 
 def test_a_save_killed_mid_write_leaves_the_last_checkpoint(tmp_path, monkeypatch):
@@ -70,9 +70,9 @@ def test_a_packed_run_drives_as_the_run_and_starts_runs_but_does_not_resume(
     from nova_data_cli.main import cli
 
     from nova_data.dataset import ShardDataset
-    from nova_data.model.inference import Policy
-    from nova_data.model.run_files import pack_run
-    from nova_data.scoring.controllers import ModelDriver
+    from nova_data.drive.model.inference import Policy
+    from nova_data.drive.model.run_files import pack_run
+    from nova_data.drive.scoring.controllers import ModelDriver
 
     shards = tmp_path / "shards"
     shutil.copytree(built_dataset, shards, ignore=shutil.ignore_patterns("_source"))

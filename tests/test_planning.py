@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from nova_data.scoring.planning import (
+from nova_data.drive.scoring.planning import (
     boxes_overlap,
     held_action_plan,
     planning_records,

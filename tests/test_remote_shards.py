@@ -125,7 +125,7 @@ def test_workers_share_one_cache_and_see_every_record_once(buckets, tmp_path):
 
 
 def test_train_reads_its_shards_from_the_bucket(buckets, tmp_path, monkeypatch):
-    from nova_data.model.train import TrainConfig, train
+    from nova_data.drive.model.train import TrainConfig, train
 
     uri, _ = buckets
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))

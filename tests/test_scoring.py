@@ -10,9 +10,9 @@ from click.testing import CliRunner
 from nova_data_cli.main import cli
 
 from nova_data import ShardDataset
-from nova_data.scoring.closed_loop import EpisodeResult, bootstrap_ci, run_episodes, summarize
-from nova_data.scoring.controllers import ConstantVelocity, Expert
-from nova_data.scoring.report import compare_sr, table_markdown, write_report
+from nova_data.drive.scoring.closed_loop import EpisodeResult, bootstrap_ci, run_episodes, summarize
+from nova_data.drive.scoring.controllers import ConstantVelocity, Expert
+from nova_data.drive.scoring.report import compare_sr, table_markdown, write_report
 from nova_data.town.closed_loop import EpisodeStatus
 
 
@@ -186,7 +186,7 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
 
 
 def test_brake_override_stops_a_flagged_action(built_dataset, tmp_path):
-    from nova_data.model.inference import Policy
+    from nova_data.drive.model.inference import Policy
 
     run = tmp_path / "run"
     args = ["train", "--data", str(built_dataset), "--out", str(run), "--steps", "1"]
@@ -200,7 +200,7 @@ def test_brake_override_stops_a_flagged_action(built_dataset, tmp_path):
 
 
 def test_paired_delta_and_table2():
-    from nova_data.scoring.report import paired_delta, table2_markdown, table2_rows
+    from nova_data.drive.scoring.report import paired_delta, table2_markdown, table2_rows
 
     same = paired_delta([1, 0, 1, 1], [1, 0, 1, 1])
     assert same["delta"] == 0.0 and same["ci"] == (0.0, 0.0) and not same["significant"]
@@ -210,7 +210,7 @@ def test_paired_delta_and_table2():
     assert noisy["delta"] == 0.0 and noisy["ci"][0] < 0 < noisy["ci"][1]
     with pytest.raises(ValueError):
         paired_delta([1, 0], [1])
-    from nova_data.scoring.report import sign_test
+    from nova_data.drive.scoring.report import sign_test
 
     assert sign_test(0, 0) == 1.0 and sign_test(3, 0) == 0.25 and sign_test(6, 0) == 0.03125
     assert sign_test(2, 8) == sign_test(8, 2) == pytest.approx(2 * 56 / 1024)
@@ -231,7 +231,7 @@ def test_paired_delta_and_table2():
 def test_ablate_trains_and_scores_each_variant_with_plots_and_mcap(built_dataset, tmp_path):
     from mcap.reader import make_reader
 
-    from nova_data.scoring.episode_mcap import write_episode_mcap
+    from nova_data.drive.scoring.episode_mcap import write_episode_mcap
 
     out = tmp_path / "abl"
     args = ["ablate", "--data", str(built_dataset), "--out", str(out)]

@@ -10,7 +10,7 @@ import argparse
 import hashlib
 from pathlib import Path
 
-from nova_data.model.run_files import pack_run
+from nova_data.drive.model.run_files import pack_run
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -13,40 +13,68 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from nova_data.errors import SourceError
-
-if TYPE_CHECKING:
-    from nova_data.sources.waymo.v1_frames import V1Index
+from nova_data.sources.waymo.v1_frames import V1Components, V1Index, read_v1_index
 
 __all__ = [
-    "CAMERA_NAMES",
-    "REQUIRED",
+    "ComponentTables",
+    "ParquetComponents",
     "Segment",
-    "TopScan",
     "component_columns",
     "discover",
     "read_columns",
 ]
 
-# Column-name prefixes of the v2 components, and the sensors records use.
-CAM, LID = "[CameraImageComponent].", "[LiDARComponent]."
-CAL, LCAL = "[CameraCalibrationComponent].", "[LiDARCalibrationComponent]."
-BOX = "[LiDARBoxComponent]."
-FRONT, TOP = 1, 1  # CameraName.FRONT, LaserName.TOP
-# CameraName values of the five cameras (dataset.proto).
-CAMERA_NAMES = {1: "FRONT", 2: "FRONT_LEFT", 3: "FRONT_RIGHT", 4: "SIDE_LEFT", 5: "SIDE_RIGHT"}
-INTRINSICS = ("f_u", "f_v", "c_u", "c_v", "k1", "k2", "p1", "p2", "k3")
-# One TOP return as read: (flat float32 range-image values, shape [H, W, C], flat float32
-# per-pixel poses), each None when absent.
-TopScan = tuple[np.ndarray | None, list[int] | None, np.ndarray | None]
-REQUIRED = ("camera_image", "camera_calibration", "lidar", "lidar_calibration", "vehicle_pose")
-OPTIONAL = ("lidar_pose", "lidar_box", "stats")
+
+class ComponentTables(Protocol):
+    """One segment's component tables, however they are stored: v2 Parquet files
+    (:class:`ParquetComponents`) or a v1 TFRecord decoded into the same tables
+    (:class:`nova_data.sources.waymo.v1_frames.V1Components`)."""
+
+    def where(self, component: str) -> Path | None:
+        """The file the component is read from (for messages), None when there is none."""
+
+    def names(self, component: str, *, required: bool) -> list[str] | None:
+        """The component's column names; None when the segment lacks it and it is not
+        ``required``; SourceError naming the file when it is required and absent."""
+
+    def read(self, component: str, columns: list[str]) -> pa.Table:
+        """The named columns of the component."""
+
+
+class ParquetComponents:
+    """A v2 segment: one Parquet file per component (``<split>/<component>/<name>.parquet``)."""
+
+    def __init__(self, seg: Segment) -> None:
+        self.seg = seg
+
+    def where(self, component: str) -> Path | None:
+        return self.seg.components.get(component)
+
+    def names(self, component: str, *, required: bool) -> list[str] | None:
+        path = self.seg.components.get(component)
+        if path is None:
+            if not required:
+                return None
+            raise SourceError(
+                f"segment {self.seg.name}: component {component} is missing (expected "
+                f"{self.seg.split}/{component}/{self.seg.name}.parquet)"
+            )
+        try:
+            return pq.read_schema(path).names
+        except (OSError, pa.ArrowException, ValueError) as exc:
+            raise SourceError(
+                f"{path}: unreadable Parquet for segment {self.seg.name} ({exc})"
+            ) from exc
+
+    def read(self, component: str, columns: list[str]) -> pa.Table:
+        return pq.read_table(self.seg.components[component], columns=columns)
 
 
 V1_NAME = re.compile(r"segment-(?P<name>.+?)(_with_camera_labels)?\.tfrecord")
@@ -68,10 +96,14 @@ class Segment:
         """The file a component is read from (the TFRecord for a v1 segment), for errors."""
         return self.tfrecord if self.v1 else self.components.get(component)
 
+    def tables(self) -> ComponentTables:
+        """The segment's component tables (its TFRecord's, for a v1 segment)."""
+        if self.v1:
+            return V1Components(self.v1_index(), self.tfrecord, self.name)
+        return ParquetComponents(self)
+
     def v1_index(self) -> V1Index:
         """The v1 segment's index (read once, on first use)."""
-        from nova_data.sources.waymo.v1_frames import read_v1_index
-
         if self._v1_index is None:
             self._v1_index = read_v1_index(self.tfrecord, self.name)
         return self._v1_index
@@ -103,15 +135,7 @@ def discover(root: Path) -> dict[str, Segment]:
 
 def component_columns(seg: Segment, component: str) -> list[str] | None:
     """Column names of one component, or None when the segment has no such file."""
-    if seg.v1:
-        return seg.v1_index().tables[component].schema.names
-    path = seg.components.get(component)
-    if path is None:
-        return None
-    try:
-        return pq.read_schema(path).names
-    except (OSError, pa.ArrowException, ValueError) as exc:
-        raise SourceError(f"{path}: unreadable Parquet for segment {seg.name} ({exc})") from exc
+    return seg.tables().names(component, required=False)
 
 
 def read_columns(
@@ -121,29 +145,16 @@ def read_columns(
 
     Raises SourceError naming the file and segment for a missing file or column.
     """
-    if seg.v1:
-        path, table = seg.tfrecord, seg.v1_index().tables[component]
-        if required and table.num_rows == 0 and component != "lidar_box":
-            raise SourceError(f"{path}: segment {seg.name} has no {component} data")
-        names = table.schema.names
-    else:
-        path = seg.components.get(component)
-        names = component_columns(seg, component)
-        if names is None:
-            if not required:
-                return None
-            raise SourceError(
-                f"segment {seg.name}: component {component} is missing (expected "
-                f"{seg.split}/{component}/{seg.name}.parquet)"
-            )
+    tables = seg.tables()
+    names = tables.names(component, required=required)
+    if names is None:
+        return None
+    path = tables.where(component)
     missing = [c for c in columns if c not in names]
     if missing:
         raise SourceError(f"{path}: segment {seg.name} lacks column(s) {', '.join(missing)}")
     try:
-        if seg.v1:
-            table = table.select(list(columns))
-        else:
-            table = pq.read_table(path, columns=list(columns))
+        table = tables.read(component, list(columns))
         out = {}
         for name, cast in columns.items():
             col = table.column(name)

@@ -27,7 +27,8 @@ import pyarrow.parquet as pq
 
 from nova_data.errors import SourceError
 from nova_data.formats.tfrecord import read_record_at
-from nova_data.sources.waymo.components import CAM, LID, Segment, TopScan
+from nova_data.sources.waymo.columns import CAM, LID, TopScan
+from nova_data.sources.waymo.components import Segment
 from nova_data.sources.waymo.v1_frames import camera_jpeg, top_scan
 
 __all__ = ["RowFetcher", "TopScan", "V1Payloads", "V2Payloads", "open_payloads"]

@@ -33,14 +33,8 @@ from nova_data.log_objects import (
     Scene,
 )
 from nova_data.sources.plausibility import MAX_SPEED_MPS, check_ego_track
+from nova_data.sources.waymo.columns import BOX, CAL, CAM, CAMERA_NAMES, INTRINSICS, LCAL, TOP
 from nova_data.sources.waymo.components import (
-    BOX,
-    CAL,
-    CAM,
-    CAMERA_NAMES,
-    INTRINSICS,
-    LCAL,
-    TOP,
     Segment,
     as_matrix,
     component_columns,

@@ -27,7 +27,7 @@ from nova_data.formats.protobuf_wire import double_field as _double
 from nova_data.formats.protobuf_wire import fields_by_number as _fields
 from nova_data.formats.protobuf_wire import packed_doubles, packed_varints
 from nova_data.formats.tfrecord import iter_records
-from nova_data.sources.waymo.components import (
+from nova_data.sources.waymo.columns import (
     BOX,
     CAL,
     CAM,
@@ -38,7 +38,7 @@ from nova_data.sources.waymo.components import (
     TOP,
 )
 
-__all__ = ["V1Index", "camera_jpeg", "read_v1_index", "top_scan"]
+__all__ = ["V1Components", "V1Index", "camera_jpeg", "read_v1_index", "top_scan"]
 
 
 def _doubles(values: list) -> list[float]:
@@ -85,6 +85,27 @@ class V1Index:
 
     tables: dict[str, pa.Table]
     frames: dict[int, tuple[int, int]]
+
+
+class V1Components:
+    """A v1 segment's component tables (:class:`V1Index`), read like v2 Parquet files
+    (the component-table protocol of :mod:`nova_data.sources.waymo.components`)."""
+
+    def __init__(self, index: V1Index, path: Path, segment: str) -> None:
+        self.index, self.path, self.segment = index, path, segment
+
+    def where(self, component: str) -> Path | None:
+        return self.path
+
+    def names(self, component: str, *, required: bool) -> list[str] | None:
+        table = self.index.tables[component]
+        # A v1 frame without boxes is a frame with no labelled objects, not missing data.
+        if required and table.num_rows == 0 and component != "lidar_box":
+            raise SourceError(f"{self.path}: segment {self.segment} has no {component} data")
+        return table.schema.names
+
+    def read(self, component: str, columns: list[str]) -> pa.Table:
+        return self.index.tables[component].select(columns)
 
 
 def read_v1_index(path: Path, segment: str) -> V1Index:

@@ -22,11 +22,8 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from nova_data.dataset import ShardDataset, collate, remote_cache, to_tensors
-from nova_data.errors import ConfigError, ShardError
-from nova_data.features.goals import GOAL_MODES, GoalTokenizer
-from nova_data.goal_view import GoalView, shards_goal_mode
-from nova_data.model.balance import StartBalance, SteerBalance
-from nova_data.model.config import (
+from nova_data.drive.model.balance import StartBalance, SteerBalance
+from nova_data.drive.model.config import (
     LIGHT_CLASSES,
     LIGHT_SOURCES,
     LR_SCHEDULES,
@@ -36,23 +33,26 @@ from nova_data.model.config import (
     ModelConfig,
     apply_ablation,
 )
-from nova_data.model.light_labels import FolderTagged, LightLabels, inverse_sqrt_class_weights
-from nova_data.model.losses import (
+from nova_data.drive.model.light_labels import FolderTagged, LightLabels, inverse_sqrt_class_weights
+from nova_data.drive.model.losses import (
     LossWeights,
     coded_actions,
     light_loss,
     target_actions,
     total_loss,
 )
-from nova_data.model.novadrive import NovaDrive
-from nova_data.model.run_files import (
+from nova_data.drive.model.novadrive import NovaDrive
+from nova_data.drive.model.run_files import (
     load_init_weights,
     load_weights,
     open_metrics,
     read_checkpoint,
     save_checkpoint,
 )
-from nova_data.model.validation import evaluate, to_device
+from nova_data.drive.model.validation import evaluate, to_device
+from nova_data.errors import ConfigError, ShardError
+from nova_data.features.goals import GOAL_MODES, GoalTokenizer
+from nova_data.goal_view import GoalView, shards_goal_mode
 
 __all__ = ["TrainConfig", "learning_rate", "model_config_for", "train"]
 
@@ -535,7 +535,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         metrics.write(json.dumps({"step": step, "final": True, **final}) + "\n")
         metrics.close()
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
-        from nova_data.model.plots import loss_curve
+        from nova_data.drive.model.plots import loss_curve
 
         loss_curve(out / "metrics.jsonl", out / "loss.png")
     return summary

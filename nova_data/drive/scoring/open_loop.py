@@ -1,7 +1,7 @@
 """Open-loop scoring on any shards: action errors, 1 s / 2 s trajectory L2, predicted-path
 collisions against the logged agents and drivable-area compliance, by split and scene;
 and the planning literature's L2 and collision rate at 1 / 2 / 3 s in both of its
-conventions (:mod:`nova_data.scoring.planning`, :func:`score_planning`).
+conventions (:mod:`nova_data.drive.scoring.planning`, :func:`score_planning`).
 
 Two kinds of prediction are scored the same way: the reference model's actions
 (:func:`score_open_loop`) and a vision-language model's text answers, parsed with the
@@ -20,16 +20,16 @@ import numpy as np
 import torch
 
 from nova_data.dataset import ShardDataset, collate, model_columns, to_tensors
-from nova_data.errors import ShardError
-from nova_data.model.config import ModelConfig
-from nova_data.model.safety import _sample, rollout_footprint
-from nova_data.scoring.planning import (
+from nova_data.drive.model.config import ModelConfig
+from nova_data.drive.model.safety import _sample, rollout_footprint
+from nova_data.drive.scoring.planning import (
     PLANNING_COLUMNS,
     held_action_plan,
     planning_records,
     reference_plans,
     score_plans,
 )
+from nova_data.errors import ShardError
 
 __all__ = ["score_open_loop", "score_planning", "score_text_answers"]
 
@@ -173,7 +173,7 @@ def score_open_loop(policy, root: Path, batch_size: int = 32, plans: Plans | Non
 def score_planning(
     root: Path, methods: dict[str, Plans], *, references: bool = True
 ) -> dict[str, dict]:
-    """The planning metrics (:func:`nova_data.scoring.planning.score_plans`) of each
+    """The planning metrics (:func:`nova_data.drive.scoring.planning.score_plans`) of each
     method's plans over the records at ``root``, after the reference rows (the logged
     future and constant velocity) when ``references``."""
     names = ShardDataset(root, transform=None, columns=["record_id"]).shards.contract.names

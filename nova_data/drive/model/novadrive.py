@@ -19,9 +19,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from nova_data.model.colour_pool import ColourPool
-from nova_data.model.config import FUTURE_UNIT_M, LIGHT_CLASSES, ModelConfig
-from nova_data.model.encoders import (
+from nova_data.drive.model.colour_pool import ColourPool
+from nova_data.drive.model.config import FUTURE_UNIT_M, LIGHT_CLASSES, ModelConfig
+from nova_data.drive.model.encoders import (
     DepthTokens,
     EgoHistory,
     GoalEmbedding,
@@ -30,7 +30,7 @@ from nova_data.model.encoders import (
     ViTEncoder,
     _layer,
 )
-from nova_data.model.light_reader import LightReader
+from nova_data.drive.model.light_reader import LightReader
 
 __all__ = ["NovaDrive"]
 

@@ -4,7 +4,7 @@ Each variant is trained into ``<out>/<variant>`` with the same data, preset, ste
 size, learning rate and seed (``full`` is the unablated model), then driven in the same
 closed-loop episodes. Table II reports each variant's SR and SPL and its SR difference
 from ``full`` with a paired bootstrap interval over episodes
-(:func:`nova_data.scoring.report.paired_delta`). A rerun resumes: finished trainings are
+(:func:`nova_data.drive.scoring.report.paired_delta`). A rerun resumes: finished trainings are
 not repeated (their checkpoints are at the step budget).
 
 Besides Table II's ablations, ``goal-command``, ``goal-intent`` and ``goal-route-text``
@@ -19,10 +19,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from nova_data.drive.model.config import VARIANTS
+from nova_data.drive.model.train import TrainConfig, train
+from nova_data.drive.scoring.closed_loop import MODEL_TOWN, score_run
 from nova_data.errors import ConfigError
-from nova_data.model.config import VARIANTS
-from nova_data.model.train import TrainConfig, train
-from nova_data.scoring.closed_loop import MODEL_TOWN, score_run
 from nova_data.town.config import TownConfig
 
 __all__ = ["GOAL_MODE_VARIANTS", "VARIANTS", "AblationConfig", "run_ablations"]

@@ -107,7 +107,7 @@ def light_hold_speed(
 
 
 class ModelDriver:
-    """A trained :class:`nova_data.model.inference.Policy` driving from rendered sensors.
+    """A trained :class:`nova_data.drive.model.inference.Policy` driving from rendered sensors.
     ``light_hold``: its speed goes through :func:`light_hold_speed`; ``events`` says when
     in the current episode the hold came on and went off ("T s: ..." lines, as the
     town's), and ``hold_steps`` counts the control steps at which it changed the speed."""
@@ -148,14 +148,14 @@ class ModelDriver:
         ``brake_override``: the safety monitor sets the speed to 0 when the 1 s rollout of
         the predicted action is flagged (the paper's safety override). ``light_hold``: the
         red-light hold (:func:`light_hold_speed`)."""
-        from nova_data.model.inference import Policy
+        from nova_data.drive.model.inference import Policy
 
         policy = Policy.load(run, brake_override=brake_override)
         from_run = (run, name, brake_override, light_hold)
         if name is None:
             name = cls.name + " + safety override" * brake_override
             name += " + red-light hold" * light_hold
-        from nova_data.model.run_files import run_record_config
+        from nova_data.drive.model.run_files import run_record_config
 
         record_cfg = RecordConfig.from_dict(run_record_config(Path(run)))
         driver = cls(policy, record_cfg, name, light_hold=light_hold)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from nova_data.model.encoders import standing
+from nova_data.drive.model.encoders import standing
 
 __all__ = ["START_MPS", "StartBalance", "SteerBalance", "stopped_steps"]
 

@@ -24,9 +24,9 @@ import torch
 from torch.utils.data import Dataset
 
 from nova_data.dataset import ShardDataset
+from nova_data.drive.model.config import LIGHT_CLASSES
 from nova_data.errors import ConfigError
 from nova_data.geometry.quaternion import rotation_from_quaternion, yaw_from_rotation
-from nova_data.model.config import LIGHT_CLASSES
 
 __all__ = [
     "LIGHT_CLASSES",

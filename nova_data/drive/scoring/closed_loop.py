@@ -186,7 +186,7 @@ def score_run(
     ``brake_override`` drives it with the safety monitor's override on, ``light_hold``
     with the red-light hold (controllers.light_hold_speed); ``workers`` processes drive
     the episodes (:func:`run_episodes`)."""
-    from nova_data.scoring.controllers import ModelDriver
+    from nova_data.drive.scoring.controllers import ModelDriver
 
     driver = ModelDriver.from_run(run, name, brake_override=brake_override, light_hold=light_hold)
     results = run_episodes(

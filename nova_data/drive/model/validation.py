@@ -7,9 +7,9 @@ from collections.abc import Callable
 
 import torch
 
-from nova_data.model.config import LIGHT_CLASSES
-from nova_data.model.losses import LossWeights, total_loss
-from nova_data.model.novadrive import NovaDrive
+from nova_data.drive.model.config import LIGHT_CLASSES
+from nova_data.drive.model.losses import LossWeights, total_loss
+from nova_data.drive.model.novadrive import NovaDrive
 
 __all__ = ["evaluate", "to_device"]
 

@@ -179,8 +179,8 @@ def write_figures(
 
     ``seed``: the town the episodes were driven in (its drivable area is drawn).
     """
-    from nova_data.scoring.episode_mcap import write_episode_mcap
-    from nova_data.scoring.plots import episode_maps, spl_histogram
+    from nova_data.drive.scoring.episode_mcap import write_episode_mcap
+    from nova_data.drive.scoring.plots import episode_maps, spl_histogram
     from nova_data.town.config import TownConfig
     from nova_data.town.world import Town
 

@@ -15,10 +15,11 @@ import pickle
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from nova_data.engine import EngineConfig, limit_threads
+from nova_data.engine.config import EngineConfig
+from nova_data.engine.process import limit_threads
 from nova_data.errors import ConfigError
 
-__all__ = ["run_ray"]
+__all__ = ["run"]
 
 log = logging.getLogger(__name__)
 _WORKER: dict[str, Any] = {}
@@ -45,7 +46,7 @@ def _import_ray():
     return ray
 
 
-def run_ray(
+def run(
     setup: Callable[..., Any],
     setup_args: tuple,
     job: Callable[[Any, int], Any],

@@ -21,8 +21,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from nova_data.model.config import LIGHT_CLASSES
-from nova_data.model.encoders import shrink_image
+from nova_data.drive.model.config import LIGHT_CLASSES
+from nova_data.drive.model.encoders import shrink_image
 
 __all__ = ["LightReader"]
 

@@ -46,8 +46,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from nova_data.model.config import FUTURE_UNIT_M, SPEED_SPACES, SPEED_TARGETS
-from nova_data.model.safety import collision_penalty
+from nova_data.drive.model.config import FUTURE_UNIT_M, SPEED_SPACES, SPEED_TARGETS
+from nova_data.drive.model.safety import collision_penalty
 
 __all__ = [
     "LossWeights",

@@ -22,7 +22,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from nova_data.model.config import ModelConfig
+from nova_data.drive.model.config import ModelConfig
 
 __all__ = ["ColourPool"]
 

@@ -11,9 +11,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from nova_data.drive.model.config import EGO_STOPPED_MPS, ModelConfig
 from nova_data.errors import ConfigError
 from nova_data.features.goals import GoalTokenizer
-from nova_data.model.config import EGO_STOPPED_MPS, ModelConfig
 
 __all__ = [
     "DepthTokens",
