@@ -22,10 +22,11 @@ episode_workers_option = click.option(
 @click.command("score")
 @click.option(
     "--checkpoint",
-    "run",
+    "runs",
     type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
-    default=None,
-    help="Training run folder (config.json + checkpoint.pt). Without it only the reference rows.",
+    multiple=True,
+    help="Training run folder (config.json + checkpoint.pt); repeat it to score several in "
+    "the same episodes, each row named by its folder. Without it only the reference rows.",
 )
 @click.option(
     "--town", is_flag=True, help="Closed loop in held-out synthetic-town episodes (the default)."
@@ -90,7 +91,7 @@ episode_workers_option = click.option(
 @template_option
 @episode_workers_option
 def score_cmd(
-    run,
+    runs,
     town,
     data,
     episodes,
@@ -110,7 +111,9 @@ def score_cmd(
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards (of
     a checkpoint and / or of text answers)."""
     if data is not None:
-        _score_open_loop(run, data, predictions, template, out, baselines)
+        if town:
+            raise click.UsageError("--town scores closed loop, --data open loop: give one")
+        _score_open_loop(runs, data, predictions, template, out, baselines)
         return
     if predictions is not None or template is not None:
         raise click.UsageError("--predictions / --template score open loop: give --data SHARDS")
@@ -121,12 +124,9 @@ def score_cmd(
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []
     for flag, given in (("--safety-override", safety_override), ("--light-hold", light_hold)):
-        if given and run is None:
+        if given and not runs:
             raise click.UsageError(f"{flag} needs --checkpoint")
-    # Model rows as (brake override, red-light hold): the plain model, then each one asked.
-    variants = [] if run is None else [(False, False)]
-    variants += [(True, False)] * bool(run and safety_override)
-    variants += [(False, True)] * bool(run and light_hold)
+    variants = _model_variants(runs, safety_override, light_hold)
     with click.progressbar(length=len(controllers) + len(variants), label="scoring") as bar:
         for controller in controllers:
             results = run_episodes(
@@ -139,11 +139,12 @@ def score_cmd(
             )
             rows.append(summarize(results))
             bar.update(1)
-        for override, hold in variants:
+        for run, name, override, hold in variants:
             rows.append(
                 score_run(
                     run,
                     episodes,
+                    name=name,
                     seed=seed,
                     max_episode_s=max_episode_s,
                     brake_override=override,
@@ -162,7 +163,38 @@ def score_cmd(
         click.echo(line)
 
 
-def _score_open_loop(run, data, predictions, template, out, baselines) -> None:
+def _model_variants(runs, safety_override: bool, light_hold: bool) -> list[tuple]:
+    """The model rows: (run, row name, brake override, red-light hold) for each run, plain
+    then with each option asked. With one run the rows keep the driver's own names (and the
+    hold needs its light head); with several each is named by its folder and the hold
+    applies to those with a light head."""
+    if len(runs) == 1:
+        return (
+            [(runs[0], None, False, False)]
+            + [(runs[0], None, True, False)] * bool(safety_override)
+            + [(runs[0], None, False, True)] * bool(light_hold)
+        )
+    names = [run.name for run in runs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise click.UsageError(f"--checkpoint: rows are named by folder, and {twice} repeat")
+    variants = []
+    for run in runs:
+        model = json.loads((run / "config.json").read_text())["model"]
+        name = f"model ({run.name})"
+        variants.append((run, name, False, False))
+        if safety_override:
+            variants.append((run, f"{name} + safety override", True, False))
+        if light_hold and model.get("light_head"):
+            variants.append((run, f"{name} + red-light hold", False, True))
+        elif light_hold:
+            click.echo(f"{run}: no light head, scored without the red-light hold", err=True)
+    if light_hold and not any(hold for *_, hold in variants):
+        raise click.UsageError("--light-hold: none of the checkpoints has a light head")
+    return variants
+
+
+def _score_open_loop(runs, data, predictions, template, out, baselines) -> None:
     """Open loop: the model's actions (--checkpoint) and / or text answers (--predictions),
     each into its own JSON and one Markdown table of both; then the planning metrics of
     every method and the reference rows in both conventions (open_loop_planning.json)."""
@@ -172,7 +204,7 @@ def _score_open_loop(run, data, predictions, template, out, baselines) -> None:
         score_text_answers,
     )
 
-    if run is None and predictions is None and not baselines:
+    if not runs and predictions is None and not baselines:
         raise click.UsageError(
             "open-loop scoring (--data) needs --checkpoint, --predictions or --baselines"
         )
@@ -180,13 +212,14 @@ def _score_open_loop(run, data, predictions, template, out, baselines) -> None:
         raise click.UsageError("--template is the answers' format: it needs --predictions")
     out.mkdir(parents=True, exist_ok=True)
     rows, plans = {}, {}
-    if run is not None:
+    for run in runs:
         from nova_data.drive.model.inference import Policy
 
         name = f"model ({run.name})"
         plans[name] = {}
         result = score_open_loop(Policy.load(run), data, plans=plans[name])
-        (out / "open_loop.json").write_text(json.dumps(result, indent=1))
+        suffix = "" if len(runs) == 1 else f"_{run.name}"
+        (out / f"open_loop{suffix}.json").write_text(json.dumps(result, indent=1))
         rows[name] = result["all"]
     if predictions is not None:
         name = f"text answers ({predictions.name})"

@@ -146,6 +146,14 @@ from nova_data.features.goals import GOAL_MODES
     "(docs/goal-prompt.md).",
 )
 @click.option(
+    "--log-every",
+    type=click.IntRange(min=1),
+    default=10,
+    show_default=True,
+    help="Without a terminal (a log file, CI): print the loss every this many steps (and "
+    "at the last); on a terminal a progress bar shows every step.",
+)
+@click.option(
     "--train-added-only",
     is_flag=True,
     help="With --init: train only the parts this run adds (a head, the pool); the init "
@@ -179,9 +187,10 @@ def train_cmd(
     light_from,
     goal_mode,
     train_added_only,
+    log_every,
 ) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
-    from nova_data.drive.model.train import TrainConfig, train
+    from nova_data.drive.model.train import TrainConfig
 
     try:  # a bad combination of options is the user's to fix: a message, not a traceback
         cfg = TrainConfig(
@@ -215,19 +224,37 @@ def train_cmd(
         )
     except NovaDataError as exc:
         raise click.ClickException(str(exc)) from exc
-    with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
-
-        def progress(row: dict) -> None:
-            bar.length = row["total_steps"]
-            bar.label = f"train loss {row['loss']:.4f} ({row['samples_per_s']:.1f} samples/s)"
-            bar.update(1)
-
-        try:
-            summary = train(cfg, progress)
-        except NovaDataError as exc:
-            raise click.ClickException(str(exc)) from exc
+    try:
+        summary = _train_with_progress(cfg, log_every)
+    except NovaDataError as exc:
+        raise click.ClickException(str(exc)) from exc
     click.echo(
         f"steps {summary['steps']}; val action MSE {summary['model_val_action_mse']:.5f} "
         f"vs constant baseline {summary['constant_baseline_val_action_mse']:.5f} (validated on the "
         f"{summary['validated_on']}); run in {out}"
     )
+
+
+def _train_with_progress(cfg, log_every: int) -> dict:
+    """``train(cfg)`` with its progress on stderr: a bar on a terminal, else one line every
+    ``log_every`` steps and at the last."""
+    from nova_data.drive.model.train import train
+
+    def line(row: dict) -> str:
+        return f"train loss {row['loss']:.4f} ({row['samples_per_s']:.1f} samples/s)"
+
+    if not sys.stderr.isatty():
+
+        def every(row: dict) -> None:
+            if row["step"] % log_every == 0 or row["step"] == row["total_steps"]:
+                click.echo(f"step {row['step']}/{row['total_steps']}: {line(row)}", err=True)
+
+        return train(cfg, every)
+    with click.progressbar(length=1, label="train", file=sys.stderr, show_eta=True) as bar:
+
+        def progress(row: dict) -> None:
+            bar.length = row["total_steps"]
+            bar.label = line(row)
+            bar.update(1)
+
+        return train(cfg, progress)

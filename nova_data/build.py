@@ -290,6 +290,15 @@ class _SceneSummary:
             yield record
 
 
+def _shard_metadata(cfg: BuildConfig) -> dict[str, str]:
+    """The key-value metadata every part and shard of a build carries."""
+    return {
+        "nova_data.map_layers": json.dumps(list(cfg.record.map.layers)),
+        "nova_data.v_max_mps": str(cfg.record.motion.v_max_mps),
+        "nova_data.config_hash": cfg.config_hash,
+    }
+
+
 def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     cfg: BuildConfig = ctx["cfg"]
     name = ctx["names"][index]
@@ -320,11 +329,7 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
         scene = source.load(name, sweeps=cfg.sweeps)
         if not scene.frames:
             raise SourceError(f"scene {name}: no key frames")
-        meta = {
-            "nova_data.map_layers": json.dumps(list(cfg.record.map.layers)),
-            "nova_data.v_max_mps": str(cfg.record.motion.v_max_mps),
-            "nova_data.config_hash": cfg.config_hash,
-        }
+        meta = _shard_metadata(cfg)
         # Records stream into the part one row group at a time: a worker holds one frame's
         # sensor data and one row group, however long the scene (Waymo: 200 frames).
         part = write_parquet_shard(
@@ -458,11 +463,7 @@ def _build(
     digest = parts_digest(ok, settings)
     shards = _reuse(store, digest)
     if shards is None:
-        meta = {
-            "nova_data.map_layers": json.dumps(list(cfg.record.map.layers)),
-            "nova_data.v_max_mps": str(cfg.record.motion.v_max_mps),
-            "nova_data.config_hash": cfg.config_hash,
-        }
+        meta = _shard_metadata(cfg)
         shards = pack(
             store,
             ok,

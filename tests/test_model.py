@@ -373,6 +373,14 @@ def test_balance_steer_option_trains_and_is_recorded(built_dataset, tmp_path):
     assert bad.exit_code != 0 and "balance-steer" in bad.output
 
 
+def test_without_a_terminal_the_loss_is_logged_every_n_steps(built_dataset, tmp_path):
+    args = ["train", "--data", str(built_dataset), "--out", str(tmp_path / "r"), "--steps", "5"]
+    result = CliRunner().invoke(cli, [*args, "--batch-size", "4", "--log-every", "2"])
+    assert result.exit_code == 0, result.output
+    logged = [line.split(":")[0] for line in result.stderr.splitlines() if line.startswith("step")]
+    assert logged == ["step 2/5", "step 4/5", "step 5/5"]  # and the last
+
+
 def test_ego_history_token_sees_only_how_long_the_ego_has_stood_still():
     torch.manual_seed(0)
     model = NovaDrive(replace(PRESETS["tiny"], ego_history=True)).eval()

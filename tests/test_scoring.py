@@ -166,6 +166,25 @@ def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
     ]
     assert all(r["episodes_detail"][0]["time_s"] <= 2.0 + 0.1 + 1e-6 for r in rows)
     assert all(r["episodes_detail"][0]["episode"] == 1 for r in rows)
+    # Several checkpoints in the same episodes: one row each, named by its folder.
+    import shutil
+
+    second = tmp_path / "second"
+    shutil.copytree(run, second)
+    args = ["score", "--checkpoint", str(run), "--checkpoint", str(second), "--town"]
+    args += ["--episodes", "1", "--no-baselines", "--max-episode-s", "2", "--no-plots"]
+    result = CliRunner().invoke(cli, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    rows = json.loads((out / "table1.json").read_text())
+    assert [r["method"] for r in rows] == ["model (run)", "model (second)"]
+    drives = [
+        [{k: v for k, v in e.items() if k != "method"} for e in r["episodes_detail"]] for r in rows
+    ]
+    assert drives[0] == drives[1]  # the same weights drive the same episode alike
+    same = CliRunner().invoke(cli, ["score", "--checkpoint", str(run), "--checkpoint", str(run)])
+    assert same.exit_code == 2 and "repeat" in same.output
+    both = CliRunner().invoke(cli, ["score", "--town", "--data", str(built_dataset)])
+    assert both.exit_code == 2 and "give one" in both.output
     # Two worker processes load the model from the run folder and drive the same episodes.
     args = ["score", "--checkpoint", str(run), "--town", "--episodes", "2", "--no-baselines"]
     args += ["--max-episode-s", "2", "--no-plots"]

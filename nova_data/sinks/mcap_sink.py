@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import base64
 import io
-import json
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -22,11 +21,11 @@ import cv2
 import numpy as np
 import pyarrow as pa
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 
 from nova_data.contract import Contract, arrow_schema, records_to_table
 from nova_data.errors import ShardError
-from nova_data.sinks.foxglove_schemas import SCHEMAS, schema_bytes
+from nova_data.sinks.foxglove_mcap import FoxgloveMcapWriter
+from nova_data.sinks.foxglove_schemas import SCHEMAS
 from nova_data.sinks.parquet import ShardInfo, describe_local
 from nova_data.store import Store
 
@@ -215,30 +214,26 @@ def write_mcap_shard(
     rows = 0
     with store.writing(rel) as tmp:
         with open(tmp, "wb") as fh:
-            writer = Writer(fh, compression=CompressionType.ZSTD)
-            writer.start(profile="", library="nova-data")
-            ids = {
-                name: writer.register_schema(name, "jsonschema", schema_bytes(name))
-                for name in SCHEMAS
-            }
-            channels = {
-                topic: writer.register_channel(topic, "json", ids[name])
-                for topic, name in _TOPICS.items()
-            }
-            record_channel = writer.register_channel(
+            out = FoxgloveMcapWriter(fh, "nova-data")
+            # Every schema, then every channel, before the first message: a reader sees
+            # the same header whatever the records hold.
+            for name in SCHEMAS:
+                out.schema(name)
+            for topic, name in _TOPICS.items():
+                out.channel(topic, name)
+            record_channel = out.writer.register_channel(
                 RECORD_TOPIC, RECORD_ENCODING, 0, {"contract_version": str(contract.version)}
             )
             for seq, rec in enumerate(records):
                 t_ns = int(rec["timestamp_us"]) * 1000
                 for topic, msg in _frame_messages(rec):
-                    data = json.dumps(msg, sort_keys=True).encode()
-                    writer.add_message(channels[topic], t_ns, data, t_ns, seq)
+                    out.add_json(topic, _TOPICS[topic], t_ns, msg, seq, sort_keys=True)
                 sink = io.BytesIO()
                 with pa.ipc.new_stream(sink, schema) as ipc:
                     ipc.write_table(records_to_table([rec], contract, dims, metadata))
-                writer.add_message(record_channel, t_ns, sink.getvalue(), t_ns, seq)
+                out.writer.add_message(record_channel, t_ns, sink.getvalue(), t_ns, seq)
                 rows += 1
-            writer.finish()
+            out.finish()
         return describe_local(tmp, rel, rows, 0)
 
 

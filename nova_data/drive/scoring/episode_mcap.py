@@ -10,14 +10,11 @@ episode, reason, SPL).
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
 
-from mcap.writer import CompressionType, Writer
-
-from nova_data.sinks.foxglove_schemas import schema_bytes
+from nova_data.sinks.foxglove_mcap import FoxgloveMcapWriter
 
 __all__ = ["EPISODE_SPACING_S", "write_episode_mcap"]
 
@@ -100,20 +97,10 @@ def write_episode_mcap(rows: list[dict], path: Path) -> int:
     messages.sort(key=lambda m: (m[0], m[1]))
     schema_of = {"/tf": "foxglove.FrameTransform", "/outcome": "foxglove.Log"}
     with open(tmp, "wb") as fh:
-        writer = Writer(fh, compression=CompressionType.ZSTD)
-        writer.start(profile="", library="nova-data score")
-        schema_ids: dict[str, int] = {}
-        channels: dict[str, int] = {}
+        out = FoxgloveMcapWriter(fh, "nova-data score")
         for seq, (t_s, topic, msg) in enumerate(messages):
-            if topic not in channels:
-                name = schema_of.get(topic, "foxglove.PosesInFrame")
-                if name not in schema_ids:
-                    schema_ids[name] = writer.register_schema(
-                        name, "jsonschema", schema_bytes(name)
-                    )
-                channels[topic] = writer.register_channel(topic, "json", schema_ids[name])
-            t_ns = round(t_s * 1e9)
-            writer.add_message(channels[topic], t_ns, json.dumps(msg).encode(), t_ns, seq)
-        writer.finish()
+            schema = schema_of.get(topic, "foxglove.PosesInFrame")
+            out.add_json(topic, schema, round(t_s * 1e9), msg, seq)
+        out.finish()
     tmp.replace(path)
     return len(messages)
