@@ -216,9 +216,8 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     type=click.Choice(["stop-sign", "traffic-light"]),
     default="stop-sign",
     show_default=True,
-    help="Synthetic default: what controls 3-way junctions (traffic-light: a training "
-    "town where most routes meet a light; it did not raise the tiny model's SR: "
-    "docs/experiments/scoring-studies.md).",
+    help="Synthetic default: what controls 3-way junctions (traffic-light: most routes "
+    "then meet a light).",
 )
 @click.option(
     "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."

@@ -13,8 +13,8 @@ and the action reads ``<act>`` after attention over ~600 tokens; a lamp that dec
 stop from a handful of training frames (docs/experiments/scoring-studies.md: the tiny model never
 learnt the colour) is a small, bright, saturated blob, which a max-pooled convolution picks up
 wherever in its cell it is. The grid keeps where it is roughly (a light hangs above the
-horizon, a red car stands on the road). Measured in the town (docs/experiments/scoring-studies.md,
-"A max-pooled colour feature"): it did not make the tiny model read the light.
+horizon, a red car stands on the road). What it did in the town is a study
+(docs/experiments/scoring-studies.md, "A max-pooled colour feature").
 """
 
 from __future__ import annotations

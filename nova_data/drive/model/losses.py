@@ -10,9 +10,8 @@ the model's future head (:func:`future_loss`): the expert's path over the record
 steps (4 s in the town's records). The action is one speed 0.5 s ahead, and at 25 m from a
 light it is nearly the same whether the light is red or green; the path 4 s ahead is not
 (it stops at the line, or crosses the junction), so that loss rewards the encoders for
-what decides the stop well before the next step's speed shows it. Measured in the town
-(docs/experiments/scoring-studies.md, "The expert's 4 s path as a second target"): it did not teach
-the colour.
+what decides the stop well before the next step's speed shows it (its effect in the town:
+docs/experiments/scoring-studies.md, "The expert's 4 s path as a second target").
 
 ``light`` (0 by default; ``nova-data train --light-loss W``) weighs the cross-entropy of
 the model's light head against the town's light state ahead (:func:`light_loss`,
