@@ -209,6 +209,30 @@ def test_expert_answers_score_zero_action_error_and_bad_answers_are_counted(shar
     assert res["malformed_lines"] == 2 and res["unknown_ids"] == 1
 
 
+def test_answers_with_waypoints_are_planned_by_them(shards, tmp_path):
+    """Expert answers stating the waypoints (export --waypoints): their plan is the logged
+    future to the printed 0.01 m, so the planning L2 is at most half a hundredth per axis;
+    without waypoints the same answers are planned by their action held."""
+    from nova_data.drive.scoring.open_loop import score_planning
+
+    pairs = _answers(_export(shards, tmp_path / "wp", "llava", waypoints=True))
+    expert = tmp_path / "wp.jsonl"
+    expert.write_text("".join(json.dumps({"id": i, "answer": a}) + "\n" for i, a in pairs))
+    plans: dict = {}
+    score_text_answers(shards, expert, plans=plans)
+    assert len(plans) == len(pairs)
+    m = score_planning(shards, {"answers": plans}, references=False)["answers"]["all"]
+    for convention in ("stp3", "uniad"):
+        assert 0 <= m[convention]["l2_1s_m"] <= 0.005 * 2**0.5 + 1e-6
+    held: dict = {}
+    plain = tmp_path / "plain.jsonl"
+    pairs = _answers(_export(shards, tmp_path / "plain", "llava"))
+    plain.write_text("".join(json.dumps({"id": i, "answer": a}) + "\n" for i, a in pairs))
+    score_text_answers(shards, plain, plans=held)
+    m = score_planning(shards, {"held": held}, references=False)["held"]["all"]
+    assert m["uniad"]["l2_1s_m"] > 0.005 * 2**0.5  # an action held is not the path
+
+
 def test_score_cli_prints_one_table_and_the_answer_counts(shards, tmp_path):
     pairs = _answers(_export(shards, tmp_path / "cli", "llava"))
     preds = tmp_path / "p.jsonl"

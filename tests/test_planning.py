@@ -191,3 +191,15 @@ def test_score_data_prints_both_conventions_with_the_reference_rows(built_datase
     # Nothing to score is a usage error, not an empty table.
     bare = CliRunner().invoke(cli, ["score", "--data", str(built_dataset), "--no-baselines"])
     assert bare.exit_code == 2 and "--baselines" in bare.output
+
+
+def test_a_waypoint_plan_heads_along_each_step_and_keeps_it_when_standing():
+    from nova_data.drive.scoring.planning import waypoint_plan
+
+    plan = waypoint_plan([(1.0, 0.0), (1.0, 1.0), (1.0, 1.0), (0.0, 1.0)])
+    assert plan[:, :2].tolist() == [[1, 0], [1, 1], [1, 1], [0, 1]]
+    assert plan[:, 2] == pytest.approx([0.0, math.pi / 2, math.pi / 2, math.pi])
+    # Fewer waypoints than future steps: the steps after them are not scored.
+    recs = _drive()
+    m = score_plans(recs, {recs[0].record_id: waypoint_plan([(5.0, 0.0), (10.0, 0.0)])}, STEP_S)
+    assert m["all"]["uniad"]["l2_1s_m"] == 0.0 and m["all"]["uniad"]["records_2s"] == 0

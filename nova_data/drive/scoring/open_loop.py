@@ -28,6 +28,7 @@ from nova_data.drive.scoring.planning import (
     planning_records,
     reference_plans,
     score_plans,
+    waypoint_plan,
 )
 from nova_data.errors import ShardError
 
@@ -231,7 +232,9 @@ def score_text_answers(
     export states it (the label at the template's printed precision); the rollout
     metrics use the reference model's wheelbase. ``answers`` counts every record without
     an answer, every answer that does not parse and every id the dataset does not have.
-    ``plans``, when given, receives the held-action plan of each parsed answer."""
+    ``plans``, when given, receives each parsed answer's plan: its waypoints when it
+    states them (:func:`nova_data.drive.scoring.planning.waypoint_plan`), else its action
+    held."""
     from nova_data.export.conversation import load_template, parse_answer, stated_action
 
     tmpl = load_template(template)
@@ -241,7 +244,7 @@ def score_text_answers(
     step_s = _step_s(ds)
     rows, seen, unparseable = [], set(), 0
     for raw in _batches(ds, batch_size):
-        kept, steer, speed = [], [], []
+        kept, steer, speed, routes = [], [], [], []
         for rec in raw:
             rid = rec["record_id"]
             if rid not in answers:
@@ -256,6 +259,7 @@ def score_text_answers(
             kept.append(rec)
             steer.append(parsed.steer_rad)
             speed.append(parsed.speed_mps)
+            routes.append(parsed.waypoints)
         if not kept:
             continue
         batch = collate([to_tensors(r) for r in kept])
@@ -270,6 +274,10 @@ def score_text_answers(
             list(zip(steer, speed)),
         )
         _add_plans(plans, kept, steer, speed, wheelbase, step_s)
+        if plans is not None:  # an answer that states waypoints is planned by them
+            for rec, points in zip(kept, routes):
+                if points:
+                    plans[rec["record_id"]] = waypoint_plan(points)
     answered = len(seen)
     result = _summary(rows)
     result["answers"] = {

@@ -44,6 +44,7 @@ __all__ = [
     "planning_records",
     "reference_plans",
     "score_plans",
+    "waypoint_plan",
 ]
 
 HORIZONS_S = (1.0, 2.0, 3.0)
@@ -278,6 +279,22 @@ def held_action_plan(
         steps=steps * sub,
     )
     return states[sub::sub]
+
+
+def waypoint_plan(points: Sequence[tuple[float, float]]) -> NDArray[np.float64]:
+    """(N, 3) plan of stated (x, y) waypoints at the record's future steps (a text answer's):
+    the heading of each step is that of its displacement from the previous point (the
+    origin before the first), the previous heading where the point does not move. Steps
+    past the last waypoint are not scored."""
+    xy = np.asarray(points, np.float64).reshape(-1, 2)
+    yaw = np.zeros(len(xy))
+    prev, heading = np.zeros(2), 0.0
+    for k, point in enumerate(xy):
+        d = point - prev
+        if np.hypot(*d) > 1e-6:
+            heading = math.atan2(d[1], d[0])
+        yaw[k], prev = heading, point
+    return np.column_stack([xy, yaw])
 
 
 def reference_plans(
