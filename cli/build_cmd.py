@@ -64,9 +64,10 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 @click.command("build-shards")
 @click.option(
     "--source",
-    type=click.Choice(["nuscenes", "waymo", "town"]),
+    type=click.Choice(["nuscenes", "waymo", "waymo-e2e", "town"]),
     default=None,
-    help="Input kind [default: nuscenes with --root, else the synthetic town].",
+    help="Input kind: nuscenes, waymo (perception v2 / v1), waymo-e2e (end-to-end driving "
+    "TFRecords) or town [default: nuscenes with --root, else the synthetic town].",
 )
 @click.option(
     "--root",
@@ -153,7 +154,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     type=NonEmptyPath(path_type=Path, file_okay=False),
     default=None,
     help="nuScenes: folder of the cached table index and parsed maps, shared by every "
-    "build of a dataroot "
+    "build of a dataroot (waymo-e2e: of the shard index) "
     "[default: $XDG_CACHE_HOME/nova-data, else ~/.cache/nova-data].",
 )
 @click.option(

@@ -107,6 +107,21 @@ def _size(text: str) -> tuple[int, int]:
     "calibrations, or Waymo's five.",
 )
 @click.option(
+    "--e2e-split",
+    type=click.Choice(["training", "validation", "testing"]),
+    default="validation",
+    show_default=True,
+    help="waymo-e2e: the split written (validation carries rated trajectories, testing no future).",
+)
+@click.option(
+    "--e2e-traps/--no-e2e-traps",
+    default=True,
+    show_default=True,
+    help="waymo-e2e: reproduce the release's known problems (shuffled shards, zero "
+    "timestamps, calibrations out of order and changing, indices past 0, short and "
+    "missing ratings, differing lengths: docs/sources-waymo-e2e.md).",
+)
+@click.option(
     "--workers",
     type=click.IntRange(min=1),
     default=os.cpu_count() or 1,
@@ -126,6 +141,8 @@ def synth(
     image_size,
     camera_hz,
     cameras,
+    e2e_split,
+    e2e_traps,
     workers,
 ) -> None:
     """Drive the synthetic town and write the logs in a real dataset format."""
@@ -151,7 +168,15 @@ def synth(
                 last[0] = done
 
             path = synthesize(
-                fmt, out, config, seed=seed, scenes=scenes, workers=workers, progress=progress
+                fmt,
+                out,
+                config,
+                seed=seed,
+                scenes=scenes,
+                workers=workers,
+                progress=progress,
+                split=e2e_split,
+                traps=e2e_traps,
             )
     except NovaDataError as exc:
         raise click.ClickException(str(exc)) from exc

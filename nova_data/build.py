@@ -45,6 +45,7 @@ MANIFEST = "manifest.json"
 SPLITS = ("train", "val", "test")
 SPLIT_BY = ("official", "log-hash")
 WAYMO_SPLITS = {"training": "train", "validation": "val", "testing": "test"}  # Waymo's own folders
+SOURCES = ("town", "nuscenes", "waymo", "waymo-e2e")
 
 
 @dataclass(frozen=True)
@@ -93,9 +94,9 @@ class BuildConfig:
     max_speed_mps: float = MAX_SPEED_MPS
 
     def __post_init__(self) -> None:
-        if self.source not in ("nuscenes", "waymo", "town"):
-            raise ConfigError(f"source: {self.source!r} is not nuscenes, waymo or town")
-        if self.source in ("nuscenes", "waymo") and self.root is None:
+        if self.source not in SOURCES:
+            raise ConfigError(f"source: {self.source!r} is not one of {list(SOURCES)}")
+        if self.source != "town" and self.root is None:
             raise ConfigError(f"source {self.source} needs --root (the dataset root)")
         if self.format not in ("parquet", "mcap", "both"):
             raise ConfigError(f"format: {self.format!r} is not parquet, mcap or both")
@@ -110,7 +111,8 @@ class BuildConfig:
         if self.split_by not in SPLIT_BY:
             raise ConfigError(f"split_by: {self.split_by!r} is not one of {list(SPLIT_BY)}")
         if self.camera is None:
-            object.__setattr__(self, "camera", "FRONT" if self.source == "waymo" else "CAM_FRONT")
+            camera = "FRONT" if self.source in ("waymo", "waymo-e2e") else "CAM_FRONT"
+            object.__setattr__(self, "camera", camera)
         if self.version is None:
             from nova_data.town.nuscenes_export import town_version
 
@@ -165,7 +167,7 @@ def split_of_scene(
         folder = log_rec.get("split", "")
         if folder in WAYMO_SPLITS:
             return WAYMO_SPLITS[folder], f"waymo:{folder}"
-        if cfg.source != "waymo":
+        if cfg.source in ("nuscenes", "town"):
             listed = official_split(name, cfg.version)
             if listed is not None:
                 return OFFICIAL_ROLE[listed], f"official:{listed}"
@@ -192,7 +194,7 @@ def _read_split_file(path: Path | None) -> dict[str, str]:
 
 
 def _dataroot(cfg: BuildConfig, store: Store) -> Path:
-    if cfg.source in ("nuscenes", "waymo"):
+    if cfg.source != "town":
         return Path(cfg.root)
     from nova_data.town.config import DRIVE_REVISION, build_town_config
     from nova_data.town.nuscenes_export import export_nuscenes
@@ -235,7 +237,14 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
 
 
 def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
-    if cfg.source == "waymo":
+    source: Source
+    if cfg.source == "waymo-e2e":
+        from nova_data.sources.waymo_e2e.source import WaymoE2ESource
+
+        source = WaymoE2ESource(
+            root, camera=cfg.camera, index_cache=cfg.index_cache, max_speed_mps=cfg.max_speed_mps
+        )
+    elif cfg.source == "waymo":
         from nova_data.sources.waymo.source import WaymoSource
 
         source = WaymoSource(
@@ -389,7 +398,8 @@ def _failure(name: str, exc: Exception, scene, frames_done: int) -> dict[str, st
         at = "loading the scene"
     elif frames_done < len(scene.frames):
         frame = scene.frames[frames_done]
-        files = [str(p) for p in (frame.camera.image_path, frame.lidar.source_path) if p]
+        lidar_path = frame.lidar.source_path if frame.lidar is not None else None
+        files = [str(p) for p in (frame.camera.image_path, lidar_path) if p]
         at = f"frame {frame.index} (token {frame.token}; {', '.join(files) or 'in memory'})"
     else:
         at = "writing the scene's part"

@@ -117,6 +117,8 @@ def records_from_dataset(
     contract = load_contract(manifest["schema_version"])
     found = []
     for shard in manifest["shards"]:
+        if shard.get("format", "parquet") != "parquet":
+            continue  # the MCAP mirror of --format both holds the same records
         path = Path(root) / shard["path"]
         try:
             table = pq.read_table(path)

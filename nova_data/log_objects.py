@@ -29,6 +29,7 @@ __all__ = [
     "EgoPose",
     "Frame",
     "LidarSweep",
+    "PlanLabels",
     "PoseTrack",
     "Scene",
     "VectorMap",
@@ -453,6 +454,54 @@ class VectorMap:
 
 
 @dataclass(frozen=True)
+class PlanLabels:
+    """What an end-to-end planning dataset states about a frame besides its sensors
+    (WOD-E2E), ego frame at the frame's time (x forward, y left, rear axle, m).
+
+    Attributes:
+        name: the frame's name in the source (WOD-E2E ``<sequence id>-<frame index>``).
+        future_xy: (20, 2) float64 the logged future at 4 Hz from 0.25 s, or None (test).
+        rated_xy: (3, 20, 2) float64 rated candidate futures, made exactly 3 and 20 points
+            by the published rule (:mod:`nova_data.features.rater_feedback`), or None when
+            the frame has no valid rating.
+        rated_scores: (3,) float64 their scores (0-10), or None.
+        rated_points: (3,) int64 points each candidate had in the source (0: a copy of the
+            last candidate, made to reach 3), or None.
+        rated_entries: preference entries in the source, placeholders (score -1) included.
+        speed_mps: the speed at the frame as the source states it (norm of the last past
+            velocity), or None.
+    """
+
+    name: str
+    future_xy: NDArray[np.float64] | None = None
+    rated_xy: NDArray[np.float64] | None = None
+    rated_scores: NDArray[np.float64] | None = None
+    rated_points: NDArray[np.int64] | None = None
+    rated_entries: int = 0
+    speed_mps: float | None = None
+
+    def __post_init__(self) -> None:
+        owner = f"PlanLabels({self.name})"
+        if self.future_xy is not None:
+            fut = _frozen_array(owner, "future_xy", self.future_xy, np.float64, (20, 2))
+            object.__setattr__(self, "future_xy", fut)
+        rated = (self.rated_xy, self.rated_scores, self.rated_points)
+        if any(v is not None for v in rated) and any(v is None for v in rated):
+            raise SourceError(f"{owner}: rated_xy, rated_scores and rated_points go together")
+        if self.rated_xy is not None:
+            xy = _frozen_array(owner, "rated_xy", self.rated_xy, np.float64, (3, 20, 2))
+            sc = _frozen_array(owner, "rated_scores", self.rated_scores, np.float64, (3,))
+            pts = _frozen_array(owner, "rated_points", self.rated_points, np.int64, (3,))
+            if np.any(sc < 0) or np.any(sc > 10):
+                raise SourceError(f"{owner}.rated_scores: outside 0-10: {sc.tolist()}")
+            for name, value in (("rated_xy", xy), ("rated_scores", sc), ("rated_points", pts)):
+                object.__setattr__(self, name, value)
+        _check_int(owner, "rated_entries", self.rated_entries)
+        if self.speed_mps is not None and not (np.isfinite(self.speed_mps) and self.speed_mps >= 0):
+            raise SourceError(f"{owner}.speed_mps: {self.speed_mps} is not a speed")
+
+
+@dataclass(frozen=True)
 class Frame:
     """One key frame: the sensors and context a record is built from.
 
@@ -462,9 +511,15 @@ class Frame:
         token: source token (nuScenes sample token, Waymo frame id).
         ego_pose: ego pose at ``timestamp_us``.
         camera: the front camera.
-        lidar: the top LiDAR sweep (optionally accumulated).
+        lidar: the top LiDAR sweep (optionally accumulated), or None when the source has
+            no LiDAR (records then say ``depth_available = false``).
         agents: other road users at ``timestamp_us``.
         can: CAN signals, or None when the source has none.
+        agents_labelled: whether the source labels other road users (False: ``agents``
+            is empty because nothing was labelled, not because the road is).
+        intent: the routing intent the source states (EgoIntent value), or None to
+            derive it from the route.
+        plan: end-to-end planning labels (WOD-E2E), or None.
     """
 
     index: int
@@ -472,13 +527,18 @@ class Frame:
     token: str
     ego_pose: EgoPose
     camera: CameraFrame
-    lidar: LidarSweep
+    lidar: LidarSweep | None
     agents: tuple[AgentBox, ...] = ()
     can: CanState | None = None
+    agents_labelled: bool = True
+    intent: int | None = None
+    plan: PlanLabels | None = None
 
     def __post_init__(self) -> None:
         _check_int(f"Frame({self.token})", "index", self.index)
         _check_int(f"Frame({self.token})", "timestamp_us", self.timestamp_us)
+        if self.intent is not None and self.intent not in (0, 1, 2, 3):
+            raise SourceError(f"Frame({self.token}).intent: {self.intent} is not 0-3")
 
 
 @dataclass(frozen=True)
@@ -497,6 +557,8 @@ class Scene:
         ego_dimensions_m: the vehicle's box: length, width and rear overhang (rear
             bumper to rear axle, the ego origin), m.
         source_root: dataset root the paths are relative to.
+        scenario_cluster: the scenario class the source files the scene under (WOD-E2E
+            validation: Construction, Cyclist, ...), or None.
     """
 
     dataset: str
@@ -509,6 +571,7 @@ class Scene:
     wheelbase_m: float
     ego_dimensions_m: tuple[float, float, float]
     source_root: Path | None = None
+    scenario_cluster: str | None = None
 
     def __post_init__(self) -> None:
         times = [f.timestamp_us for f in self.frames]

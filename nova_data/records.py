@@ -47,9 +47,15 @@ from nova_data.features.motion import (
 )
 from nova_data.features.route_goal import RouteTurns, route_turns
 from nova_data.geometry import SE3, intrinsics_after_resize
-from nova_data.log_objects import Frame, Scene
+from nova_data.log_objects import Frame, PlanLabels, Scene
 
-__all__ = ["RecordConfig", "iter_scene_records", "scene_goal_route", "scene_records"]
+__all__ = [
+    "RecordConfig",
+    "iter_scene_records",
+    "plan_columns",
+    "scene_goal_route",
+    "scene_records",
+]
 
 
 @dataclass(frozen=True)
@@ -198,15 +204,20 @@ def frame_features(
     K_depth = intrinsics_after_resize(
         cam.intrinsics, (cam.width_px, cam.height_px), (cfg.depth.width, cfg.depth.height)
     )
-    points = frame.lidar.load_points()  # deferred sweeps read here: bind once
-    pts_cam = lidar_in_camera(
-        points,
-        frame.lidar.ego_from_lidar,
-        frame.lidar.ego_pose.world_from_ego,
-        cam.ego_pose.world_from_ego,
-        cam.ego_from_camera,
-    )
-    sparse, _ = project_sparse(pts_cam, K_depth, cfg.depth.width, cfg.depth.height)
+    if frame.lidar is not None:
+        points = frame.lidar.load_points()  # deferred sweeps read here: bind once
+        pts_cam = lidar_in_camera(
+            points,
+            frame.lidar.ego_from_lidar,
+            frame.lidar.ego_pose.world_from_ego,
+            cam.ego_pose.world_from_ego,
+            cam.ego_from_camera,
+        )
+        sparse, _ = project_sparse(pts_cam, K_depth, cfg.depth.width, cfg.depth.height)
+        points_ego = frame.lidar.ego_from_lidar.apply(points[:, :3].astype(np.float64))
+    else:  # no LiDAR: no measurement anywhere (depth_available says so)
+        sparse = np.zeros((cfg.depth.height, cfg.depth.width), np.float32)
+        points_ego = np.zeros((0, 3))
     dense, valid = complete_depth(sparse, cfg.depth)
     tokens, coverage = depth_tokens(dense, valid, cfg.depth.grid)
     n = cfg.map.size_px
@@ -224,18 +235,20 @@ def frame_features(
         intent_horizon_m=cfg.goal.intent_horizon_m,
         command_lateral_m=cfg.goal.command_lateral_m,
     )
+    # A source that states the routing intent (WOD-E2E) is taken at its word: its intent
+    # is given ahead of the turn by a rule the route geometry does not reproduce.
+    intent = rg.intent if frame.intent is None else frame.intent
     goal = {
         "goal_east_m": east,
         "goal_north_m": north,
         "goal_yaw_deg": gyaw,
         "goal_command": np.int8(rg.command),
-        "goal_intent": np.int8(rg.intent),
+        "goal_intent": np.int8(intent),
         "goal_route_turn": np.int8(rg.turn),
         "goal_route_distance_m": np.float32(rg.distance_m),
     }
     prompt = render_goal(cfg.goal.mode, goal)
     agents = agents_in_ego(frame.agents, pose)
-    points_ego = frame.lidar.ego_from_lidar.apply(points[:, :3].astype(np.float64))
     return {
         "camera_jpeg": jpeg,
         "camera_intrinsics": K_small.astype(np.float32).ravel(),
@@ -317,7 +330,10 @@ def iter_scene_records(
             "episode_id": episode,
             "frame_index": frame.index,
             "timestamp_us": frame.timestamp_us,
-            "source_file": _relative(frame.lidar.source_path, scene.source_root),
+            "source_file": _relative(
+                frame.lidar.source_path if frame.lidar is not None else frame.camera.image_path,
+                scene.source_root,
+            ),
             "converter_version": __version__,
             "config_hash": cfg.config_hash,
             "ego_pose": _pose7(pose),
@@ -332,6 +348,7 @@ def iter_scene_records(
             "depth_valid": f["depth_valid"],
             "depth_tokens": f["depth_tokens"],
             "depth_coverage": f["depth_coverage"],
+            "depth_available": frame.lidar is not None,
             "map_bits": f["map_bits"],
             "map_resolution_m": np.float32(cfg.map.resolution_m),
             "map_available": raster is not None,
@@ -354,6 +371,7 @@ def iter_scene_records(
             "future_xyyaw": future,
             "future_valid": future_ok,
             "agents": agents,
+            "agents_available": frame.agents_labelled,
             "occupancy_bits": f["occupancy_bits"],
             "episode_goal_pose": goal_pose,
             "route_length_m": np.float32(route_length),
@@ -363,10 +381,39 @@ def iter_scene_records(
             "rationale": why,
             "rationale_templated": True,
             "rationale_token_ids": why_tok.encode(why),
+            **plan_columns(frame.plan),
+            "scenario_cluster": scene.scenario_cluster,
         }
         check_record(record, contract, cfg.dims)
         yield record
         prev_id = record_id
+
+
+def plan_columns(plan: PlanLabels | None) -> dict[str, Any]:
+    """The end-to-end planning columns of a frame (all null without :class:`PlanLabels`)."""
+    if plan is None:
+        return {name: None for name in _PLAN_COLUMNS}
+    rated = plan.rated_xy is not None
+    return {
+        "source_frame_name": plan.name,
+        "source_future_xy": None if plan.future_xy is None else plan.future_xy.astype(np.float32),
+        "rated_xy": plan.rated_xy.astype(np.float32) if rated else None,
+        "rated_scores": plan.rated_scores.astype(np.float32) if rated else None,
+        "rated_points": plan.rated_points.astype(np.int32) if rated else None,
+        "rated_entries": np.int8(min(plan.rated_entries, 127)),
+        "source_speed_mps": None if plan.speed_mps is None else np.float32(plan.speed_mps),
+    }
+
+
+_PLAN_COLUMNS = (
+    "source_frame_name",
+    "source_future_xy",
+    "rated_xy",
+    "rated_scores",
+    "rated_points",
+    "rated_entries",
+    "source_speed_mps",
+)
 
 
 def scene_goal_route(path_xy: np.ndarray, cfg: GoalConfig) -> RouteTurns:

@@ -49,6 +49,7 @@ def make_record(
         "map_bits": rng.random((d["map_layers"], d["map_size"], d["map_size"])) > 0.7,
         "map_resolution_m": np.float32(50.0 / d["map_size"]),
         "map_available": True,
+        "depth_available": True,
         "goal_east_m": np.float32(3.5),
         "goal_north_m": np.float32(-10.25),
         "goal_yaw_deg": np.float32(-12.0),
@@ -80,6 +81,7 @@ def make_record(
                 "vy_mps": 0.0,
             }
         ],
+        "agents_available": True,
         "occupancy_bits": rng.random((d["occupancy_layers"], d["map_size"], d["map_size"])) > 0.9,
         "episode_goal_pose": np.array([100.0, 200.0, 0.5]),
         "route_length_m": np.float32(120.0),
@@ -89,4 +91,13 @@ def make_record(
         "rationale": "keeping speed: road clear",
         "rationale_templated": True,
         "rationale_token_ids": np.zeros(d["rationale_k"], dtype=np.int32),
+        # The end-to-end planning labels: null outside WOD-E2E.
+        "source_frame_name": None,
+        "source_future_xy": None,
+        "rated_xy": None,
+        "rated_scores": None,
+        "rated_points": None,
+        "rated_entries": None,
+        "source_speed_mps": None,
+        "scenario_cluster": None,
     }

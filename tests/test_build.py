@@ -22,7 +22,7 @@ from tests.build_helpers import tree_digest as _digest
 
 def test_shards_manifest_and_layout(built_dataset):
     manifest = json.loads((built_dataset / "manifest.json").read_text())
-    assert manifest["schema_version"] == 3 and len(manifest["shards"]) == 1
+    assert manifest["schema_version"] == 4 and len(manifest["shards"]) == 1
     for shard in manifest["shards"]:
         split, name = shard["path"].split("/")
         assert split == shard["split"] == "train" and name == "shard-00000.parquet"

@@ -25,7 +25,7 @@ def test_version_and_help():
 def test_schema_json_is_the_contract(contract):
     result = CliRunner().invoke(cli, ["schema", "--format", "json"])
     assert result.exit_code == 0
-    assert json.loads(result.output)["version"] == contract.version == 3
+    assert json.loads(result.output)["version"] == contract.version == 4
     older = CliRunner().invoke(cli, ["schema", "--format", "json", "--version", "1"])
     assert older.exit_code == 0 and json.loads(older.output)["version"] == 1
 

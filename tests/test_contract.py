@@ -69,7 +69,7 @@ SMALL = {
 
 
 def test_contract_has_every_design_column(contract):
-    assert contract.version == 3
+    assert contract.version == 4
     missing = [c for c in DESIGN_COLUMNS if c not in contract.names]
     assert missing == []
     for spec in contract.fields:
@@ -77,26 +77,49 @@ def test_contract_has_every_design_column(contract):
 
 
 def test_older_contracts_still_load_and_each_version_only_adds_fields(contract):
-    """Shards written before v3 name contract v1 or v2 in their manifest: both must still
-    load; v2 adds the past speeds (and their dimension) to v1, v3 the goal modes' columns
-    and the ego box to v2, nothing removed or renamed."""
-    v1, v2 = load_contract(1), load_contract(2)
-    assert (v1.version, v2.version) == (1, 2)
+    """Shards written before v4 name contract v1, v2 or v3 in their manifest: all must
+    still load; v2 adds the past speeds (and their dimension) to v1, v3 the goal modes'
+    columns and the ego box to v2, v4 the availability flags and the end-to-end planning
+    labels (and the waymo_e2e dataset) to v3, nothing removed or renamed."""
+    v1, v2, v3 = load_contract(1), load_contract(2), load_contract(3)
+    assert (v1.version, v2.version, v3.version) == (1, 2, 3)
     assert [n for n in v2.names if n not in v1.names] == ["past_speed_mps"]
     assert [n for n in v1.names if n not in v2.names] == []
     assert v2.dims == {**v1.dims, "past_steps": 10}
-    added = [n for n in contract.names if n not in v2.names]
-    assert added == [
+    assert [n for n in v3.names if n not in v2.names] == [
         "ego_dimensions_m",
         "goal_command",
         "goal_intent",
         "goal_route_turn",
         "goal_route_distance_m",
     ]
-    assert [n for n in v2.names if n not in contract.names] == []
-    assert contract.dims == v2.dims
+    assert [n for n in v2.names if n not in v3.names] == []
+    assert v3.dims == v2.dims
     for name in v2.names:  # the older fields are specified alike
-        assert contract.field(name) == v2.field(name), name
+        assert v3.field(name) == v2.field(name), name
+    assert [n for n in contract.names if n not in v3.names] == [
+        "depth_available",
+        "agents_available",
+        "source_frame_name",
+        "source_future_xy",
+        "rated_xy",
+        "rated_scores",
+        "rated_points",
+        "rated_entries",
+        "source_speed_mps",
+        "scenario_cluster",
+    ]
+    assert [n for n in v3.names if n not in contract.names] == []
+    assert contract.dims == v3.dims
+    changed = [n for n in v3.names if contract.field(n) != v3.field(n)]
+    assert changed == ["dataset", "goal_intent"]  # a new dataset; the intent's source said
+    assert contract.field("dataset").allowed == (*v3.field("dataset").allowed, "waymo_e2e")
+    intent3, intent4 = v3.field("goal_intent"), contract.field("goal_intent")
+    assert (intent4.dtype, intent4.minimum, intent4.maximum) == (
+        intent3.dtype,
+        intent3.minimum,
+        intent3.maximum,
+    )
 
 
 def test_unknown_version_is_a_clear_error():
@@ -113,7 +136,7 @@ def test_duplicate_field_is_rejected(contract):
 
 def test_arrow_schema_types_and_metadata(contract):
     schema = arrow_schema(contract)
-    assert schema.metadata[METADATA_VERSION_KEY] == b"3"
+    assert schema.metadata[METADATA_VERSION_KEY] == b"4"
     map_field = schema.field("map_bits")
     assert map_field.type == pa.binary(8 * 256 * 256 // 8)
     assert json.loads(map_field.metadata[b"shape"]) == [8, 256, 256]
@@ -174,7 +197,7 @@ def test_validator_reports_every_violation_by_field(contract):
     assert "steer_rad: null in a non-nullable field" in text
     assert "camera_jpeg: not a JPEG file" in text
     assert "goal_prompt: missing" in text
-    assert "goal_promt: not a field of contract v3" in text
+    assert "goal_promt: not a field of contract v4" in text
     assert len(problems) == 9
     with pytest.raises(SchemaError) as info:
         check_record(record, contract, SMALL)

@@ -18,6 +18,7 @@ __all__ = [
     "fields_by_number",
     "packed_doubles",
     "packed_varints",
+    "read_varint",
     "varint",
 ]
 
@@ -86,7 +87,8 @@ class Message:
         return b"".join(self._parts)
 
 
-def _read_varint(data: memoryview, pos: int, where: str) -> tuple[int, int]:
+def read_varint(data: memoryview, pos: int, where: str) -> tuple[int, int]:
+    """(value, next position) of the varint at byte ``pos``; SourceError when truncated."""
     result = shift = 0
     while True:
         if pos >= len(data):
@@ -112,14 +114,14 @@ def decode_fields(
     view = memoryview(data)
     pos = 0
     while pos < len(view):
-        key, pos = _read_varint(view, pos, where)
+        key, pos = read_varint(view, pos, where)
         field, wire = key >> 3, key & 7
         if wire == 0:
-            value, pos = _read_varint(view, pos, where)
+            value, pos = read_varint(view, pos, where)
         elif wire == 1:
             value, pos = bytes(view[pos : pos + 8]), pos + 8
         elif wire == 2:
-            length, pos = _read_varint(view, pos, where)
+            length, pos = read_varint(view, pos, where)
             if pos + length > len(view):
                 raise SourceError(f"{where}: field {field} runs past the end of the message")
             value, pos = view[pos : pos + length], pos + length
@@ -156,6 +158,6 @@ def packed_varints(value: object, where: str = "protobuf") -> list[int]:
     view = memoryview(bytes(value))  # type: ignore[arg-type]
     out, pos = [], 0
     while pos < len(view):
-        number, pos = _read_varint(view, pos, where)
+        number, pos = read_varint(view, pos, where)
         out.append(number)
     return out

@@ -10,7 +10,7 @@ from nova_data.town.config import TownConfig
 
 __all__ = ["FORMATS", "synthesize"]
 
-FORMATS = ("nuscenes", "waymo")
+FORMATS = ("nuscenes", "waymo", "waymo-e2e")
 
 
 def synthesize(
@@ -22,8 +22,12 @@ def synthesize(
     scenes: int,
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
+    split: str = "validation",
+    traps: bool = True,
 ) -> Path:
-    """Write ``scenes`` synthetic drives in ``fmt`` (nuscenes | waymo) to ``out_dir``."""
+    """Write ``scenes`` synthetic drives in ``fmt`` (nuscenes | waymo | waymo-e2e) to
+    ``out_dir``; ``split``: the Waymo end-to-end split written (training | validation |
+    testing) and whether the release's known problems are reproduced (``traps``)."""
     if fmt == "nuscenes":
         from nova_data.town.nuscenes_export import export_nuscenes
 
@@ -32,4 +36,20 @@ def synthesize(
         from nova_data.town.waymo_export import export_waymo
 
         return export_waymo(out_dir, config, seed, scenes, workers=workers, progress=progress)
+    if fmt == "waymo-e2e":
+        from dataclasses import fields
+
+        from nova_data.town.wod_e2e_export import E2ETraps, export_wod_e2e
+
+        chosen = E2ETraps() if traps else E2ETraps(**{f.name: False for f in fields(E2ETraps)})
+        return export_wod_e2e(
+            out_dir,
+            config,
+            seed,
+            scenes,
+            split=split,
+            traps=chosen,
+            workers=workers,
+            progress=progress,
+        )
     raise ConfigError(f"format: {fmt!r} is not one of {FORMATS}")

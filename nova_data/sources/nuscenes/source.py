@@ -10,7 +10,6 @@ nearest utime.
 from __future__ import annotations
 
 import logging
-import re
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from nova_data.sources.plausibility import (
     check_ego_track,
     check_pose_near_track,
 )
+from nova_data.sources.protocol import select_scenes
 
 __all__ = ["NUSCENES_EGO_DIMENSIONS_M", "NUSCENES_WHEELBASE_M", "NuScenesSource", "read_pcd_bin"]
 
@@ -129,19 +129,7 @@ class NuScenesSource:
 
     def scene_names(self, select: Iterable[str] | str | None = None) -> list[str]:
         """Scene names in name order: all, a list of names, or the lines of a split file."""
-        names = sorted(self._by_name)
-        if select is None:
-            return names
-        if isinstance(select, str | Path) and Path(select).is_file():
-            wanted = [ln.strip() for ln in Path(select).read_text().splitlines() if ln.strip()]
-        elif isinstance(select, str):
-            wanted = [s for s in re.split(r"[,\s]+", select) if s]
-        else:
-            wanted = list(select)
-        unknown = sorted(set(wanted) - set(names))
-        if unknown:
-            raise SourceError(f"{self.tables.folder}: unknown scene(s) {', '.join(unknown)}")
-        return [n for n in names if n in set(wanted)]
+        return select_scenes(self._by_name, select, self.tables.folder, "scene")
 
     def log_of(self, name: str) -> dict:
         scene = self._by_name[name]

@@ -33,6 +33,7 @@ from nova_data.log_objects import (
     Scene,
 )
 from nova_data.sources.plausibility import MAX_SPEED_MPS, check_ego_track
+from nova_data.sources.protocol import select_scenes
 from nova_data.sources.waymo.columns import BOX, CAL, CAM, CAMERA_NAMES, INTRINSICS, LCAL, TOP
 from nova_data.sources.waymo.components import (
     Segment,
@@ -95,14 +96,7 @@ class WaymoSource:
         self.dataset = dataset
 
     def scene_names(self, select: Iterable[str] | str | None = None) -> list[str]:
-        names = sorted(self.segments)
-        if select is None:
-            return names
-        wanted = [select] if isinstance(select, str) else list(select)
-        unknown = sorted(set(wanted) - set(names))
-        if unknown:
-            raise SourceError(f"{self.root}: unknown segment(s) {', '.join(unknown)}")
-        return [n for n in names if n in set(wanted)]
+        return select_scenes(self.segments, select, self.root, "segment")
 
     def log_of(self, name: str) -> dict:
         return {"logfile": name, "split": self.segments[name].split}

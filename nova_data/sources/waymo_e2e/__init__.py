@@ -1,0 +1,1 @@
+"""WOD-E2E (Waymo Open Dataset end-to-end driving) read without TensorFlow."""
