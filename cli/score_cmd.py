@@ -201,6 +201,7 @@ def _score_open_loop(runs, data, predictions, template, out, baselines) -> None:
     from nova_data.drive.scoring.open_loop import (
         score_open_loop,
         score_planning,
+        score_rater_feedback,
         score_text_answers,
     )
 
@@ -242,6 +243,10 @@ def _score_open_loop(runs, data, predictions, template, out, baselines) -> None:
     (out / "open_loop_planning.json").write_text(json.dumps(planning, indent=1))
     tables = [_open_loop_table(rows)] if rows else []
     tables.append(_planning_tables(planning))
+    rfs = score_rater_feedback(data, plans)
+    if rfs is not None:
+        (out / "open_loop_rfs.json").write_text(json.dumps(rfs, indent=1))
+        tables.append(_rfs_table(rfs))
     (out / "open_loop.md").write_text("\n\n".join(tables) + "\n")
     click.echo("\n\n".join(tables))
 
@@ -279,9 +284,51 @@ def _planning_tables(results: dict) -> str:
         out.append(
             f"Excluded from collision: {ex['future_steps_without_a_record']} future steps "
             f"without a record at their time (past an episode's end), "
-            f"{ex['agents_gone_from_a_later_record']} agent-steps gone from a later record."
+            f"{ex['agents_gone_from_a_later_record']} agent-steps gone from a later record"
+            + (
+                f", {ex['records_without_agent_labels']} records whose source labels no road users."
+                if ex.get("records_without_agent_labels")
+                else "."
+            )
         )
     return "\n\n".join(out)
+
+
+def _rfs_table(results: dict) -> str:
+    """Markdown: WOD-E2E's Rater Feedback Score and ADE of every method, then per cluster."""
+
+    def cell(value, fmt="{:.3f}") -> str:
+        return "-" if value is None else fmt.format(value)
+
+    lines = ["Rater Feedback Score (WOD-E2E definition) on the rated frames:", ""]
+    lines.append(
+        "| method | frames | RFS | RFS cluster mean | inside trust region | "
+        "ADE 3 s (m) | ADE 5 s (m) |"
+    )
+    lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for name, m in results.items():
+        lines.append(
+            f"| {name} | {m['frames']} | {cell(m['rfs'])} | {cell(m['rfs_cluster_mean'])} | "
+            f"{cell(m['inside_trust_region_share'], '{:.1%}')} | {cell(m['ade_3s_m'])} | "
+            f"{cell(m['ade_5s_m'])} |"
+        )
+    clusters = sorted({c for m in results.values() for c in m["rfs_by_cluster"]})
+    if clusters:
+        lines += ["", "| method | " + " | ".join(clusters) + " |"]
+        lines.append("| --- |" + " ---: |" * len(clusters))
+        for name, m in results.items():
+            by = m["rfs_by_cluster"]
+            lines.append(f"| {name} | " + " | ".join(cell(by.get(c)) for c in clusters) + " |")
+    first = next(iter(results.values()))
+    ex = first["excluded"]
+    lines += [
+        "",
+        f"Excluded: {ex['placeholder_only_frames']} frames with placeholder ratings only "
+        f"(score -1); per method, rated frames without a plan and plans shorter than 3 s "
+        f"are in open_loop_rfs.json. {first['short_rated_trajectories']} rated trajectories "
+        "under 20 points were padded with their last point, as RFS does.",
+    ]
+    return "\n".join(lines)
 
 
 def _open_loop_table(rows: dict) -> str:

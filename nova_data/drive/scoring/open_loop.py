@@ -138,7 +138,7 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _step_s(ds: ShardDataset) -> float:
+def future_step_s(ds: ShardDataset) -> float:
     """The spacing of the records' future steps, s (their record config's)."""
     return float(ds.shards.manifest["config"]["record"]["motion"]["future_dt_s"])
 
@@ -159,7 +159,7 @@ def score_open_loop(policy, root: Path, batch_size: int = 32, plans: Plans | Non
     ``plans``, when given, receives each record's plan for :func:`score_planning`."""
     ds = _dataset(root)
     cfg = policy.model.cfg
-    step_s = _step_s(ds)
+    step_s = future_step_s(ds)
     rows = []
     with torch.no_grad():
         for raw in _batches(ds, batch_size):
@@ -180,10 +180,26 @@ def score_planning(
     names = ShardDataset(root, transform=None, columns=["record_id"]).shards.contract.names
     ds = ShardDataset(root, transform=None, columns=[c for c in PLANNING_COLUMNS if c in names])
     records = planning_records([ds[i] for i in range(len(ds))])
-    step_s = _step_s(ds)
+    step_s = future_step_s(ds)
     every = dict(reference_plans(records, step_s)) if references else {}
     every.update(methods)
     return {name: score_plans(records, plans, step_s) for name, plans in every.items()}
+
+
+def score_rater_feedback(root: Path, methods: dict[str, Plans]) -> dict[str, dict] | None:
+    """WOD-E2E's RFS and ADE (:mod:`nova_data.drive.scoring.rater_feedback`) of each
+    method's plans and the reference rows over the rated records at ``root``; None when
+    the shards hold no rated record (contract v4's rated_xy)."""
+    from nova_data.drive.scoring.rater_feedback import RFS_COLUMNS, score_rfs
+
+    names = ShardDataset(root, transform=None, columns=["record_id"]).shards.contract.names
+    if "rated_xy" not in names:
+        return None
+    ds = ShardDataset(root, transform=None, columns=list(RFS_COLUMNS))
+    rows = [ds[i] for i in range(len(ds))]
+    if not any(r["rated_xy"] is not None for r in rows):
+        return None
+    return score_rfs(rows, methods, future_step_s(ds))
 
 
 def _read_answers(path: Path) -> tuple[dict[str, Any], dict[str, int], list[str]]:
@@ -241,7 +257,7 @@ def score_text_answers(
     answers, counts, problems = _read_answers(predictions)
     ds = _dataset(root)
     wheelbase = ModelConfig().wheelbase_m
-    step_s = _step_s(ds)
+    step_s = future_step_s(ds)
     rows, seen, unparseable = [], set(), 0
     for raw in _batches(ds, batch_size):
         kept, steer, speed, routes = [], [], [], []

@@ -66,6 +66,7 @@ PLANNING_COLUMNS = (
     "speed_mps",
     "steer_rad",
     "dataset",
+    "agents_available",
 )
 # The ego box of shards written before contract v3 (no ego_dimensions_m), by dataset.
 _OLDER_EGO_DIMENSIONS_M = {
@@ -93,6 +94,7 @@ class PlanningRecord:
     valid: NDArray[np.bool_]
     speed_mps: float
     steer_rad: float
+    agents_labelled: bool = True
 
 
 def _pose_xyyaw(pose7: Sequence[float]) -> tuple[float, float, float]:
@@ -126,6 +128,8 @@ def planning_records(rows: Sequence[Mapping[str, Any]]) -> list[PlanningRecord]:
                 valid=np.asarray(r["future_valid"], bool),
                 speed_mps=float(r["speed_mps"]),
                 steer_rad=float(r["steer_rad"]),
+                # Shards before contract v4 come from sources that label road users.
+                agents_labelled=bool(r.get("agents_available", True)),
             )
         )
     return out
@@ -226,7 +230,7 @@ def _step_rows(
     for k in range(steps):
         if rec.valid[k]:
             l2[k] = float(np.hypot(*(plan[k, :2] - rec.future[k, :2])))
-        if future[k] is not None:
+        if future[k] is not None and rec.agents_labelled:
             x, y, yaw = plan[k]
             box = np.array(
                 [x + ahead * math.cos(yaw), y + ahead * math.sin(yaw), yaw, length, width]
@@ -337,6 +341,8 @@ def score_plans(
         "excluded": {
             "future_steps_without_a_record": world.steps_without_record,
             "agents_gone_from_a_later_record": world.agents_left,
+            # A source that labels no road users (WOD-E2E) has no collision to score.
+            "records_without_agent_labels": sum(1 for r in records if not r.agents_labelled),
         },
         "conventions": CONVENTIONS,
     }
