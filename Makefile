@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote clean
+.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -97,6 +97,9 @@ bench-tables: install devkit
 
 bench-waymo: install
 	$(PY) benchmarks/bench_waymo.py
+
+bench-wod-e2e: install
+	$(PY) benchmarks/bench_wod_e2e.py
 
 bench-features: install devkit
 	$(PY) benchmarks/bench_features.py
