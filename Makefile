@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote clean
+.PHONY: install devkit demo test test-fast lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -44,6 +44,13 @@ test: install devkit
 	# pytest exits 5 when it collects nothing: a test run that ran no test is a failure.
 	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python $(PY) -m pytest $(PYTEST_ARGS); status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; \
+	exit $$status
+
+# The development loop: the same suite without the tests marked slow (generated
+# datasets, subprocesses, fuzzing); CI and `make test` run everything.
+test-fast: install devkit
+	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python $(PY) -m pytest -m "not slow" $(PYTEST_ARGS); status=$$?; \
+	if [ $$status -eq 5 ]; then echo "make test-fast: pytest collected no tests" >&2; exit 1; fi; \
 	exit $$status
 
 lint: install

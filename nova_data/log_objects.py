@@ -520,6 +520,8 @@ class Frame:
         intent: the routing intent the source states (EgoIntent value), or None to
             derive it from the route.
         plan: end-to-end planning labels (WOD-E2E), or None.
+        source_path: the file the frame was read from when no sensor names one (WOD-E2E:
+            its shard), else None.
     """
 
     index: int
@@ -533,6 +535,7 @@ class Frame:
     agents_labelled: bool = True
     intent: int | None = None
     plan: PlanLabels | None = None
+    source_path: Path | None = None
 
     def __post_init__(self) -> None:
         _check_int(f"Frame({self.token})", "index", self.index)

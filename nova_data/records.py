@@ -330,10 +330,7 @@ def iter_scene_records(
             "episode_id": episode,
             "frame_index": frame.index,
             "timestamp_us": frame.timestamp_us,
-            "source_file": _relative(
-                frame.lidar.source_path if frame.lidar is not None else frame.camera.image_path,
-                scene.source_root,
-            ),
+            "source_file": _relative(_source_path(frame), scene.source_root),
             "converter_version": __version__,
             "config_hash": cfg.config_hash,
             "ego_pose": _pose7(pose),
@@ -419,6 +416,14 @@ _PLAN_COLUMNS = (
 def scene_goal_route(path_xy: np.ndarray, cfg: GoalConfig) -> RouteTurns:
     """The route the goals of an episode come from: (M, 2) world path, m, and its turns."""
     return route_turns(path_xy, cfg.turn_angle_deg, cfg.turn_window_m)
+
+
+def _source_path(frame: Frame) -> Path | None:
+    """The file a record names: its LiDAR sweep's; without LiDAR the frame's own (a
+    shard), else its image's."""
+    if frame.lidar is not None:
+        return frame.lidar.source_path
+    return frame.source_path or frame.camera.image_path
 
 
 def _relative(path: Path | None, root: Path | None) -> str:

@@ -192,6 +192,7 @@ def test_a_state_resumes_exactly_on_other_ranks_and_workers(built_dataset, monke
             assert again["consumed"] == n_ranks * seen_per_rank + m_ranks
 
 
+@pytest.mark.slow
 def test_elastic_resume_through_real_dataloader_workers(built_dataset):
     full = _epoch(built_dataset, 0, 1, 0, epoch=4)
     ds = ShardIterableDataset(built_dataset, seed=7, rank=1, world_size=2, batch_size=2)

@@ -13,6 +13,8 @@ from nova_data.build import BuildConfig, build_shards
 from nova_data.town.config import TownConfig
 from nova_data.town.nuscenes_export import town_scene_names
 
+pytestmark = pytest.mark.slow  # builds in subprocesses to measure memory: `make test-fast` skips it
+
 BUDGET_MB = 1536  # the documented per-worker bound (docs/scaling.md)
 
 

@@ -92,6 +92,7 @@ def test_a_model_row_is_compared_with_the_goal_ignoring_row_episode_by_episode(t
     assert compare_sr([model], ["NovaDrive (model)"], against="lane-following (no goal)") == []
 
 
+@pytest.mark.slow
 def test_expert_beats_driving_straight_and_is_deterministic():
     expert = run_episodes(Expert(), 1)
     assert expert[0].success and expert[0].spl > 0.98 and not expert[0].collision
@@ -111,6 +112,7 @@ def test_a_later_episode_range_drives_the_same_episodes():
         run_episodes(ConstantVelocity(), 1, first_episode=-1)
 
 
+@pytest.mark.slow
 def test_worker_processes_drive_the_same_episodes_as_one_process():
     one = run_episodes(ConstantVelocity(), 3, first_episode=2)
     two = run_episodes(ConstantVelocity(), 3, first_episode=2, workers=2)
@@ -118,6 +120,7 @@ def test_worker_processes_drive_the_same_episodes_as_one_process():
     assert two == one
 
 
+@pytest.mark.slow
 def test_score_cli_writes_table1_and_open_loop(built_dataset, tmp_path):
     run = tmp_path / "run"
     result = CliRunner().invoke(
@@ -247,6 +250,7 @@ def test_paired_delta_and_table2():
     assert "| no-goal-tokens | 6 | 0%" in md and "-100 pt" in md and md.rstrip().endswith("yes |")
 
 
+@pytest.mark.slow
 def test_ablate_trains_and_scores_each_variant_with_plots_and_mcap(built_dataset, tmp_path):
     from mcap.reader import make_reader
 

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # the official devkit in its own venv: `make test-fast` skips it
+
 SCRIPT = Path(__file__).parent / "devkit" / "check_nuscenes.py"
 
 

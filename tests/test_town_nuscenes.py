@@ -170,6 +170,7 @@ def _digest(root: Path) -> dict[str, str]:
     }
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_whatever_the_workers(nuscenes_root, small_town_config, tmp_path):
     config = replace(small_town_config, scene_duration_s=2.0)
     a = export_nuscenes(tmp_path / "a", config, 0, 2, workers=1)

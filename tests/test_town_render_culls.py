@@ -133,6 +133,7 @@ def test_lidar_hits_equal_an_exhaustive_cast(town_and_texture, monkeypatch):
     np.testing.assert_array_equal(fast.intensity, every.intensity)
 
 
+@pytest.mark.slow
 def test_collision_cull_finds_every_contact_the_exhaustive_check_finds(monkeypatch):
     """The ego put down at poses on and round buildings, cars and parked cars: the
     distance cull reports the same contact as testing every pair, with fewer tests."""

@@ -50,6 +50,7 @@ def _job_failing_at(job, bad: int, ran: list[int]):
     ],
     ids=["nuscenes", "waymo"],
 )
+@pytest.mark.slow
 def test_an_export_that_died_at_scene_1_renders_only_scene_1_again(
     module, job_name, export, small_town_config, tmp_path, monkeypatch
 ):
@@ -73,6 +74,7 @@ def test_an_export_that_died_at_scene_1_renders_only_scene_1_again(
     assert tree_digest(out) == tree_digest(whole)
 
 
+@pytest.mark.slow
 def test_a_partial_left_with_other_settings_is_discarded(small_town_config, tmp_path, monkeypatch):
     config = replace(small_town_config, **TINY)
     job, ran = nuscenes_export._scene_job, []
@@ -88,6 +90,7 @@ def test_a_partial_left_with_other_settings_is_discarded(small_town_config, tmp_
     assert tree_digest(out) == tree_digest(fresh)
 
 
+@pytest.mark.slow
 def test_synth_killed_by_sigkill_resumes_with_the_same_command(tmp_path):
     args = ["--scenes", "3", "--duration", "1", "--image-size", "160x90", "--workers", "1"]
     args += ["--vehicles", "2", "--pedestrians", "1", "--parked", "0.5"]

@@ -117,6 +117,7 @@ def test_stats_component_has_lidar_and_camera_object_counts(waymo_root):
     assert sum(map(sum, counts)) > 0 and set().union(*types) <= {1, 2}
 
 
+@pytest.mark.slow
 def test_five_cameras_leave_the_front_records_unchanged(small_town_config, tmp_path):
     """cameras="all" writes FRONT, FRONT_LEFT, FRONT_RIGHT (full height) and SIDE_LEFT /
     SIDE_RIGHT (886/1280 of it), in v2 and in the v1 context; the source still reads

@@ -231,6 +231,7 @@ def test_records_say_what_the_source_lacks_and_score_rfs(export, tmp_path):
         "rated_xy",
         "scenario_cluster",
         "depth_valid",
+        "source_file",
     ]
     ds = ShardDataset(out, transform=None, columns=cols)
     rows = [ds[i] for i in range(len(ds))]
@@ -239,6 +240,7 @@ def test_records_say_what_the_source_lacks_and_score_rfs(export, tmp_path):
         r["depth_available"] or r["map_available"] or r["agents_available"] for r in rows
     )
     assert not any(np.any(r["depth_valid"]) for r in rows)
+    assert {r["source_file"] for r in rows} == {p.name for p in discover_shards(export)}
     assert sum(r["rated_xy"] is not None for r in rows) == 3
     assert {r["scenario_cluster"] for r in rows} <= {"Intersections", "Construction", "Pedestrian"}
     src = WaymoE2ESource(export, index_cache=tmp_path / "c")
@@ -284,3 +286,16 @@ def test_both_formats_build_and_inspect_reads_the_parquet_side(export, tmp_path)
     name = sequence_id(3, 0)
     rows = records_from_dataset(out, episode_id=name)  # the MCAP mirror is not Parquet
     assert rows and {r["episode_id"] for r in rows} == {name}
+
+
+def test_the_reader_is_a_source_and_selects_sequences_as_the_others_do(source, tmp_path):
+    from nova_data.sources.protocol import Source
+
+    assert isinstance(source, Source)
+    names = source.scene_names()
+    listed = tmp_path / "scenes.txt"
+    listed.write_text(f"{names[1]}\n\n{names[0]}\n")
+    assert source.scene_names(listed) == names[:2]
+    assert source.scene_names(f"{names[2]},{names[0]}") == [names[0], names[2]]
+    with pytest.raises(SourceError, match="unknown sequence\\(s\\) nope"):
+        source.scene_names(["nope"])

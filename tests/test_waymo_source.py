@@ -228,6 +228,7 @@ def v1_only(waymo_root, tmp_path):
     return tmp_path / "v1"
 
 
+@pytest.mark.slow
 def test_v1_tfrecord_alone_gives_the_same_records_as_v2(
     v1_only, waymo_scene, small_record_config, tmp_path
 ):

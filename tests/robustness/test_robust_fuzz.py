@@ -26,6 +26,8 @@ from nova_data.records import iter_scene_records
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.sources.waymo.source import WaymoSource
 
+pytestmark = pytest.mark.slow  # a minute of fuzzing: `make test-fast` skips it
+
 FUZZ_SECONDS = 60.0
 VERSION = "v1.0-mini"
 

@@ -205,6 +205,7 @@ class WaymoE2ESource:
             agents_labelled=False,
             intent=f.intent,
             plan=_plan_labels(f),
+            source_path=self.index.shards[self.index.shard[row]],
         )
 
 
