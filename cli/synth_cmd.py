@@ -114,6 +114,13 @@ def _size(text: str) -> tuple[int, int]:
     help="waymo-e2e: the split written (validation carries rated trajectories, testing no future).",
 )
 @click.option(
+    "--e2e-scale",
+    type=FiniteFloatRange(min=0.02, max=1.0),
+    default=0.25,
+    show_default=True,
+    help="waymo-e2e: the cameras' size as a share of the release's (972x1079, 972x587, 972x551).",
+)
+@click.option(
     "--e2e-traps/--no-e2e-traps",
     default=True,
     show_default=True,
@@ -142,6 +149,7 @@ def synth(
     camera_hz,
     cameras,
     e2e_split,
+    e2e_scale,
     e2e_traps,
     workers,
 ) -> None:
@@ -177,6 +185,7 @@ def synth(
                 progress=progress,
                 split=e2e_split,
                 traps=e2e_traps,
+                image_scale=e2e_scale,
             )
     except NovaDataError as exc:
         raise click.ClickException(str(exc)) from exc

@@ -220,6 +220,9 @@ def test_records_say_what_the_source_lacks_and_score_rfs(export, tmp_path):
         BuildConfig(out=out, source="waymo-e2e", root=export, index_cache=tmp_path / "c")
     )
     assert not result.errors and result.records > 0
+    from nova_data.check_dataset import validate_dataset
+
+    assert validate_dataset(out) == []
     cols = [
         "dataset",
         "split",
@@ -299,3 +302,21 @@ def test_the_reader_is_a_source_and_selects_sequences_as_the_others_do(source, t
     assert source.scene_names(f"{names[2]},{names[0]}") == [names[0], names[2]]
     with pytest.raises(SourceError, match="unknown sequence\\(s\\) nope"):
         source.scene_names(["nope"])
+
+
+def test_training_frames_have_no_preference_entries_and_past_states_no_z(tmp_path):
+    root = tmp_path / "train"
+    export_wod_e2e(
+        root, TownConfig(scene_duration_s=1.0), 4, 1, split="training", shards=1, image_scale=SCALE
+    )
+    (shard,) = discover_shards(root)
+    assert shard.name.startswith("training_202504031202_202504151040.tfrecord-00000-of-00001")
+    frames = [decode_frame(d, "t") for _, d in iter_records(shard)]
+    assert all(len(f.past.z) == 0 and len(f.past.x) == 16 for f in frames)  # as in the release
+    assert all(f.preferences == () and len(f.future.x) == 20 for f in frames)
+    src = WaymoE2ESource(root, index_cache=tmp_path / "c")
+    (name,) = src.scene_names()
+    assert src.log_of(name)["split"] == "training"
+    scene = src.load(name)
+    assert all(f.plan.rated_entries == 0 and f.plan.rated_xy is None for f in scene.frames)
+    assert all(f.plan.future_xy.shape == (20, 2) for f in scene.frames)

@@ -24,10 +24,12 @@ def synthesize(
     progress: Callable[[int], None] | None = None,
     split: str = "validation",
     traps: bool = True,
+    image_scale: float = 0.25,
 ) -> Path:
     """Write ``scenes`` synthetic drives in ``fmt`` (nuscenes | waymo | waymo-e2e) to
     ``out_dir``; ``split``: the Waymo end-to-end split written (training | validation |
-    testing) and whether the release's known problems are reproduced (``traps``)."""
+    testing), whether the release's known problems are reproduced (``traps``) and the
+    cameras' size as a share of the release's (``image_scale``)."""
     if fmt == "nuscenes":
         from nova_data.town.nuscenes_export import export_nuscenes
 
@@ -49,6 +51,7 @@ def synthesize(
             scenes,
             split=split,
             traps=chosen,
+            image_scale=image_scale,
             workers=workers,
             progress=progress,
         )
