@@ -16,11 +16,19 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from nova_data.build import BuildConfig, build_shards
+from nova_data.build import (
+    ON_ERROR,
+    OUTPUT_FORMATS,
+    SOURCES,
+    SPLIT_BY,
+    BuildConfig,
+    build_shards,
+)
 from nova_data.check_dataset import validate_dataset
-from nova_data.engine import EngineConfig
+from nova_data.engine import ENGINES, EngineConfig
 from nova_data.errors import ConfigError, NovaDataError
 from nova_data.records import RecordConfig
+from nova_data.sources.nuscenes.table_index import FINGERPRINTS
 
 _SECTIONS = ("depth", "map", "goal", "motion")
 
@@ -64,7 +72,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 @click.command("build-shards")
 @click.option(
     "--source",
-    type=click.Choice(["nuscenes", "waymo", "waymo-e2e", "town"]),
+    type=click.Choice(SOURCES),
     default=None,
     help="Input kind: nuscenes, waymo (perception v2 / v1), waymo-e2e (end-to-end driving "
     "TFRecords) or town [default: nuscenes with --root, else the synthetic town].",
@@ -109,7 +117,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option(
     "--split-by",
-    type=click.Choice(["official", "log-hash"]),
+    type=click.Choice(SPLIT_BY),
     default="official",
     show_default=True,
     help="Splits of scenes no --split-file names: nuScenes' official scene lists for the "
@@ -126,7 +134,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 @click.option(
     "--format",
     "fmt",
-    type=click.Choice(["parquet", "mcap", "both"]),
+    type=click.Choice(OUTPUT_FORMATS),
     default="parquet",
     show_default=True,
     help="Shard files: Parquet, the MCAP mirror (opens in Foxglove), or both.",
@@ -159,7 +167,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option(
     "--index-fingerprint",
-    type=click.Choice(["quick", "full"]),
+    type=click.Choice(FINGERPRINTS),
     default="quick",
     show_default=True,
     help="nuScenes: how the cache recognises unchanged tables: size, mtime and a hash of "
@@ -180,7 +188,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     show_default=True,
     help="Shard size: a new shard starts once the current one holds this many MB.",
 )
-@click.option("--on-error", type=click.Choice(["skip", "fail"]), default="skip", show_default=True)
+@click.option("--on-error", type=click.Choice(ON_ERROR), default="skip", show_default=True)
 @click.option(
     "--max-error-rate",
     type=FiniteFloatRange(0.0, 1.0),
@@ -225,7 +233,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option(
     "--engine",
-    type=click.Choice(["local", "ray"]),
+    type=click.Choice(sorted(ENGINES)),
     default="local",
     show_default=True,
     help="Run scene tasks in local worker processes or as Ray tasks (nova-data[ray]).",

@@ -45,7 +45,10 @@ MANIFEST = "manifest.json"
 SPLITS = ("train", "val", "test")
 SPLIT_BY = ("official", "log-hash")
 WAYMO_SPLITS = {"training": "train", "validation": "val", "testing": "test"}  # Waymo's own folders
-SOURCES = ("town", "nuscenes", "waymo", "waymo-e2e")
+# The choices of BuildConfig, declared once: build-shards' options offer these.
+SOURCES = ("nuscenes", "waymo", "waymo-e2e", "town")
+OUTPUT_FORMATS = ("parquet", "mcap", "both")
+ON_ERROR = ("skip", "fail")
 
 
 @dataclass(frozen=True)
@@ -98,10 +101,10 @@ class BuildConfig:
             raise ConfigError(f"source: {self.source!r} is not one of {list(SOURCES)}")
         if self.source != "town" and self.root is None:
             raise ConfigError(f"source {self.source} needs --root (the dataset root)")
-        if self.format not in ("parquet", "mcap", "both"):
-            raise ConfigError(f"format: {self.format!r} is not parquet, mcap or both")
-        if self.on_error not in ("skip", "fail"):
-            raise ConfigError(f"on_error: {self.on_error!r} is not skip or fail")
+        if self.format not in OUTPUT_FORMATS:
+            raise ConfigError(f"format: {self.format!r} is not one of {list(OUTPUT_FORMATS)}")
+        if self.on_error not in ON_ERROR:
+            raise ConfigError(f"on_error: {self.on_error!r} is not one of {list(ON_ERROR)}")
         if not (isinstance(self.max_speed_mps, (int, float)) and 0 < self.max_speed_mps < 1e4):
             raise ConfigError(f"max_speed_mps: {self.max_speed_mps!r} is not in (0, 10000) m/s")
         if self.index_fingerprint not in FINGERPRINTS:
