@@ -28,6 +28,7 @@ from nova_data.confine import confined
 from nova_data.contract import load_contract
 from nova_data.engine import EngineConfig, peak_rss_mb, run_scenes
 from nova_data.errors import ConfigError, NovaDataError, ShardError, SourceError
+from nova_data.manifest import MANIFEST_FORMAT, Manifest
 from nova_data.records import RecordConfig, iter_scene_records
 from nova_data.sinks.packer import pack, parts_digest
 from nova_data.sinks.parquet import write_parquet_shard
@@ -488,7 +489,7 @@ def _build(
             fmt=cfg.format,
         )
     manifest = _manifest(cfg, store, root, results, errors, shards, digest)
-    text = json.dumps(manifest, indent=1, sort_keys=True)
+    text = json.dumps(manifest.to_json(), indent=1, sort_keys=True)
     if not store.exists(MANIFEST) or store.read_bytes(MANIFEST) != text.encode():
         store.write_text(MANIFEST, text)
     # Every task of this build has ended, and the build lock keeps other builds out of a
@@ -527,22 +528,19 @@ def _reuse(store: Store, digest: str) -> list[dict] | None:
     if not store.exists(MANIFEST):
         return None
     try:
-        manifest = json.loads(store.read_text(MANIFEST))
-    except ValueError:  # JSONDecodeError, UnicodeDecodeError
-        log.warning("%s: not valid JSON; packing the shards again", store.path(MANIFEST))
+        manifest = Manifest.from_json(json.loads(store.read_text(MANIFEST)), MANIFEST)
+    except (ValueError, ShardError) as exc:  # JSONDecodeError, UnicodeDecodeError
+        log.warning("%s: %s; packing the shards again", store.path(MANIFEST), exc)
         return None
-    if not isinstance(manifest, dict) or manifest.get("parts_digest") != digest:
+    if manifest.parts_digest != digest:
         return None
-    shards = manifest.get("shards")
-    if not isinstance(shards, list):
-        return None
-    for s in shards:
-        path = confined(s.get("path"), store.local, what=f"shard path in {MANIFEST}")
+    for s in manifest.shards:
+        path = confined(s.path, store.local, what=f"shard path in {MANIFEST}")
         # Reused only when every shard still holds the bytes the manifest certified.
-        if store.size(path) != s.get("bytes") or store.sha256(path) != s.get("sha256"):
+        if store.size(path) != s.bytes or store.sha256(path) != s.sha256:
             log.warning("%s: differs from the manifest; packing the shards again", path)
             return None
-    return shards
+    return [s.to_json() for s in manifest.shards]
 
 
 def _manifest(
@@ -553,7 +551,7 @@ def _manifest(
     errors: list[dict],
     shards: list[dict],
     digest: str,
-) -> dict[str, Any]:
+) -> Manifest:
     contract = load_contract()
     ok = [r for r in results if not r.get("error")]
     train = [r["stats"] for r in ok if r["split"] == "train"] or [r["stats"] for r in ok]
@@ -566,8 +564,8 @@ def _manifest(
         var = max(sum(s[f"{key}_sq"] for s in train) / n - mean * mean, 0.0)
         return {"mean": mean, "std": var**0.5}
 
-    return {
-        "format": "nova-data shards",
+    raw = {
+        "format": MANIFEST_FORMAT,
         "schema_version": contract.version,
         "code_version": __version__,
         "config": cfg.content(),
@@ -593,6 +591,8 @@ def _manifest(
         },
         "errors": errors,
     }
+    # Read back through the typed manifest: what is written is what every reader accepts.
+    return Manifest.from_json(json.loads(json.dumps(raw)), MANIFEST)
 
 
 def _source_root(cfg: BuildConfig, store: Store, root: Path) -> str:

@@ -19,6 +19,7 @@ import json
 import os
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,7 @@ from nova_data.confine import confined
 from nova_data.contract import load_contract
 from nova_data.contract.arrow import decode_columns
 from nova_data.errors import ConfigError, ShardError
+from nova_data.manifest import Manifest
 from nova_data.shard_cache import ShardCache
 from nova_data.store import Store, sha256_of, shown_uri
 
@@ -159,7 +161,7 @@ def remote_cache(root: Path | str | Sequence[Path | str]) -> Path | None:
     return cache_root() / "shards" if any(_is_uri(r) for r in roots) else None
 
 
-def read_manifest(root: Path | str) -> dict[str, Any]:
+def read_manifest(root: Path | str) -> Manifest:
     """The manifest of a dataset folder or a filesystem URI (``s3://``, ``gs://``, any
     fsspec URI), checked: a ShardError names a missing or invalid manifest and a shard
     path that leaves the folder (nova_data.confine)."""
@@ -177,28 +179,28 @@ def read_manifest(root: Path | str) -> dict[str, Any]:
             raise ShardError(f"{where}: no manifest; run nova-data build-shards first")
         text = where.read_bytes()
     try:
-        manifest = json.loads(text)
+        raw = json.loads(text)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ShardError(f"{where}: not valid JSON ({exc})") from None
-    for key, kind in (("shards", list), ("dims", dict), ("schema_version", int)):
-        if not isinstance(manifest, dict) or not isinstance(manifest.get(key), kind):
-            raise ShardError(f"{where}: no {key!r} ({kind.__name__}): not a nova-data manifest")
-    for shard in manifest["shards"]:
-        if not isinstance(shard, dict):
-            raise ShardError(f"{where}: a shard entry is not an object")
-        shard["path"] = confined(
-            shard.get("path"), None if remote else _local(root), what=f"shard path in {where}"
+    manifest = Manifest.from_json(raw, str(where))
+    shards = tuple(
+        replace(
+            s,
+            path=confined(s.path, None if remote else _local(root), what=f"shard path in {where}"),
         )
-    return manifest
+        for s in manifest.shards
+    )
+    return replace(manifest, shards=shards)
 
 
-def _check_same_records(root_a: Path, a: dict, root_b: Path, b: dict) -> None:
+def _check_same_records(root_a: Path, a: Manifest, root_b: Path, b: Manifest) -> None:
     """Datasets read as one must hold the same records: contract version, array sizes and
     feature settings (a model trained on them sees one kind of input)."""
     for what, key in (("contract version", "schema_version"), ("array sizes", "dims")):
-        if a[key] != b[key]:
-            raise ShardError(f"{root_b}: {what} {b[key]} differ from {root_a}'s {a[key]}")
-    rec_a, rec_b = a["config"]["record"], b["config"]["record"]
+        va, vb = getattr(a, key), getattr(b, key)
+        if va != vb:
+            raise ShardError(f"{root_b}: {what} {vb} differ from {root_a}'s {va}")
+    rec_a, rec_b = a.record_config, b.record_config
     if rec_a != rec_b:
         diff = sorted(k for k in set(rec_a) | set(rec_b) if rec_a.get(k) != rec_b.get(k))
         raise ShardError(f"{root_b}: record settings {diff} differ from {root_a}'s")
@@ -238,15 +240,15 @@ class _Shards:
         # (dataset folder number, manifest entry) of every shard read, in order.
         self.shards, self.shard_root = [], []
         for i, m in enumerate(manifests):
-            for s in m["shards"]:
-                if (split is None or s.get("split") == split) and s.get("format", "parquet") == fmt:
+            for s in m.shards:
+                if (split is None or s.split == split) and s.format == fmt:
                     self.shards.append(s)
                     self.shard_root.append(i)
         if not self.shards:
             where = ", ".join(map(_shown, self.roots))
             raise ShardError(f"{where}: no {fmt} shards{f' in split {split}' if split else ''}")
-        self.contract = load_contract(self.manifest["schema_version"])
-        self.dims = self.manifest["dims"]
+        self.contract = load_contract(self.manifest.schema_version)
+        self.dims = dict(self.manifest.dims)
         self._pid = None
         self._files: dict[int, pq.ParquetFile] = {}
         self._verified: set[int] = set()
@@ -256,21 +258,21 @@ class _Shards:
         self.units: list[tuple[int, int, int]] = []  # (shard, row group, rows)
         for k, shard in enumerate(self.shards):
             if fmt == "mcap":  # one unit per MCAP file
-                self.units.append((k, 0, shard["rows"]))
+                self.units.append((k, 0, shard.rows))
                 continue
             store = self.stores.get(self.shard_root[k])
             if store is None:
                 size = self.path(k).stat().st_size if self.path(k).is_file() else -1
             else:
-                size = store.size(shard["path"])
-            if size != shard.get("bytes"):
+                size = store.size(shard.path)
+            if size != shard.bytes:
                 raise ShardError(
                     f"{self.path(k)}: {'missing' if size < 0 else f'{size} bytes'}, "
-                    f"the manifest says {shard.get('bytes')} bytes"
+                    f"the manifest says {shard.bytes} bytes"
                 )
             try:
                 # A remote footer is read by a range request, before any shard is fetched.
-                footer = store.open_input(shard["path"]) if store else self.path(k)
+                footer = store.open_input(shard.path) if store else self.path(k)
                 meta = pq.read_metadata(footer)
             except (OSError, pa.ArrowException) as exc:
                 raise ShardError(f"{self.path(k)}: unreadable Parquet footer ({exc})") from None
@@ -281,8 +283,8 @@ class _Shards:
         """The file of shard ``k``: a local path, or the URI of a remote one."""
         root = self.roots[self.shard_root[k]]
         if isinstance(root, Path):
-            return root / self.shards[k]["path"]
-        return f"{_shown(root)}/{self.shards[k]['path']}"
+            return root / self.shards[k].path
+        return f"{_shown(root)}/{self.shards[k].path}"
 
     def _source(self, k: int) -> Path | pa.NativeFile:
         """What pyarrow opens for shard ``k``: the local file, the cached copy of a remote
@@ -295,8 +297,8 @@ class _Shards:
             pending = self._fetches.pop(k, None)
             if pending is not None:
                 return pending.result()  # its errors are raised here, in the reader
-            return self.cache.fetch(store, shard["path"], shard["sha256"], shard["bytes"])
-        return store.open_input(shard["path"])
+            return self.cache.fetch(store, shard.path, shard.sha256, shard.bytes)
+        return store.open_input(shard.path)
 
     def prefetch(self, k: int) -> None:
         """Start downloading remote shard ``k`` into the cache in a background thread."""
@@ -310,7 +312,7 @@ class _Shards:
             self._fetcher = ThreadPoolExecutor(1, thread_name_prefix="nova-shard-fetch")
         shard = self.shards[k]
         self._fetches[k] = self._fetcher.submit(
-            self.cache.fetch, store, shard["path"], shard["sha256"], shard["bytes"]
+            self.cache.fetch, store, shard.path, shard.sha256, shard.bytes
         )
 
     def prefetch_upcoming(self, upcoming: Sequence[int]) -> None:
@@ -325,7 +327,7 @@ class _Shards:
         for k in upcoming:
             if k in self._files:
                 continue
-            size = int(self.shards[k].get("bytes") or 0)
+            size = self.shards[k].bytes
             if budget is not None and queued and queued + size > budget:
                 return
             self.prefetch(k)
@@ -358,7 +360,7 @@ class _Shards:
             digest = sha256_of(path)
         except OSError as exc:
             raise ShardError(f"{path}: cannot be read ({exc.strerror})") from None
-        if digest != self.shards[k].get("sha256"):
+        if digest != self.shards[k].sha256:
             raise ShardError(f"{path}: sha256 differs from the manifest (damaged or replaced)")
         self._verified.add(k)
 
@@ -533,7 +535,7 @@ class ShardDataset(Dataset):
                     col = self.shards.file(k).read(columns=["record_id"]).column(0).to_pylist()
                 for i, rid in enumerate(col):
                     ids.setdefault(rid, []).append((self.shards.shard_root[k], base + i))
-                base += shard["rows"]
+                base += shard.rows
             self._ids = ids
         hits = [i for f, i in self._ids.get(record_id, ()) if folder is None or f == folder]
         if not hits:

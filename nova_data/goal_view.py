@@ -16,13 +16,14 @@ from typing import Any
 
 from nova_data.errors import ConfigError
 from nova_data.features.goals import GOAL_COLUMNS, GOAL_MODES, GoalTokenizer, render_goal
+from nova_data.manifest import Manifest
 
 __all__ = ["GoalView", "shards_goal_mode"]
 
 
-def shards_goal_mode(manifest: dict) -> str:
+def shards_goal_mode(manifest: Manifest) -> str:
     """The goal mode a dataset folder was built in (manifests before the option: waypoint)."""
-    return manifest["config"]["record"].get("goal", {}).get("mode", "waypoint")
+    return manifest.goal_mode
 
 
 class GoalView:

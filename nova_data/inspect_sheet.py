@@ -114,12 +114,12 @@ def records_from_dataset(
     from nova_data.dataset import read_manifest
 
     manifest = read_manifest(Path(root))
-    contract = load_contract(manifest["schema_version"])
+    contract = load_contract(manifest.schema_version)
     found = []
-    for shard in manifest["shards"]:
-        if shard.get("format", "parquet") != "parquet":
+    for shard in manifest.shards:
+        if shard.format != "parquet":
             continue  # the MCAP mirror of --format both holds the same records
-        path = Path(root) / shard["path"]
+        path = Path(root) / shard.path
         try:
             table = pq.read_table(path)
         except (OSError, pa.ArrowException) as exc:
@@ -128,7 +128,7 @@ def records_from_dataset(
         eps = table.column("episode_id").to_pylist()
         rows = [i for i, (r, e) in enumerate(zip(ids, eps)) if r == record_id or e == episode_id]
         if rows:
-            cols = decode_columns(table.take(rows), contract, manifest["dims"])
+            cols = decode_columns(table.take(rows), contract, dict(manifest.dims))
             found += [{k: v[i] for k, v in cols.items()} for i in range(len(rows))]
     if not found:
         raise ShardError(

@@ -39,7 +39,7 @@ def _check_same_kind(sources: Sequence[ShardIterableDataset]) -> None:
     first = sources[0].shards
     for i, src in enumerate(sources[1:], 1):
         other = src.shards
-        a, b = first.manifest["schema_version"], other.manifest["schema_version"]
+        a, b = first.manifest.schema_version, other.manifest.schema_version
         if a != b:
             raise ShardError(
                 f"mixture source {i} ({other.root}): record contract v{b}, source 0 "
@@ -51,7 +51,7 @@ def _check_same_kind(sources: Sequence[ShardIterableDataset]) -> None:
                     f"mixture source {i} ({other.root}): dims.{key} = {other.dims.get(key)}, "
                     f"source 0 ({first.root}) has {first.dims.get(key)}"
                 )
-        rec_a, rec_b = first.manifest["config"]["record"], other.manifest["config"]["record"]
+        rec_a, rec_b = first.manifest.record_config, other.manifest.record_config
         differ = sorted(k for k in set(rec_a) | set(rec_b) if rec_a.get(k) != rec_b.get(k))
         if differ:
             log.warning("mixture source %d (%s): record settings %s differ", i, other.root, differ)

@@ -61,7 +61,7 @@ def test_hf_folder_loads_with_datasets_with_splits_and_decoded_images(shards, tm
     out = _export(shards, tmp_path / "hf", "hf", views=("camera", "map", "depth"), part_records=5)
     loaded = datasets.load_dataset(str(out))
     assert set(loaded) == {"train", "validation"}
-    dims = read_manifest(shards)["dims"]
+    dims = dict(read_manifest(shards).dims)
     for split, ours in (("train", "train"), ("validation", "val")):
         want = _records(shards, ours)
         assert len(loaded[split]) == len(want)
@@ -77,7 +77,7 @@ def test_hf_folder_loads_with_datasets_with_splits_and_decoded_images(shards, tm
     card = (out / "README.md").read_text()
     assert card.startswith("---\nlicense: other\nconfigs:") and "path: data/validation-*" in card
     manifest = read_manifest(shards)
-    assert manifest["config_hash"] in card and "terms of use" in card
+    assert manifest.config_hash in card and "terms of use" in card
 
 
 def test_llava_and_sharegpt_load_as_their_trainers_read_them(shards, tmp_path):

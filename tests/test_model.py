@@ -432,13 +432,16 @@ def test_ego_min_stop_steps_hides_a_stop_until_it_has_lasted():
 
 
 def test_ego_history_needs_contract_v2_shards(built_dataset):
+    import dataclasses
+
+    from nova_data.dataset import read_manifest
     from nova_data.drive.model.train import model_config_for
 
-    manifest = json.loads((built_dataset / "manifest.json").read_text())
+    manifest = read_manifest(built_dataset)
     cfg = model_config_for("tiny", manifest, None, ego_history=True)
-    assert cfg.ego_history and cfg.past_steps == manifest["dims"]["past_steps"] == 10
-    v1 = {**manifest, "schema_version": 1, "dims": dict(manifest["dims"])}
-    del v1["dims"]["past_steps"]
+    assert cfg.ego_history and cfg.past_steps == manifest.dims["past_steps"] == 10
+    dims = {k: v for k, v in manifest.dims.items() if k != "past_steps"}
+    v1 = dataclasses.replace(manifest, schema_version=1, dims=dims)
     with pytest.raises(ConfigError, match="v1 and have no past_speed_mps"):
         model_config_for("tiny", v1, None, ego_history=True)
     assert not model_config_for("tiny", v1, None).ego_history  # the default still trains

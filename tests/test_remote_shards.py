@@ -173,7 +173,7 @@ def test_the_stream_queues_the_shards_it_will_enter_in_order_of_first_use(bucket
     rest = [r["record_id"] for r in stream]
     assert len({first["record_id"], *rest}) == 21
     # With a cache limit only what fills half of it is queued at a time.
-    sizes = [s["bytes"] for s in ds.shards.shards]
+    sizes = [s.bytes for s in ds.shards.shards]
     small = ShardIterableDataset(
         uri,
         columns=["record_id"],

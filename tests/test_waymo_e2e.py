@@ -277,7 +277,7 @@ def test_the_test_split_has_no_future_and_still_aligns(tmp_path):
     assert scene.ego_track.timestamps_us[-1] == scene.frames[-1].timestamp_us
 
 
-def test_both_formats_build_and_inspect_reads_the_parquet_side(export, tmp_path):
+def test_both_formats_build_and_inspect_and_export_read_the_parquet_side(export, tmp_path):
     from nova_data.inspect_sheet import records_from_dataset
 
     out = tmp_path / "both"
@@ -289,6 +289,11 @@ def test_both_formats_build_and_inspect_reads_the_parquet_side(export, tmp_path)
     name = sequence_id(3, 0)
     rows = records_from_dataset(out, episode_id=name)  # the MCAP mirror is not Parquet
     assert rows and {r["episode_id"] for r in rows} == {name}
+    from nova_data.export.run import ExportConfig, export
+
+    # The export counts the Parquet shards' rows, not the mirror's as well.
+    done = export(ExportConfig(shards=out, out=tmp_path / "llava", to="llava"))
+    assert done.records == {"val": result.records}
 
 
 def test_the_reader_is_a_source_and_selects_sequences_as_the_others_do(source, tmp_path):

@@ -18,6 +18,7 @@ from nova_data.export.conversation import Conversation, Template, render
 from nova_data.export.files import HF_SPLITS, atomic_file, safe_name, write_atomic
 from nova_data.export.tokens import TokenCounter
 from nova_data.export.views import view_image
+from nova_data.manifest import Manifest
 
 __all__ = ["columns_needed", "dataset_meta", "token_report", "writer"]
 
@@ -34,13 +35,13 @@ def columns_needed(views: tuple[str, ...], waypoints: bool) -> list[str]:
     return cols
 
 
-def dataset_meta(manifest: dict[str, Any]) -> dict[str, Any]:
+def dataset_meta(manifest: Manifest) -> dict[str, Any]:
     """What rendering needs from the manifest (plain values: sent to worker processes)."""
-    motion = manifest.get("config", {}).get("record", {}).get("motion", {})
-    dims = manifest["dims"]
+    motion = manifest.config.get("record", {}).get("motion", {})
+    dims = manifest.dims
     return {
-        "dataset": manifest.get("parts_digest") or manifest.get("config_hash"),
-        "map_layers": list(manifest.get("map_layers", [])),
+        "dataset": manifest.parts_digest or manifest.config_hash or None,
+        "map_layers": list(manifest.map_layers),
         "past_dt_s": float(motion.get("past_dt_s", 0.5)),
         "image_wh": [int(dims["image_width"]), int(dims["image_height"])],
     }
@@ -292,10 +293,10 @@ def _text(text: str) -> dict[str, Any]:
     return {"type": "text", "text": text, "index": None}
 
 
-def _card(counts: dict[str, int], manifest: dict[str, Any], settings: dict[str, Any]) -> str:
+def _card(counts: dict[str, int], manifest: Manifest, settings: dict[str, Any]) -> str:
     """README.md: front matter declaring the splits, and the dataset card."""
-    source = manifest.get("source", {})
-    kind = source.get("kind", "?")
+    source = manifest.source
+    kind = source.kind or "?"
     lines = ["---", "license: other", "configs:", "- config_name: default", "  data_files:"]
     for split in counts:
         lines += [f"  - split: {split}", f"    path: data/{split}-*"]
@@ -308,10 +309,10 @@ def _card(counts: dict[str, int], manifest: dict[str, Any], settings: dict[str, 
         "",
         "| | |",
         "| --- | --- |",
-        f"| source | {kind} {source.get('version') or ''} |".replace("  |", " |"),
-        f"| build config hash | `{manifest.get('config_hash', '?')}` |",
-        f"| record contract version | {manifest.get('schema_version', '?')} |",
-        f"| converter version | {manifest.get('code_version', '?')} |",
+        f"| source | {kind} {source.version or ''} |".replace("  |", " |"),
+        f"| build config hash | `{manifest.config_hash or '?'}` |",
+        f"| record contract version | {manifest.schema_version} |",
+        f"| converter version | {manifest.code_version or '?'} |",
         f"| views | {', '.join(settings['views'])} |",
         f"| waypoints in the answer | {'yes' if settings['waypoints'] else 'no'} |",
         f"| conversation template sha256 | `{settings['template'][:16]}` |",

@@ -34,6 +34,7 @@ from nova_data.export import formats
 from nova_data.export.conversation import VIEWS, load_template
 from nova_data.export.files import HF_SPLITS, sha256_file, write_atomic
 from nova_data.export.tokens import TokenCounter
+from nova_data.manifest import Manifest
 
 __all__ = ["FORMATS", "ExportConfig", "ExportResult", "export"]
 
@@ -87,7 +88,7 @@ class ExportResult:
     token_report: dict[str, Any] | None = None
 
 
-def _settings(cfg: ExportConfig, manifest: dict[str, Any]) -> dict[str, Any]:
+def _settings(cfg: ExportConfig, manifest: Manifest) -> dict[str, Any]:
     """What the export's bytes depend on (not workers): a rerun must match it."""
     template = load_template(cfg.template)
     return {
@@ -100,18 +101,18 @@ def _settings(cfg: ExportConfig, manifest: dict[str, Any]) -> dict[str, Any]:
         "waypoints": cfg.waypoints,
         "part_records": cfg.part_records,
         "tokenizer": None if cfg.tokenizer is None else sha256_file(Path(cfg.tokenizer)),
-        "dataset": manifest.get("parts_digest") or manifest.get("config_hash"),
+        "dataset": manifest.parts_digest or manifest.config_hash or None,
     }
 
 
-def _plan(cfg: ExportConfig, manifest: dict[str, Any]) -> list[dict[str, Any]]:
+def _plan(cfg: ExportConfig, manifest: Manifest) -> list[dict[str, Any]]:
     """The parts of the export: (split, part number, first and last record index)."""
-    splits = cfg.splits or tuple(
-        s for s in HF_SPLITS if any(sh.get("split") == s for sh in manifest["shards"])
-    )
+    # Parquet shards only: the MCAP mirror of --format both holds the same records.
+    parquet = [sh for sh in manifest.shards if sh.format == "parquet"]
+    splits = cfg.splits or tuple(s for s in HF_SPLITS if any(sh.split == s for sh in parquet))
     tasks = []
     for split in splits:
-        n = sum(sh["rows"] for sh in manifest["shards"] if sh.get("split") == split)
+        n = sum(sh.rows for sh in parquet if sh.split == split)
         if cfg.limit is not None:
             n = min(n, cfg.limit)
         count = -(-n // cfg.part_records)
@@ -199,7 +200,7 @@ def export(cfg: ExportConfig) -> ExportResult:
         return _export(cfg, manifest, settings)
 
 
-def _export(cfg: ExportConfig, manifest: dict[str, Any], settings: dict[str, Any]) -> ExportResult:
+def _export(cfg: ExportConfig, manifest: Manifest, settings: dict[str, Any]) -> ExportResult:
     out = Path(cfg.out)
     tasks = _plan(cfg, manifest)
     if not tasks:

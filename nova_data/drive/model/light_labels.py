@@ -27,6 +27,7 @@ from nova_data.dataset import ShardDataset
 from nova_data.drive.model.config import LIGHT_CLASSES
 from nova_data.errors import ConfigError
 from nova_data.geometry.quaternion import rotation_from_quaternion, yaw_from_rotation
+from nova_data.manifest import Manifest
 
 __all__ = [
     "LIGHT_CLASSES",
@@ -48,21 +49,21 @@ def inverse_sqrt_class_weights(labels: torch.Tensor, n_classes: int) -> torch.Te
     return weight / (weight * counts).sum() * counts.sum()
 
 
-def town_lights_of(folder: Path, manifest: dict):
+def town_lights_of(folder: Path, manifest: Manifest):
     """The town/signals.LightsAhead of the town a shard folder was built from (its
     manifest's build options); ConfigError when the folder holds real logs."""
     from nova_data.town.config import build_town_config
     from nova_data.town.signals import LightsAhead
     from nova_data.town.world import Town
 
-    kind = manifest.get("source", {}).get("kind")
+    kind = manifest.source.kind
     if kind != "town":
         raise ConfigError(
             f"{folder}: light labels come from the synthetic town's own light schedule; "
             f"these shards were built from {kind} logs, which record no light state "
             "(train without --light-loss)"
         )
-    cfg = manifest["config"]
+    cfg = manifest.config
     town = build_town_config(
         tuple(cfg.get("town_grid", (3, 3))),
         float(cfg["town_duration_s"]),

@@ -162,11 +162,13 @@ def model_config_for(
 ) -> ModelConfig:
     """The preset sized to the shards' dimensions (from their manifest), its goal
     vocabulary that of ``goal_mode``'s built-in tokenizer (None: the shards' mode)."""
-    dims = manifest["dims"]
+    dims = manifest.dims
     mode = goal_mode or shards_goal_mode(manifest)
+    if manifest.normalisation is None:
+        raise ConfigError("these shards' manifest has no normalisation: rebuild them")
     if ego_history and "past_steps" not in dims:
         raise ConfigError(
-            f"ego_history: these shards are record contract v{manifest.get('schema_version')} "
+            f"ego_history: these shards are record contract v{manifest.schema_version} "
             "and have no past_speed_mps (contract v2 added it); rebuild them"
         )
     base = replace(
@@ -176,7 +178,7 @@ def model_config_for(
         rationale_k=dims["rationale_k"],
         map_layers=dims["map_layers"],
         depth_grid=dims["depth_grid"],
-        v_max_mps=manifest["normalisation"]["v_max_mps"],
+        v_max_mps=manifest.normalisation.v_max_mps,
         ego_history=ego_history,
         past_steps=dims.get("past_steps", PRESETS[preset].past_steps),
         ego_min_stop_steps=ego_min_stop_steps,
@@ -246,7 +248,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     view = (
         None
         if goal_mode == shards_goal_mode(manifest)
-        else GoalView(goal_mode, goal_k=manifest["dims"]["goal_k"])
+        else GoalView(goal_mode, goal_k=manifest.dims["goal_k"])
     )
     if view is not None:
         train_ds = ShardDataset(
@@ -292,7 +294,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
         train_ds, val_ds = FolderTagged(train_ds), FolderTagged(val_ds)
     # What the action loss trains towards (losses.target_actions); the future step is the
     # record config's, from the manifest.
-    step_s = float(manifest["config"]["record"]["motion"]["future_dt_s"])
+    step_s = manifest.future_step_s
 
     def retarget(batch: dict) -> dict:
         action = target_actions(
@@ -414,7 +416,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
                 # records itself (score's closed loop) needs it, and with it here the
                 # run folder is scored without its training shards on the disk.
                 # In the goal mode trained (goal_view.py), which may not be the shards'.
-                "record": _record_in_mode(manifest["config"]["record"], goal_mode),
+                "record": _record_in_mode(dict(manifest.record_config), goal_mode),
             },
             default=str,
             indent=1,

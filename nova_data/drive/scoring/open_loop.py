@@ -140,7 +140,7 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def future_step_s(ds: ShardDataset) -> float:
     """The spacing of the records' future steps, s (their record config's)."""
-    return float(ds.shards.manifest["config"]["record"]["motion"]["future_dt_s"])
+    return ds.shards.manifest.future_step_s
 
 
 def _add_plans(plans: Plans | None, raw, steer, speed, wheelbase_m: float, step_s: float):
