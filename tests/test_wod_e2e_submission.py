@@ -125,3 +125,33 @@ def test_export_cli_writes_a_checked_archive(tmp_path):
         ],
     )
     assert result.exit_code != 0 and "only for --to wod-e2e-submission" in result.output
+
+
+def test_the_wire_bytes_are_the_protos_field_by_field():
+    """The bytes written out by hand from end_to_end_driving_submission.proto's field
+    numbers (keys as hex), independent of the project's encoder."""
+    xs, ys = np.arange(1, 21, dtype="<f4"), np.zeros(20, "<f4")
+    traj = bytes.fromhex("0a50") + xs.tobytes() + bytes.fromhex("1250") + ys.tobytes()
+    inner = bytes.fromhex("0a03") + b"a-1" + bytes.fromhex("12a401") + traj  # 164-byte traj
+    expected = (
+        bytes.fromhex("0aac01")
+        + inner  # predictions (1), 172 bytes
+        + bytes.fromhex("1001")  # submission_type (2) = E2ED_SUBMISSION
+        + bytes.fromhex("1a01")
+        + b"a"  # account_name (3)
+        + bytes.fromhex("2201")
+        + b"m"  # unique_method_name (4)
+        + bytes.fromhex("5800")  # uses_public_model_pretraining (11) = false
+        + bytes.fromhex("6201")
+        + b"0"  # num_model_parameters (12)
+    )
+    meta = SubmissionMeta.from_mapping(
+        {
+            "account_name": "a",
+            "unique_method_name": "m",
+            "uses_public_model_pretraining": False,
+            "num_model_parameters": "0",
+        },
+        "meta",
+    )
+    assert encode_submission(meta, [("a-1", np.stack([xs, ys], 1))]) == expected
