@@ -325,3 +325,66 @@ def test_training_frames_have_no_preference_entries_and_past_states_no_z(tmp_pat
     scene = src.load(name)
     assert all(f.plan.rated_entries == 0 and f.plan.rated_xy is None for f in scene.frames)
     assert all(f.plan.future_xy.shape == (20, 2) for f in scene.frames)
+
+
+def _length(payload: bytes) -> bytes:
+    """A length prefix: base-128, low bits first, high bit = more to come (up to 2 bytes)."""
+    n = len(payload)
+    assert n < 1 << 14
+    return bytes([n]) if n < 128 else bytes([n & 0x7F | 0x80, n >> 7])
+
+
+def test_a_frame_written_by_hand_from_the_proto_decodes():
+    """An E2EDFrame assembled byte by byte from end_to_end_driving_data.proto's and
+    dataset.proto's field numbers (keys as hex), independent of the town's writer."""
+    name = b"ab" * 16 + b"-7"
+    cal_values = b"".join(struct.pack("<d", v) for v in (100.0, 101.0, 50.0, 40.0))
+    cal_fields = b"".join(bytes.fromhex("11") + cal_values[i : i + 8] for i in range(0, 32, 8))
+    extrinsic = bytes.fromhex("0a8001") + np.eye(4).astype("<f8").tobytes()  # packed, 128 B
+    calibration = (
+        bytes.fromhex("0801")  # name (1) = FRONT
+        + cal_fields  # intrinsic (2): one fixed64 each, as protoc writes proto2
+        + bytes.fromhex("1a83")
+        + bytes([1])
+        + extrinsic  # extrinsic (3), 131 bytes
+        + bytes.fromhex("20c801")  # width (4) = 200
+        + bytes.fromhex("2864")  # height (5) = 100
+    )
+    context = bytes.fromhex("0a22") + name + bytes.fromhex("12") + _length(calibration)
+    context += calibration
+    image = bytes.fromhex("0801") + bytes.fromhex("1204") + b"\xff\xd8\xff\xd9"
+    frame = bytes.fromhex("0a") + _length(context) + context  # context (1)
+    frame += bytes.fromhex("1000")  # timestamp_micros (2) = 0
+    frame += bytes.fromhex("22") + _length(image) + image  # images (4)
+    past = bytes.fromhex("0a08") + np.array([-1.0, 0.0], "<f4").tobytes()  # pos_x
+    past += bytes.fromhex("1208") + np.zeros(2, "<f4").tobytes()  # pos_y
+    past += bytes.fromhex("2208") + np.array([4.0, 4.0], "<f4").tobytes()  # vel_x
+    past += bytes.fromhex("2a08") + np.array([0.0, 3.0], "<f4").tobytes()  # vel_y
+    pref = bytes.fromhex("0a04") + np.float32(2.5).tobytes() + bytes.fromhex("1204")
+    pref += np.float32(0.5).tobytes() + bytes.fromhex("45") + np.float32(7.0).tobytes()
+    data = (
+        bytes.fromhex("0a")
+        + _length(frame)
+        + frame  # frame (1)
+        + bytes.fromhex("32")
+        + _length(past)
+        + past  # past_states (6)
+        + bytes.fromhex("3802")  # intent (7) = GO_LEFT
+        + bytes.fromhex("42")
+        + _length(pref)
+        + pref  # preference_trajectories (8)
+        + bytes.fromhex("4200")  # an empty entry: a placeholder without points or score
+    )
+    assert frame_name_prefix(data) == name.decode()
+    f = decode_frame(data, "hand-built")
+    assert (f.sequence, f.index, f.intent, f.timestamp_us) == ("ab" * 16, 7, 2, 0)
+    cal = f.calibrations[1]
+    assert cal.intrinsic == (100.0, 101.0, 50.0, 40.0) and (cal.width, cal.height) == (200, 100)
+    assert np.array_equal(cal.extrinsic, np.eye(4)) and f.image_names == (1,)
+    assert f.past.x.tolist() == [-1.0, 0.0] and f.past.vy.tolist() == [0.0, 3.0]
+    assert f.future is None
+    assert len(f.preferences) == 2 and f.preferences[0].score == 7.0
+    assert f.preferences[0].xy.tolist() == [[2.5, 0.5]] and f.preferences[1].score is None
+    from nova_data.sources.waymo_e2e.protos import camera_jpeg
+
+    assert camera_jpeg(data, 1, "hand-built") == b"\xff\xd8\xff\xd9"
