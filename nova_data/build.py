@@ -18,6 +18,7 @@ import json
 import logging
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -268,6 +269,18 @@ def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
             index_fingerprint=cfg.index_fingerprint,
             max_speed_mps=cfg.max_speed_mps,
         )
+        if cfg.source == "town":  # and the light ahead of each frame, which only it knows
+            from nova_data.town.source import TownSource, town_lights
+
+            lights = partial(
+                town_lights,
+                cfg.town_grid,
+                cfg.town_duration_s,
+                cfg.town_drift_m,
+                cfg.town_three_way,
+                cfg.town_seed,
+            )
+            source = TownSource(source, lights)
     return {
         "cfg": cfg,
         "store": Store(cfg.out),

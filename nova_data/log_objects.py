@@ -522,6 +522,8 @@ class Frame:
         plan: end-to-end planning labels (WOD-E2E), or None.
         source_path: the file the frame was read from when no sensor names one (WOD-E2E:
             its shard), else None.
+        light_ahead: the state of the traffic light the ego drives towards (none, green,
+            yellow, red), for a source that knows it (the synthetic town), else None.
     """
 
     index: int
@@ -536,12 +538,15 @@ class Frame:
     intent: int | None = None
     plan: PlanLabels | None = None
     source_path: Path | None = None
+    light_ahead: str | None = None
 
     def __post_init__(self) -> None:
         _check_int(f"Frame({self.token})", "index", self.index)
         _check_int(f"Frame({self.token})", "timestamp_us", self.timestamp_us)
         if self.intent is not None and self.intent not in (0, 1, 2, 3):
             raise SourceError(f"Frame({self.token}).intent: {self.intent} is not 0-3")
+        if self.light_ahead not in (None, "none", "green", "yellow", "red"):
+            raise SourceError(f"Frame({self.token}).light_ahead: {self.light_ahead!r}")
 
 
 @dataclass(frozen=True)

@@ -369,6 +369,7 @@ def iter_scene_records(
             "future_valid": future_ok,
             "agents": agents,
             "agents_available": frame.agents_labelled,
+            "light_ahead": frame.light_ahead,
             "occupancy_bits": f["occupancy_bits"],
             "episode_goal_pose": goal_pose,
             "route_length_m": np.float32(route_length),

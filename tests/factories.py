@@ -82,6 +82,7 @@ def make_record(
             }
         ],
         "agents_available": True,
+        "light_ahead": None,
         "occupancy_bits": rng.random((d["occupancy_layers"], d["map_size"], d["map_size"])) > 0.9,
         "episode_goal_pose": np.array([100.0, 200.0, 0.5]),
         "route_length_m": np.float32(120.0),

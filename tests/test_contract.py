@@ -100,6 +100,7 @@ def test_older_contracts_still_load_and_each_version_only_adds_fields(contract):
     assert [n for n in contract.names if n not in v3.names] == [
         "depth_available",
         "agents_available",
+        "light_ahead",
         "source_frame_name",
         "source_future_xy",
         "rated_xy",

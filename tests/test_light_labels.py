@@ -135,15 +135,12 @@ def test_light_loss_on_real_format_shards_is_refused_from_the_cli(built_dataset,
     assert str(built_dataset) in result.output
 
 
-def test_two_towns_built_apart_keep_their_own_labels_for_the_same_record_ids(
-    town_shards, small_record_config, tmp_path
-):
-    # Two towns name their logs alike, so their record ids repeat: the label is looked up by
-    # (folder, id), and training on both folders with the light head works.
-    from nova_data import ShardDataset
+@pytest.fixture(scope="module")
+def lit_shards(small_record_config, tmp_path_factory):
+    """Another town (seed 1) with lights at its 3-way junctions too: drives that meet lights."""
     from nova_data.build import BuildConfig, build_shards
 
-    lit = tmp_path / "lit"
+    lit = tmp_path_factory.mktemp("lit") / "lit"
     cfg = BuildConfig(
         out=lit,
         town_scenes=2,
@@ -153,6 +150,17 @@ def test_two_towns_built_apart_keep_their_own_labels_for_the_same_record_ids(
         record=small_record_config,
     )
     assert not build_shards(cfg).errors
+    return lit
+
+
+def test_two_towns_built_apart_keep_their_own_labels_for_the_same_record_ids(
+    town_shards, lit_shards, tmp_path
+):
+    # Two towns name their logs alike, so their record ids repeat: the label is looked up by
+    # (folder, id), and training on both folders with the light head works.
+    from nova_data import ShardDataset
+
+    lit = lit_shards
     both, plain, lit_only = (
         LightLabels([town_shards, lit]),
         LightLabels(town_shards),
@@ -173,3 +181,33 @@ def test_two_towns_built_apart_keep_their_own_labels_for_the_same_record_ids(
     assert result.exit_code == 0, result.output
     counts = json.loads((run / "summary.json").read_text())["light_label_counts"]
     assert counts == {k: plain.counts[k] + lit_only.counts[k] for k in LIGHT_CLASSES}
+
+
+@pytest.mark.parametrize("which", ["town_shards", "lit_shards"])
+def test_the_light_column_is_the_towns_light_at_the_records_pose_and_time(which, request):
+    """light_ahead, written by the town source at build time, is what LightsAhead of the
+    same town says at each record's pose and scene time."""
+    from nova_data import ShardDataset
+    from nova_data.geometry.quaternion import rotation_from_quaternion, yaw_from_rotation
+    from nova_data.town.source import town_lights
+
+    shards = request.getfixturevalue(which)
+    built = ShardDataset(shards, transform=None).shards.manifest.config
+    lights = town_lights(
+        tuple(built["town_grid"]),
+        built["town_duration_s"],
+        built["town_drift_m"],
+        built["town_three_way"],
+        built["town_seed"],
+    )
+    rows = ShardDataset(shards, columns=["light_ahead", "timestamp_us", "ego_pose"], transform=None)
+    states = set()
+    for i in range(len(rows)):
+        r = rows[i]
+        pose = np.asarray(r["ego_pose"], np.float64)
+        yaw = yaw_from_rotation(rotation_from_quaternion(pose[3:7]))
+        ahead = lights(pose[0], pose[1], yaw, scene_time_s(r["timestamp_us"]))
+        assert r["light_ahead"] == ("none" if ahead is None else ahead[0].lower()), i
+        states.add(r["light_ahead"])
+    if which == "lit_shards":
+        assert states != {"none"}  # these drives meet lights

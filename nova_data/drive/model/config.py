@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from nova_data.errors import ConfigError
+from nova_data.town.signals import LIGHT_STATES
 
 __all__ = [
     "ABLATIONS",
@@ -31,7 +32,7 @@ FUTURE_UNIT_M = 10.0
 
 # The light head's classes (light_labels.py): no signalled stop line within 45 m ahead,
 # or the colour of the one the ego drives towards.
-LIGHT_CLASSES = ("none", "green", "yellow", "red")
+LIGHT_CLASSES = LIGHT_STATES  # the values of the records' light_ahead
 
 # What the light head reads (ModelConfig.light_from): the action token, or the camera
 # alone (light_reader.py).

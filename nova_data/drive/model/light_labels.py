@@ -1,4 +1,4 @@
-"""Traffic-light labels for training (``nova-data train --light-loss W``), from the town.
+"""Traffic-light labels for training (``nova-data train --light-loss W``), from the records.
 
 What the label is: the state of the light the ego drives towards at the record's time,
 one of LIGHT_CLASSES (``none`` when no signalled stop line lies within 45 m ahead;
@@ -6,12 +6,11 @@ town/signals.LightsAhead says which line counts). The model's light head predict
 from the <act> token (losses.light_loss), an auxiliary target that makes the token carry
 the colour the action has to depend on.
 
-Where it comes from: nuScenes and Waymo logs record no light state, so the records do not
-carry one either. For shards built from the synthetic town the state is a function of the
-town and the scene clock: the manifest's build options rebuild the same town
-(town/config.build_town_config), a record's timestamp gives its scene time
-(town/nuscenes_export.scene_time_s) and its ego_pose where the ego stood. Shards of real
-logs are refused with a message that says so.
+Where it comes from: the records' ``light_ahead`` column (record contract v4), which the
+synthetic town writes at build time (town/source.TownSource: its lights run on a known
+schedule). nuScenes and Waymo logs record no light state, so their records hold null
+there; such shards, and shards built before contract v4, are refused with a message
+that says so.
 """
 
 from __future__ import annotations
@@ -26,15 +25,12 @@ from torch.utils.data import Dataset
 from nova_data.dataset import ShardDataset
 from nova_data.drive.model.config import LIGHT_CLASSES
 from nova_data.errors import ConfigError
-from nova_data.geometry.quaternion import rotation_from_quaternion, yaw_from_rotation
-from nova_data.manifest import Manifest
 
 __all__ = [
     "LIGHT_CLASSES",
     "FolderTagged",
     "LightLabels",
     "inverse_sqrt_class_weights",
-    "town_lights_of",
 ]
 
 
@@ -49,30 +45,6 @@ def inverse_sqrt_class_weights(labels: torch.Tensor, n_classes: int) -> torch.Te
     return weight / (weight * counts).sum() * counts.sum()
 
 
-def town_lights_of(folder: Path, manifest: Manifest):
-    """The town/signals.LightsAhead of the town a shard folder was built from (its
-    manifest's build options); ConfigError when the folder holds real logs."""
-    from nova_data.town.config import build_town_config
-    from nova_data.town.signals import LightsAhead
-    from nova_data.town.world import Town
-
-    kind = manifest.source.kind
-    if kind != "town":
-        raise ConfigError(
-            f"{folder}: light labels come from the synthetic town's own light schedule; "
-            f"these shards were built from {kind} logs, which record no light state "
-            "(train without --light-loss)"
-        )
-    cfg = manifest.config
-    town = build_town_config(
-        tuple(cfg.get("town_grid", (3, 3))),
-        float(cfg["town_duration_s"]),
-        float(cfg.get("town_drift_m", 0.0)),
-        cfg.get("town_three_way", "stop_sign"),
-    )
-    return LightsAhead(Town.generate(town, int(cfg["town_seed"])).network)
-
-
 class LightLabels:
     """The light label of every record in ``folders`` (all splits), looked up by the
     folder's number (its place in ``folders``, ShardDataset.folder_of) and record id: two
@@ -83,26 +55,27 @@ class LightLabels:
     each class."""
 
     def __init__(self, folders: Path | Sequence[Path]) -> None:
-        from nova_data.town.nuscenes_export import scene_time_s
-
         self.folders = (
             [Path(folders)] if isinstance(folders, (str, Path)) else [Path(f) for f in folders]
         )
         self.by_id: dict[tuple[int, str], int] = {}
         for number, folder in enumerate(self.folders):
-            rows = ShardDataset(folder, columns=["timestamp_us", "ego_pose"], transform=None)
-            lights = town_lights_of(folder, rows.shards.manifest)
+            names = ShardDataset(folder, columns=["record_id"], transform=None).shards
+            if "light_ahead" not in names.contract.names:
+                raise ConfigError(
+                    f"{folder}: record contract v{names.contract.version} has no light_ahead "
+                    "(v4 added it): rebuild the town's shards, or train without --light-loss"
+                )
+            rows = ShardDataset(folder, columns=["light_ahead"], transform=None)
             for i in range(len(rows)):
                 row = rows[i]
-                pose = np.asarray(row["ego_pose"], np.float64)
-                ahead = lights(
-                    pose[0],
-                    pose[1],
-                    yaw_from_rotation(rotation_from_quaternion(pose[3:7])),
-                    scene_time_s(row["timestamp_us"]),
-                )
-                label = 0 if ahead is None else LIGHT_CLASSES.index(ahead[0].lower())
-                self.by_id[number, row["record_id"]] = label
+                if row["light_ahead"] is None:
+                    raise ConfigError(
+                        f"{folder}: record {row['record_id']} has no light state: light "
+                        "labels come from the synthetic town's own light schedule, and "
+                        "real logs record no light state (train without --light-loss)"
+                    )
+                self.by_id[number, row["record_id"]] = LIGHT_CLASSES.index(row["light_ahead"])
 
     def __call__(
         self, record_ids: Sequence[str], folders: Sequence[int] | None = None
