@@ -31,6 +31,13 @@ from nova_data.features.goals import GOAL_MODES
     "to train on several built with the same record settings.",
 )
 @click.option("--out", type=NonEmptyPath(path_type=Path), required=True, help="Run folder.")
+@click.option(
+    "--recipe",
+    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
+    default=None,
+    help="A training recipe (TOML: [run], [optim], [loss], [model], [init]; the packed "
+    "models' are in recipes/); options given on the command line override it.",
+)
 @click.option("--preset", type=click.Choice(sorted(PRESETS)), default="tiny", show_default=True)
 @click.option(
     "--epochs",
@@ -159,69 +166,23 @@ from nova_data.features.goals import GOAL_MODES
     help="With --init: train only the parts this run adds (a head, the pool); the init "
     "run's weights, and so its driving, stay as they were.",
 )
-def train_cmd(
-    data,
-    out,
-    preset,
-    epochs,
-    steps,
-    batch_size,
-    lr,
-    ablation,
-    device,
-    resume,
-    init,
-    seed,
-    val_every,
-    lr_schedule,
-    balance_steer,
-    balance_start,
-    speed_loss,
-    ego_history,
-    ego_min_stop_steps,
-    speed_target,
-    goal_skip,
-    future_loss,
-    colour_pool,
-    light_loss,
-    light_from,
-    goal_mode,
-    train_added_only,
-    log_every,
-) -> None:
-    """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json."""
+def train_cmd(data, out, recipe, log_every, **options) -> None:
+    """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json.
+
+    Options not given on the command line take the recipe's value (--recipe), else their
+    default."""
+    from click.core import ParameterSource
+
+    from nova_data.drive.model.recipe import load_recipe
     from nova_data.drive.model.train import TrainConfig
 
+    ctx = click.get_current_context()
     try:  # a bad combination of options is the user's to fix: a message, not a traceback
-        cfg = TrainConfig(
-            data=data[0] if len(data) == 1 else tuple(data),
-            out=out,
-            preset=preset,
-            epochs=epochs,
-            steps=steps,
-            batch_size=batch_size,
-            lr=lr,
-            ablation=ablation,
-            device=device,
-            resume=resume,
-            init=init,
-            seed=seed,
-            val_every=val_every,
-            lr_schedule=lr_schedule,
-            balance_steer=balance_steer,
-            balance_start=balance_start,
-            speed_loss=speed_loss,
-            ego_history=ego_history,
-            ego_min_stop_steps=ego_min_stop_steps,
-            speed_target=speed_target,
-            goal_skip=goal_skip,
-            future_loss=future_loss,
-            colour_pool=colour_pool,
-            light_loss=light_loss,
-            light_from=light_from,
-            goal_mode=goal_mode,
-            train_added_only=train_added_only,
-        )
+        settings = load_recipe(recipe) if recipe is not None else {}
+        for name, value in options.items():
+            if name not in settings or ctx.get_parameter_source(name) != ParameterSource.DEFAULT:
+                settings[name] = value
+        cfg = TrainConfig(data=data[0] if len(data) == 1 else tuple(data), out=out, **settings)
     except NovaDataError as exc:
         raise click.ClickException(str(exc)) from exc
     try:

@@ -1,0 +1,136 @@
+"""Training recipes: a run's settings as a TOML file, grouped by concern.
+
+``nova-data train --recipe recipes/tiny320.toml --data ... --out ...`` reads one; options
+given on the command line override it. Sections and the TrainConfig fields they hold:
+
+* ``[run]``: preset, epochs, steps, seed, val_every, device, num_workers
+* ``[optim]``: batch_size, lr, lr_schedule
+* ``[loss]``: speed_loss, speed_target, balance_steer, balance_start, future_loss,
+  light_loss
+* ``[model]``: ablation, ego_history, ego_min_stop_steps, goal_skip, colour_pool,
+  light_from, goal_mode
+* ``[init]``: init (a checkpoint path, relative to the working directory as on the
+  command line), train_added_only
+
+The data folders, the run folder and ``--resume`` are not part of a recipe: they say
+where a run happens, not what it is. Every value is type-checked against TrainConfig; an
+unknown section or key, or a wrong type, is a ConfigError naming ``section.key``.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+import typing
+from pathlib import Path
+from typing import Any
+
+from nova_data.errors import ConfigError
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+__all__ = ["RECIPE_SECTIONS", "load_recipe", "recipe_of"]
+
+RECIPE_SECTIONS: dict[str, tuple[str, ...]] = {
+    "run": ("preset", "epochs", "steps", "seed", "val_every", "device", "num_workers"),
+    "optim": ("batch_size", "lr", "lr_schedule"),
+    "loss": (
+        "speed_loss",
+        "speed_target",
+        "balance_steer",
+        "balance_start",
+        "future_loss",
+        "light_loss",
+    ),
+    "model": (
+        "ablation",
+        "ego_history",
+        "ego_min_stop_steps",
+        "goal_skip",
+        "colour_pool",
+        "light_from",
+        "goal_mode",
+    ),
+    "init": ("init", "train_added_only"),
+}
+
+
+def _check(value: Any, hint: Any, key: str) -> Any:
+    """``value`` as TrainConfig's ``hint`` wants it (a Path from a string), or ConfigError."""
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        kinds = [a for a in args if a is not type(None)]
+        hint = kinds[0]  # X | None: TOML has no null, so a value given is an X
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: {value!r} is not true or false")
+    elif hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: {value!r} is not an integer")
+    elif hint is float:
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if not number or not math.isfinite(value):
+            raise ConfigError(f"{key}: {value!r} is not a finite number")
+        value = float(value)
+    elif hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: {value!r} is not a string")
+    elif hint is Path:
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"{key}: {value!r} is not a path")
+        value = Path(value)
+        if not value.is_file():  # as the command line's --init checks
+            raise ConfigError(f"{key}: {value} is not a file (paths are from the working folder)")
+    return value
+
+
+def load_recipe(path: Path) -> dict[str, Any]:
+    """TrainConfig field -> value of the recipe at ``path`` (only the keys it sets)."""
+    from nova_data.drive.model.train import TrainConfig
+
+    try:
+        raw = tomllib.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{path}: not a readable TOML recipe ({exc})") from None
+    hints = typing.get_type_hints(TrainConfig)
+    out: dict[str, Any] = {}
+    for section, table in raw.items():
+        if section not in RECIPE_SECTIONS:
+            raise ConfigError(
+                f"{path}: unknown section [{section}]; a recipe has {list(RECIPE_SECTIONS)} "
+                "(data, out and resume are given on the command line)"
+            )
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path}: {section} is not a [section]")
+        for key, value in table.items():
+            if key not in RECIPE_SECTIONS[section]:
+                home = next((s for s, keys in RECIPE_SECTIONS.items() if key in keys), None)
+                where = f" (it belongs in [{home}])" if home else ""
+                raise ConfigError(f"{path}: {section}.{key} is not a recipe setting{where}")
+            out[key] = _check(value, hints[key], f"{path}: {section}.{key}")
+    return out
+
+
+def recipe_of(settings: dict[str, Any]) -> str:
+    """The TOML recipe of TrainConfig ``settings`` (a run's config.json ``train``), each
+    section in RECIPE_SECTIONS' order; None values are left out (TOML has no null)."""
+    lines = []
+    for section, keys in RECIPE_SECTIONS.items():
+        present = [k for k in keys if settings.get(k) is not None]
+        if not present:
+            continue
+        lines.append(f"[{section}]")
+        for key in present:
+            value = settings[key]
+            if isinstance(value, bool):
+                text = "true" if value else "false"
+            elif isinstance(value, int | float):
+                text = repr(value)
+            else:
+                text = '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+            lines.append(f"{key} = {text}")
+        lines.append("")
+    return "\n".join(lines)
