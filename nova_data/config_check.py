@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from typing import Any
 
 from nova_data.errors import ConfigError
 
-__all__ = ["CHOICES", "RANGES", "check_config"]
+__all__ = ["CHOICES", "RANGES", "check_config", "check_value"]
 
 # (low, high) inclusive bounds per dotted key below the record config; None: unbounded.
 RANGES: dict[str, tuple[float | None, float | None]] = {
@@ -55,8 +56,15 @@ CHOICES: dict[str, tuple[str, ...]] = {
 }
 
 
-def _check_value(value: Any, hint: Any, key: str) -> None:
+def check_value(value: Any, hint: Any, key: str) -> None:
+    """ConfigError naming ``key`` unless ``value`` has the annotated type ``hint`` (bool,
+    int, float, str, tuples, a config dataclass; ``X | None``: None or an X)."""
     origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        kinds = [a for a in typing.get_args(hint) if a is not type(None)]
+        if value is None and len(kinds) < len(typing.get_args(hint)):
+            return
+        hint, origin = kinds[0], typing.get_origin(kinds[0])
     if hint is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{key}: {value!r} is not true or false")
@@ -80,7 +88,7 @@ def _check_value(value: Any, hint: Any, key: str) -> None:
         elif len(args) != len(value):
             raise ConfigError(f"{key}: {value!r} does not have {len(args)} items")
         for i, (item, item_hint) in enumerate(zip(value, args)):
-            _check_value(item, item_hint, f"{key}[{i}]")
+            check_value(item, item_hint, f"{key}[{i}]")
     elif dataclasses.is_dataclass(hint) and not isinstance(value, hint):
         raise ConfigError(f"{key}: {value!r} is not a table of {hint.__name__} settings")
 
@@ -91,7 +99,7 @@ def check_config(config: Any, prefix: str = "") -> None:
     for field in dataclasses.fields(config):
         key = f"{prefix}{field.name}"
         value = getattr(config, field.name)
-        _check_value(value, hints[field.name], key)
+        check_value(value, hints[field.name], key)
         if dataclasses.is_dataclass(value):
             check_config(value, f"{key}.")
             continue

@@ -50,7 +50,7 @@ def test_every_recipe_in_the_repo_loads(monkeypatch, tmp_path):
     [
         ("[optim]\nsteps = 3\n", r"optim.steps is not a recipe setting \(it belongs in \[run\]\)"),
         ("[data]\nbatch_size = 3\n", r"unknown section \[data\]"),
-        ("[optim]\nlr = true\n", "optim.lr: True is not a finite number"),
+        ("[optim]\nlr = true\n", "optim.lr: True is not a number"),
         ("[run]\nsteps = 2.5\n", "run.steps: 2.5 is not an integer"),
         ("[init]\ninit = 'nowhere.pt'\n", "init.init: nowhere.pt is not a file"),
         ("[run\n", "not a readable TOML recipe"),

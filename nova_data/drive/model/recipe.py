@@ -19,12 +19,11 @@ unknown section or key, or a wrong type, is a ConfigError naming ``section.key``
 
 from __future__ import annotations
 
-import math
-import types
 import typing
 from pathlib import Path
 from typing import Any
 
+from nova_data.config_check import check_value
 from nova_data.errors import ConfigError
 
 try:
@@ -60,31 +59,15 @@ RECIPE_SECTIONS: dict[str, tuple[str, ...]] = {
 
 def _check(value: Any, hint: Any, key: str) -> Any:
     """``value`` as TrainConfig's ``hint`` wants it (a Path from a string), or ConfigError."""
-    args = typing.get_args(hint)
-    if typing.get_origin(hint) in (typing.Union, types.UnionType):
-        kinds = [a for a in args if a is not type(None)]
-        hint = kinds[0]  # X | None: TOML has no null, so a value given is an X
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}: {value!r} is not true or false")
-    elif hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: {value!r} is not an integer")
-    elif hint is float:
-        number = isinstance(value, int | float) and not isinstance(value, bool)
-        if not number or not math.isfinite(value):
-            raise ConfigError(f"{key}: {value!r} is not a finite number")
-        value = float(value)
-    elif hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: {value!r} is not a string")
-    elif hint is Path:
+    kinds = [a for a in typing.get_args(hint) if a is not type(None)] or [hint]
+    if Path in kinds:
         if not isinstance(value, str) or not value:
             raise ConfigError(f"{key}: {value!r} is not a path")
-        value = Path(value)
-        if not value.is_file():  # as the command line's --init checks
+        if not Path(value).is_file():  # as the command line's --init checks
             raise ConfigError(f"{key}: {value} is not a file (paths are from the working folder)")
-    return value
+        return Path(value)
+    check_value(value, hint, key)  # TOML has no null: a value given is never None
+    return float(value) if float in kinds else value
 
 
 def load_recipe(path: Path) -> dict[str, Any]:
