@@ -23,7 +23,8 @@ from nova_data.engine import limit_threads
 
 
 def _controller(run: Path | None):
-    from nova_data.drive.scoring.controllers import Expert, ModelDriver
+    from nova_data.drive.scoring.controllers import ModelDriver
+    from nova_data.town.baselines import Expert
 
     return Expert() if run is None else ModelDriver.from_run(run)
 

@@ -113,3 +113,24 @@ def test_observation_has_camera_lidar_map_and_goal():
     assert math.isclose(float(np.linalg.norm(obs.goal_ego)), dist, rel_tol=1e-9)
     obs2, st = env.step(0.0, 5.0)
     assert obs2.t_s > obs.t_s and st.path_length_m > 0.3
+
+
+def test_the_town_and_its_controllers_have_the_shapes_scoring_drives(env):
+    """Scoring drives a ClosedLoopEnv with Controllers (nova_data/town/env.py) and nothing
+    else of the town: an episode driven through those methods alone reaches the goal."""
+    from nova_data.town.baselines import ConstantVelocity, Expert, LaneFollower
+    from nova_data.town.env import ClosedLoopEnv, Controller
+
+    assert isinstance(env, ClosedLoopEnv)
+    for controller in (Expert(), ConstantVelocity(), LaneFollower()):
+        assert isinstance(controller, Controller), controller
+    expert = Expert()
+    obs = env.reset(3)
+    expert.reset(env)
+    poses = [env.ego_pose()]
+    while not env.status.done:
+        obs, status = env.step(*expert.act(env, obs))
+        poses.append(env.ego_pose())
+    assert status.success and len(poses) > 10
+    x, y, _ = poses[-1]
+    assert math.hypot(x - obs.goal_world[0], y - obs.goal_world[1]) < 10.0

@@ -281,6 +281,11 @@ class ClosedLoopTown:
             what += f" {abs(along):.1f} m {side} {line}"
         return f"{what}; {st.path_length_m:.0f} of {st.optimal_length_m:.0f} m driven"
 
+    def ego_pose(self) -> tuple[float, float, float]:
+        """The ego's x, y (m, world) and yaw (rad) now (nova_data.town.env.ClosedLoopEnv)."""
+        st = self.world.ego.state
+        return float(st.x_m), float(st.y_m), float(st.yaw_rad)
+
     def observe(self) -> Observation:
         ego = self.world.ego
         pose = SE3.from_xy_yaw(ego.state.x_m, ego.state.y_m, ego.state.yaw_rad)

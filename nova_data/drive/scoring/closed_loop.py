@@ -16,6 +16,7 @@ import numpy as np
 from nova_data.engine import map_scenes
 from nova_data.town.closed_loop import ClosedLoopTown
 from nova_data.town.config import TownConfig
+from nova_data.town.env import ClosedLoopEnv, Controller
 
 __all__ = [
     "EPISODE_SEED_BASE",
@@ -72,7 +73,7 @@ def _reason(st) -> str:
 
 
 def run_episodes(
-    controller,
+    controller: Controller,
     episodes: int,
     *,
     seed: int = 0,
@@ -100,11 +101,12 @@ def run_episodes(
 
 
 def _episode_context(controller, seed, config, render, max_episode_s, first_episode):
+    """The environment the episodes are driven in: the town (a ClosedLoopEnv)."""
     env = ClosedLoopTown(config, seed, render=render, max_episode_s=max_episode_s)
     return env, controller, first_episode
 
 
-def _drive_episode(context, index: int) -> EpisodeResult:
+def _drive_episode(context: tuple[ClosedLoopEnv, Controller, int], index: int) -> EpisodeResult:
     env, controller, first_episode = context
     i = first_episode + index
     obs = env.reset(EPISODE_SEED_BASE + i)
@@ -137,9 +139,9 @@ def _merged_events(town: list[str], controller) -> tuple[str, ...]:
     return tuple(sorted([*town, *controller], key=lambda e: float(e.split("s:", 1)[0])))
 
 
-def _pose(env: ClosedLoopTown) -> tuple[float, float, float]:
-    st = env.world.ego.state
-    return (round(float(st.x_m), 2), round(float(st.y_m), 2), round(float(st.yaw_rad), 4))
+def _pose(env: ClosedLoopEnv) -> tuple[float, float, float]:
+    x, y, yaw = env.ego_pose()
+    return (round(x, 2), round(y, 2), round(yaw, 4))
 
 
 def bootstrap_ci(values, n: int = 2000, seed: int = 0) -> tuple[float, float]:

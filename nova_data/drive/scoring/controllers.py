@@ -1,8 +1,10 @@
-"""Drivers for the closed loop: the expert, baselines, and a trained model.
+"""The trained model as a closed-loop controller, and its red-light hold.
 
-Each controller is ``reset(env)`` then ``act(env, obs) -> (steer_rad, speed_mps)``. The model
-controller turns each observation into record fields with ``records.frame_features`` (the
-code build-shards uses) and then into tensors with ``dataset.to_tensors``.
+A controller (nova_data.town.env.Controller) is ``reset(env)`` then ``act(env, obs) ->
+(steer_rad, speed_mps)``. The model controller turns each observation into record fields
+with ``records.frame_features`` (the code build-shards uses) and then into tensors with
+``dataset.to_tensors``. The reference controllers (expert, constant velocity, lane
+follower) are the town's: nova_data.town.baselines, re-exported here.
 """
 
 from __future__ import annotations
@@ -17,10 +19,8 @@ from nova_data.features.map_raster import SceneRaster
 from nova_data.features.motion import past_speeds
 from nova_data.log_objects import AgentBox, CameraFrame, EgoPose, Frame, LidarSweep
 from nova_data.records import RecordConfig, frame_features, scene_goal_route
+from nova_data.town.baselines import ConstantVelocity, Expert, LaneFollower
 from nova_data.town.closed_loop import ClosedLoopTown, Observation
-from nova_data.town.driver import Vehicle
-from nova_data.town.polyline import project_to_polyline
-from nova_data.town.route import Route
 
 __all__ = [
     "HOLD_BELOW_MPS",
@@ -36,55 +36,6 @@ __all__ = [
 # all but stopped, at its line. Faster, the model's own braking is left alone: a hold at
 # speed would be a hard stop wherever the head first names red, up to 45 m back.
 HOLD_BELOW_MPS = 1.0
-
-
-class Expert:
-    name = "expert"
-
-    def reset(self, env: ClosedLoopTown) -> None:
-        pass
-
-    def act(self, env: ClosedLoopTown, obs: Observation) -> tuple[float, float]:
-        return env.expert_action()
-
-
-class ConstantVelocity:
-    """Keeps the wheel straight at a fixed speed (a model that drives straight)."""
-
-    name = "constant-velocity"
-
-    def __init__(self, speed_mps: float = 8.0) -> None:
-        self.speed = speed_mps
-
-    def reset(self, env: ClosedLoopTown) -> None:
-        pass
-
-    def act(self, env, obs) -> tuple[float, float]:
-        return 0.0, self.speed
-
-
-class LaneFollower:
-    """The expert's driving along its lanes, always taking the first successor: it obeys
-    the rules and traffic but ignores the goal."""
-
-    name = "lane-following (no goal)"
-
-    def reset(self, env: ClosedLoopTown) -> None:
-        ego = env.world.ego
-        lanes, total = [ego.route.lane_ids[0]], 0.0
-        while total < 600.0 and env.town.network.successors[lanes[-1]]:
-            lanes.append(env.town.network.successors[lanes[-1]][0])
-            total += env.town.network.lanes[lanes[-1]].length_m
-        line = env.town.network.lanes[lanes[0]].centerline
-        s0, _ = project_to_polyline(line, np.array([[ego.state.x_m, ego.state.y_m]]))
-        route = Route(env.town.network, lanes, float(s0[0]))
-        self.driver = Vehicle("ego", route, ego.state, ego.speed_limit, ego.params)
-
-    def act(self, env, obs) -> tuple[float, float]:
-        d = self.driver
-        d.s_m = d.route.locate(np.array([d.state.x_m, d.state.y_m]), d.s_m)
-        steer, accel = d.plan(env.world.t_s, env.world.obstacle_samples()[1:], env.world)
-        return steer, max(d.state.speed_mps + accel * env.dt_s, 0.0)
 
 
 def holds_at_light(ego_speed_mps: float, light_probs: dict[str, float]) -> bool:
