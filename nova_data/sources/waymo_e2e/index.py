@@ -102,9 +102,9 @@ def _key(root: Path, shards: list[Path]) -> str:
     return hashlib.sha256(blob).hexdigest()[:32]
 
 
-def _scan(path: Path) -> tuple[list[int], list[str]]:
-    """(offsets, frame names) of every record of one shard."""
-    offsets, names = [], []
+def _scan(path: Path) -> list[tuple[int, str, int]]:
+    """(byte offset, sequence id, frame index) of every record of one shard."""
+    found = []
     size = path.stat().st_size
     with open(path, "rb") as fh:
         offset = 0
@@ -117,24 +117,20 @@ def _scan(path: Path) -> tuple[list[int], list[str]]:
             (length,) = struct.unpack("<Q", head[:8])
             if offset + 16 + length > size:
                 raise SourceError(f"{path}: truncated record at byte {offset}")
+            where = f"{path} at byte {offset}"
             name = frame_name_prefix(fh.read(min(length, _PREFIX_BYTES)))
             if name is None:  # the name is not where protoc puts it: decode the record
-                data = read_record_at(path, offset)
-                name = decode_frame(data, f"{path} at byte {offset}").name
-            split_frame_name(name, f"{path} at byte {offset}")
-            offsets.append(offset)
-            names.append(name)
+                name = decode_frame(read_record_at(path, offset), where).name
+            found.append((offset, *split_frame_name(name, where)))
             offset += 16 + length
             fh.seek(offset)
-    return offsets, names
+    return found
 
 
 def _build(shards: list[Path]) -> dict[str, np.ndarray]:
     shard_ids, offsets, seqs, frames = [], [], [], []
     for k, path in enumerate(shards):
-        offs, names = _scan(path)
-        for offset, name in zip(offs, names):
-            seq, idx = split_frame_name(name, str(path))
+        for offset, seq, idx in _scan(path):
             shard_ids.append(k)
             offsets.append(offset)
             seqs.append(seq.encode())
