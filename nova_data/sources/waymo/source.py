@@ -46,7 +46,14 @@ from nova_data.sources.waymo.map_features import read_map
 from nova_data.sources.waymo.payloads import open_payloads
 from nova_data.sources.waymo.range_image import range_image_to_points, top_points
 
-__all__ = ["WAYMO_EGO_DIMENSIONS_M", "WAYMO_WHEELBASE_M", "WaymoSource", "range_image_to_points"]
+__all__ = [
+    "WAYMO_EGO_DIMENSIONS_M",
+    "WAYMO_FROM_OPENCV",
+    "WAYMO_WHEELBASE_M",
+    "WaymoSource",
+    "opencv_intrinsics",
+    "range_image_to_points",
+]
 
 WAYMO_WHEELBASE_M = 2.99  # Jaguar I-PACE
 # Jaguar I-PACE: length and width without mirrors (the manufacturer's figures); the rear
@@ -63,6 +70,11 @@ WAYMO_FROM_OPENCV = np.array(
     [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0, 0, 0, 1.0]]
 )
 F64 = pa.float64()
+
+
+def opencv_intrinsics(f_u: float, f_v: float, c_u: float, c_v: float) -> np.ndarray:
+    """(3, 3) OpenCV K (pixel-centre origin) of Waymo's intrinsics (corner origin, px)."""
+    return np.array([[f_u, 0.0, c_u - 0.5], [0.0, f_v, c_v - 0.5], [0.0, 0.0, 1.0]])
 
 
 class WaymoSource:
@@ -210,9 +222,7 @@ class WaymoSource:
             seg, "camera_calibration", cal["key.camera_name"], self.camera_name, self.camera
         )
         g = {k.split(".")[-1]: v[i] for k, v in cal.items()}
-        K = np.array(
-            [[g["f_u"], 0.0, g["c_u"] - 0.5], [0.0, g["f_v"], g["c_v"] - 0.5], [0.0, 0.0, 1.0]]
-        )
+        K = opencv_intrinsics(g["f_u"], g["f_v"], g["c_u"], g["c_v"])
         ego_from_cam = SE3.from_matrix(
             as_matrix(cal[CAL + "extrinsic.transform"][i], f"{self.camera} extrinsic")
             @ WAYMO_FROM_OPENCV

@@ -18,7 +18,6 @@ index (frame index x 100,000 us): relative time, not Unix time.
 from __future__ import annotations
 
 import json
-import logging
 import math
 from collections.abc import Iterable
 from functools import partial
@@ -41,7 +40,12 @@ from nova_data.log_objects import (
 )
 from nova_data.sources.plausibility import MAX_SPEED_MPS, check_ego_track
 from nova_data.sources.protocol import select_scenes
-from nova_data.sources.waymo.source import WAYMO_EGO_DIMENSIONS_M, WAYMO_WHEELBASE_M
+from nova_data.sources.waymo.source import (
+    WAYMO_EGO_DIMENSIONS_M,
+    WAYMO_FROM_OPENCV,
+    WAYMO_WHEELBASE_M,
+    opencv_intrinsics,
+)
 from nova_data.sources.waymo_e2e.align import (
     FRAME_DT_S,
     Samples,
@@ -54,11 +58,7 @@ from nova_data.sources.waymo_e2e.protos import CAMERA_NAMES, E2EFrame, camera_jp
 
 __all__ = ["CLUSTER_FILE", "WaymoE2ESource"]
 
-log = logging.getLogger(__name__)
 CLUSTER_FILE = "val_sequence_name_to_scenario_cluster.json"
-_WAYMO_FROM_OPENCV = np.array(
-    [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0, 0, 0, 1.0]]
-)
 
 
 class WaymoE2ESource:
@@ -168,11 +168,11 @@ class WaymoE2ESource:
             raise SourceError(f"{where}: no {self.camera} image")
         cal = f.calibrations[self.camera_name]
         g = (list(cal.intrinsic) + [0.0] * 9)[:9]
-        K = np.array([[g[0], 0.0, g[2] - 0.5], [0.0, g[1], g[3] - 0.5], [0.0, 0.0, 1.0]])
+        K = opencv_intrinsics(g[0], g[1], g[2], g[3])
         t_us = f.index * round(FRAME_DT_S * 1e6)
         ego = EgoPose(t_us, SE3.from_xy_yaw(float(pose[0]), float(pose[1]), float(pose[2])))
         ego_from_cam = SE3.from_matrix(
-            cal.extrinsic @ _WAYMO_FROM_OPENCV, name=f"{where} {self.camera} extrinsic"
+            cal.extrinsic @ WAYMO_FROM_OPENCV, name=f"{where} {self.camera} extrinsic"
         )
         read = partial(
             _jpeg_at,
