@@ -3,21 +3,53 @@
 from __future__ import annotations
 
 import sys
+import typing
 from pathlib import Path
 
 import click
 from nova_data_cli.params import DatasetLocation, FiniteFloat, FiniteFloatRange, NonEmptyPath
 
-from nova_data.drive.model.config import (
-    ABLATIONS,
-    LIGHT_SOURCES,
-    LR_SCHEDULES,
-    PRESETS,
-    SPEED_SPACES,
-    SPEED_TARGETS,
-)
+from nova_data.drive.model.train_config import setting_fields
 from nova_data.errors import NovaDataError
-from nova_data.features.goals import GOAL_MODES
+
+
+def _option_type(hint, meta: dict):
+    """The click type of a setting of type ``hint`` with ``meta``'s choices or bounds."""
+    kinds = [a for a in typing.get_args(hint) if a is not type(None)] or [hint]
+    kind = kinds[0]
+    if meta["choices"] is not None:
+        return click.Choice(meta["choices"])
+    if kind is Path:
+        return NonEmptyPath(path_type=Path, exists=True, dir_okay=False)
+    if kind is int and meta["low"] is None and meta["high"] is None:
+        return click.INT
+    if kind is int:
+        return click.IntRange(min=meta["low"], max=meta["high"])
+    if kind is float:
+        if meta["low"] is None and meta["high"] is None:
+            return FiniteFloat
+        return FiniteFloatRange(min=meta["low"], max=meta["high"])
+    return str
+
+
+def setting_options(command):
+    """One option per training setting (train_config.py), named, typed, defaulted and
+    explained by its declaration there: ``lr`` becomes ``--lr``, a bool a flag."""
+    for name, (_, field, hint) in reversed(setting_fields().items()):
+        flag = "--" + name.replace("_", "-")
+        meta, default = field.metadata, field.default
+        if hint is bool:
+            option = click.option(flag, is_flag=True, default=default, help=meta["help"])
+        else:
+            option = click.option(
+                flag,
+                type=_option_type(hint, meta),
+                default=default,
+                show_default=default is not None,
+                help=meta["help"],
+            )
+        command = option(command)
+    return command
 
 
 @click.command("train")
@@ -38,120 +70,8 @@ from nova_data.features.goals import GOAL_MODES
     help="A training recipe (TOML: [run], [optim], [loss], [model], [init]; the packed "
     "models' are in recipes/); options given on the command line override it.",
 )
-@click.option("--preset", type=click.Choice(sorted(PRESETS)), default="tiny", show_default=True)
-@click.option(
-    "--epochs",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Epochs [default: 10 unless --steps].",
-)
-@click.option(
-    "--steps", type=click.IntRange(min=1), default=None, help="Optimiser steps (instead of epochs)."
-)
-@click.option("--batch-size", type=click.IntRange(min=1), default=32, show_default=True)
-@click.option("--lr", type=FiniteFloat, default=2e-4, show_default=True)
-@click.option("--ablation", type=click.Choice(ABLATIONS), default=None, help="A Table II ablation.")
-@click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, cuda:1, ...")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
-@click.option(
-    "--init",
-    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
-    default=None,
-    help="Start from this checkpoint's weights (e.g. fine-tune the top layers).",
-)
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--val-every", type=click.IntRange(min=1), default=100, show_default=True)
-@click.option(
-    "--lr-schedule",
-    type=click.Choice(LR_SCHEDULES),
-    default="constant",
-    show_default=True,
-    help="cosine: from --lr down to --lr / 20 at the last step.",
-)
-@click.option(
-    "--balance-steer",
-    type=FiniteFloatRange(min=0.0, max=1.0),
-    default=0.0,
-    show_default=True,
-    help="Weight frames by inverse frequency of |steer| to this power (0 off, 1 balanced).",
-)
-@click.option(
-    "--balance-start",
-    type=FiniteFloatRange(min=0.0, max=1.0),
-    default=0.0,
-    show_default=True,
-    help="With --ego-history: weight pulling away against waiting at each stop length to "
-    "this power (0 off, 1 balanced; docs/model.md).",
-)
-@click.option(
-    "--speed-loss",
-    type=click.Choice(SPEED_SPACES),
-    default="linear",
-    show_default=True,
-    help="sqrt: compare speeds as sqrt(v + c), weighing errors near a stop more (docs/model.md).",
-)
-@click.option(
-    "--ego-history",
-    is_flag=True,
-    help="Give the model how long it has stood still, from past_speed_mps (docs/model.md).",
-)
-@click.option(
-    "--ego-min-stop-steps",
-    type=click.IntRange(1, None),
-    default=1,
-    show_default=True,
-    help="With --ego-history: past steps (0.5 s each) a stop lasts before the token shows it.",
-)
-@click.option(
-    "--speed-target",
-    type=click.Choice(SPEED_TARGETS),
-    default="now",
-    show_default=True,
-    help="next: train the speed on the expert's mean speed over the next 0.5 s (docs/model.md).",
-)
-@click.option(
-    "--goal-skip",
-    is_flag=True,
-    help="Add an MLP of the goal waypoint's values to the action head's output (docs/model.md).",
-)
-@click.option(
-    "--future-loss",
-    type=FiniteFloatRange(min=0.0),
-    default=0.0,
-    show_default=True,
-    help="Weight of an auxiliary loss on a head that predicts the expert's future path "
-    "(the records' future steps; 0: no such head; docs/model.md).",
-)
-@click.option(
-    "--colour-pool",
-    is_flag=True,
-    help="Add max-pooled conv features of the camera to the action token (docs/model.md).",
-)
-@click.option(
-    "--light-loss",
-    type=FiniteFloatRange(min=0.0),
-    default=0.0,
-    show_default=True,
-    help="Weight of an auxiliary loss on a head that names the light ahead (none, green, "
-    "yellow, red), labelled from the town's light schedule; synthetic-town shards only "
-    "(0: no such head; docs/model.md).",
-)
-@click.option(
-    "--light-from",
-    type=click.Choice(LIGHT_SOURCES),
-    default="act",
-    show_default=True,
-    help="What the light head reads: the action token, or the camera alone (a reader apart "
-    "from the policy; docs/model.md).",
-)
-@click.option(
-    "--goal-mode",
-    type=click.Choice(GOAL_MODES),
-    default=None,
-    help="The goal prompt's form to train on: waypoint, command, intent or route_text, "
-    "written from the records' goal columns [default: the mode the shards were built in] "
-    "(docs/goal-prompt.md).",
-)
+@setting_options
 @click.option(
     "--log-every",
     type=click.IntRange(min=1),
@@ -159,12 +79,6 @@ from nova_data.features.goals import GOAL_MODES
     show_default=True,
     help="Without a terminal (a log file, CI): print the loss every this many steps (and "
     "at the last); on a terminal a progress bar shows every step.",
-)
-@click.option(
-    "--train-added-only",
-    is_flag=True,
-    help="With --init: train only the parts this run adds (a head, the pool); the init "
-    "run's weights, and so its driving, stay as they were.",
 )
 def train_cmd(data, out, recipe, log_every, **options) -> None:
     """Train NovaDrive; writes checkpoint.pt, metrics.jsonl, loss.png and summary.json.
@@ -174,7 +88,7 @@ def train_cmd(data, out, recipe, log_every, **options) -> None:
     from click.core import ParameterSource
 
     from nova_data.drive.model.recipe import load_recipe
-    from nova_data.drive.model.train import TrainConfig
+    from nova_data.drive.model.train_config import TrainConfig
 
     ctx = click.get_current_context()
     try:  # a bad combination of options is the user's to fix: a message, not a traceback
@@ -182,7 +96,7 @@ def train_cmd(data, out, recipe, log_every, **options) -> None:
         for name, value in options.items():
             if name not in settings or ctx.get_parameter_source(name) != ParameterSource.DEFAULT:
                 settings[name] = value
-        cfg = TrainConfig(data=data[0] if len(data) == 1 else tuple(data), out=out, **settings)
+        cfg = TrainConfig.of(data[0] if len(data) == 1 else tuple(data), out, **settings)
     except NovaDataError as exc:
         raise click.ClickException(str(exc)) from exc
     try:

@@ -149,8 +149,8 @@ def test_train_resume_checkpoint_and_inference(built_dataset, tmp_path):
 def test_training_is_deterministic_on_cpu(built_dataset, tmp_path):
     from nova_data.drive.model.train import TrainConfig, train
 
-    a = train(TrainConfig(data=built_dataset, out=tmp_path / "a", steps=2, batch_size=4))
-    b = train(TrainConfig(data=built_dataset, out=tmp_path / "b", steps=2, batch_size=4))
+    a = train(TrainConfig.of(data=built_dataset, out=tmp_path / "a", steps=2, batch_size=4))
+    b = train(TrainConfig.of(data=built_dataset, out=tmp_path / "b", steps=2, batch_size=4))
     assert a["val_action"] == b["val_action"]
     sa = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)["model"]
     sb = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)["model"]
@@ -164,7 +164,7 @@ def test_ablations_train(built_dataset, tmp_path, ablation):
     from nova_data.drive.model.train import TrainConfig, train
 
     summary = train(
-        TrainConfig(
+        TrainConfig.of(
             data=built_dataset, out=tmp_path / ablation, steps=1, batch_size=4, ablation=ablation
         )
     )
@@ -347,15 +347,15 @@ def test_sqrt_speed_loss_weighs_slow_errors_and_pulls_a_stop_mix_below_its_mean(
 def test_cosine_schedule_runs_from_lr_to_a_twentieth_and_depends_on_the_step_only():
     from nova_data.drive.model.train import TrainConfig, learning_rate
 
-    cos = TrainConfig(data=".", out=".", lr=1e-3, steps=11, lr_schedule="cosine")
+    cos = TrainConfig.of(data=".", out=".", lr=1e-3, steps=11, lr_schedule="cosine")
     lrs = [learning_rate(cos, s, 11) for s in range(11)]
     assert lrs[0] == pytest.approx(1e-3) and lrs[-1] == pytest.approx(5e-5)
     assert lrs[5] == pytest.approx((1e-3 + 5e-5) / 2)
     assert all(a > b for a, b in zip(lrs, lrs[1:]))
-    flat = TrainConfig(data=".", out=".", lr=1e-3, steps=11)
+    flat = TrainConfig.of(data=".", out=".", lr=1e-3, steps=11)
     assert {learning_rate(flat, s, 11) for s in range(11)} == {1e-3}
     with pytest.raises(ConfigError):
-        TrainConfig(data=".", out=".", lr_schedule="step")
+        TrainConfig.of(data=".", out=".", lr_schedule="step")
 
 
 def test_balance_steer_option_trains_and_is_recorded(built_dataset, tmp_path):
@@ -426,9 +426,9 @@ def test_ego_min_stop_steps_hides_a_stop_until_it_has_lasted():
     from nova_data.drive.model.train import TrainConfig
 
     with pytest.raises(ConfigError, match="only means something with ego_history"):
-        TrainConfig(data="d", out="o", ego_min_stop_steps=3)
+        TrainConfig.of(data="d", out="o", ego_min_stop_steps=3)
     with pytest.raises(ConfigError, match="balance_start: only means something"):
-        TrainConfig(data="d", out="o", balance_start=1.0)
+        TrainConfig.of(data="d", out="o", balance_start=1.0)
 
 
 def test_ego_history_needs_contract_v2_shards(built_dataset):

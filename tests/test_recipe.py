@@ -4,7 +4,6 @@ recipe and lets its own options override it, and a bad recipe names section and 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
 from pathlib import Path
 
 import pytest
@@ -29,9 +28,9 @@ def test_the_packed_models_recipes_are_their_runs_settings(name, monkeypatch, tm
         text = text.replace('init = "runs/tiny160/checkpoint.pt"\n', "")
     (path := tmp_path / f"{name}.toml").write_text(text)
     settings = load_recipe(path)
-    cfg = TrainConfig(data="d", out=Path("o"), **settings)
+    cfg = TrainConfig.of(data="d", out=Path("o"), **settings)
     want = {k: v for k, v in train.items() if k not in ("data", "out")}
-    got = {k: v for k, v in json.loads(json.dumps(asdict(cfg), default=str)).items()}
+    got = json.loads(json.dumps(cfg.flat(), default=str))
     assert {k: got[k] for k in want} == want
 
 
@@ -42,7 +41,7 @@ def test_every_recipe_in_the_repo_loads(monkeypatch, tmp_path):
     for path in paths:  # tiny320's init is the base run's checkpoint, made by tiny160's
         text = path.read_text().replace('init = "runs/tiny160/checkpoint.pt"\n', "")
         (check := tmp_path / path.name).write_text(text)
-        TrainConfig(data="d", out=Path("o"), **load_recipe(check))
+        TrainConfig.of(data="d", out=Path("o"), **load_recipe(check))
 
 
 @pytest.mark.parametrize(
@@ -88,3 +87,43 @@ def test_the_cli_reads_a_recipe_and_its_options_override_it(built_dataset, tmp_p
     bad.write_text("[optim]\nsteps = 3\n")
     result = CliRunner().invoke(cli, [*args[:-1], str(bad), "--out", str(tmp_path / "r2")])
     assert result.exit_code != 0 and "optim.steps is not a recipe setting" in result.output
+
+
+def test_every_train_option_is_a_setting_declared_once():
+    """The command's options are the settings' declarations (train_config.py): the same
+    names, defaults and help, nothing written a second time in the CLI."""
+    from nova_data.drive.model.train_config import setting_fields
+
+    params = {p.name: p for p in cli.commands["train"].params}
+    fields = setting_fields()
+    assert set(params) - set(fields) == {"data", "out", "recipe", "resume", "log_every"}
+    for name, (_, field, _) in fields.items():
+        assert params[name].default == field.default, name
+        assert params[name].help == field.metadata["help"], name
+
+
+def test_a_config_groups_its_settings_and_reads_flat_again():
+    cfg = TrainConfig.of("d", "o", lr=1e-3, steps=5, light_loss=0.5, light_from="camera")
+    assert (cfg.optim.lr, cfg.run.steps, cfg.loss.light_loss) == (1e-3, 5, 0.5)
+    assert cfg.model.light_from == "camera" and cfg.run.epochs is None
+    flat = cfg.flat()
+    again = TrainConfig.of(flat.pop("data"), flat.pop("out"), **flat)
+    assert again == cfg
+    assert TrainConfig.of("d", "o").run.epochs == 10  # neither epochs nor steps: 10 epochs
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ({"batch_size": 0}, r"optim.batch_size: 0 is outside \[1, inf\]"),
+        ({"balance_steer": 1.5}, r"loss.balance_steer: 1.5 is outside \[0.0, 1.0\]"),
+        ({"preset": "huge"}, r"run.preset: 'huge' is not one of"),
+        ({"steps": 2.5}, "run.steps: 2.5 is not an integer"),
+        ({"lr": float("nan")}, "optim.lr: nan is not a finite number"),
+        ({"warmup": 3}, "warmup: not a training setting"),
+        ({"train_added_only": True}, "train_added_only: needs init"),
+    ],
+)
+def test_a_bad_setting_names_its_section_and_key(settings, message):
+    with pytest.raises(ConfigError, match=message):
+        TrainConfig.of("d", "o", **settings)

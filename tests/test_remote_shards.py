@@ -130,7 +130,7 @@ def test_train_reads_its_shards_from_the_bucket(buckets, tmp_path, monkeypatch):
     uri, _ = buckets
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     out = tmp_path / "run"
-    train(TrainConfig(data=uri, out=out, steps=3, batch_size=4, device="cpu"))
+    train(TrainConfig.of(data=uri, out=out, steps=3, batch_size=4, device="cpu"))
     config = json.loads((out / "config.json").read_text())
     assert config["train"]["data"] == uri
     assert (out / "checkpoint.pt").is_file()

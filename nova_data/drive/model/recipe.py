@@ -1,29 +1,25 @@
 """Training recipes: a run's settings as a TOML file, grouped by concern.
 
 ``nova-data train --recipe recipes/tiny320.toml --data ... --out ...`` reads one; options
-given on the command line override it. Sections and the TrainConfig fields they hold:
-
-* ``[run]``: preset, epochs, steps, seed, val_every, device, num_workers
-* ``[optim]``: batch_size, lr, lr_schedule
-* ``[loss]``: speed_loss, speed_target, balance_steer, balance_start, future_loss,
-  light_loss
-* ``[model]``: ablation, ego_history, ego_min_stop_steps, goal_skip, colour_pool,
-  light_from, goal_mode
-* ``[init]``: init (a checkpoint path, relative to the working directory as on the
-  command line), train_added_only
+given on the command line override it. Its sections are TrainConfig's
+(``[run]``, ``[optim]``, ``[loss]``, ``[model]``, ``[init]``: train_config.py), its keys
+their settings; ``init`` is a checkpoint path, relative to the working directory as on
+the command line.
 
 The data folders, the run folder and ``--resume`` are not part of a recipe: they say
-where a run happens, not what it is. Every value is type-checked against TrainConfig; an
+where a run happens, not what it is. Every value is checked as its setting declares; an
 unknown section or key, or a wrong type, is a ConfigError naming ``section.key``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import typing
 from pathlib import Path
 from typing import Any
 
 from nova_data.config_check import check_value
+from nova_data.drive.model.train_config import SECTIONS, setting_fields
 from nova_data.errors import ConfigError
 
 try:
@@ -33,27 +29,9 @@ except ModuleNotFoundError:  # Python 3.10
 
 __all__ = ["RECIPE_SECTIONS", "load_recipe", "recipe_of"]
 
+# Section -> its settings, in the order of train_config.SECTIONS' fields.
 RECIPE_SECTIONS: dict[str, tuple[str, ...]] = {
-    "run": ("preset", "epochs", "steps", "seed", "val_every", "device", "num_workers"),
-    "optim": ("batch_size", "lr", "lr_schedule"),
-    "loss": (
-        "speed_loss",
-        "speed_target",
-        "balance_steer",
-        "balance_start",
-        "future_loss",
-        "light_loss",
-    ),
-    "model": (
-        "ablation",
-        "ego_history",
-        "ego_min_stop_steps",
-        "goal_skip",
-        "colour_pool",
-        "light_from",
-        "goal_mode",
-    ),
-    "init": ("init", "train_added_only"),
+    name: tuple(f.name for f in dataclasses.fields(cls)) for name, cls in SECTIONS.items()
 }
 
 
@@ -71,14 +49,13 @@ def _check(value: Any, hint: Any, key: str) -> Any:
 
 
 def load_recipe(path: Path) -> dict[str, Any]:
-    """TrainConfig field -> value of the recipe at ``path`` (only the keys it sets)."""
-    from nova_data.drive.model.train import TrainConfig
-
+    """Setting name -> value of the recipe at ``path`` (only the keys it sets), for
+    ``TrainConfig.of``."""
     try:
         raw = tomllib.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"{path}: not a readable TOML recipe ({exc})") from None
-    hints = typing.get_type_hints(TrainConfig)
+    hints = {name: hint for name, (_, _, hint) in setting_fields().items()}
     out: dict[str, Any] = {}
     for section, table in raw.items():
         if section not in RECIPE_SECTIONS:

@@ -69,9 +69,9 @@ def run_ablations(
         if progress:
             progress(variant, "training")
         train(
-            TrainConfig(
-                data=Path(cfg.data),
-                out=run,
+            TrainConfig.of(
+                Path(cfg.data),
+                run,
                 preset=cfg.preset,
                 steps=cfg.steps,
                 batch_size=cfg.batch_size,
