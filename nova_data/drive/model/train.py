@@ -427,6 +427,93 @@ class _Fit:
         return self.seen / max(time.perf_counter() - self.start, 1e-9)
 
 
+@dataclass
+class _Loop:
+    """What the fit loop works with: the model (``net``: wrapped for data parallel),
+    its optimiser, the loss inputs, where metrics go (None off rank 0) and how far to go.
+    ``reader_only``: steps that compute the camera light reader and its loss alone."""
+
+    cfg: TrainConfig
+    data: TrainData
+    losses: LossSetup
+    model: NovaDrive
+    net: torch.nn.Module
+    opt: torch.optim.Optimizer
+    device: torch.device
+    metrics: object | None
+    val_loader: DataLoader
+    total_steps: int
+    reader_only: bool
+    rank: int = 0
+    world: int = 1
+
+    def one_step(self, cur: dict, prev: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        cuda = self.device.type == "cuda"
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cuda):
+            if self.reader_only:
+                weight = self.losses.light_weight
+                light = light_loss(self.model.light_head(cur["image"]), cur["light"], weight)
+                return self.losses.weights.light * light, {"light": float(light.detach())}
+            return self.losses.step_loss(self.net, cur, prev)
+
+    def epoch_loader(self, fit: _Fit) -> DataLoader:
+        """The batches of ``fit``'s epoch from where it stands (pairs: previous, current)."""
+        sampler = _EpochSampler(
+            len(self.data.indices), self.cfg.run.seed, fit.epoch, fit.skip, self.rank, self.world
+        )
+        return DataLoader(
+            self.data.train,
+            batch_size=self.cfg.optim.batch_size,
+            sampler=[self.data.indices[i] for i in sampler],
+            collate_fn=collate,
+            num_workers=self.cfg.run.num_workers,
+        )
+
+    def after_step(self, fit: _Fit, row: dict, in_epoch: int) -> None:
+        """Rank 0: the metrics line, the checkpoint and, when due, a validation."""
+        if self.rank != 0:
+            return
+        self.metrics.write(json.dumps(row) + "\n")
+        state = {"model": self.model.state_dict(), "optimizer": self.opt.state_dict()}
+        position = {"step": fit.step, "epoch": fit.epoch, "samples_in_epoch": in_epoch}
+        save_checkpoint({**state, **position}, Path(self.cfg.out) / "checkpoint.pt")
+        if fit.step % self.cfg.run.val_every == 0:
+            scores = self.losses.validate(self.model, self.val_loader, self.device)
+            self.metrics.write(json.dumps({"step": fit.step, "epoch": fit.epoch, **scores}) + "\n")
+
+    def run(self, fit: _Fit, progress: Callable[[dict], None] | None) -> None:
+        """Optimiser steps from ``fit``'s position to ``total_steps``, epoch after epoch."""
+        fit.start = time.perf_counter()
+        while fit.step < self.total_steps:
+            in_epoch = fit.skip
+            for prev, cur in self.epoch_loader(fit):
+                prev = to_device(prev, self.device)
+                cur = self.losses.prepare(to_device(cur, self.device))
+                loss, parts = self.one_step(cur, prev)
+                for group in self.opt.param_groups:
+                    group["lr"] = learning_rate(self.cfg, fit.step, self.total_steps)
+                self.opt.zero_grad(set_to_none=True)
+                loss.backward()
+                self.opt.step()
+                fit.step += 1
+                in_epoch += cur["action"].shape[0]
+                fit.seen += cur["action"].shape[0]
+                row = {
+                    "step": fit.step,
+                    "epoch": fit.epoch,
+                    "loss": float(loss.detach()),
+                    "lr": self.opt.param_groups[0]["lr"],
+                    **parts,
+                    "samples_per_s": fit.rate(),
+                }
+                self.after_step(fit, row, in_epoch)
+                if progress is not None:
+                    progress(dict(row, total_steps=self.total_steps))
+                if fit.step >= self.total_steps:
+                    return
+            fit.epoch, fit.skip = fit.epoch + 1, 0
+
+
 def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> dict:
     """Train (or resume) a run in ``cfg.out``; returns the final summary (also summary.json)."""
     out = Path(cfg.out)
@@ -459,76 +546,34 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     fit = _Fit()
     if cfg.resume and (out / "checkpoint.pt").is_file():
         fit.step, fit.epoch, fit.skip = _resume(out / "checkpoint.pt", model, opt, device)
-    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     write_config(out, cfg, mcfg, data)
-    batch_size = cfg.optim.batch_size
-    per_epoch = math.ceil(len(data.indices) / world / batch_size)
-    total_steps = cfg.run.steps if cfg.run.steps is not None else cfg.run.epochs * per_epoch
-    # Rank 0 alone writes the run's files.
-    metrics = (
-        open_metrics(out / "metrics.jsonl", fit.step if cfg.resume else None) if rank == 0 else None
-    )
-    val_loader = DataLoader(
-        data.val, batch_size=batch_size, collate_fn=collate, num_workers=cfg.run.num_workers
-    )
-
-    def one_step(cur: dict, prev: dict) -> tuple[torch.Tensor, dict[str, float]]:
-        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda"):
-            if reader_only:
-                light = light_loss(
-                    model.light_head(cur["image"]), cur["light"], losses.light_weight
-                )
-                return losses.weights.light * light, {"light": float(light.detach())}
-            return losses.step_loss(net, cur, prev)
-
-    fit.start = time.perf_counter()
-    while fit.step < total_steps:
-        sampler = _EpochSampler(len(data.indices), cfg.run.seed, fit.epoch, fit.skip, rank, world)
-        loader = DataLoader(
-            data.train,
-            batch_size=batch_size,
-            sampler=[data.indices[i] for i in sampler],
+    per_epoch = math.ceil(len(data.indices) / world / cfg.optim.batch_size)
+    loop = _Loop(
+        cfg,
+        data,
+        losses,
+        model,
+        net=torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model,
+        opt=opt,
+        device=device,
+        # Rank 0 alone writes the run's files.
+        metrics=open_metrics(out / "metrics.jsonl", fit.step if cfg.resume else None)
+        if rank == 0
+        else None,
+        val_loader=DataLoader(
+            data.val,
+            batch_size=cfg.optim.batch_size,
             collate_fn=collate,
             num_workers=cfg.run.num_workers,
-        )
-        in_epoch = fit.skip
-        for prev, cur in loader:
-            prev, cur = to_device(prev, device), losses.prepare(to_device(cur, device))
-            loss, parts = one_step(cur, prev)
-            for group in opt.param_groups:
-                group["lr"] = learning_rate(cfg, fit.step, total_steps)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            fit.step += 1
-            in_epoch += cur["action"].shape[0]
-            fit.seen += cur["action"].shape[0]
-            row = {
-                "step": fit.step,
-                "epoch": fit.epoch,
-                "loss": float(loss.detach()),
-                "lr": opt.param_groups[0]["lr"],
-                **parts,
-                "samples_per_s": fit.rate(),
-            }
-            if rank == 0:
-                metrics.write(json.dumps(row) + "\n")
-                state = {"model": model.state_dict(), "optimizer": opt.state_dict()}
-                position = {"step": fit.step, "epoch": fit.epoch, "samples_in_epoch": in_epoch}
-                save_checkpoint({**state, **position}, out / "checkpoint.pt")
-            if rank == 0 and fit.step % cfg.run.val_every == 0:
-                scores = losses.validate(model, val_loader, device)
-                metrics.write(json.dumps({"step": fit.step, "epoch": fit.epoch, **scores}) + "\n")
-            if progress is not None:
-                progress(dict(row, total_steps=total_steps))
-            if fit.step >= total_steps:
-                break
-        else:
-            fit.epoch, fit.skip = fit.epoch + 1, 0
-            continue
-        break
-    final = losses.validate(model, val_loader, device)
-    return write_summary(out, fit, final, data, losses, metrics)
+        ),
+        total_steps=cfg.run.steps if cfg.run.steps is not None else cfg.run.epochs * per_epoch,
+        reader_only=reader_only,
+        rank=rank,
+        world=world,
+    )
+    loop.run(fit, progress)
+    final = losses.validate(model, loop.val_loader, device)
+    return write_summary(out, fit, final, data, losses, loop.metrics)
 
 
 def write_summary(
