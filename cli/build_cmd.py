@@ -133,7 +133,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
 )
 @click.option(
     "--format",
-    "fmt",
+    "format",
     type=click.Choice(OUTPUT_FORMATS),
     default="parquet",
     show_default=True,
@@ -203,9 +203,17 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     show_default=True,
     help="Synthetic default: scenes to drive.",
 )
-@click.option("--town-duration", type=FiniteFloatRange(min=2.0), default=20.0, show_default=True)
+@click.option(
+    "--town-duration",
+    "town_duration_s",
+    type=FiniteFloatRange(min=2.0),
+    default=20.0,
+    show_default=True,
+    help="Synthetic default: seconds per scene.",
+)
 @click.option(
     "--town-drift",
+    "town_drift_m",
     type=FiniteFloatRange(0.0, 2.0),
     default=0.0,
     show_default=True,
@@ -229,7 +237,12 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     "then meet a light).",
 )
 @click.option(
-    "--seed", type=int, default=0, show_default=True, help="Synthetic default: town seed."
+    "--seed",
+    "town_seed",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Synthetic default: town seed.",
 )
 @click.option(
     "--engine",
@@ -259,95 +272,64 @@ def record_config_from_toml(path: Path) -> RecordConfig:
     help="Ray: reruns of a scene task whose worker died.",
 )
 def build_shards_cmd(
-    source,
-    root,
-    out,
-    version,
     scenes,
-    workers,
     config_file,
-    split_file,
-    split_by,
-    val_fraction,
-    fmt,
-    camera,
-    sweeps,
-    allow_empty_map,
-    index_cache,
-    index_fingerprint,
-    max_speed_mps,
-    max_shard_mb,
-    on_error,
-    max_error_rate,
-    town_scenes,
-    town_duration,
-    town_drift,
     town_grid,
     town_three_way,
-    seed,
     engine,
     address,
     task_memory_mb,
     max_retries,
+    **options,
 ) -> None:
     """Convert driving logs into validated Parquet shards plus a manifest (resumable)."""
-    source = source or ("nuscenes" if root else "town")
+    # The options that are BuildConfig fields of the same name go over as they are.
+    options["source"] = options["source"] or ("nuscenes" if options["root"] else "town")
     if scenes and Path(scenes).is_file():
         scene_list = tuple(ln.strip() for ln in Path(scenes).read_text().splitlines() if ln.strip())
     else:
         scene_list = tuple(s for s in (scenes or "").split(",") if s) or None
     try:
-        record = record_config_from_toml(config_file) if config_file else RecordConfig()
         cfg = BuildConfig(
-            out=out,
-            source=source,
-            root=root,
-            version=version,
+            **options,
             scenes=scene_list,
-            workers=workers,
-            on_error=on_error,
-            max_error_rate=max_error_rate,
-            val_fraction=val_fraction,
-            split_by=split_by,
-            format=fmt,
-            camera=camera,
-            sweeps=sweeps,
-            allow_empty_map=allow_empty_map,
-            index_cache=index_cache,
-            index_fingerprint=index_fingerprint,
-            max_speed_mps=max_speed_mps,
-            max_shard_mb=max_shard_mb,
-            split_file=split_file,
-            record=record,
-            town_scenes=town_scenes,
-            town_seed=seed,
-            town_duration_s=town_duration,
-            town_drift_m=town_drift,
+            record=record_config_from_toml(config_file) if config_file else RecordConfig(),
             town_grid=tuple(town_grid),
             town_three_way=town_three_way.replace("-", "_"),
             engine=EngineConfig(
                 kind=engine, address=address, memory_mb=task_memory_mb, max_retries=max_retries
             ),
         )
-        start = time.perf_counter()
-        with click.progressbar(
-            length=1, label="scenes", file=sys.stderr, show_pos=True, show_eta=True
-        ) as bar:
-            tasks_started = [start]
-
-            def progress(done: int, records: int, total: int) -> None:
-                bar.length = total  # known once the scenes are listed; gives the ETA
-                if done == 0:  # conversion starts now: frames/s excludes town synthesis
-                    tasks_started[0] = time.perf_counter()
-                    return
-                rate = records / max(time.perf_counter() - tasks_started[0], 1e-6)
-                bar.label = f"scenes ({records} records, {rate:.1f} frames/s)"
-                bar.update(1)
-
-            result = build_shards(cfg, progress)
+        result, took = _build_with_progress(cfg)
     except NovaDataError as exc:
         raise click.ClickException(str(exc)) from exc
-    took = time.perf_counter() - start
+    _report(result, took)
+
+
+def _build_with_progress(cfg: BuildConfig) -> tuple:
+    """``build_shards(cfg)`` with a progress bar of scenes and frames/s on stderr; returns
+    its result and the seconds it took."""
+    start = time.perf_counter()
+    with click.progressbar(
+        length=1, label="scenes", file=sys.stderr, show_pos=True, show_eta=True
+    ) as bar:
+        tasks_started = [start]
+
+        def progress(done: int, records: int, total: int) -> None:
+            bar.length = total  # known once the scenes are listed; gives the ETA
+            if done == 0:  # conversion starts now: frames/s excludes town synthesis
+                tasks_started[0] = time.perf_counter()
+                return
+            rate = records / max(time.perf_counter() - tasks_started[0], 1e-6)
+            bar.label = f"scenes ({records} records, {rate:.1f} frames/s)"
+            bar.update(1)
+
+        result = build_shards(cfg, progress)
+    return result, time.perf_counter() - start
+
+
+def _report(result, took: float) -> None:
+    """The build's summary on stdout, each failed scene on stderr; exit 1 if it failed."""
     click.echo(
         f"built {result.records} records in {result.shards} shard(s), {result.bytes / 1e6:.1f} MB, "
         f"{len(result.errors)} failed scene(s), {result.skipped_done} already done, {took:.1f} s"

@@ -204,21 +204,7 @@ def frame_features(
     K_depth = intrinsics_after_resize(
         cam.intrinsics, (cam.width_px, cam.height_px), (cfg.depth.width, cfg.depth.height)
     )
-    if frame.lidar is not None:
-        points = frame.lidar.load_points()  # deferred sweeps read here: bind once
-        pts_cam = lidar_in_camera(
-            points,
-            frame.lidar.ego_from_lidar,
-            frame.lidar.ego_pose.world_from_ego,
-            cam.ego_pose.world_from_ego,
-            cam.ego_from_camera,
-        )
-        sparse, _ = project_sparse(pts_cam, K_depth, cfg.depth.width, cfg.depth.height)
-        points_ego = frame.lidar.ego_from_lidar.apply(points[:, :3].astype(np.float64))
-    else:  # no LiDAR: no measurement anywhere (depth_available says so)
-        sparse = np.zeros((cfg.depth.height, cfg.depth.width), np.float32)
-        points_ego = np.zeros((0, 3))
-    dense, valid = complete_depth(sparse, cfg.depth)
+    dense, valid, points_ego = _depth(frame, cfg, K_depth)
     tokens, coverage = depth_tokens(dense, valid, cfg.depth.grid)
     n = cfg.map.size_px
     tile = (
@@ -226,27 +212,7 @@ def frame_features(
         if raster is not None
         else np.zeros((len(cfg.map.layers), n, n), bool)
     )
-    east, north, gyaw = next_goal(route.path_xy, s_ego_m, (x, y), yaw, cfg.goal)
-    rg = route.at(
-        s_ego_m,
-        (x, y),
-        yaw,
-        ahead_m,
-        intent_horizon_m=cfg.goal.intent_horizon_m,
-        command_lateral_m=cfg.goal.command_lateral_m,
-    )
-    # A source that states the routing intent (WOD-E2E) is taken at its word: its intent
-    # is given ahead of the turn by a rule the route geometry does not reproduce.
-    intent = rg.intent if frame.intent is None else frame.intent
-    goal = {
-        "goal_east_m": east,
-        "goal_north_m": north,
-        "goal_yaw_deg": gyaw,
-        "goal_command": np.int8(rg.command),
-        "goal_intent": np.int8(intent),
-        "goal_route_turn": np.int8(rg.turn),
-        "goal_route_distance_m": np.float32(rg.distance_m),
-    }
+    goal = _goal(frame, cfg, route, s_ego_m, ahead_m, (x, y, yaw))
     prompt = render_goal(cfg.goal.mode, goal)
     agents = agents_in_ego(frame.agents, pose)
     return {
@@ -266,11 +232,113 @@ def frame_features(
     }
 
 
+def _depth(frame: Frame, cfg: RecordConfig, K_depth: np.ndarray) -> tuple:
+    """The completed depth image (H, W) float32 m, its validity mask (H, W) bool and the
+    LiDAR points in the ego frame (N, 3) float64 m; without LiDAR no measurement
+    anywhere (the record's depth_available says so)."""
+    if frame.lidar is not None:
+        points = frame.lidar.load_points()  # deferred sweeps read here: bind once
+        pts_cam = lidar_in_camera(
+            points,
+            frame.lidar.ego_from_lidar,
+            frame.lidar.ego_pose.world_from_ego,
+            frame.camera.ego_pose.world_from_ego,
+            frame.camera.ego_from_camera,
+        )
+        sparse, _ = project_sparse(pts_cam, K_depth, cfg.depth.width, cfg.depth.height)
+        points_ego = frame.lidar.ego_from_lidar.apply(points[:, :3].astype(np.float64))
+    else:
+        sparse = np.zeros((cfg.depth.height, cfg.depth.width), np.float32)
+        points_ego = np.zeros((0, 3))
+    dense, valid = complete_depth(sparse, cfg.depth)
+    return dense, valid, points_ego
+
+
+def _goal(
+    frame: Frame,
+    cfg: RecordConfig,
+    route: RouteTurns,
+    s_ego_m: float,
+    ahead_m: float,
+    ego_xy_yaw: tuple[float, float, float],
+) -> dict[str, Any]:
+    """The goal columns of a frame at world pose ``ego_xy_yaw`` (m, m, rad): the next
+    waypoint, the driving command, the routing intent and the route's next turn."""
+    x, y, yaw = ego_xy_yaw
+    east, north, gyaw = next_goal(route.path_xy, s_ego_m, (x, y), yaw, cfg.goal)
+    rg = route.at(
+        s_ego_m,
+        (x, y),
+        yaw,
+        ahead_m,
+        intent_horizon_m=cfg.goal.intent_horizon_m,
+        command_lateral_m=cfg.goal.command_lateral_m,
+    )
+    # A source that states the routing intent (WOD-E2E) is taken at its word: its intent
+    # is given ahead of the turn by a rule the route geometry does not reproduce.
+    intent = rg.intent if frame.intent is None else frame.intent
+    return {
+        "goal_east_m": east,
+        "goal_north_m": north,
+        "goal_yaw_deg": gyaw,
+        "goal_command": np.int8(rg.command),
+        "goal_intent": np.int8(intent),
+        "goal_route_turn": np.int8(rg.turn),
+        "goal_route_distance_m": np.float32(rg.distance_m),
+    }
+
+
 def scene_records(
     scene: Scene, cfg: RecordConfig, *, split: str, episode_id: str | None = None
 ) -> list[dict]:
     """Validated records, one per key frame of ``scene``; SourceError names the bad input."""
     return list(iter_scene_records(scene, cfg, split=split, episode_id=episode_id))
+
+
+@dataclass
+class _SceneSetup:
+    """What every record of a scene shares: the expert's kinematics, the route the goal
+    lies on (and its arc length ``s_path`` in m at times ``t_path`` in s on the
+    kinematics' clock), the last pose (the episode goal: x, y in m, yaw in rad), the map
+    tiles (None without a map), the tokenizers and the expert's acceleration (m/s^2)."""
+
+    contract: Any
+    kin: Any
+    t_path: np.ndarray
+    s_path: np.ndarray
+    route: RouteTurns
+    goal_pose: np.ndarray
+    raster: SceneTiles | None
+    episode: str
+    goal_tok: GoalTokenizer
+    why_tok: RationaleTokenizer
+    accel: np.ndarray
+
+
+def _scene_setup(scene: Scene, cfg: RecordConfig, episode_id: str | None) -> _SceneSetup:
+    kin = track_kinematics(scene.ego_track, scene.wheelbase_m, cfg.motion)
+    t_first, t_last = scene.frames[0].timestamp_us, scene.frames[-1].timestamp_us
+    t_rel = (scene.ego_track.timestamps_us - kin.t0_us) / 1e6
+    inside = (scene.ego_track.timestamps_us >= t_first) & (scene.ego_track.timestamps_us <= t_last)
+    path = kin.xy[inside] if inside.sum() >= 2 else kin.xy
+    last_pose = scene.frames[-1].ego_pose.world_from_ego
+    raster = None
+    if scene.vector_map is not None:
+        pad = cfg.map.radius_m * 1.5 + 2.0
+        raster = SceneTiles(scene.vector_map, kin.xy, cfg.map, pad)
+    return _SceneSetup(
+        contract=load_contract(),
+        kin=kin,
+        t_path=t_rel[inside] if inside.sum() >= 2 else t_rel,
+        s_path=path_arclength(path),
+        route=scene_goal_route(path, cfg.goal),
+        goal_pose=np.array([*last_pose.translation[:2], last_pose.yaw_rad]),
+        raster=raster,
+        episode=episode_id or scene.scene_id,
+        goal_tok=GoalTokenizer(cfg.goal_k, cfg.goal.mode),
+        why_tok=RationaleTokenizer(cfg.rationale_k),
+        accel=np.gradient(kin.speed, kin.t_s) if len(kin.t_s) > 2 else np.zeros(len(kin.t_s)),
+    )
 
 
 def iter_scene_records(
@@ -279,112 +347,113 @@ def iter_scene_records(
     """:func:`scene_records` one at a time, in frame order: a frame's sensor data (read
     now when the source defers it) is only held while its record is built, so a consumer
     that writes records as they come holds one frame and one row group, not a scene."""
-    contract = load_contract()
-    kin = track_kinematics(scene.ego_track, scene.wheelbase_m, cfg.motion)
-    t_first, t_last = scene.frames[0].timestamp_us, scene.frames[-1].timestamp_us
-    t_rel = (scene.ego_track.timestamps_us - kin.t0_us) / 1e6
-    inside = (scene.ego_track.timestamps_us >= t_first) & (scene.ego_track.timestamps_us <= t_last)
-    path = kin.xy[inside] if inside.sum() >= 2 else kin.xy
-    s_path = path_arclength(path)
-    route_length = float(s_path[-1])
-    route = scene_goal_route(path, cfg.goal)
-    t_path = t_rel[inside] if inside.sum() >= 2 else t_rel
-    last_pose = scene.frames[-1].ego_pose.world_from_ego
-    goal_pose = np.array([*last_pose.translation[:2], last_pose.yaw_rad])
-    raster = None
-    if scene.vector_map is not None:
-        pad = cfg.map.radius_m * 1.5 + 2.0
-        raster = SceneTiles(scene.vector_map, kin.xy, cfg.map, pad)
-    episode = episode_id or scene.scene_id
-    goal_tok = GoalTokenizer(cfg.goal_k, cfg.goal.mode)
-    why_tok = RationaleTokenizer(cfg.rationale_k)
-    speeds_all = np.gradient(kin.speed, kin.t_s) if len(kin.t_s) > 2 else np.zeros(len(kin.t_s))
+    setup = _scene_setup(scene, cfg, episode_id)
     prev_id, last = None, len(scene.frames) - 1
     for position, frame in enumerate(scene.frames):
-        pose = frame.ego_pose.world_from_ego
-        record_id = f"{scene.dataset}/{scene.log_id}/{episode}/{frame.index:06d}"
-        t_frame = (frame.timestamp_us - kin.t0_us) / 1e6  # s on the kinematics' clock
-        s_ego = float(np.interp(t_frame, t_path, s_path))
-        # The command's point: where the expert is command_horizon_s later (the route's
-        # end past the log's).
-        ahead = float(np.interp(t_frame + cfg.goal.command_horizon_s, t_path, s_path)) - s_ego
-        f = frame_features(frame, cfg, raster, route, s_ego, ahead, goal_tok)
-        cam, agents = frame.camera, f["agents"]
-        steer, speed = kin.at(frame.timestamp_us)
-        accel = float(np.interp(t_frame, kin.t_s, speeds_all))
-        future, future_ok = future_trajectory(kin, frame.timestamp_us, cfg.motion)
-        past = past_speeds(kin.t_s, kin.speed, t_frame, cfg.motion)
-        why = rationale_text(agents, speed, accel, steer)
-        east, north, gyaw, prompt = (
-            f["goal_east_m"],
-            f["goal_north_m"],
-            f["goal_yaw_deg"],
-            f["goal_prompt"],
-        )
-        record = {
-            "record_id": record_id,
-            "dataset": scene.dataset,
-            "split": split,
-            "log_id": scene.log_id,
-            "scene_id": scene.scene_id,
-            "episode_id": episode,
-            "frame_index": frame.index,
-            "timestamp_us": frame.timestamp_us,
-            "source_file": _relative(_source_path(frame), scene.source_root),
-            "converter_version": __version__,
-            "config_hash": cfg.config_hash,
-            "ego_pose": _pose7(pose),
-            "ego_dimensions_m": np.array(scene.ego_dimensions_m, np.float32),
-            "camera_jpeg": f["camera_jpeg"],
-            "camera_intrinsics": f["camera_intrinsics"],
-            "camera_size_original": np.array([cam.width_px, cam.height_px], np.int32),
-            "camera_timestamp_us": cam.timestamp_us,
-            "camera_from_ego": _pose7(cam.ego_from_camera.inverse()),
-            "depth_u16": depth_png16(f["depth_m"], cfg.depth.png_filter),
-            "depth_intrinsics": f["depth_intrinsics"],
-            "depth_valid": f["depth_valid"],
-            "depth_tokens": f["depth_tokens"],
-            "depth_coverage": f["depth_coverage"],
-            "depth_available": frame.lidar is not None,
-            "map_bits": f["map_bits"],
-            "map_resolution_m": np.float32(cfg.map.resolution_m),
-            "map_available": raster is not None,
-            "goal_east_m": np.float32(east),
-            "goal_north_m": np.float32(north),
-            "goal_yaw_deg": np.float32(gyaw),
-            "goal_prompt": prompt,
-            "goal_token_ids": f["goal_token_ids"],
-            "goal_command": f["goal_command"],
-            "goal_intent": f["goal_intent"],
-            "goal_route_turn": f["goal_route_turn"],
-            "goal_route_distance_m": f["goal_route_distance_m"],
-            "steer_rad": np.float32(steer),
-            "steer_can_rad": None
-            if frame.can is None
-            else np.float32(frame.can.steering_wheel_rad),
-            "speed_mps": np.float32(speed),
-            "speed_norm": np.float32(np.clip(speed / cfg.motion.v_max_mps, 0, 1)),
-            "past_speed_mps": past,
-            "future_xyyaw": future,
-            "future_valid": future_ok,
-            "agents": agents,
-            "agents_available": frame.agents_labelled,
-            "light_ahead": frame.light_ahead,
-            "occupancy_bits": f["occupancy_bits"],
-            "episode_goal_pose": goal_pose,
-            "route_length_m": np.float32(route_length),
-            "is_first": position == 0,
-            "is_last": position == last,
-            "prev_record_id": prev_id,
-            "rationale": why,
-            "rationale_templated": True,
-            "rationale_token_ids": why_tok.encode(why),
-            **plan_columns(frame.plan),
-            "scenario_cluster": scene.scenario_cluster,
-        }
-        check_record(record, contract, cfg.dims)
+        record = _frame_record(scene, cfg, setup, frame, split, position, last, prev_id)
+        check_record(record, setup.contract, cfg.dims)
         yield record
-        prev_id = record_id
+        prev_id = record["record_id"]
+
+
+def _frame_record(
+    scene: Scene,
+    cfg: RecordConfig,
+    setup: _SceneSetup,
+    frame: Frame,
+    split: str,
+    position: int,
+    last: int,
+    prev_id: str | None,
+) -> dict[str, Any]:
+    """The record of ``frame``, the ``position``-th of the scene's frames (0..``last``)."""
+    kin, pose = setup.kin, frame.ego_pose.world_from_ego
+    record_id = f"{scene.dataset}/{scene.log_id}/{setup.episode}/{frame.index:06d}"
+    t_frame = (frame.timestamp_us - kin.t0_us) / 1e6  # s on the kinematics' clock
+    s_ego = float(np.interp(t_frame, setup.t_path, setup.s_path))
+    # The command's point: where the expert is command_horizon_s later (the route's end
+    # past the log's).
+    t_ahead = t_frame + cfg.goal.command_horizon_s
+    ahead = float(np.interp(t_ahead, setup.t_path, setup.s_path)) - s_ego
+    f = frame_features(frame, cfg, setup.raster, setup.route, s_ego, ahead, setup.goal_tok)
+    steer, speed = kin.at(frame.timestamp_us)
+    accel = float(np.interp(t_frame, kin.t_s, setup.accel))
+    future, future_ok = future_trajectory(kin, frame.timestamp_us, cfg.motion)
+    why = rationale_text(f["agents"], speed, accel, steer)
+    return {
+        "record_id": record_id,
+        "dataset": scene.dataset,
+        "split": split,
+        "log_id": scene.log_id,
+        "scene_id": scene.scene_id,
+        "episode_id": setup.episode,
+        "frame_index": frame.index,
+        "timestamp_us": frame.timestamp_us,
+        "source_file": _relative(_source_path(frame), scene.source_root),
+        "converter_version": __version__,
+        "config_hash": cfg.config_hash,
+        "ego_pose": _pose7(pose),
+        "ego_dimensions_m": np.array(scene.ego_dimensions_m, np.float32),
+        **_sensor_columns(frame, f, cfg, setup.raster is not None),
+        **_goal_columns(f),
+        "steer_rad": np.float32(steer),
+        "steer_can_rad": None if frame.can is None else np.float32(frame.can.steering_wheel_rad),
+        "speed_mps": np.float32(speed),
+        "speed_norm": np.float32(np.clip(speed / cfg.motion.v_max_mps, 0, 1)),
+        "past_speed_mps": past_speeds(kin.t_s, kin.speed, t_frame, cfg.motion),
+        "future_xyyaw": future,
+        "future_valid": future_ok,
+        "agents": f["agents"],
+        "agents_available": frame.agents_labelled,
+        "light_ahead": frame.light_ahead,
+        "occupancy_bits": f["occupancy_bits"],
+        "episode_goal_pose": setup.goal_pose,
+        "route_length_m": np.float32(setup.s_path[-1]),
+        "is_first": position == 0,
+        "is_last": position == last,
+        "prev_record_id": prev_id,
+        "rationale": why,
+        "rationale_templated": True,
+        "rationale_token_ids": setup.why_tok.encode(why),
+        **plan_columns(frame.plan),
+        "scenario_cluster": scene.scenario_cluster,
+    }
+
+
+def _sensor_columns(frame: Frame, f: dict, cfg: RecordConfig, has_map: bool) -> dict[str, Any]:
+    """The camera, depth and map columns of a record from its frame features ``f``."""
+    cam = frame.camera
+    return {
+        "camera_jpeg": f["camera_jpeg"],
+        "camera_intrinsics": f["camera_intrinsics"],
+        "camera_size_original": np.array([cam.width_px, cam.height_px], np.int32),
+        "camera_timestamp_us": cam.timestamp_us,
+        "camera_from_ego": _pose7(cam.ego_from_camera.inverse()),
+        "depth_u16": depth_png16(f["depth_m"], cfg.depth.png_filter),
+        "depth_intrinsics": f["depth_intrinsics"],
+        "depth_valid": f["depth_valid"],
+        "depth_tokens": f["depth_tokens"],
+        "depth_coverage": f["depth_coverage"],
+        "depth_available": frame.lidar is not None,
+        "map_bits": f["map_bits"],
+        "map_resolution_m": np.float32(cfg.map.resolution_m),
+        "map_available": has_map,
+    }
+
+
+def _goal_columns(f: dict) -> dict[str, Any]:
+    """The goal columns of a record from its frame features ``f``."""
+    return {
+        "goal_east_m": np.float32(f["goal_east_m"]),
+        "goal_north_m": np.float32(f["goal_north_m"]),
+        "goal_yaw_deg": np.float32(f["goal_yaw_deg"]),
+        "goal_prompt": f["goal_prompt"],
+        "goal_token_ids": f["goal_token_ids"],
+        "goal_command": f["goal_command"],
+        "goal_intent": f["goal_intent"],
+        "goal_route_turn": f["goal_route_turn"],
+        "goal_route_distance_m": f["goal_route_distance_m"],
+    }
 
 
 def plan_columns(plan: PlanLabels | None) -> dict[str, Any]:

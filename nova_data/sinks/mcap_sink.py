@@ -81,14 +81,37 @@ def _grid(bits: np.ndarray, res: float, stamp: dict) -> dict[str, Any]:
 
 
 def _frame_messages(rec: Mapping[str, Any]) -> list[tuple[str, dict]]:
+    """A record's messages as (topic, Foxglove JSON message), in the order written."""
     stamp = _time(rec["timestamp_us"])
+    res = float(rec["map_resolution_m"])
+    return [
+        *_transforms(rec, stamp),
+        *_camera(rec, stamp),
+        ("/depth", _depth(rec, stamp)),
+        ("/map", _grid(np.asarray(rec["map_bits"]), res, stamp)),
+        ("/occupancy", _grid(np.asarray(rec["occupancy_bits"]), res, stamp)),
+        ("/future", _future(rec, stamp)),
+        ("/goal", _log(stamp, "goal", rec["goal_prompt"])),
+        ("/rationale", _log(stamp, "rationale", rec["rationale"])),
+        (
+            "/actions",
+            {
+                "steer_rad": float(rec["steer_rad"]),
+                "speed_mps": float(rec["speed_mps"]),
+                "speed_norm": float(rec["speed_norm"]),
+                "steer_can_rad": None
+                if rec["steer_can_rad"] is None
+                else float(rec["steer_can_rad"]),
+            },
+        ),
+    ]
+
+
+def _transforms(rec: Mapping[str, Any], stamp: dict) -> list[tuple[str, dict]]:
+    """/tf: world -> ego (the ego pose) and camera -> ego (camera_from_ego)."""
     x, y, z, *q = (float(v) for v in rec["ego_pose"])
     cam = [float(v) for v in rec["camera_from_ego"]]
-    K = [float(v) for v in rec["camera_intrinsics"]]
-    depth = cv2.imdecode(np.frombuffer(rec["depth_u16"], np.uint8), cv2.IMREAD_UNCHANGED)
-    h, w = depth.shape
-    img = cv2.imdecode(np.frombuffer(rec["camera_jpeg"], np.uint8), cv2.IMREAD_COLOR)
-    msgs = [
+    return [
         (
             "/tf",
             {
@@ -109,6 +132,14 @@ def _frame_messages(rec: Mapping[str, Any]) -> list[tuple[str, dict]]:
                 "rotation": _quat(cam[3:]),
             },
         ),
+    ]
+
+
+def _camera(rec: Mapping[str, Any], stamp: dict) -> list[tuple[str, dict]]:
+    """/camera/image (the JPEG as is) and /camera/calibration (pinhole, no distortion)."""
+    K = [float(v) for v in rec["camera_intrinsics"]]
+    img = cv2.imdecode(np.frombuffer(rec["camera_jpeg"], np.uint8), cv2.IMREAD_COLOR)
+    return [
         (
             "/camera/image",
             {
@@ -132,73 +163,43 @@ def _frame_messages(rec: Mapping[str, Any]) -> list[tuple[str, dict]]:
                 "P": [K[0], K[1], K[2], 0.0, K[3], K[4], K[5], 0.0, K[6], K[7], K[8], 0.0],
             },
         ),
-        (
-            "/depth",
-            {
-                "timestamp": stamp,
-                "frame_id": "camera",
-                "width": w,
-                "height": h,
-                "encoding": "16UC1",
-                "step": 2 * w,
-                "data": base64.b64encode(depth.astype("<u2").tobytes()).decode(),
-            },
-        ),
-        ("/map", _grid(np.asarray(rec["map_bits"]), float(rec["map_resolution_m"]), stamp)),
-        (
-            "/occupancy",
-            _grid(np.asarray(rec["occupancy_bits"]), float(rec["map_resolution_m"]), stamp),
-        ),
-        (
-            "/future",
-            {
-                "timestamp": stamp,
-                "frame_id": "ego",
-                "poses": [
-                    {
-                        "position": {"x": float(px), "y": float(py), "z": 0.0},
-                        "orientation": _quat((np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))),
-                    }
-                    for (px, py, yaw), ok in zip(rec["future_xyyaw"], rec["future_valid"])
-                    if ok
-                ],
-            },
-        ),
-        (
-            "/goal",
-            {
-                "timestamp": stamp,
-                "level": 2,
-                "message": rec["goal_prompt"],
-                "name": "goal",
-                "file": "",
-                "line": 0,
-            },
-        ),
-        (
-            "/rationale",
-            {
-                "timestamp": stamp,
-                "level": 2,
-                "message": rec["rationale"],
-                "name": "rationale",
-                "file": "",
-                "line": 0,
-            },
-        ),
-        (
-            "/actions",
-            {
-                "steer_rad": float(rec["steer_rad"]),
-                "speed_mps": float(rec["speed_mps"]),
-                "speed_norm": float(rec["speed_norm"]),
-                "steer_can_rad": None
-                if rec["steer_can_rad"] is None
-                else float(rec["steer_can_rad"]),
-            },
-        ),
     ]
-    return msgs
+
+
+def _depth(rec: Mapping[str, Any], stamp: dict) -> dict:
+    """The depth PNG as a raw 16UC1 image (1/256 m per unit, 0 = no depth)."""
+    depth = cv2.imdecode(np.frombuffer(rec["depth_u16"], np.uint8), cv2.IMREAD_UNCHANGED)
+    h, w = depth.shape
+    return {
+        "timestamp": stamp,
+        "frame_id": "camera",
+        "width": w,
+        "height": h,
+        "encoding": "16UC1",
+        "step": 2 * w,
+        "data": base64.b64encode(depth.astype("<u2").tobytes()).decode(),
+    }
+
+
+def _future(rec: Mapping[str, Any], stamp: dict) -> dict:
+    """The valid future poses (ego frame) as a PosesInFrame."""
+    return {
+        "timestamp": stamp,
+        "frame_id": "ego",
+        "poses": [
+            {
+                "position": {"x": float(px), "y": float(py), "z": 0.0},
+                "orientation": _quat((np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))),
+            }
+            for (px, py, yaw), ok in zip(rec["future_xyyaw"], rec["future_valid"])
+            if ok
+        ],
+    }
+
+
+def _log(stamp: dict, name: str, text: str) -> dict:
+    """A Foxglove Log message (level 2, info) carrying ``text``."""
+    return {"timestamp": stamp, "level": 2, "message": text, "name": name, "file": "", "line": 0}
 
 
 def write_mcap_shard(

@@ -183,11 +183,31 @@ def _joints(net: RoadNetwork) -> np.ndarray:
 
 
 def build_map_expansion(town: Town) -> dict[str, Any]:
-    """The map expansion JSON (as a dict) for ``town``, under its configured location."""
+    """The map expansion JSON (as a dict) for ``town``, under its configured location.
+
+    Layers are written in a fixed order (each layer's nodes and lines are numbered as
+    they are made, so the order is part of the file's bytes)."""
     net: RoadNetwork = town.network
     lay = town.layout
     tok = Tokens(f"map/{town.seed}/{town.config.location}")
     mb = _MapBuilder(tok, _joints(net))
+    segment_of = _road_segments(mb, tok, lay)
+    block_of = _road_blocks(mb, tok, net, lay, segment_of)
+    arclines, connectivity = _lanes(mb, tok, net, lay)
+    crossing_tokens = _crossings_and_walkways(mb, tok, lay, segment_of)
+    _stop_lines(mb, tok, net, crossing_tokens, block_of)
+    _carparks_and_dividers(mb, tok, lay, block_of, segment_of)
+    return {
+        "version": MAP_VERSION,
+        "canvas_edge": list(town.config.spec.canvas_edge_m),
+        **mb.layers,
+        "arcline_path_3": arclines,
+        "connectivity": connectivity,
+    }
+
+
+def _road_segments(mb: _MapBuilder, tok: Tokens, lay) -> dict[str, str]:
+    """The drivable area and the road segments; returns road segment id -> token."""
     L = mb.layers
     drivable_token = tok("drivable_area")
     parts = list(getattr(lay.drivable_area, "geoms", [lay.drivable_area]))
@@ -215,6 +235,13 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
                 "drivable_area_token": drivable_token,
             }
         )
+    return segment_of
+
+
+def _road_blocks(
+    mb: _MapBuilder, tok: Tokens, net: RoadNetwork, lay, segment_of: dict[str, str]
+) -> dict[str, str]:
+    """One road block per road, with its end edges; returns road id -> block token."""
     block_of: dict[str, str] = {}
     for rid, road in net.roads.items():
         poly = next(p for s, p, _ in lay.road_segments if s == rid)
@@ -226,7 +253,7 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
         ]
         token = tok("road_block", rid)
         block_of[rid] = token
-        L["road_block"].append(
+        mb.layers["road_block"].append(
             {
                 "token": token,
                 "polygon_token": mb.polygon(f"block-{rid}", _largest(poly), joints=True),
@@ -235,6 +262,11 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
                 "road_segment_token": segment_of[rid],
             }
         )
+    return block_of
+
+
+def _lanes(mb: _MapBuilder, tok: Tokens, net: RoadNetwork, lay) -> tuple[dict, dict]:
+    """Lanes and lane connectors; returns their arcline paths and connectivity by token."""
     lane_token = {lid: tok("lane", lid) for lid in net.lanes}
     arclines: dict[str, list] = {}
     connectivity: dict[str, dict[str, list[str]]] = {}
@@ -243,7 +275,7 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
         poly = _largest(lay.lane_polygons[lid])
         token = lane_token[lid]
         if lane.is_connector:
-            L["lane_connector"].append(
+            mb.layers["lane_connector"].append(
                 {"token": token, "polygon_token": mb.polygon(f"lane-{lid}", poly)}
             )
         else:
@@ -253,7 +285,7 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
                 )[0]
                 for end in (0, -1)
             ]
-            L["lane"].append(
+            mb.layers["lane"].append(
                 {
                     "token": token,
                     "polygon_token": mb.polygon(f"lane-{lid}", poly, joints=True),
@@ -269,11 +301,18 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
             "incoming": [lane_token[p] for p in preds[lid]],
             "outgoing": [lane_token[s] for s in net.successors[lid]],
         }
+    return arclines, connectivity
+
+
+def _crossings_and_walkways(
+    mb: _MapBuilder, tok: Tokens, lay, segment_of: dict[str, str]
+) -> dict[str, str]:
+    """Pedestrian crossings and walkways; returns crossing id -> token."""
     crossing_tokens: dict[str, str] = {}
     for cid, poly, rid in lay.ped_crossings:
         token = tok("ped_crossing", cid)
         crossing_tokens[cid] = token
-        L["ped_crossing"].append(
+        mb.layers["ped_crossing"].append(
             {
                 "token": token,
                 "polygon_token": mb.polygon(cid, _largest(poly)),
@@ -281,9 +320,20 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
             }
         )
     for i, poly in enumerate(lay.walkways):
-        L["walkway"].append(
+        mb.layers["walkway"].append(
             {"token": tok("walkway", i), "polygon_token": mb.polygon(f"walk-{i}", poly)}
         )
+    return crossing_tokens
+
+
+def _stop_lines(
+    mb: _MapBuilder,
+    tok: Tokens,
+    net: RoadNetwork,
+    crossing_tokens: dict[str, str],
+    block_of: dict[str, str],
+) -> None:
+    """Stop lines, each with its traffic light (at a signalled one) and crossing."""
     heads = {h.line_id: h for h in signal_heads(net)}
     for sid, stop in net.stop_lines.items():
         lights = []
@@ -294,7 +344,7 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
             for c in crossing_tokens
             if c == f"ped-{stop.junction_id}-{stop.road_id}"
         ]
-        L["stop_line"].append(
+        mb.layers["stop_line"].append(
             {
                 "token": tok("stop_line", sid),
                 "polygon_token": mb.polygon(sid, stop.polygon),
@@ -304,6 +354,13 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
                 "road_block_token": block_of[stop.road_id],
             }
         )
+
+
+def _carparks_and_dividers(
+    mb: _MapBuilder, tok: Tokens, lay, block_of: dict[str, str], segment_of: dict[str, str]
+) -> None:
+    """Car parks, road dividers and lane dividers."""
+    L = mb.layers
     for i, (poly, orientation, rid) in enumerate(lay.carparks):
         L["carpark_area"].append(
             {
@@ -332,13 +389,6 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
                 ],
             }
         )
-    return {
-        "version": MAP_VERSION,
-        "canvas_edge": list(town.config.spec.canvas_edge_m),
-        **L,
-        "arcline_path_3": arclines,
-        "connectivity": connectivity,
-    }
 
 
 def _traffic_light(mb, tok, sid, stop, head: SignalHead, block_of) -> str:

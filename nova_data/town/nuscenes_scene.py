@@ -62,13 +62,24 @@ class SceneWriter:
     def write(self, log: DriveLog) -> tuple[float, float, float]:
         """Write the scene; returns the (first, last) scene time covered and the first
         key frame's time, s."""
-        tok, T = self.tok, self.tables
         n_lidar = round(self.config.scene_duration_s * self.config.lidar_hz) + 1
         n_lidar = (n_lidar - 1) // KEY_EVERY * KEY_EVERY + 1
         dt_l = 1.0 / self.config.lidar_hz
         t_first = CAMERA_LEAD_S + 0.05
         lidar_t = [t_first + k * dt_l for k in range(n_lidar)]
         key_t = lidar_t[::KEY_EVERY]
+        log_token = self._log_and_samples(key_t)
+        sample_tokens = [self.tok("sample", self.index, k) for k in range(len(key_t))]
+        cams = self._calibration(log_token)
+        lidar_scans = self._lidar(log, lidar_t, key_t, sample_tokens, cams)
+        visible = self._cameras(log, t_first, lidar_t[-1], key_t, sample_tokens, cams)
+        self._annotations(log, key_t, sample_tokens, lidar_scans, visible)
+        return t_first - CAMERA_LEAD_S, lidar_t[-1], key_t[0]
+
+    def _log_and_samples(self, key_t: list[float]) -> str:
+        """The log row, one sample per key frame time (s) and the scene row; returns the
+        log token."""
+        tok, T = self.tok, self.tables
         log_token = tok("log", self.index)
         date = self.logfile.split("-")[1:4]
         T["log"].append(
@@ -80,7 +91,6 @@ class SceneWriter:
                 "location": self.config.location,
             }
         )
-        cams = self._calibration(log_token)
         sample_tokens = [tok("sample", self.index, k) for k in range(len(key_t))]
         for k, t in enumerate(key_t):
             T["sample"].append(
@@ -103,6 +113,11 @@ class SceneWriter:
                 "last_sample_token": sample_tokens[-1],
             }
         )
+        return log_token
+
+    def _lidar(self, log: DriveLog, lidar_t, key_t, sample_tokens, cams) -> dict:
+        """LIDAR_TOP's files and sample_data rows at ``lidar_t`` (s); returns the key
+        frames' scans by key frame number."""
         lidar_scans = {}
         for k, t in enumerate(lidar_t):
             key = k % KEY_EVERY == 0
@@ -118,9 +133,14 @@ class SceneWriter:
             self._sample_data(
                 "LIDAR_TOP", k, t, key, fname, sample_tokens, key_t, cams["LIDAR_TOP"], log, 0, 0
             )
+        return lidar_scans
+
+    def _cameras(self, log: DriveLog, t_first, t_last, key_t, sample_tokens, cams) -> dict:
+        """Every camera's JPEGs and sample_data rows from ``t_first - CAMERA_LEAD_S`` to
+        ``t_last`` (s); returns CAM_FRONT's instance image at each key frame."""
         cam_dt = 1.0 / self.config.camera_hz
         per_key = round(self.config.camera_hz / 2.0)
-        n_cam = math.floor((lidar_t[-1] - t_first + CAMERA_LEAD_S + 1e-9) / cam_dt) + 1
+        n_cam = math.floor((t_last - t_first + CAMERA_LEAD_S + 1e-9) / cam_dt) + 1
         n_cam = (n_cam - 1) // per_key * per_key + 1
         visible: dict[int, np.ndarray] = {}
         w, h = self.config.image_size
@@ -141,8 +161,7 @@ class SceneWriter:
                 )
                 if key and channel == "CAM_FRONT":
                     visible[j // per_key] = img.instance
-        self._annotations(log, key_t, sample_tokens, lidar_scans, visible)
-        return t_first - CAMERA_LEAD_S, lidar_t[-1], key_t[0]
+        return visible
 
     def _file(self, channel: str, t: float, key: bool, ext: str) -> str:
         folder = "samples" if key else "sweeps"

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -123,15 +124,26 @@ def _segment_job(ctx: dict, i: int) -> str:
     return segment
 
 
-def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us, town) -> None:
-    n = max(1, round(log.t_s[-1] * 10.0) - 2)
-    times = [0.1 + k * 0.1 for k in range(n)]
-    ts = [start_us + round(t * 1e6) for t in times]
-    poses = [log.world_from_ego(t) for t in times]
-    seg_col = pa.array([segment] * n)
-    ts_col = pa.array(ts, pa.int64())
-    images, vel, ang, ranges, ranges2, pose_px, boxes = [], [], [], [], [], [], []
-    camera_types: list[list[int]] = []  # per frame: the type of each object a camera sees
+@dataclass
+class _SensedFrames:
+    """A segment's frames as sensed: per frame (10 Hz) the JPEG of every camera, the
+    vehicle velocity (m/s, world x / y) and yaw rate (rad/s), both LiDAR returns' range
+    images (flattened float32), the per-pixel pose, the labels and the object types each
+    camera sees."""
+
+    images: list[list[bytes]] = field(default_factory=list)
+    vel: list[tuple[float, float]] = field(default_factory=list)
+    ang: list[float] = field(default_factory=list)
+    ranges: list[np.ndarray] = field(default_factory=list)
+    ranges2: list[np.ndarray] = field(default_factory=list)
+    pose_px: list[np.ndarray] = field(default_factory=list)
+    boxes: list[list[dict]] = field(default_factory=list)
+    camera_types: list[list[int]] = field(default_factory=list)
+
+
+def _sense(log: DriveLog, rig: WaymoRig, times, poses, start_us) -> _SensedFrames:
+    """Render every camera and the TOP LiDAR at each of ``times`` (s) and ``poses``."""
+    out = _SensedFrames()
     for t, pose in zip(times, poses):
         actors = log.boxes(t)
         jpegs, seen = [], set()
@@ -144,27 +156,79 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
             )
             ids = img.instance[(img.instance >= 0) & (img.instance < len(actors))]
             seen.update(int(k) for k in np.unique(ids))
-        images.append(jpegs)
-        camera_types.append([WAYMO_TYPE[actors[k].kind] for k in sorted(seen)])
+        out.images.append(jpegs)
+        out.camera_types.append([WAYMO_TYPE[actors[k].kind] for k in sorted(seen)])
         x, y, yaw, v, _, _, r = log.ego_state(t)
-        vel.append((v * math.cos(yaw), v * math.sin(yaw)))
-        ang.append(r)
+        out.vel.append((v * math.cos(yaw), v * math.sin(yaw)))
+        out.ang.append(r)
         ri, actor_px = rig.range_image(pose, actors)
-        ranges.append(ri.ravel())
-        ranges2.append(np.where(np.arange(ri.size) % 4 == 0, -1.0, 0.0).astype(np.float32))
+        out.ranges.append(ri.ravel())
+        out.ranges2.append(np.where(np.arange(ri.size) % 4 == 0, -1.0, 0.0).astype(np.float32))
         px = np.zeros((*RANGE_IMAGE_SHAPE, 6), np.float32)
         px[..., 2], px[..., 3], px[..., 4] = yaw, x, y
-        pose_px.append(px.ravel())
-        boxes.append(_boxes(actors, actor_px, pose, t, start_us))
+        out.pose_px.append(px.ravel())
+        out.boxes.append(_boxes(actors, actor_px, pose, t, start_us))
+    return out
+
+
+def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us, town) -> None:
+    """One segment: every v2 component table, then its v1 TFRecord."""
+    n = max(1, round(log.t_s[-1] * 10.0) - 2)
+    times = [0.1 + k * 0.1 for k in range(n)]
+    ts = [start_us + round(t * 1e6) for t in times]
+    poses = [log.world_from_ego(t) for t in times]
+    sensed = _sense(log, rig, times, poses, start_us)
     mats = [p.matrix for p in poses]
+    columns = _camera_image_columns(segment, ts, rig, sensed.images, mats, sensed.vel, sensed.ang)
+    _write(root, split, "camera_image", segment, columns)
+    _write(root, split, "camera_calibration", segment, _calibration_columns(segment, rig))
+    _write_lidar_tables(root, split, segment, ts, sensed, rig)
     _write(
         root,
         split,
-        "camera_image",
+        "vehicle_pose",
         segment,
-        _camera_image_columns(segment, ts, rig, images, mats, vel, ang),
+        {
+            "key.segment_context_name": pa.array([segment] * n),
+            "key.frame_timestamp_micros": pa.array(ts, pa.int64()),
+            "[VehiclePoseComponent].world_from_vehicle.transform": _transforms(mats),
+        },
     )
-    _write(root, split, "camera_calibration", segment, _calibration_columns(segment, rig))
+    _write(root, split, "lidar_box", segment, _box_columns(segment, sensed.boxes))
+    stats = _stats_columns(segment, ts, sensed.boxes, sensed.camera_types)
+    _write(root, split, "stats", segment, stats)
+    v1 = [
+        {
+            "ts": t,
+            "pose": m,
+            "jpegs": jpegs,
+            "velocity": v,
+            "yaw_rate": w,
+            "ri": r.reshape(*RANGE_IMAGE_SHAPE, 4),
+            "ri2": r2.reshape(*RANGE_IMAGE_SHAPE, 4),
+            "pixel_pose": p.reshape(*RANGE_IMAGE_SHAPE, 6),
+            "boxes": b,
+        }
+        for t, m, jpegs, v, w, r, r2, p, b in zip(
+            ts,
+            mats,
+            sensed.images,
+            sensed.vel,
+            sensed.ang,
+            sensed.ranges,
+            sensed.ranges2,
+            sensed.pose_px,
+            sensed.boxes,
+        )
+    ]
+    path = root / "tfrecord" / split / f"segment-{segment}_with_camera_labels.tfrecord"
+    write_v1_segment(path, segment, v1, rig, town, MAP_POSE_OFFSET)
+
+
+def _write_lidar_tables(root, split, segment, ts, sensed: _SensedFrames, rig: WaymoRig) -> None:
+    """The lidar, lidar_calibration and lidar_pose tables of a segment (TOP alone)."""
+    n = len(ts)
+    seg_col, ts_col = pa.array([segment] * n), pa.array(ts, pa.int64())
     shape = [*RANGE_IMAGE_SHAPE, 4]
     _write(
         root,
@@ -175,9 +239,9 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
             "key.segment_context_name": seg_col,
             "key.frame_timestamp_micros": ts_col,
             "key.laser_name": pa.array([TOP] * n, pa.int8()),
-            LID + "range_image_return1.values": pa.array(ranges, pa.list_(pa.float32())),
+            LID + "range_image_return1.values": pa.array(sensed.ranges, pa.list_(pa.float32())),
             LID + "range_image_return1.shape": _shapes(n, shape),
-            LID + "range_image_return2.values": pa.array(ranges2, pa.list_(pa.float32())),
+            LID + "range_image_return2.values": pa.array(sensed.ranges2, pa.list_(pa.float32())),
             LID + "range_image_return2.shape": _shapes(n, shape),
         },
     )
@@ -208,42 +272,11 @@ def _write_segment(root, split, segment, log: DriveLog, rig: WaymoRig, start_us,
             "key.frame_timestamp_micros": ts_col,
             "key.laser_name": pa.array([TOP] * n, pa.int8()),
             "[LiDARPoseComponent].range_image_return1.values": pa.array(
-                pose_px, pa.list_(pa.float32())
+                sensed.pose_px, pa.list_(pa.float32())
             ),
             "[LiDARPoseComponent].range_image_return1.shape": _shapes(n, [*RANGE_IMAGE_SHAPE, 6]),
         },
     )
-    _write(
-        root,
-        split,
-        "vehicle_pose",
-        segment,
-        {
-            "key.segment_context_name": seg_col,
-            "key.frame_timestamp_micros": ts_col,
-            "[VehiclePoseComponent].world_from_vehicle.transform": _transforms(mats),
-        },
-    )
-    _write(root, split, "lidar_box", segment, _box_columns(segment, boxes))
-    _write(root, split, "stats", segment, _stats_columns(segment, ts, boxes, camera_types))
-    v1 = [
-        {
-            "ts": t,
-            "pose": m,
-            "jpegs": jpegs,
-            "velocity": v,
-            "yaw_rate": w,
-            "ri": r.reshape(*RANGE_IMAGE_SHAPE, 4),
-            "ri2": r2.reshape(*RANGE_IMAGE_SHAPE, 4),
-            "pixel_pose": p.reshape(*RANGE_IMAGE_SHAPE, 6),
-            "boxes": b,
-        }
-        for t, m, jpegs, v, w, r, r2, p, b in zip(
-            ts, mats, images, vel, ang, ranges, ranges2, pose_px, boxes
-        )
-    ]
-    path = root / "tfrecord" / split / f"segment-{segment}_with_camera_labels.tfrecord"
-    write_v1_segment(path, segment, v1, rig, town, MAP_POSE_OFFSET)
 
 
 def _boxes(actors, actor_px, pose: SE3, t, start_us) -> list[dict]:

@@ -124,29 +124,8 @@ class WaymoSource:
 
     def _load(self, seg: Segment, with_map: bool) -> Scene:
         name = seg.name
-        vmap = None
-        if with_map:
-            vmap = read_map(seg.tfrecord, name) if seg.tfrecord is not None else None
-            if vmap is None and not self.allow_empty_map:
-                raise SourceError(
-                    f"segment {name}: no map features (v1 TFRecord under {self.root}); "
-                    "pass --allow-empty-map to build with empty map layers"
-                )
-        poses = read_columns(
-            seg,
-            "vehicle_pose",
-            {
-                "key.frame_timestamp_micros": pa.int64(),
-                "[VehiclePoseComponent].world_from_vehicle.transform": None,
-            },
-        )
-        frame_pose = {
-            t: as_matrix(m, f"{seg.file('vehicle_pose')} at {t}")
-            for t, m in zip(
-                poses["key.frame_timestamp_micros"],
-                poses["[VehiclePoseComponent].world_from_vehicle.transform"],
-            )
-        }
+        vmap = self._map(seg) if with_map else None
+        frame_pose = self._frame_poses(seg)
         # Small columns now; each frame's JPEG and TOP scan when its record is built.
         images = self._camera_images(seg)
         top_rows = _rows_of(seg, "lidar", "key.laser_name", TOP)
@@ -204,6 +183,34 @@ class WaymoSource:
             WAYMO_EGO_DIMENSIONS_M,
             self.root,
         )
+
+    def _map(self, seg: Segment):
+        """The segment's map from its v1 TFRecord (None: allowed to be empty, or none)."""
+        vmap = read_map(seg.tfrecord, seg.name) if seg.tfrecord is not None else None
+        if vmap is None and not self.allow_empty_map:
+            raise SourceError(
+                f"segment {seg.name}: no map features (v1 TFRecord under {self.root}); "
+                "pass --allow-empty-map to build with empty map layers"
+            )
+        return vmap
+
+    def _frame_poses(self, seg: Segment) -> dict[int, np.ndarray]:
+        """Frame timestamp (us) -> world_from_vehicle (4, 4), from vehicle_pose."""
+        poses = read_columns(
+            seg,
+            "vehicle_pose",
+            {
+                "key.frame_timestamp_micros": pa.int64(),
+                "[VehiclePoseComponent].world_from_vehicle.transform": None,
+            },
+        )
+        return {
+            t: as_matrix(m, f"{seg.file('vehicle_pose')} at {t}")
+            for t, m in zip(
+                poses["key.frame_timestamp_micros"],
+                poses["[VehiclePoseComponent].world_from_vehicle.transform"],
+            )
+        }
 
     def _camera_calibration(self, seg: Segment) -> CameraFrame:
         """The camera's calibration as a CameraFrame template (pose and image unset)."""
