@@ -23,7 +23,7 @@ from nova_data.geometry import intrinsics_after_resize
 from nova_data.records import RecordConfig
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.town.config import TownConfig
-from nova_data.town.nuscenes_export import export_nuscenes
+from nova_data.town.export.nuscenes_export import export_nuscenes
 
 
 def _depth_frames() -> list[np.ndarray]:

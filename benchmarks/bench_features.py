@@ -30,8 +30,8 @@ from nova_data.geometry import intrinsics_after_resize
 from nova_data.records import RecordConfig, scene_records
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.town.config import TownConfig
-from nova_data.town.depth_eval import completion_quality
-from nova_data.town.nuscenes_export import export_nuscenes
+from nova_data.town.export.nuscenes_export import export_nuscenes
+from nova_data.town.render.depth_eval import completion_quality
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -36,7 +36,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from nova_data.town.config import TownConfig
-from nova_data.town.nuscenes_export import export_nuscenes
+from nova_data.town.export.nuscenes_export import export_nuscenes
 
 ROOT = Path(__file__).resolve().parents[1]
 ONE_THREAD = {

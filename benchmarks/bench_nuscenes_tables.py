@@ -3,7 +3,7 @@
 Run: ``make bench-tables`` (``python benchmarks/bench_nuscenes_tables.py [--fraction 1.0]``;
 needs ``.venv-devkit``: ``make devkit``). Synthesises two town scenes in the nuScenes
 layout, grows the tables to ``--fraction`` of v1.0-trainval's rows
-(:mod:`nova_data.town.inflate_tables`: 850 scenes and 2.6 M sample_data rows at 1.0), then
+(:mod:`nova_data.town.export.inflate_tables`: 850 scenes and 2.6 M sample_data rows at 1.0), then
 in this one command times
 
 * the devkit: ``NuScenes(...)`` plus looking up the two scenes' key frames;
@@ -32,8 +32,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from nova_data.town.config import TownConfig
-from nova_data.town.inflate_tables import InflateResult, inflate_tables
-from nova_data.town.nuscenes_export import export_nuscenes, town_scene_names
+from nova_data.town.export.inflate_tables import InflateResult, inflate_tables
+from nova_data.town.export.nuscenes_export import export_nuscenes, town_scene_names
 
 ROOT = Path(__file__).resolve().parents[1]
 VERSION = "v1.0-mini"

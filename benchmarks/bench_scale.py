@@ -23,7 +23,7 @@ from pathlib import Path
 from nova_data.build import BuildConfig, build_shards
 from nova_data.engine import EngineConfig
 from nova_data.town.config import TownConfig
-from nova_data.town.nuscenes_export import export_nuscenes
+from nova_data.town.export.nuscenes_export import export_nuscenes
 
 
 def _shard_digest(out: Path) -> str:

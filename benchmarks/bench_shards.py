@@ -31,7 +31,7 @@ from nova_data.build import BuildConfig, build_shards
 from nova_data.dataset import ShardDataset
 from nova_data.engine import limit_threads
 from nova_data.town.config import TownConfig
-from nova_data.town.nuscenes_export import export_nuscenes
+from nova_data.town.export.nuscenes_export import export_nuscenes
 
 
 def _median_range(values: list[float]) -> str:

@@ -39,7 +39,7 @@ import nova_data.sinks.parquet as parquet_mod
 from nova_data.build import BuildConfig, build_shards
 from nova_data.engine import limit_threads
 from nova_data.town.config import TownConfig
-from nova_data.town.nuscenes_export import export_nuscenes
+from nova_data.town.export.nuscenes_export import export_nuscenes
 
 # (module, attribute, stage name, level): functions timed where records.py calls them.
 FRAME_STAGES = [

@@ -21,12 +21,12 @@ from pathlib import Path
 
 from nova_data.engine import limit_threads
 from nova_data.town.config import TownConfig, build_town_config
-from nova_data.town.drive import record_drive
-from nova_data.town.nuscenes_export import export_nuscenes
-from nova_data.town.sensors import SensorRig
-from nova_data.town.texture import paint_ground
-from nova_data.town.waymo_sensors import WaymoRig
-from nova_data.town.world import Town, World
+from nova_data.town.export.nuscenes_export import export_nuscenes
+from nova_data.town.render.sensors import SensorRig
+from nova_data.town.render.texture import paint_ground
+from nova_data.town.render.waymo_sensors import WaymoRig
+from nova_data.town.world.drive import record_drive
+from nova_data.town.world.town import Town, World
 
 
 def _median_s(fn, repeats: int) -> float:

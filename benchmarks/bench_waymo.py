@@ -26,7 +26,7 @@ from nova_data.engine import limit_threads
 from nova_data.records import RecordConfig, scene_records
 from nova_data.sources.waymo.source import WaymoSource
 from nova_data.town.config import TownConfig
-from nova_data.town.waymo_export import export_waymo
+from nova_data.town.export.waymo_export import export_waymo
 
 
 def _read_all(src: WaymoSource, name: str) -> tuple[float, float]:

@@ -27,7 +27,7 @@ from nova_data.formats.tfrecord import read_records, write_records
 from nova_data.sources.waymo_e2e.index import discover_shards, index_shards
 from nova_data.sources.waymo_e2e.protos import decode_frame
 from nova_data.town.config import TownConfig
-from nova_data.town.wod_e2e_export import E2ETraps, export_wod_e2e
+from nova_data.town.export.wod_e2e_export import E2ETraps, export_wod_e2e
 
 PAD_FIELD = 99  # not an E2EDFrame field: skipped by every protobuf reader
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from nova_data.build import BuildConfig, build_shards
 from nova_data.town.config import TownConfig
-from nova_data.town.nuscenes_export import export_nuscenes, town_version
+from nova_data.town.export.nuscenes_export import export_nuscenes, town_version
 
 
 def town_shards(tmp: Path, scenes: int, name: str = "shards", **build) -> Path:

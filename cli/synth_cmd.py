@@ -11,7 +11,7 @@ from nova_data_cli.params import FiniteFloatRange, NonEmptyPath
 
 from nova_data.errors import NovaDataError
 from nova_data.town.config import CAMERA_SETS, LOCATIONS, TownConfig
-from nova_data.town.synth import FORMATS, synthesize
+from nova_data.town.export.synth import FORMATS, synthesize
 
 
 def _size(text: str) -> tuple[int, int]:

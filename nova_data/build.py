@@ -61,7 +61,7 @@ class BuildConfig:
     source: str = "town"
     root: Path | None = None
     # nuScenes version folder; None: v1.0-mini, or for the town the folder of its export
-    # (v1.0-mini up to 10 scenes, v1.0-trainval above: town.nuscenes_export.town_version).
+    # (v1.0-mini up to 10 scenes, v1.0-trainval above: town.export.nuscenes_export.town_version).
     version: str | None = None
     scenes: tuple[str, ...] | None = None
     workers: int = 1
@@ -84,7 +84,7 @@ class BuildConfig:
     town_scenes: int = 2
     town_seed: int = 0
     town_duration_s: float = 20.0
-    town_drift_m: float = 0.0  # recovery pushes of the synthetic ego (town.drift), m
+    town_drift_m: float = 0.0  # recovery pushes of the synthetic ego (town.world.drift), m
     # Junctions along x and y; traffic keeps the default 3 x 3 town's density per road.
     town_grid: tuple[int, int] = (3, 3)
     # What controls the town's 3-way junctions: stop_sign | traffic_light (TownConfig).
@@ -119,7 +119,7 @@ class BuildConfig:
             camera = "FRONT" if self.source in ("waymo", "waymo-e2e") else "CAM_FRONT"
             object.__setattr__(self, "camera", camera)
         if self.version is None:
-            from nova_data.town.nuscenes_export import town_version
+            from nova_data.town.export.nuscenes_export import town_version
 
             version = town_version(self.town_scenes) if self.source == "town" else "v1.0-mini"
             object.__setattr__(self, "version", version)
@@ -202,7 +202,7 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     if cfg.source != "town":
         return Path(cfg.root)
     from nova_data.town.config import DRIVE_REVISION, build_town_config
-    from nova_data.town.nuscenes_export import export_nuscenes
+    from nova_data.town.export.nuscenes_export import export_nuscenes
 
     # Everything that shapes the town is in its folder's name (the drive revision too), so
     # a rebuild with other town options, or by a version whose drivers behave otherwise,

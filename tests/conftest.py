@@ -50,7 +50,7 @@ def small_town_config() -> TownConfig:
 @pytest.fixture(scope="session")
 def nuscenes_root(tmp_path_factory) -> Path:
     """A one-scene nuScenes export of the small town, seed 0."""
-    from nova_data.town.nuscenes_export import export_nuscenes
+    from nova_data.town.export.nuscenes_export import export_nuscenes
 
     return export_nuscenes(tmp_path_factory.mktemp("nus") / "nuscenes", SMALL_TOWN, 0, 1)
 
@@ -60,7 +60,7 @@ def waymo_root(tmp_path_factory) -> Path:
     """A one-segment Waymo export of the small town (3 s), seed 0."""
     from dataclasses import replace
 
-    from nova_data.town.waymo_export import export_waymo
+    from nova_data.town.export.waymo_export import export_waymo
 
     config = replace(SMALL_TOWN, scene_duration_s=3.0)
     return export_waymo(tmp_path_factory.mktemp("wod") / "waymo", config, 0, 1)
@@ -71,7 +71,7 @@ def nuscenes_root3(tmp_path_factory) -> Path:
     """A three-scene, 3 s nuScenes export of the small town (for builds and datasets)."""
     from dataclasses import replace
 
-    from nova_data.town.nuscenes_export import export_nuscenes
+    from nova_data.town.export.nuscenes_export import export_nuscenes
 
     config = replace(SMALL_TOWN, scene_duration_s=3.0, camera_hz=2.0, image_size=(480, 270))
     return export_nuscenes(tmp_path_factory.mktemp("nus3") / "nuscenes", config, 0, 3)

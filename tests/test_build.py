@@ -345,7 +345,7 @@ def test_shards_are_sized_by_bytes(nuscenes_root3, small_record_config, tmp_path
 
 def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
     """A rebuild with other town options into the same output synthesises anew."""
-    import nova_data.town.nuscenes_export as export
+    import nova_data.town.export.nuscenes_export as export
     from nova_data.build import _dataroot
     from nova_data.store import Store
 

@@ -20,7 +20,7 @@ from nova_data.features.map_raster import MapRasterConfig, SceneRaster, rasteriz
 from nova_data.log_objects import VectorMap
 from nova_data.records import RecordConfig, scene_records
 from nova_data.sources.nuscenes.source import NuScenesSource
-from nova_data.town.can_bus import STEERING_RATIO
+from nova_data.town.export.can_bus import STEERING_RATIO
 
 AREA_LAYERS = ("drivable_area", "lane", "ped_crossing", "walkway", "stop_line", "carpark_area")
 
@@ -176,7 +176,7 @@ def test_path_steering_matches_the_expert_steering(nuscenes_root, records):
 
 
 def test_depth_completion_on_held_out_points_is_bounded_by_exact_depth():
-    from nova_data.town.depth_eval import completion_quality
+    from nova_data.town.render.depth_eval import completion_quality
 
     q = completion_quality()
     assert q["held-out points scored"] > 200
@@ -215,7 +215,7 @@ def test_hugging_face_tokenizer_json_is_padded_or_truncated_to_k(tmp_path):
 
 
 def test_sweeps_are_accumulated_motion_compensated(nuscenes_root, small_town_config):
-    from nova_data.town.world import Town
+    from nova_data.town.world.town import Town
 
     src = NuScenesSource(nuscenes_root, "v1.0-mini")
     key_only = src.load("scene-0061").frames[4]

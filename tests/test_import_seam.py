@@ -100,3 +100,29 @@ def test_the_check_sees_lazy_and_relative_imports(tmp_path):
         "nova_data.drive.model.train",
         "nova_data.a.x",
     }
+
+
+# The town's roles, each importing only those before it (docs/architecture.md): the world
+# knows nothing of sensors, formats or scoring; sensors see the world; exports write what
+# the world and the sensors give; the closed-loop environment may use all three. The
+# town's shared modules (config, signals) and its build-shards source sit outside.
+TOWN_LAYERS = ("world", "render", "export", "env")
+
+
+def test_the_towns_roles_import_only_the_roles_before_them():
+    wrong = {}
+    for name, deps in _graph().items():
+        parts = name.split(".")
+        if parts[:2] != ["nova_data", "town"] or len(parts) < 3 or parts[2] not in TOWN_LAYERS:
+            continue
+        allowed = TOWN_LAYERS[: TOWN_LAYERS.index(parts[2]) + 1]
+        bad = sorted(
+            d
+            for d in deps
+            if d.startswith("nova_data.town.")
+            and d.split(".")[2] in TOWN_LAYERS
+            and d.split(".")[2] not in allowed
+        )
+        if bad:
+            wrong[name] = bad
+    assert wrong == {}

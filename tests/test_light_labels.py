@@ -16,10 +16,10 @@ from nova_data.drive.model.light_labels import LightLabels, inverse_sqrt_class_w
 from nova_data.drive.model.losses import light_loss
 from nova_data.errors import ConfigError
 from nova_data.town.config import TownConfig
-from nova_data.town.nuscenes_export import BASE_TIMESTAMP_US, SCENE_SPACING_US, scene_time_s
-from nova_data.town.polyline import heading_at, point_at
+from nova_data.town.export.nuscenes_export import BASE_TIMESTAMP_US, SCENE_SPACING_US, scene_time_s
 from nova_data.town.signals import GREEN_S, LightsAhead, light_phase
-from nova_data.town.world import Town
+from nova_data.town.world.polyline import heading_at, point_at
+from nova_data.town.world.town import Town
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ import pytest
 
 from nova_data.build import BuildConfig, build_shards
 from nova_data.town.config import TownConfig
-from nova_data.town.nuscenes_export import town_scene_names
+from nova_data.town.export.nuscenes_export import town_scene_names
 
 pytestmark = pytest.mark.slow  # builds in subprocesses to measure memory: `make test-fast` skips it
 
@@ -21,7 +21,7 @@ BUDGET_MB = 1536  # the documented per-worker bound (docs/scaling.md)
 @pytest.fixture(scope="module")
 def large_town(tmp_path_factory) -> Path:
     """Eight 2 s scenes in a 9x9-junction town: a map with real-scale element counts."""
-    from nova_data.town.nuscenes_export import export_nuscenes
+    from nova_data.town.export.nuscenes_export import export_nuscenes
 
     config = TownConfig(
         grid=(9, 9), scene_duration_s=2.0, camera_hz=2.0, image_size=(480, 270), vehicles=10
@@ -60,7 +60,7 @@ def waymo_segments(tmp_path_factory) -> dict[int, Path]:
     """Town Waymo segments of 1.5 s and 6 s (16 and 61 frames) with real-size TOP scans
     (64 x 2650 range images with per-pixel poses, ~160,000 points per frame; the camera
     is reduced)."""
-    from nova_data.town.waymo_export import export_waymo
+    from nova_data.town.export.waymo_export import export_waymo
 
     roots = {}
     for seconds in (1.5, 6.0):
@@ -141,7 +141,7 @@ WORKER_BYTES_PER_ROW = 8
 
 
 def test_nuscenes_memory_grows_with_table_size_at_most_the_stated_slope(nuscenes_root3, tmp_path):
-    from nova_data.town.inflate_tables import inflate_tables
+    from nova_data.town.export.inflate_tables import inflate_tables
 
     scenes = "scene-0061"
     peaks, rows = {}, {}

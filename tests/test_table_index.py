@@ -254,7 +254,7 @@ def test_shards_are_the_same_from_a_cold_or_warm_cache_and_from_grown_tables(
     """One scene built three ways: tables of 3 scenes with an empty index cache, the same
     with the cache filled, and tables grown to 2 % of trainval (14 copied scenes)."""
     from nova_data.build import BuildConfig, build_shards
-    from nova_data.town.inflate_tables import inflate_tables
+    from nova_data.town.export.inflate_tables import inflate_tables
 
     big = inflate_tables(nuscenes_root3, tmp_path / "big", 0.02)
     assert big.rows["scene"] == 17 and big.rows["sample_data"] > 50_000

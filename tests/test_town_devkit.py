@@ -44,7 +44,7 @@ def surround_report(small_town_config, tmp_path_factory) -> dict:
     """A 2 s export with ``cameras="all"`` (six cameras at 480x270), as the devkit sees it."""
     from dataclasses import replace
 
-    from nova_data.town.nuscenes_export import export_nuscenes
+    from nova_data.town.export.nuscenes_export import export_nuscenes
 
     config = replace(
         small_town_config,
@@ -145,7 +145,7 @@ def test_lane_graph_and_can_route_apis_walk_the_export(devkit_report):
 
 
 def test_six_cameras_load_and_project_with_the_devkit(surround_report, devkit_report):
-    from nova_data.town.surround import CAMERA_CHANNELS
+    from nova_data.town.render.surround import CAMERA_CHANNELS
 
     cams = surround_report["cameras"]
     assert sorted(cams) == sorted(CAMERA_CHANNELS)

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from nova_data.errors import ConfigError
-from nova_data.town.can_bus import STEERING_RATIO
-from nova_data.town.nuscenes_export import NUSCENES_TABLES, export_nuscenes
+from nova_data.town.export.can_bus import STEERING_RATIO
+from nova_data.town.export.nuscenes_export import NUSCENES_TABLES, export_nuscenes
 
 VERSION = "v1.0-mini"
 
@@ -267,9 +267,9 @@ def test_steering_labels_in_the_shards_are_the_true_steering(built_dataset):
     steering at the key frame's time: the CAN bus is on the tables' clock."""
     import pyarrow.parquet as pq
 
-    from nova_data.town.drive import record_drive
-    from nova_data.town.nuscenes_export import scene_time_s, town_scene_names
-    from nova_data.town.world import Town, World
+    from nova_data.town.export.nuscenes_export import scene_time_s, town_scene_names
+    from nova_data.town.world.drive import record_drive
+    from nova_data.town.world.town import Town, World
     from tests.conftest import SMALL_TOWN
 
     config = replace(SMALL_TOWN, scene_duration_s=3.0, camera_hz=2.0, image_size=(480, 270))
@@ -294,7 +294,7 @@ def test_scenes_carry_official_names_and_splits(small_town_config, tmp_path):
     """Up to 10 scenes: v1.0-mini with the mini names; more: v1.0-trainval with train / val
     names (none on the devkit's CAN blacklist); the build takes the official split."""
     from nova_data.sources.nuscenes.splits import official_split, official_splits
-    from nova_data.town.nuscenes_export import town_scene_names, town_version
+    from nova_data.town.export.nuscenes_export import town_scene_names, town_version
 
     assert town_version(10) == "v1.0-mini" and town_version(11) == "v1.0-trainval"
     assert town_scene_names(2, "v1.0-mini") == ["scene-0061", "scene-0103"]

@@ -12,17 +12,17 @@ import math
 import numpy as np
 import pytest
 
-import nova_data.town.camera_render as camera_render
-import nova_data.town.closed_loop as closed_loop
-import nova_data.town.lidar_render as lidar_render
+import nova_data.town.env.closed_loop as closed_loop
+import nova_data.town.render.camera_render as camera_render
+import nova_data.town.render.lidar_render as lidar_render
 from nova_data.geometry import SE3
-from nova_data.town.boxes import footprints_overlap
-from nova_data.town.camera_render import RenderBox, render_camera
-from nova_data.town.closed_loop import ClosedLoopTown
 from nova_data.town.config import TownConfig
-from nova_data.town.lidar_render import BoxSet, cast_rays, nuscenes_beam_directions
-from nova_data.town.texture import paint_ground
-from nova_data.town.world import Town
+from nova_data.town.env.closed_loop import ClosedLoopTown
+from nova_data.town.render.camera_render import RenderBox, render_camera
+from nova_data.town.render.lidar_render import BoxSet, cast_rays, nuscenes_beam_directions
+from nova_data.town.render.texture import paint_ground
+from nova_data.town.world.boxes import footprints_overlap
+from nova_data.town.world.town import Town
 
 CONFIG = TownConfig(image_size=(320, 180))
 

@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import pytest
 
-from nova_data.town import nuscenes_export, waymo_export
+from nova_data.town.export import nuscenes_export, waymo_export
 from tests.build_helpers import kill_after_first_scene_then_resume, tree_digest
 
 SYNTH = [sys.executable, "-m", "nova_data_cli.main", "synth"]

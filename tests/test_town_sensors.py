@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from nova_data.town.config import TownConfig
-from nova_data.town.drive import record_drive
-from nova_data.town.sensors import SensorRig
-from nova_data.town.texture import paint_ground
-from nova_data.town.waymo_sensors import RANGE_IMAGE_SHAPE, WaymoRig
-from nova_data.town.world import Town, World
+from nova_data.town.render.sensors import SensorRig
+from nova_data.town.render.texture import paint_ground
+from nova_data.town.render.waymo_sensors import RANGE_IMAGE_SHAPE, WaymoRig
+from nova_data.town.world.drive import record_drive
+from nova_data.town.world.town import Town, World
 
 CONFIG = TownConfig(image_size=(800, 450), vehicles=25, parked_per_road=5.0)
 
@@ -106,10 +106,10 @@ def test_range_image_decodes_with_the_reference_formula(scene):
 
 def test_a_car_waiting_at_a_light_sees_its_colour_and_the_map_knows_where_it_hangs(scene):
     from nova_data.geometry import SE3
-    from nova_data.town.nuscenes_map import build_map_expansion
-    from nova_data.town.polyline import heading_at, point_at
-    from nova_data.town.sensors import SIGNAL_INSTANCE
+    from nova_data.town.export.nuscenes_map import build_map_expansion
+    from nova_data.town.render.sensors import SIGNAL_INSTANCE
     from nova_data.town.signals import light_phase
+    from nova_data.town.world.polyline import heading_at, point_at
 
     town, rig, _ = scene
     assert rig.signal_heads, "this town has no traffic lights: pick another seed"

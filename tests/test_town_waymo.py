@@ -13,7 +13,7 @@ import pytest
 from nova_data.errors import SourceError
 from nova_data.formats.protobuf_wire import Message, decode_fields, packed_doubles
 from nova_data.formats.tfrecord import crc32c, read_records, write_records
-from nova_data.town.waymo_export import COMPONENTS, MAP_POSE_OFFSET
+from nova_data.town.export.waymo_export import COMPONENTS, MAP_POSE_OFFSET
 
 
 def _component(root, name):
@@ -125,7 +125,7 @@ def test_five_cameras_leave_the_front_records_unchanged(small_town_config, tmp_p
     from dataclasses import replace
 
     from nova_data.build import BuildConfig, build_shards
-    from nova_data.town.waymo_export import export_waymo
+    from nova_data.town.export.waymo_export import export_waymo
     from tests.build_helpers import tree_digest
 
     config = replace(small_town_config, scene_duration_s=1.5, waymo_image_size=(320, 214))

@@ -9,11 +9,11 @@ import pytest
 import shapely
 
 from nova_data.errors import ConfigError
-from nova_data.town.boxes import footprint, footprints_overlap
 from nova_data.town.config import TownConfig
-from nova_data.town.drive import record_drive
-from nova_data.town.layout import CAR_SIZE_LWH
-from nova_data.town.world import Town, World
+from nova_data.town.world.boxes import footprint, footprints_overlap
+from nova_data.town.world.drive import record_drive
+from nova_data.town.world.layout import CAR_SIZE_LWH
+from nova_data.town.world.town import Town, World
 
 CONFIG = TownConfig()
 

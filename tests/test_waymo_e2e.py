@@ -22,15 +22,15 @@ from nova_data.sources.waymo_e2e.index import discover_shards, index_shards
 from nova_data.sources.waymo_e2e.protos import decode_frame, frame_name_prefix
 from nova_data.sources.waymo_e2e.source import WaymoE2ESource
 from nova_data.town.config import TownConfig
-from nova_data.town.drive import record_drive
-from nova_data.town.wod_e2e_export import (
+from nova_data.town.export.wod_e2e_export import (
     FOCAL_PX,
     LEAD_S,
     E2ETraps,
     export_wod_e2e,
     sequence_id,
 )
-from nova_data.town.world import Town, World
+from nova_data.town.world.drive import record_drive
+from nova_data.town.world.town import Town, World
 
 SCALE = 0.1
 

@@ -21,7 +21,7 @@ from nova_data.drive.scoring.wod_e2e_submission import (
 )
 from nova_data.errors import ConfigError, ShardError
 from nova_data.town.config import TownConfig
-from nova_data.town.wod_e2e_export import export_wod_e2e
+from nova_data.town.export.wod_e2e_export import export_wod_e2e
 
 META = {
     "account_name": "someone@example.com",

@@ -103,7 +103,7 @@ class TownConfig:
         lidar_hz: LiDAR rate (20 Hz for nuScenes).
         route_length_m: (min, max) length of the ego's planned route, m.
         ego_drift_m: largest sideways push of the expert ego, m (0 = none): recovery data
-            for training policies (town.drift); the world's other draws stay the same.
+            for training policies (town.world.drift); the world's other draws stay the same.
         stop_sign_wait_s: how long every driver holds its full stop at a stop sign before
             it may take the junction, s. 3 s rather than a bare 1 s: records are 2 Hz key
             frames, so the stop is 6 frames, not 2, of a scene a memoryless policy sees
@@ -121,7 +121,7 @@ class TownConfig:
             build-shards synthesises its town so unless it accumulates sweeps (9 in 10
             LiDAR renders and ~90 % of the source's bytes are sweeps it never reads).
         cameras: "front" writes CAM_FRONT (Waymo: FRONT) alone; "all" writes nuScenes'
-            six cameras (town/surround.py: real calibrations) or Waymo's five, each at
+            six cameras (town/render/surround.py: real calibrations) or Waymo's five, each at
             ``image_size`` / ``waymo_image_size``, scaled as CAM_FRONT is.
     """
 

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nova_data.town.network import RoadNetwork
-from nova_data.town.polyline import heading_at, point_at
+from nova_data.town.world.network import RoadNetwork
+from nova_data.town.world.polyline import heading_at, point_at
 
 __all__ = [
     "ALL_RED_S",

@@ -16,7 +16,7 @@ from typing import Any
 
 from nova_data.log_objects import Frame, Scene
 from nova_data.sources.nuscenes.source import NuScenesSource
-from nova_data.town.nuscenes_export import scene_time_s
+from nova_data.town.export.nuscenes_export import scene_time_s
 from nova_data.town.signals import LightsAhead
 
 __all__ = ["TownSource", "town_lights"]
@@ -27,7 +27,7 @@ def town_lights(
 ) -> LightsAhead:
     """The LightsAhead of the town build-shards synthesises with these options."""
     from nova_data.town.config import build_town_config
-    from nova_data.town.world import Town
+    from nova_data.town.world.town import Town
 
     config = build_town_config(tuple(grid), float(duration_s), float(drift_m), three_way)
     return LightsAhead(Town.generate(config, int(seed)).network)

@@ -182,7 +182,7 @@ def write_figures(
     from nova_data.drive.scoring.episode_mcap import write_episode_mcap
     from nova_data.drive.scoring.plots import episode_maps, spl_histogram
     from nova_data.town.config import TownConfig
-    from nova_data.town.world import Town
+    from nova_data.town.world.town import Town
 
     out = Path(out)
     written = []

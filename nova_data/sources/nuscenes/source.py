@@ -122,7 +122,7 @@ class NuScenesSource:
         tables have no field for."""
         if self.dataset != "synthetic":
             return NUSCENES_EGO_DIMENSIONS_M
-        from nova_data.town.driver import DriverParams
+        from nova_data.town.world.driver import DriverParams
 
         car = DriverParams()
         return (car.length_m, car.width_m, car.rear_overhang_m)

@@ -1,6 +1,6 @@
 """Waymo v1 map features (TFRecord ``Frame.map_features``) to a :class:`VectorMap`.
 
-Field numbers follow waymo_open_dataset's dataset.proto / map.proto (see town/waymo_map.py).
+Field numbers follow waymo_open_dataset's dataset.proto / map.proto (see town/export/waymo_map.py).
 Map points are in the map frame: world = map point - map_pose_offset.
 
 Layer mapping (Waymo has polylines, nuScenes-style layers are areas):

@@ -2,7 +2,7 @@
 
 v2 is a columnar re-encoding of v1's ``Frame`` protos, so a v1 segment is indexed in one
 pass (CRC-checked TFRecord framing, the project's own wire-format decoder; field numbers
-in nova_data/town/waymo_v1.py) into Arrow tables with v2's component and column names:
+in nova_data/town/export/waymo_v1.py) into Arrow tables with v2's component and column names:
 ``vehicle_pose``, ``camera_calibration``, ``camera_image`` (every camera: keys and pose),
 ``lidar`` and ``lidar_pose`` (TOP: keys), ``lidar_calibration`` and ``lidar_box`` (laser
 labels), plus each frame's byte offset. A frame's JPEG of the camera records use and its

@@ -31,17 +31,17 @@ def synthesize(
     testing), whether the release's known problems are reproduced (``traps``) and the
     cameras' size as a share of the release's (``image_scale``)."""
     if fmt == "nuscenes":
-        from nova_data.town.nuscenes_export import export_nuscenes
+        from nova_data.town.export.nuscenes_export import export_nuscenes
 
         return export_nuscenes(out_dir, config, seed, scenes, workers=workers, progress=progress)
     if fmt == "waymo":
-        from nova_data.town.waymo_export import export_waymo
+        from nova_data.town.export.waymo_export import export_waymo
 
         return export_waymo(out_dir, config, seed, scenes, workers=workers, progress=progress)
     if fmt == "waymo-e2e":
         from dataclasses import fields
 
-        from nova_data.town.wod_e2e_export import E2ETraps, export_wod_e2e
+        from nova_data.town.export.wod_e2e_export import E2ETraps, export_wod_e2e
 
         chosen = E2ETraps() if traps else E2ETraps(**{f.name: False for f in fields(E2ETraps)})
         return export_wod_e2e(

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nova_data.geometry import SE3
-from nova_data.town.world import ActorBox, World
+from nova_data.town.world.town import ActorBox, World
 
 __all__ = ["SIM_DT_S", "DriveLog", "record_drive"]
 

@@ -17,10 +17,10 @@ from nova_data.features.depth import (
     project_sparse,
 )
 from nova_data.town.config import TownConfig
-from nova_data.town.drive import record_drive
-from nova_data.town.sensors import SensorRig
-from nova_data.town.texture import paint_ground
-from nova_data.town.world import Town, World
+from nova_data.town.render.sensors import SensorRig
+from nova_data.town.render.texture import paint_ground
+from nova_data.town.world.drive import record_drive
+from nova_data.town.world.town import Town, World
 
 __all__ = ["completion_quality"]
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from nova_data.town.route import ROUTE_STEP_M, Route
+from nova_data.town.world.route import ROUTE_STEP_M, Route
 
 __all__ = ["DriverParams", "Vehicle", "VehicleState"]
 

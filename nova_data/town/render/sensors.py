@@ -13,10 +13,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nova_data.geometry import SE3, quaternion_from_yaw
-from nova_data.town.camera_render import CameraImage, RenderBox, render_camera
 from nova_data.town.config import TownConfig
-from nova_data.town.drive import actor_colour
-from nova_data.town.lidar_render import BoxSet, RayHits, cast_rays, nuscenes_beam_directions
+from nova_data.town.render.camera_render import CameraImage, RenderBox, render_camera
+from nova_data.town.render.lidar_render import BoxSet, RayHits, cast_rays, nuscenes_beam_directions
+from nova_data.town.render.surround import SURROUND
+from nova_data.town.render.texture import GroundTexture
 from nova_data.town.signals import (
     HOUSING_LWH,
     HOUSING_RGB,
@@ -25,9 +26,8 @@ from nova_data.town.signals import (
     light_phase,
     signal_heads,
 )
-from nova_data.town.surround import SURROUND
-from nova_data.town.texture import GroundTexture
-from nova_data.town.world import ActorBox, Town
+from nova_data.town.world.drive import actor_colour
+from nova_data.town.world.town import ActorBox, Town
 
 __all__ = ["LidarScan", "SensorRig"]
 

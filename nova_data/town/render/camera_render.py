@@ -15,8 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nova_data.geometry import SE3
-from nova_data.town.boxes import box_corners_3d
-from nova_data.town.texture import GRASS_RGB, GroundTexture
+from nova_data.town.render.texture import GRASS_RGB, GroundTexture
+from nova_data.town.world.boxes import box_corners_3d
 
 __all__ = ["CameraImage", "RenderBox", "render_camera"]
 

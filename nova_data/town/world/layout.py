@@ -16,9 +16,9 @@ import shapely
 import shapely.ops
 from numpy.typing import NDArray
 
-from nova_data.town.boxes import footprint_polygon
-from nova_data.town.network import CROSSWALK_DEPTH_M, RoadNetwork
-from nova_data.town.polyline import arc_lengths, heading_at, offset_polyline, point_at
+from nova_data.town.world.boxes import footprint_polygon
+from nova_data.town.world.network import CROSSWALK_DEPTH_M, RoadNetwork
+from nova_data.town.world.polyline import arc_lengths, heading_at, offset_polyline, point_at
 
 __all__ = ["CAR_SIZE_LWH", "PED_SIZE_LWH", "StaticBox", "TownLayout", "build_layout"]
 

@@ -16,11 +16,11 @@ import numpy as np
 import shapely
 
 from nova_data.geometry import quaternion_from_yaw
-from nova_data.town.boxes import box_corners_3d
 from nova_data.town.config import TownConfig
-from nova_data.town.drive import DriveLog
-from nova_data.town.sensors import SensorRig
-from nova_data.town.tokens import Tokens
+from nova_data.town.export.tokens import Tokens
+from nova_data.town.render.sensors import SensorRig
+from nova_data.town.world.boxes import box_corners_3d
+from nova_data.town.world.drive import DriveLog
 
 __all__ = ["CAMERA_LEAD_S", "SceneWriter"]
 

@@ -19,14 +19,14 @@ from numpy.typing import NDArray
 
 from nova_data.geometry import SE3
 from nova_data.log_objects import VectorMap
-from nova_data.town.boxes import footprint, footprints_overlap
 from nova_data.town.config import TownConfig
-from nova_data.town.drive import SIM_DT_S
-from nova_data.town.layout import CAR_SIZE_LWH
-from nova_data.town.polyline import heading_at, point_at
-from nova_data.town.sensors import SensorRig
-from nova_data.town.texture import paint_ground
-from nova_data.town.world import Town, World
+from nova_data.town.render.sensors import SensorRig
+from nova_data.town.render.texture import paint_ground
+from nova_data.town.world.boxes import footprint, footprints_overlap
+from nova_data.town.world.drive import SIM_DT_S
+from nova_data.town.world.layout import CAR_SIZE_LWH
+from nova_data.town.world.polyline import heading_at, point_at
+from nova_data.town.world.town import Town, World
 
 __all__ = ["ClosedLoopTown", "EpisodeStatus", "Observation", "town_vector_map"]
 
@@ -103,7 +103,7 @@ def town_vector_map(town: Town) -> VectorMap:
     """The town's map as the nuScenes source reads it from the town's own map expansion,
     so closed-loop observations carry exactly the layers the training shards carry."""
     from nova_data.sources.nuscenes.map_expansion import vector_map_from_expansion
-    from nova_data.town.nuscenes_map import build_map_expansion
+    from nova_data.town.export.nuscenes_map import build_map_expansion
 
     return vector_map_from_expansion(build_map_expansion(town), town.config.location)
 
@@ -282,7 +282,7 @@ class ClosedLoopTown:
         return f"{what}; {st.path_length_m:.0f} of {st.optimal_length_m:.0f} m driven"
 
     def ego_pose(self) -> tuple[float, float, float]:
-        """The ego's x, y (m, world) and yaw (rad) now (nova_data.town.env.ClosedLoopEnv)."""
+        """The ego's x, y (m, world) and yaw (rad) now (protocols.ClosedLoopEnv)."""
         st = self.world.ego.state
         return float(st.x_m), float(st.y_m), float(st.yaw_rad)
 

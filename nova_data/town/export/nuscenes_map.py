@@ -14,11 +14,11 @@ from typing import Any
 import numpy as np
 import shapely
 
-from nova_data.town.network import RoadNetwork
-from nova_data.town.polyline import heading_at
+from nova_data.town.export.tokens import Tokens
 from nova_data.town.signals import SignalHead, signal_heads
-from nova_data.town.tokens import Tokens
-from nova_data.town.world import Town
+from nova_data.town.world.network import RoadNetwork
+from nova_data.town.world.polyline import heading_at
+from nova_data.town.world.town import Town
 
 __all__ = ["MAP_VERSION", "build_map_expansion"]
 

@@ -16,9 +16,9 @@ import shapely
 import shapely.ops
 from numpy.typing import NDArray
 
-from nova_data.town.layout import TownLayout
-from nova_data.town.network import RoadNetwork
-from nova_data.town.polyline import offset_polyline, project_to_polyline
+from nova_data.town.world.layout import TownLayout
+from nova_data.town.world.network import RoadNetwork
+from nova_data.town.world.polyline import offset_polyline, project_to_polyline
 
 __all__ = ["GRASS_RGB", "GroundTexture", "paint_ground"]
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from nova_data.town.texture import GroundTexture
+from nova_data.town.render.texture import GroundTexture
 
 __all__ = ["BoxSet", "RayHits", "cast_rays", "nuscenes_beam_directions"]
 

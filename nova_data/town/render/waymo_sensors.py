@@ -15,10 +15,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nova_data.geometry import SE3, quaternion_from_yaw
-from nova_data.town.camera_render import CameraImage, RenderBox, render_camera
-from nova_data.town.drive import actor_colour
-from nova_data.town.sensors import SensorRig
-from nova_data.town.world import ActorBox
+from nova_data.town.render.camera_render import CameraImage, RenderBox, render_camera
+from nova_data.town.render.sensors import SensorRig
+from nova_data.town.world.drive import actor_colour
+from nova_data.town.world.town import ActorBox
 
 __all__ = ["RANGE_IMAGE_SHAPE", "WaymoCamera", "WaymoRig"]
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from nova_data.formats.protobuf_wire import Message
-from nova_data.town.world import Town
+from nova_data.town.world.town import Town
 
 __all__ = ["ROAD_EDGE_BOUNDARY", "ROAD_LINE_TYPES", "map_feature_messages"]
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from nova_data.formats.protobuf_wire import Message
 from nova_data.formats.tfrecord import write_records
-from nova_data.town.waymo_map import map_feature_messages
+from nova_data.town.export.waymo_map import map_feature_messages
 
 __all__ = ["matrix_float", "write_v1_segment"]
 

@@ -14,14 +14,14 @@ import numpy as np
 
 from nova_data.errors import ConfigError
 from nova_data.town.config import TownConfig
-from nova_data.town.drift import EgoDrift
-from nova_data.town.driver import Vehicle, VehicleState
-from nova_data.town.layout import CAR_SIZE_LWH, PED_SIZE_LWH, TownLayout, build_layout
-from nova_data.town.network import JUNCTION_RADIUS_M, RoadNetwork, generate_network
-from nova_data.town.pedestrians import Pedestrian, crossing_line
-from nova_data.town.polyline import heading_at, point_at
-from nova_data.town.route import Route
 from nova_data.town.signals import light_phase
+from nova_data.town.world.drift import EgoDrift
+from nova_data.town.world.driver import Vehicle, VehicleState
+from nova_data.town.world.layout import CAR_SIZE_LWH, PED_SIZE_LWH, TownLayout, build_layout
+from nova_data.town.world.network import JUNCTION_RADIUS_M, RoadNetwork, generate_network
+from nova_data.town.world.pedestrians import Pedestrian, crossing_line
+from nova_data.town.world.polyline import heading_at, point_at
+from nova_data.town.world.route import Route
 
 __all__ = ["TOWN_ORIGIN_M", "ActorBox", "Town", "World"]
 
@@ -333,7 +333,7 @@ def _samples_many(
 
 
 def _road_s(line: np.ndarray, xy: np.ndarray) -> tuple[float, float]:
-    from nova_data.town.polyline import project_to_polyline
+    from nova_data.town.world.polyline import project_to_polyline
 
     s, lat = project_to_polyline(line, xy[None])
     return float(s[0]), float(lat[0])

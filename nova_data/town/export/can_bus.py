@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nova_data.geometry import quaternion_from_yaw
-from nova_data.town.drive import DriveLog
+from nova_data.town.world.drive import DriveLog
 
 __all__ = ["CAN_RATES_HZ", "STEERING_RATIO", "can_messages"]
 

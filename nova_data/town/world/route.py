@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from nova_data.town.network import RoadNetwork
-from nova_data.town.polyline import arc_lengths, resample
+from nova_data.town.world.network import RoadNetwork
+from nova_data.town.world.polyline import arc_lengths, resample
 
 __all__ = ["ROUTE_STEP_M", "Route"]
 

@@ -18,7 +18,7 @@ import shapely.ops
 from numpy.typing import NDArray
 
 from nova_data.town.config import TownConfig
-from nova_data.town.polyline import arc_lengths, bezier, heading_at, offset_polyline
+from nova_data.town.world.polyline import arc_lengths, bezier, heading_at, offset_polyline
 
 __all__ = ["Junction", "Lane", "Road", "RoadNetwork", "StopLine", "generate_network"]
 

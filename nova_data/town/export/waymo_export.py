@@ -5,7 +5,7 @@ lidar, lidar_calibration, lidar_pose, vehicle_pose, lidar_box and stats, with Wa
 column names; ``<out>/tfrecord/<split>/segment-<segment>_with_camera_labels.tfrecord``
 holds the same segment as v1 ``Frame`` messages (calibrations, camera images, TOP range
 images with per-pixel poses, laser labels, map_pose_offset; the map features in the first;
-nova_data/town/waymo_v1.py), as a v1 download has it. The cameras are FRONT, or all five
+nova_data/town/export/waymo_v1.py), as a v1 download has it. The cameras are FRONT, or all five
 with ``TownConfig.cameras = "all"``; of the lasers only TOP is synthesised.
 """
 
@@ -22,19 +22,19 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from nova_data.geometry import SE3
-from nova_data.town.atomic_dir import (
+from nova_data.town.config import TownConfig
+from nova_data.town.export.atomic_dir import (
     finish_output,
     map_scenes_resumable,
     start_output,
     town_output_key,
 )
-from nova_data.town.config import TownConfig
-from nova_data.town.drive import DriveLog, record_drive
-from nova_data.town.sensors import SensorRig
-from nova_data.town.texture import paint_ground
-from nova_data.town.waymo_sensors import RANGE_IMAGE_SHAPE, WaymoRig
-from nova_data.town.waymo_v1 import write_v1_segment
-from nova_data.town.world import Town, World
+from nova_data.town.export.waymo_v1 import write_v1_segment
+from nova_data.town.render.sensors import SensorRig
+from nova_data.town.render.texture import paint_ground
+from nova_data.town.render.waymo_sensors import RANGE_IMAGE_SHAPE, WaymoRig
+from nova_data.town.world.drive import DriveLog, record_drive
+from nova_data.town.world.town import Town, World
 
 __all__ = ["COMPONENTS", "export_waymo"]
 
@@ -82,7 +82,7 @@ def export_waymo(
     progress: Callable[[int], None] | None = None,
 ) -> Path:
     """Synthesise ``scenes`` segments of the town of ``seed`` into ``out_dir`` (atomic; a
-    killed run is resumed by the same call, town.atomic_dir)."""
+    killed run is resumed by the same call, town.export.atomic_dir)."""
     out_dir = Path(out_dir)
     tmp = start_output(out_dir, scenes, town_output_key("waymo", config, seed, scenes, split=split))
     jobs = map_scenes_resumable(

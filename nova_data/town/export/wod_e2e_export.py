@@ -37,18 +37,18 @@ from nova_data.features.route_goal import route_turns
 from nova_data.formats.protobuf_wire import Message
 from nova_data.formats.tfrecord import read_records, write_records
 from nova_data.geometry import SE3, quaternion_from_yaw
-from nova_data.town.atomic_dir import (
+from nova_data.town.config import TownConfig
+from nova_data.town.export.atomic_dir import (
     finish_output,
     map_scenes_resumable,
     start_output,
     town_output_key,
 )
-from nova_data.town.config import TownConfig
-from nova_data.town.drive import record_drive
-from nova_data.town.sensors import SensorRig
-from nova_data.town.texture import paint_ground
-from nova_data.town.waymo_sensors import FRONT_TRANSLATION, WaymoCamera, WaymoRig, _camera
-from nova_data.town.world import Town, World
+from nova_data.town.render.sensors import SensorRig
+from nova_data.town.render.texture import paint_ground
+from nova_data.town.render.waymo_sensors import FRONT_TRANSLATION, WaymoCamera, WaymoRig, _camera
+from nova_data.town.world.drive import record_drive
+from nova_data.town.world.town import Town, World
 
 __all__ = ["E2E_CAMERAS", "SHARD_PREFIX", "E2ETraps", "export_wod_e2e", "sequence_id"]
 

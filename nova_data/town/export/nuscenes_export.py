@@ -27,22 +27,22 @@ import numpy as np
 from nova_data.errors import ConfigError
 from nova_data.sources.nuscenes.splits import official_splits
 from nova_data.sources.nuscenes.tables import TABLES
-from nova_data.town.atomic_dir import (
+from nova_data.town.config import TownConfig
+from nova_data.town.export.atomic_dir import (
     finish_output,
     map_scenes_resumable,
     start_output,
     town_output_key,
 )
-from nova_data.town.can_bus import can_messages
-from nova_data.town.config import TownConfig
-from nova_data.town.drive import record_drive
-from nova_data.town.nuscenes_map import build_map_expansion
-from nova_data.town.nuscenes_scene import SceneWriter
-from nova_data.town.sensors import SensorRig
-from nova_data.town.surround import SURROUND
-from nova_data.town.texture import paint_ground
-from nova_data.town.tokens import Tokens
-from nova_data.town.world import Town, World
+from nova_data.town.export.can_bus import can_messages
+from nova_data.town.export.nuscenes_map import build_map_expansion
+from nova_data.town.export.nuscenes_scene import SceneWriter
+from nova_data.town.export.tokens import Tokens
+from nova_data.town.render.sensors import SensorRig
+from nova_data.town.render.surround import SURROUND
+from nova_data.town.render.texture import paint_ground
+from nova_data.town.world.drive import record_drive
+from nova_data.town.world.town import Town, World
 
 __all__ = [
     "MINI_SCENES",
@@ -134,7 +134,7 @@ def export_nuscenes(
     ConfigError if ``out_dir`` exists and is not empty, or if ``version`` has fewer
     official names than ``scenes``. ``progress(n)`` is called after each scene with the
     number of scenes finished. A run killed part-way is resumed by the same call
-    (town.atomic_dir).
+    (town.export.atomic_dir).
     """
     out_dir = Path(out_dir)
     version = version or town_version(scenes)

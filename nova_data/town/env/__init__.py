@@ -1,0 +1,1 @@
+"""Closed-loop driving in the town: the environment scoring drives and its reference controllers."""

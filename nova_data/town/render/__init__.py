@@ -1,0 +1,1 @@
+"""What the town's sensors see: cameras, LiDAR, the ground texture, the Waymo rig, depth checks."""
