@@ -29,14 +29,20 @@ devkit: $(DEVKIT_VENV)/.installed
 
 # The main job on the built-in default: drive the synthetic town (2 scenes, nuScenes
 # layout), convert it to token-ready shards and validate them, train the tiny NovaDrive
-# for a few minutes, and score it in closed loop next to the expert and the baselines.
-# A rerun resumes the build and the training; scoring runs again.
+# for 100 steps (a pipeline check, not a driver), and score it in closed loop next to
+# the expert, the baselines and the packed trained models (models/tiny320, and
+# models/reader320 with its red-light hold) in the same 2 episodes. Two episodes decide
+# nothing: the held-out test of 100 is in docs/scoring.md. A rerun resumes the build and
+# the training; scoring runs again.
+DEMO_RUN := $(OUT)/pipeline-check-100-steps
 demo: install
 	$(VENV)/bin/nova-data build-shards --out $(OUT)/shards
 	$(VENV)/bin/nova-data validate $(OUT)/shards
-	$(VENV)/bin/nova-data train --data $(OUT)/shards --out $(OUT)/run --preset tiny --steps 100 --batch-size 16 --lr 1e-3 --resume
-	$(VENV)/bin/nova-data score --checkpoint $(OUT)/run --town --episodes 3 --out $(OUT)/score
-	@echo "demo: shards in $(OUT)/shards, model run in $(OUT)/run, Table I in $(OUT)/score/table1.md"
+	$(VENV)/bin/nova-data train --data $(OUT)/shards --out $(DEMO_RUN) --preset tiny --steps 100 --batch-size 16 --lr 1e-3 --resume
+	$(VENV)/bin/nova-data score --town --episodes 2 --workers 2 --out $(OUT)/score \
+		--checkpoint $(DEMO_RUN) --checkpoint models/tiny320 --checkpoint models/reader320 --light-hold --hold-only
+	@echo "demo: shards in $(OUT)/shards, the 100-step run in $(DEMO_RUN), Table I in $(OUT)/score/table1.md"
+	@echo "demo: 'model (pipeline-check-100-steps)' is 100 training steps; 'model (tiny320)' and 'model (reader320) + red-light hold' are the packed trained runs (models/README.md)"
 
 test: install devkit
 	$(VENV)/bin/ruff check .

@@ -82,6 +82,13 @@ episode_workers_option = click.option(
     "below 1 m/s and its light head names red or yellow; a run trained with --light-loss).",
 )
 @click.option(
+    "--hold-only",
+    is_flag=True,
+    help="With --light-hold: score the runs that have a light head with the hold alone, "
+    "not also without it (their plain row is their driving weights', "
+    "e.g. models/reader320's is models/tiny320's).",
+)
+@click.option(
     "--predictions",
     type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
     default=None,
@@ -104,6 +111,7 @@ def score_cmd(
     max_episode_s,
     safety_override,
     light_hold,
+    hold_only,
     predictions,
     template,
     workers,
@@ -126,7 +134,9 @@ def score_cmd(
     for flag, given in (("--safety-override", safety_override), ("--light-hold", light_hold)):
         if given and not runs:
             raise click.UsageError(f"{flag} needs --checkpoint")
-    variants = _model_variants(runs, safety_override, light_hold)
+    if hold_only and not light_hold:
+        raise click.UsageError("--hold-only needs --light-hold")
+    variants = _model_variants(runs, safety_override, light_hold, hold_only)
     with click.progressbar(length=len(controllers) + len(variants), label="scoring") as bar:
         for controller in controllers:
             results = run_episodes(
@@ -163,14 +173,16 @@ def score_cmd(
         click.echo(line)
 
 
-def _model_variants(runs, safety_override: bool, light_hold: bool) -> list[tuple]:
+def _model_variants(
+    runs, safety_override: bool, light_hold: bool, hold_only: bool = False
+) -> list[tuple]:
     """The model rows: (run, row name, brake override, red-light hold) for each run, plain
     then with each option asked. With one run the rows keep the driver's own names (and the
     hold needs its light head); with several each is named by its folder and the hold
-    applies to those with a light head."""
+    applies to those with a light head (with ``hold_only``, instead of their plain row)."""
     if len(runs) == 1:
         return (
-            [(runs[0], None, False, False)]
+            [(runs[0], None, False, False)] * (not (hold_only and light_hold))
             + [(runs[0], None, True, False)] * bool(safety_override)
             + [(runs[0], None, False, True)] * bool(light_hold)
         )
@@ -182,7 +194,9 @@ def _model_variants(runs, safety_override: bool, light_hold: bool) -> list[tuple
     for run in runs:
         model = json.loads((run / "config.json").read_text())["model"]
         name = f"model ({run.name})"
-        variants.append((run, name, False, False))
+        held = light_hold and model.get("light_head")
+        if not (hold_only and held):
+            variants.append((run, name, False, False))
         if safety_override:
             variants.append((run, f"{name} + safety override", True, False))
         if light_hold and model.get("light_head"):

@@ -80,3 +80,28 @@ def test_synth_writes_a_dataset_and_refuses_to_overwrite(tmp_path):
 def test_synth_rejects_a_bad_image_size(tmp_path):
     result = CliRunner().invoke(cli, ["synth", "--out", str(tmp_path / "x"), "--image-size", "big"])
     assert result.exit_code != 0 and "WIDTHxHEIGHT" in result.output
+
+
+def test_hold_only_scores_a_light_head_run_with_the_hold_alone(tmp_path):
+    """--light-hold --hold-only: a run with a light head gets only its hold row (its plain
+    row would repeat its driving weights' run); a run without one keeps its plain row."""
+    import json
+
+    from nova_data_cli.score_cmd import _model_variants
+
+    runs = []
+    for name, head in (("tiny320", False), ("reader320", True)):
+        (run := tmp_path / name).mkdir()
+        (run / "config.json").write_text(json.dumps({"model": {"light_head": head}}))
+        runs.append(run)
+    rows = [(name, hold) for _, name, _, hold in _model_variants(runs, False, True, True)]
+    assert rows == [("model (tiny320)", False), ("model (reader320) + red-light hold", True)]
+    rows = [(name, hold) for _, name, _, hold in _model_variants(runs, False, True)]
+    assert rows == [
+        ("model (tiny320)", False),
+        ("model (reader320)", False),
+        ("model (reader320) + red-light hold", True),
+    ]
+    assert [hold for *_, hold in _model_variants(runs[1:], False, True, True)] == [True]
+    result = CliRunner().invoke(cli, ["score", "--hold-only", "--episodes", "1"])
+    assert result.exit_code == 2 and "--hold-only needs --light-hold" in result.output

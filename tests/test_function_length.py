@@ -5,9 +5,10 @@ above its decorators) is a comment starting ``# long:`` that says why."""
 from __future__ import annotations
 
 import ast
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.paths import REPO
+
+ROOT = REPO
 LIMIT = 80
 
 

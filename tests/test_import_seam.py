@@ -8,7 +8,9 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-PACKAGE = Path(__file__).resolve().parents[1] / "nova_data"
+from tests.paths import REPO
+
+PACKAGE = REPO / "nova_data"
 HARNESS = "nova_data.drive"
 
 

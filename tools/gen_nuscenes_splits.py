@@ -3,7 +3,7 @@
 Runs in the devkit's virtual environment (``.venv-devkit/bin/python
 tools/gen_nuscenes_splits.py``): the scene lists of ``nuscenes.utils.splits`` and the CAN
 bus API's blacklist are facts of the dataset, kept as data so that nova-data never imports
-the devkit at run time. tests/test_town_devkit.py checks the file against the devkit.
+the devkit at run time. tests/town/test_town_devkit.py checks the file against the devkit.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Runs in the devkit's own virtual environment (numpy < 2), not in nova-data's:
 ``python check_nuscenes.py DATAROOT VERSION LOCATION`` prints one JSON object on stdout.
 Every figure is the devkit's own: its table loader, points_in_box, map API (get_next_roads,
-connectivity), CAN bus API and split lists; tests/test_town_devkit.py asserts on them.
+connectivity), CAN bus API and split lists; tests/town/test_town_devkit.py asserts on them.
 """
 
 from __future__ import annotations

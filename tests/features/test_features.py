@@ -6,7 +6,6 @@ import json
 import math
 import os
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +20,7 @@ from nova_data.log_objects import VectorMap
 from nova_data.records import RecordConfig, scene_records
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.town.export.can_bus import STEERING_RATIO
+from tests.paths import DEVKIT_SCRIPTS
 
 AREA_LAYERS = ("drivable_area", "lane", "ped_crossing", "walkway", "stop_line", "carpark_area")
 
@@ -87,7 +87,7 @@ def devkit_features(nuscenes_root, tmp_path_factory):
     if not python:
         pytest.skip("NOVA_DEVKIT_PYTHON is not set (make test sets it up)")
     out = tmp_path_factory.mktemp("devkit")
-    script = Path(__file__).parent / "devkit" / "devkit_features.py"
+    script = DEVKIT_SCRIPTS / "devkit_features.py"
     done = subprocess.run(
         [python, str(script), str(nuscenes_root), "v1.0-mini", "boston-seaport", str(out)],
         capture_output=True,

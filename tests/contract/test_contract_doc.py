@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from nova_data.contract.doc import render_markdown
+from tests.paths import REPO
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "record-format.md"
+DOC = REPO / "docs" / "record-format.md"
 
 
 def test_record_format_doc_is_current(contract):

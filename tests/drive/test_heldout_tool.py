@@ -7,7 +7,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-TOOL = Path(__file__).resolve().parents[1] / "tools" / "heldout_test.py"
+from tests.paths import REPO
+
+TOOL = REPO / "tools" / "heldout_test.py"
 
 
 def _chunk(folder: Path, first: int, successes: list[bool]) -> None:

@@ -14,9 +14,11 @@ from pathlib import Path
 
 import pytest
 
+from tests.paths import DEVKIT_SCRIPTS
+
 pytestmark = pytest.mark.slow  # the official devkit in its own venv: `make test-fast` skips it
 
-SCRIPT = Path(__file__).parent / "devkit" / "check_nuscenes.py"
+SCRIPT = DEVKIT_SCRIPTS / "check_nuscenes.py"
 
 
 def _devkit_check(root: Path) -> dict:

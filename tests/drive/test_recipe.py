@@ -13,8 +13,9 @@ from nova_data_cli.main import cli
 from nova_data.drive.model.recipe import load_recipe, recipe_of
 from nova_data.drive.model.train import TrainConfig
 from nova_data.errors import ConfigError
+from tests.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 @pytest.mark.parametrize("name", ["tiny320", "reader320"])
