@@ -42,7 +42,7 @@ demo: install
 	$(VENV)/bin/nova-data score --town --episodes 2 --workers 2 --out $(OUT)/score \
 		--checkpoint $(DEMO_RUN) --checkpoint models/tiny320 --checkpoint models/reader320 --light-hold --hold-only
 	@echo "demo: shards in $(OUT)/shards, the 100-step run in $(DEMO_RUN), Table I in $(OUT)/score/table1.md"
-	@echo "demo: 'model (pipeline-check-100-steps)' is 100 training steps; 'model (tiny320)' and 'model (reader320) + red-light hold' are the packed trained runs (models/README.md)"
+	@echo "demo: 'model (pipeline-check-100-steps)' is 100 training steps; 'model (tiny320)' and 'model (reader320) + red-light hold' are the packed trained runs (models/README.md); two episodes decide nothing: the held-out test of 100 is in docs/scoring.md"
 
 test: install devkit
 	$(VENV)/bin/ruff check .
