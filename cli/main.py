@@ -5,20 +5,43 @@ Commands only parse arguments into config objects and call the library.
 
 from __future__ import annotations
 
+import importlib
+
 import click
-from nova_data_cli.ablate_cmd import ablate_cmd
-from nova_data_cli.build_cmd import build_shards_cmd, inspect_cmd, validate_cmd
-from nova_data_cli.export_cmd import export_cmd
-from nova_data_cli.schema_cmd import schema
-from nova_data_cli.score_cmd import score_cmd
-from nova_data_cli.synth_cmd import synth
-from nova_data_cli.train_cmd import train_cmd
 
 from nova_data import __version__
 from nova_data.logging_setup import LOG_LEVELS, configure_logging
 
+# Command name -> "module:attribute". A command's module is imported when it runs (or
+# when --help lists the commands), so `build-shards` and the worker processes it spawns
+# (which import the entry script again) do not import training, scoring and export.
+COMMANDS = {
+    "ablate": "nova_data_cli.ablate_cmd:ablate_cmd",
+    "build-shards": "nova_data_cli.build_cmd:build_shards_cmd",
+    "export": "nova_data_cli.export_cmd:export_cmd",
+    "inspect": "nova_data_cli.build_cmd:inspect_cmd",
+    "schema": "nova_data_cli.schema_cmd:schema",
+    "score": "nova_data_cli.score_cmd:score_cmd",
+    "synth": "nova_data_cli.synth_cmd:synth",
+    "train": "nova_data_cli.train_cmd:train_cmd",
+    "validate": "nova_data_cli.build_cmd:validate_cmd",
+}
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+
+class _LazyGroup(click.Group):
+    """A group whose commands are imported by name when asked for."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        module, attribute = COMMANDS[name].split(":")
+        return getattr(importlib.import_module(module), attribute)
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="nova-data")
 @click.option(
     "--log-level",
@@ -30,17 +53,6 @@ from nova_data.logging_setup import LOG_LEVELS, configure_logging
 def cli(log_level: str) -> None:
     """Turn driving logs (nuScenes, Waymo, the synthetic town) into token-ready records."""
     configure_logging(log_level.lower())
-
-
-cli.add_command(schema)
-cli.add_command(synth)
-cli.add_command(build_shards_cmd)
-cli.add_command(validate_cmd)
-cli.add_command(inspect_cmd)
-cli.add_command(export_cmd)
-cli.add_command(train_cmd)
-cli.add_command(score_cmd)
-cli.add_command(ablate_cmd)
 
 
 def main() -> None:

@@ -105,3 +105,29 @@ def test_hold_only_scores_a_light_head_run_with_the_hold_alone(tmp_path):
     assert [hold for *_, hold in _model_variants(runs[1:], False, True, True)] == [True]
     result = CliRunner().invoke(cli, ["score", "--hold-only", "--episodes", "1"])
     assert result.exit_code == 2 and "--hold-only needs --light-hold" in result.output
+
+
+def test_every_command_is_listed_and_loads_by_name():
+    """The group imports a command's module only when it is asked for; every name in
+    COMMANDS resolves to a command of that name, and --help lists them all."""
+    from nova_data_cli.main import COMMANDS
+
+    for name in COMMANDS:
+        assert cli.get_command(None, name).name == name
+    result = CliRunner().invoke(cli, ["--help"])
+    assert result.exit_code == 0
+    assert all(name in result.output for name in COMMANDS)
+    assert CliRunner().invoke(cli, ["no-such-command"]).exit_code == 2
+
+
+def test_build_shards_does_not_import_training_or_scoring():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from nova_data_cli.main import cli; "
+        "cli.get_command(None, 'build-shards'); "
+        "print(sorted(m for m in sys.modules if m.startswith(('nova_data.drive', 'torch'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -95,7 +95,7 @@ def test_every_train_option_is_a_setting_declared_once():
     names, defaults and help, nothing written a second time in the CLI."""
     from nova_data.drive.model.train_config import setting_fields
 
-    params = {p.name: p for p in cli.commands["train"].params}
+    params = {p.name: p for p in cli.get_command(None, "train").params}
     fields = setting_fields()
     assert set(params) - set(fields) == {"data", "out", "recipe", "resume", "log_every"}
     for name, (_, field, _) in fields.items():
