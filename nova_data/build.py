@@ -27,6 +27,7 @@ from nova_data.build_lock import build_lock
 from nova_data.cache_dir import cache_root
 from nova_data.confine import confined
 from nova_data.contract import load_contract
+from nova_data.done_markers import read_marker, write_marker
 from nova_data.engine import EngineConfig, peak_rss_mb, run_scenes
 from nova_data.errors import ConfigError, NovaDataError, ShardError, SourceError
 from nova_data.manifest import MANIFEST_FORMAT, Manifest
@@ -330,7 +331,7 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     name = ctx["names"][index]
     store: Store = ctx["store"]
     marker = f".state/{name}.json"
-    done = _read_marker(store, marker)
+    done = read_marker(store, marker, "converting the scene again")
     if done is not None:
         # Reuse finished scenes only: failed ones are retried (the input may have been
         # fixed), and a part that went missing is rebuilt.
@@ -379,28 +380,8 @@ def _scene_job(ctx: dict[str, Any], index: int) -> dict[str, Any]:
     except Exception as exc:  # one scene's failure, of any kind, never stops the others
         result.update(_failure(name, exc, scene, summary.stats["n"]))
     result["peak_rss_mb"] = peak_rss_mb()  # of this worker process so far: what a task needs
-    store.write_text(marker, json.dumps({**result, "checksum": _checksum(result)}, sort_keys=True))
+    write_marker(store, marker, result)
     return result
-
-
-def _read_marker(store: Store, marker: str) -> dict[str, Any] | None:
-    """A scene's done marker, or None when there is none or it is damaged (then the scene
-    is converted again: a marker is trusted only whole)."""
-    if not store.exists(marker):
-        return None
-    try:
-        done = json.loads(store.read_text(marker))
-    except ValueError:
-        done = None
-    if not isinstance(done, dict) or done.pop("checksum", None) != _checksum(done):
-        log.warning("%s: damaged done marker; converting the scene again", store.path(marker))
-        return None
-    return done
-
-
-def _checksum(result: dict[str, Any]) -> str:
-    """sha256 of a marker's content (keys sorted): a marker is trusted only whole."""
-    return hashlib.sha256(json.dumps(result, sort_keys=True).encode()).hexdigest()
 
 
 def _failure(name: str, exc: Exception, scene, frames_done: int) -> dict[str, str]:

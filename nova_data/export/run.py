@@ -28,6 +28,7 @@ from typing import Any
 
 from nova_data.build_lock import build_lock
 from nova_data.dataset import ShardDataset, read_manifest
+from nova_data.done_markers import read_marker, write_marker
 from nova_data.engine import limit_threads
 from nova_data.errors import ConfigError, ShardError
 from nova_data.export import formats
@@ -35,6 +36,7 @@ from nova_data.export.conversation import VIEWS, load_template
 from nova_data.export.files import HF_SPLITS, sha256_file, write_atomic
 from nova_data.export.tokens import TokenCounter
 from nova_data.manifest import Manifest
+from nova_data.store import Store
 
 __all__ = ["FORMATS", "ExportConfig", "ExportResult", "export"]
 
@@ -123,10 +125,6 @@ def _plan(cfg: ExportConfig, manifest: Manifest) -> list[dict[str, Any]]:
     return tasks
 
 
-def _checksum(body: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
-
-
 def _marker_path(out: Path, task: dict[str, Any]) -> Path:
     return out / _STATE / f"{task['split']}-{task['part']:05d}.done.json"
 
@@ -134,13 +132,8 @@ def _marker_path(out: Path, task: dict[str, Any]) -> Path:
 def _finished(out: Path, task: dict[str, Any]) -> dict[str, Any] | None:
     """The part's marker when it and every file it lists check out; else None."""
     path = _marker_path(out, task)
-    try:
-        marker = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    body = {k: v for k, v in marker.items() if k != "checksum"}
-    if marker.get("checksum") != _checksum(body):
-        log.warning("%s: marker does not match its checksum; redoing the part", path)
+    marker = read_marker(Store(out), str(path.relative_to(out)), "redoing the part")
+    if marker is None:
         return None
     for name, digest in marker["files"].items():
         file = out / name
@@ -170,8 +163,7 @@ def _run_part(cfg: ExportConfig, task: dict[str, Any], meta: dict[str, Any]) -> 
     writer = formats.writer(cfg, template, meta)
     files, tokens = writer.write_part(records, task, counter)
     marker = {"task": task, "files": files, "tokens": tokens}
-    marker["checksum"] = _checksum(marker)
-    write_atomic(_marker_path(cfg.out, task), json.dumps(marker, sort_keys=True).encode())
+    write_marker(Store(cfg.out), str(_marker_path(cfg.out, task).relative_to(cfg.out)), marker)
     return marker
 
 

@@ -64,13 +64,13 @@ def test_an_export_that_died_at_scene_1_renders_only_scene_1_again(
         export(out, config, 0, 2)
     assert ran == [0] and not out.exists()
     partial = tmp_path / "out.partial"
-    assert [p.name for p in (partial / ".resume" / "scenes").iterdir()] == ["000000.json"]
+    assert [p.name for p in (partial / ".state" / "scenes").iterdir()] == ["000000.json"]
 
     ran.clear()
     monkeypatch.setattr(module, job_name, _job_failing_at(job, -1, ran))
     export(out, config, 0, 2)
     assert ran == [1]
-    assert not partial.exists() and not (out / ".resume").exists()
+    assert not partial.exists() and not (out / ".state").exists()
     assert tree_digest(out) == tree_digest(whole)
 
 
@@ -99,9 +99,28 @@ def test_synth_killed_by_sigkill_resumes_with_the_same_command(tmp_path):
     assert done.returncode == 0, done.stderr
 
     out = tmp_path / "out"
-    scenes_done = tmp_path / "out.partial" / ".resume" / "scenes"
+    scenes_done = tmp_path / "out.partial" / ".state" / "scenes"
     command = [*SYNTH, "--out", str(out), *args]
     again = kill_after_first_scene_then_resume(command, scenes_done, out, expect_mark=True)
     assert again.returncode == 0, again.stderr
     assert "resuming" in again.stderr
+    assert tree_digest(out) == tree_digest(whole)
+
+
+@pytest.mark.slow
+def test_a_damaged_scene_marker_is_rendered_again(small_town_config, tmp_path, monkeypatch):
+    """A scene whose done marker does not read back whole (here cut short) is not
+    trusted: it is rendered again, and the result is the uninterrupted run's."""
+    config = replace(small_town_config, **TINY)
+    job, ran = nuscenes_export._scene_job, []
+    whole = nuscenes_export.export_nuscenes(tmp_path / "whole", config, 0, 2)
+    monkeypatch.setattr(nuscenes_export, "_scene_job", _job_failing_at(job, 1, ran))
+    with pytest.raises(_KilledError):
+        nuscenes_export.export_nuscenes(tmp_path / "out", config, 0, 2)
+    marker = tmp_path / "out.partial" / ".state" / "scenes" / "000000.json"
+    marker.write_text(marker.read_text()[:-20])
+    ran.clear()
+    monkeypatch.setattr(nuscenes_export, "_scene_job", _job_failing_at(job, -1, ran))
+    out = nuscenes_export.export_nuscenes(tmp_path / "out", config, 0, 2)
+    assert ran == [0, 1]
     assert tree_digest(out) == tree_digest(whole)

@@ -3,9 +3,10 @@
 The tree is built under ``<out>.partial`` and renamed into place when every scene is in,
 so a reader never sees half a dataset. A synthesis of 160 full-size scenes takes ~40 min
 and ~36 GB, so a killed one is not started over: each scene job, once its files are
-written, saves its result (the table rows the main process collects) to
-``<out>.partial/.resume/scenes/<i>.json``, and the next run with the same settings
-(``.resume/key.json``) renders only the scenes without one. Scene files are named by
+written, saves its result (the table rows the main process collects) as a done marker
+(nova_data.done_markers, as build-shards' scenes) at ``<out>.partial/.state/scenes/<i>.json``,
+and the next run with the same settings (``.state/key.json``) renders only the scenes
+without a whole one. Scene files are named by
 scene and timestamp, so a scene a kill cut short is simply written again over its own
 files, and the finished tree is byte-identical to an uninterrupted run's (tested). A
 ``.partial`` written with other settings, or by another release, is discarded.
@@ -23,14 +24,16 @@ from pathlib import Path
 from typing import Any
 
 from nova_data import __version__
+from nova_data.done_markers import read_marker, write_marker
 from nova_data.engine import map_scenes
 from nova_data.errors import ConfigError
+from nova_data.store import Store
 from nova_data.town.config import DRIVE_REVISION, TownConfig
 
 __all__ = ["finish_output", "map_scenes_resumable", "start_output", "town_output_key"]
 
 log = logging.getLogger(__name__)
-_RESUME = ".resume"
+_STATE = ".state"
 
 
 def town_output_key(fmt: str, config: TownConfig, seed: int, scenes: int, **extra) -> dict:
@@ -59,7 +62,7 @@ def start_output(out_dir: Path, scenes: int, key: dict[str, Any]) -> Path:
     if scenes < 1:
         raise ConfigError(f"scenes: must be at least 1, got {scenes}")
     tmp = out_dir.with_name(out_dir.name + ".partial")
-    key_file = tmp / _RESUME / "key.json"
+    key_file = tmp / _STATE / "key.json"
     # Round-trip the key so that tuples compare equal to the lists the file holds.
     wanted = json.loads(json.dumps(key))
     if _read_key(key_file) == wanted:
@@ -67,7 +70,7 @@ def start_output(out_dir: Path, scenes: int, key: dict[str, Any]) -> Path:
     if tmp.exists():
         log.warning("%s: not left by a run with these settings and release; discarding it", tmp)
         shutil.rmtree(tmp)
-    (tmp / _RESUME / "scenes").mkdir(parents=True)
+    (tmp / _STATE / "scenes").mkdir(parents=True)
     _write_json_atomic(key_file, wanted)
     return tmp
 
@@ -101,7 +104,7 @@ def finish_output(tmp: Path, out_dir: Path) -> Path:
     """Move the finished ``tmp`` into place as ``out_dir`` (an empty ``out_dir`` is
     replaced), without its resume state."""
     out_dir = Path(out_dir)
-    shutil.rmtree(tmp / _RESUME, ignore_errors=True)
+    shutil.rmtree(tmp / _STATE, ignore_errors=True)
     if out_dir.exists():
         out_dir.rmdir()
     os.replace(tmp, out_dir)
@@ -116,27 +119,25 @@ def _saving_job(state: dict[str, Any], k: int) -> Any:
     """Run scene ``todo[k]`` and save its result once its files are all written."""
     i = state["todo"][k]
     result = state["job"](state["ctx"], i)
-    _write_json_atomic(_result_path(state["tmp"], i), result)
+    # Keys in their own order: the rows are written out again as they come back.
+    write_marker(Store(state["tmp"]), _result_rel(i), {"result": result}, sort_keys=False)
     return result
 
 
 def _saved_results(tmp: Path, scenes: int) -> dict[int, Any]:
+    store = Store(tmp)
     results = {}
     for i in range(scenes):
-        path = _result_path(tmp, i)
-        if not path.is_file():
-            continue
-        try:
-            results[i] = _read_json(path)
-        except ValueError as exc:
-            # Renamed into place whole, so only a crash of the machine (not of the
-            # process) can leave one unreadable: render that scene again.
-            log.warning("%s: unreadable (%s); scene %d is written again", path, exc, i)
+        # A damaged marker (only a crash of the machine, not of the process, can leave
+        # one) is reported, and that scene is written again.
+        done = read_marker(store, _result_rel(i), f"scene {i} is written again")
+        if done is not None:
+            results[i] = done["result"]
     return results
 
 
-def _result_path(tmp: Path, i: int) -> Path:
-    return tmp / _RESUME / "scenes" / f"{i:06d}.json"
+def _result_rel(i: int) -> str:
+    return f"{_STATE}/scenes/{i:06d}.json"
 
 
 def _read_key(path: Path) -> Any:
@@ -153,6 +154,5 @@ def _read_json(path: Path) -> Any:
 
 def _write_json_atomic(path: Path, content: Any) -> None:
     part = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    # Keys in their own order: the rows are written out again as they come back.
     part.write_text(json.dumps(content))
     os.replace(part, path)
