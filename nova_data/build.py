@@ -1,6 +1,6 @@
 """build-shards: scenes -> validated records -> Parquet shards + manifest, resumable.
 
-One task per scene (the local engine spreads them over spawned worker processes, the
+One task per scene (the local engine spreads them over worker processes, the
 Ray engine over a cluster). A task writes its part ``<out>/.state/parts/<scene>.part``,
 published whole, then a done marker ``<out>/.state/<scene>.json`` carrying the config
 hash; a rerun skips scenes whose marker matches, so a killed build (driver or worker)
@@ -28,7 +28,7 @@ from nova_data.cache_dir import cache_root
 from nova_data.confine import confined
 from nova_data.contract import load_contract
 from nova_data.done_markers import read_marker, write_marker
-from nova_data.engine import EngineConfig, peak_rss_mb, run_scenes
+from nova_data.engine import EngineConfig, peak_rss_mb, prepare_workers, run_scenes
 from nova_data.errors import ConfigError, NovaDataError, ShardError, SourceError
 from nova_data.manifest import MANIFEST_FORMAT, Manifest
 from nova_data.records import RecordConfig, iter_scene_records
@@ -242,7 +242,12 @@ def _dataroot(cfg: BuildConfig, store: Store) -> Path:
     return root
 
 
-def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
+def _setup(
+    cfg: BuildConfig, root: Path, index_verified: dict[str, list[int]] | None = None
+) -> dict[str, Any]:
+    """A process's context for scene jobs: the source, the scene names, the split file,
+    the contract. ``index_verified``: the driver's nuScenes index stamps (a worker then
+    checks the index's files are those the driver hashed, instead of hashing them)."""
     source: Source
     if cfg.source == "waymo-e2e":
         from nova_data.sources.waymo_e2e.source import WaymoE2ESource
@@ -269,6 +274,7 @@ def _setup(cfg: BuildConfig, root: Path) -> dict[str, Any]:
             index_cache=cfg.index_cache,
             index_fingerprint=cfg.index_fingerprint,
             max_speed_mps=cfg.max_speed_mps,
+            index_verified=index_verified,
         )
         if cfg.source == "town":  # and the light ahead of each frame, which only it knows
             from nova_data.town.source import TownSource, town_lights
@@ -436,16 +442,30 @@ def build_shards(
         raise ShardError(f"{where}: cannot write the dataset ({exc.strerror or exc})") from exc
 
 
+# What a scene job of each source imports (beyond this module), for the workers' server.
+_WORKER_MODULES = {
+    "nuscenes": (),
+    "waymo": ("nova_data.sources.waymo.source",),
+    "waymo-e2e": ("nova_data.sources.waymo_e2e.source",),
+    "town": ("nova_data.town.source", "nova_data.town.export.nuscenes_export"),
+}
+
+
 def _build(
     cfg: BuildConfig, store: Store, progress: Callable[[int, int, int], None] | None
 ) -> BuildResult:
+    # The workers' process server starts now, importing while this process opens the
+    # source (or synthesises the town) and lists its scenes.
+    prepare_workers(cfg.engine, cfg.workers, _WORKER_MODULES[cfg.source])
     root = _dataroot(cfg, store)
-    names = _setup(cfg, root)["names"]
+    driver = _setup(cfg, root)
+    names = driver["names"]
+    stamps = getattr(driver["source"], "index_stamps", None)
     by_index: dict[int, dict] = {}
     records = 0
     if progress is not None:
         progress(0, 0, len(names))  # the source is ready (the town synthesised): tasks start
-    jobs = run_scenes(_setup, (cfg, root), _scene_job, len(names), cfg.workers, cfg.engine)
+    jobs = run_scenes(_setup, (cfg, root, stamps), _scene_job, len(names), cfg.workers, cfg.engine)
     for i, res in jobs:
         by_index[i] = res
         records += res.get("stats", {}).get("n", 0)

@@ -25,6 +25,7 @@ __all__ = [
     "cache_root",
     "discard_folder",
     "file_fingerprint",
+    "file_stamp",
     "publish_folder",
     "read_verified",
     "sha256_file",
@@ -127,10 +128,27 @@ def publish_folder(
         raise
 
 
-def read_verified(path: Path, name: str, want: dict[str, Any], *, keep: bool = True) -> bytes:
+def file_stamp(file: Path) -> list[int]:
+    """What identifies one published file on this machine: inode, size, and modification
+    and change times (ns). A cache file is never written in place (a folder is published
+    by a rename), so the same stamp is the same bytes."""
+    st = file.stat()
+    return [st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns]
+
+
+def read_verified(
+    path: Path,
+    name: str,
+    want: dict[str, Any],
+    *,
+    keep: bool = True,
+    verified_stamp: list[int] | None = None,
+) -> bytes:
     """The bytes of ``path/name``, which must have the listed ``bytes`` and ``sha256``
     (CorruptCacheError otherwise). ``keep=False``: check by a streamed hash and return
-    b"" (a large file read later in parts)."""
+    b"" (a large file read later in parts). ``verified_stamp``: the :func:`file_stamp` the
+    file had when another process of this build hashed it; a file with that stamp is not
+    hashed again."""
     file = path / name
     try:
         size = file.stat().st_size
@@ -139,6 +157,8 @@ def read_verified(path: Path, name: str, want: dict[str, Any], *, keep: bool = T
     if size != want["bytes"]:
         raise CorruptCacheError(f"{name} is {size} bytes, not {want['bytes']} (truncated?)")
     data = file.read_bytes() if keep else b""
+    if verified_stamp is not None and file_stamp(file) == verified_stamp:
+        return data
     digest = hashlib.sha256(data).hexdigest() if keep else sha256_file(file)
     if digest != want["sha256"]:
         raise CorruptCacheError(f"{name} does not match its sha256 (changed or damaged)")

@@ -34,7 +34,8 @@ def render_markdown(contract: Contract) -> str:
         "",
         f"<!-- Generated from schemas/record.v{contract.version}.json by "
         "`python tools/gen_record_doc.py`. "
-        "Do not edit by hand: tests/contract/test_contract_doc.py fails when this page is stale. -->",
+        "Do not edit by hand: tests/contract/test_contract_doc.py fails when this page "
+        "is stale. -->",
         "",
         contract.description,
         "",

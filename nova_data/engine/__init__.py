@@ -5,7 +5,8 @@ Each worker builds its context (the source, or the town and its sensor rig) once
 world — and runs scene jobs on it. Jobs must be idempotent (they publish whole files),
 so a job retried after a lost worker gives the same output. Two engines run them:
 
-* ``local``: spawned worker processes on this machine (``workers`` of them);
+* ``local``: worker processes on this machine (``workers`` of them), forked from a
+  forkserver that has imported the library (:mod:`nova_data.engine.local`);
 * ``ray``: Ray tasks on a local Ray instance or a cluster (:mod:`nova_data.engine.ray_tasks`),
   with per-task CPU and memory resources and retries when a worker dies.
 
@@ -23,7 +24,25 @@ from typing import Any
 from nova_data.engine.config import ENGINES, EngineConfig
 from nova_data.engine.process import limit_threads, peak_rss_mb
 
-__all__ = ["ENGINES", "EngineConfig", "limit_threads", "map_scenes", "peak_rss_mb", "run_scenes"]
+__all__ = [
+    "ENGINES",
+    "EngineConfig",
+    "limit_threads",
+    "map_scenes",
+    "peak_rss_mb",
+    "prepare_workers",
+    "run_scenes",
+]
+
+
+def prepare_workers(engine: EngineConfig, workers: int, preload: tuple[str, ...] = ()) -> None:
+    """Let the engine start what its workers need before the first job is given (the
+    local engine's forkserver, importing ``preload``); returns at once. An engine with
+    nothing to start ahead has no ``prepare``."""
+    runner = importlib.import_module(ENGINES[engine.kind])
+    prepare = getattr(runner, "prepare", None)
+    if prepare is not None:
+        prepare(workers, preload)
 
 
 def run_scenes(

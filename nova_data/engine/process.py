@@ -12,14 +12,24 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["exit_with_parent", "limit_threads", "peak_rss_mb", "worker_init", "worker_run"]
+__all__ = [
+    "THREAD_VARIABLES",
+    "exit_with_parent",
+    "limit_threads",
+    "peak_rss_mb",
+    "worker_init",
+    "worker_run",
+]
 
 _STATE: dict[str, Any] = {}
+
+# The thread counts of the BLAS and OpenMP libraries, read when they are first loaded.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def limit_threads() -> None:
     """One BLAS / OpenCV / torch thread per worker: parallelism comes from processes."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    for var in THREAD_VARIABLES:
         os.environ[var] = "1"
     import cv2
 
@@ -57,8 +67,21 @@ def exit_with_parent() -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def worker_init(setup: Callable[..., Any], args: tuple) -> None:
-    """A pool worker's start: its context from ``setup(*args)``, kept for its jobs."""
+def worker_init(
+    setup: Callable[..., Any],
+    args: tuple,
+    driver: tuple[dict[str, str], str, list[str]] | None = None,
+) -> None:
+    """A pool worker's start: its context from ``setup(*args)``, kept for its jobs.
+
+    ``driver``: the driver's environment, working folder and import path, taken on by a
+    worker forked from a forkserver (which holds those of the time it started)."""
+    if driver is not None:
+        env, cwd, path = driver
+        os.environ.clear()
+        os.environ.update(env)
+        os.chdir(cwd)
+        sys.path[:] = path
     exit_with_parent()
     limit_threads()
     _STATE["ctx"] = setup(*args)

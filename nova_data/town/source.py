@@ -42,6 +42,10 @@ class TownSource:
         self.inner, self._make_lights = inner, lights
         self._lights: LightsAhead | None = None
 
+    @property
+    def index_stamps(self) -> dict[str, list[int]]:
+        return self.inner.index_stamps
+
     def scene_names(self, select: Iterable[str] | str | None = None) -> list[str]:
         return self.inner.scene_names(select)
 

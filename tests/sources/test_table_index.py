@@ -276,3 +276,52 @@ def test_shards_are_the_same_from_a_cold_or_warm_cache_and_from_grown_tables(
         assert not result.errors and result.records > 0
         outs.append(_shard_bytes(out))
     assert outs[0] == outs[1] == outs[2]
+
+
+def test_a_worker_trusts_the_drivers_hash_only_for_the_same_files(dataroot, tmp_path, monkeypatch):
+    """The driver hashes the index's files; a worker given its stamps hashes none of the
+    files that still have them, and hashes again one that is another file since."""
+    import hashlib
+    import types
+
+    cache = tmp_path / "cache"
+    driver = NuScenesSource(dataroot, VERSION, index_cache=cache)
+    stamps = driver.index_stamps
+    hashes: list[int] = []
+
+    def counting(*args):
+        hashes.append(1)
+        return hashlib.sha256(*args)
+
+    def hashed(**options) -> int:
+        """How many hashes opening the source takes (the tables' quick fingerprints too)."""
+        hashes.clear()
+        with monkeypatch.context() as m:
+            m.setattr(cache_dir, "hashlib", types.SimpleNamespace(sha256=counting))
+            NuScenesSource(dataroot, VERSION, index_cache=cache, **options)
+        return len(hashes)
+
+    alone, trusted = hashed(), hashed(index_verified=stamps)
+    assert alone - trusted == len(stamps)  # every index file, and only those, skipped
+    worker = NuScenesSource(dataroot, VERSION, index_cache=cache, index_verified=stamps)
+    assert worker.index_stamps == stamps
+    assert [f.token for f in worker.load("scene-0061").frames] == [
+        f.token for f in driver.load("scene-0061").frames
+    ]
+    # The same bytes written again are another file (a new inode): hashed again.
+    (index,) = _index_dirs(cache)
+    target = index / "sample_data.offset.npy"
+    data = target.read_bytes()
+    target.unlink()
+    target.write_bytes(data)
+    assert cache_dir.file_stamp(target) != stamps["sample_data.offset.npy"]
+    assert hashed(index_verified=stamps) == trusted + 1
+
+
+def test_find_whole_gives_what_find_gives(dataroot, tmp_path):
+    source = NuScenesSource(dataroot, VERSION, index_cache=tmp_path / "cache")
+    index = source.tables.index
+    tokens = list(source.tables.small["calibrated_sensor"])
+    rows = index.find_whole("calibrated_sensor", [*tokens, "0" * 32, "not a token", ""])
+    assert list(rows[: len(tokens)]) == [index.find("calibrated_sensor", t) for t in tokens]
+    assert list(rows[len(tokens) :]) == [-1, -1, -1]

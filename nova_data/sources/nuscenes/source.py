@@ -95,13 +95,16 @@ class NuScenesSource:
         index_cache: Path | None = None,
         index_fingerprint: str = "quick",
         max_speed_mps: float = MAX_SPEED_MPS,
+        index_verified: dict[str, list[int]] | None = None,
     ) -> None:
         """``dataset`` labels the records: nuscenes, or synthetic for the town's export;
         ``camera``: the camera channel records use (CAM_FRONT, or any of the other five);
         ``index_cache`` / ``index_fingerprint``: where the table index and the parsed map
         expansions are cached and how their files are recognised (:class:`NuScenesTables`,
         :mod:`nova_data.sources.nuscenes.map_cache`); ``max_speed_mps``: the fastest
-        ego step between poses that is not a glitch (:mod:`nova_data.sources.plausibility`)."""
+        ego step between poses that is not a glitch (:mod:`nova_data.sources.plausibility`);
+        ``index_verified``: :attr:`index_stamps` of the same source opened by the build's
+        driver, so that a worker does not hash the index's files again."""
         self.max_speed_mps = max_speed_mps
         if camera not in CAMERA_CHANNELS:
             raise ConfigError(f"camera: {camera!r} is not a nuScenes camera {CAMERA_CHANNELS}")
@@ -111,10 +114,19 @@ class NuScenesSource:
         self.version = version
         self._cache = (cache_root(index_cache), index_fingerprint)
         self.tables = NuScenesTables(
-            self.dataroot, version, index_cache=index_cache, fingerprint=index_fingerprint
+            self.dataroot,
+            version,
+            index_cache=index_cache,
+            fingerprint=index_fingerprint,
+            index_verified=index_verified,
         )
         self._by_name = {r["name"]: r for r in self.tables.small["scene"].values()}
         self._maps: dict[str, VectorMap | None] = {}
+
+    @property
+    def index_stamps(self) -> dict[str, list[int]]:
+        """The table index's files as this process verified them (``file_stamp`` each)."""
+        return self.tables.index.stamps
 
     def _ego_dimensions(self) -> tuple[float, float, float]:
         """The ego box (length, width, rear overhang, m): the Renault Zoe of nuScenes, or,

@@ -52,6 +52,7 @@ from nova_data.cache_dir import (
     CorruptCacheError,
     discard_folder,
     file_fingerprint,
+    file_stamp,
     publish_folder,
     read_verified,
 )
@@ -394,8 +395,17 @@ class _NpyFile:
 class TableIndex:
     """The opened index of one version folder (see the module doc for the files)."""
 
-    def __init__(self, path: Path, meta: dict[str, Any], arrays: dict[str, Any]) -> None:
+    def __init__(
+        self,
+        path: Path,
+        meta: dict[str, Any],
+        arrays: dict[str, Any],
+        stamps: dict[str, list[int]] | None = None,
+    ) -> None:
         self.path, self.meta, self._a = path, meta, arrays  # name -> array or _NpyFile
+        # The file_stamp of each file as it was verified: what a worker of the same build
+        # passes to open(verified=...) instead of hashing the files again.
+        self.stamps = stamps or {}
         self._codec = _Codec(meta["codec"]["kind"], meta["codec"]["width"])
 
     @classmethod
@@ -406,8 +416,11 @@ class TableIndex:
         fingerprint: str = "quick",
         *,
         chunk_bytes: int = CHUNK_BYTES,
+        verified: dict[str, list[int]] | None = None,
     ) -> TableIndex:
-        """The index of the version folder ``folder``, from ``cache_dir`` or built there."""
+        """The index of the version folder ``folder``, from ``cache_dir`` or built there.
+        ``verified``: the ``stamps`` of the same index opened by another process of this
+        build (the driver); its files that still have those stamps are not hashed again."""
         if fingerprint not in FINGERPRINTS:
             raise ConfigError(f"index fingerprint: {fingerprint!r} is not one of {FINGERPRINTS}")
         folder = Path(folder)
@@ -418,7 +431,7 @@ class TableIndex:
         path = root / key
         if (path / "index.json").is_file():
             try:
-                return cls._load(path, prints)
+                return cls._load(path, prints, verified)
             except CorruptCacheError as exc:
                 log.warning("%s: %s; rebuilding the table index", path, exc)
                 discard_folder(path, "table index")
@@ -426,7 +439,9 @@ class TableIndex:
         return cls._load(path, prints)
 
     @classmethod
-    def _load(cls, path: Path, prints: dict[str, Any]) -> TableIndex:
+    def _load(
+        cls, path: Path, prints: dict[str, Any], verified: dict[str, list[int]] | None = None
+    ) -> TableIndex:
         try:
             meta = json.loads((path / "index.json").read_text())
         except (OSError, ValueError) as exc:
@@ -434,10 +449,13 @@ class TableIndex:
         if meta.get("format") != INDEX_FORMAT or meta.get("tables") != prints:
             raise CorruptCacheError("index.json does not describe these tables")
         arrays: dict[str, np.ndarray | _NpyFile] = {}
+        stamps: dict[str, list[int]] = {}
         for name, want in meta["files"].items():
             whole = _held_whole(name)
-            data = read_verified(path, name, want, keep=whole)
+            stamp = (verified or {}).get(name)
+            data = read_verified(path, name, want, keep=whole, verified_stamp=stamp)
             file = path / name
+            stamps[name] = file_stamp(file)
             key = name.removesuffix(".npy")
             try:
                 if whole:
@@ -446,7 +464,7 @@ class TableIndex:
                     arrays[key] = _NpyFile(file)
             except ValueError as exc:
                 raise CorruptCacheError(f"{name} is not a NumPy array file ({exc})") from None
-        return cls(path, meta, arrays)
+        return cls(path, meta, arrays, stamps)
 
     def rows(self, table: str) -> int:
         return len(self._a[f"{table}.token"])
@@ -481,6 +499,26 @@ class TableIndex:
         # Compared as arrays: a scalar of an S array loses its trailing NUL bytes.
         found = i < len(tokens) and bool(tokens[i : i + 1] == probe)
         return block * step + i if found else None
+
+    def find_whole(self, table: str, tokens: list[str]) -> np.ndarray:
+        """(N,) int64 rows (token order) of ``tokens`` in ``table``, -1 where absent: one
+        search over the whole token column, read at once, for a small table
+        (calibrated_sensor: 10,200 rows at trainval size), where :meth:`find` per token
+        costs ~20 us each."""
+        column = self._slice(f"{table}.token", 0, self.rows(table))
+        width = column.itemsize
+        keys = [self._codec.query(t) for t in tokens]
+        ok = np.array([k is not None and len(k) <= width for k in keys], bool)
+        probe = np.array([k if good else b"" for k, good in zip(keys, ok)], dtype=column.dtype)
+        if len(column) == 0:
+            return np.full(len(tokens), -1, np.int64)
+        rows = np.minimum(np.searchsorted(column, probe), len(column) - 1)
+        # Compared byte for byte: S comparisons ignore trailing NUL bytes.
+        same = (
+            column[rows].view(np.uint8).reshape(-1, width)
+            == probe.view(np.uint8).reshape(-1, width)
+        ).all(axis=1)
+        return np.where(ok & same, rows, -1).astype(np.int64)
 
     def tokens(self, table: str, rows: np.ndarray) -> list[str]:
         """The tokens of rows ``rows`` of ``table``, as the tables write them."""

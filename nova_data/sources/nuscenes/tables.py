@@ -45,7 +45,8 @@ class NuScenesTables:
 
     ``index_cache``: the cache folder of the table index (default
     :func:`nova_data.cache_dir.cache_root`); ``fingerprint``: ``quick`` or ``full`` (see
-    :mod:`nova_data.sources.nuscenes.table_index`).
+    :mod:`nova_data.sources.nuscenes.table_index`); ``index_verified``: the index's
+    ``stamps`` as another process of the same build verified them (TableIndex.open).
     """
 
     def __init__(
@@ -55,6 +56,7 @@ class NuScenesTables:
         *,
         index_cache: Path | None = None,
         fingerprint: str = "quick",
+        index_verified: dict[str, list[int]] | None = None,
     ) -> None:
         self.folder = Path(dataroot) / version
         if not self.folder.is_dir():
@@ -68,7 +70,9 @@ class NuScenesTables:
         for name in TABLES:
             if name not in INDEXED:
                 self.small[name] = self._load_small(name)
-        self.index = TableIndex.open(self.folder, cache_root(index_cache), fingerprint)
+        self.index = TableIndex.open(
+            self.folder, cache_root(index_cache), fingerprint, verified=index_verified
+        )
         self._files: dict[str, Any] = {}
         self.channel_of_calib = {
             token: self.get("sensor", rec["sensor_token"], referrer=f"calibrated_sensor {token}")[
@@ -78,8 +82,15 @@ class NuScenesTables:
         }
         # Channel of each row of the index's sorted calibrated_sensor tokens.
         channels = np.full(self.index.rows("calibrated_sensor"), "", dtype=object)
-        for token, channel in self.channel_of_calib.items():
-            channels[self.index.find("calibrated_sensor", token)] = channel
+        tokens = list(self.channel_of_calib)
+        rows = self.index.find_whole("calibrated_sensor", tokens)
+        if len(rows) and rows.min() < 0:  # the index was built from this very table
+            missing = tokens[int(np.argmin(rows))]
+            raise SourceError(
+                f"{self.folder}/calibrated_sensor.json: token {missing} is not in the table "
+                f"index ({self.index.path}); rerun with --index-fingerprint full"
+            )
+        channels[rows] = list(self.channel_of_calib.values())
         self._channel_of_row = channels
 
     def _load_small(self, name: str) -> dict[str, dict[str, Any]]:

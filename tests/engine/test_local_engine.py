@@ -1,0 +1,37 @@
+"""The local engine's workers: forked from a forkserver started ahead, yet each sees the
+driver's environment, working folder and import path as they are when the pool starts,
+and gives the results one process gives."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+
+import pytest
+
+from nova_data.engine import EngineConfig, map_scenes, prepare_workers
+
+
+def _where(ctx: dict, i: int) -> tuple:
+    """A job: what the worker's process sees."""
+    return i, os.environ.get("NOVA_DATA_TEST_MARK"), os.getcwd(), "/nowhere/test" in sys.path
+
+
+@pytest.mark.skipif(
+    "forkserver" not in multiprocessing.get_all_start_methods(), reason="no forkserver here"
+)
+def test_workers_take_the_drivers_environment_folder_and_path(tmp_path, monkeypatch):
+    prepare_workers(EngineConfig(), 2)  # the server starts before the changes below
+    monkeypatch.setenv("NOVA_DATA_TEST_MARK", "set after the server started")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend("/nowhere/test")
+    got = list(map_scenes(dict, (), _where, 4, 2))
+    want = [(i, "set after the server started", str(tmp_path), True) for i in range(4)]
+    assert got == want
+    assert list(map_scenes(dict, (), _where, 4, 1)) == want  # as in one process
+
+
+def test_prepare_does_nothing_for_one_worker_or_ray():
+    prepare_workers(EngineConfig(), 1)
+    prepare_workers(EngineConfig(kind="ray"), 4)  # Ray has nothing to start ahead
