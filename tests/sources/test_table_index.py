@@ -278,44 +278,46 @@ def test_shards_are_the_same_from_a_cold_or_warm_cache_and_from_grown_tables(
     assert outs[0] == outs[1] == outs[2]
 
 
-def test_a_worker_trusts_the_drivers_hash_only_for_the_same_files(dataroot, tmp_path, monkeypatch):
-    """The driver hashes the index's files; a worker given its stamps hashes none of the
-    files that still have them, and hashes again one that is another file since."""
-    import hashlib
+def test_a_worker_trusts_the_drivers_check_only_for_the_same_files(dataroot, tmp_path, monkeypatch):
+    """The driver checks the index's files (CRC-32C); a worker given its stamps checks
+    none of the files that still have them, and checks again one that is another file."""
     import types
+
+    import google_crc32c
 
     cache = tmp_path / "cache"
     driver = NuScenesSource(dataroot, VERSION, index_cache=cache)
     stamps = driver.index_stamps
-    hashes: list[int] = []
-
-    def counting(*args):
-        hashes.append(1)
-        return hashlib.sha256(*args)
+    checked: list[int] = []
+    whole, streamed = google_crc32c.value, cache_dir.crc32c_file
 
     def hashed(**options) -> int:
-        """How many hashes opening the source takes (the tables' quick fingerprints too)."""
-        hashes.clear()
+        """How many of the index's files opening the source checks."""
+        checked.clear()
         with monkeypatch.context() as m:
-            m.setattr(cache_dir, "hashlib", types.SimpleNamespace(sha256=counting))
+            crc = types.SimpleNamespace(
+                value=lambda data: checked.append(1) or whole(data), extend=google_crc32c.extend
+            )
+            m.setattr(cache_dir, "google_crc32c", crc)
+            m.setattr(cache_dir, "crc32c_file", lambda path: checked.append(1) or streamed(path))
             NuScenesSource(dataroot, VERSION, index_cache=cache, **options)
-        return len(hashes)
+        return len(checked)
 
     alone, trusted = hashed(), hashed(index_verified=stamps)
-    assert alone - trusted == len(stamps)  # every index file, and only those, skipped
+    assert (alone, trusted) == (len(stamps), 0)
     worker = NuScenesSource(dataroot, VERSION, index_cache=cache, index_verified=stamps)
     assert worker.index_stamps == stamps
     assert [f.token for f in worker.load("scene-0061").frames] == [
         f.token for f in driver.load("scene-0061").frames
     ]
-    # The same bytes written again are another file (a new inode): hashed again.
+    # The same bytes written again are another file (a new inode): checked again.
     (index,) = _index_dirs(cache)
     target = index / "sample_data.offset.npy"
     data = target.read_bytes()
     target.unlink()
     target.write_bytes(data)
     assert cache_dir.file_stamp(target) != stamps["sample_data.offset.npy"]
-    assert hashed(index_verified=stamps) == trusted + 1
+    assert hashed(index_verified=stamps) == 1
 
 
 def test_find_whole_gives_what_find_gives(dataroot, tmp_path):

@@ -45,7 +45,7 @@ __all__ = ["MAP_CACHE_FORMAT", "cached_vector_map"]
 
 log = logging.getLogger(__name__)
 # Bump when the parse (map_expansion.py) or these files change meaning.
-MAP_CACHE_FORMAT = 1
+MAP_CACHE_FORMAT = 2  # 2: files checked by CRC-32C (1: by sha256)
 _META = "map.json"
 
 

@@ -67,7 +67,7 @@ from nova_data.sources.nuscenes.json_chunks import (
 __all__ = ["FINGERPRINTS", "INDEX_FORMAT", "TableIndex", "table_fingerprint"]
 
 log = logging.getLogger(__name__)
-INDEX_FORMAT = 2
+INDEX_FORMAT = 3  # 3: files checked by CRC-32C (2: by sha256)
 FINGERPRINTS = ("quick", "full")
 FENCE = 512  # every FENCE-th token is kept in memory: a lookup reads one block of tokens
 # Index files a process reads whole: the fences and what has a row per sample or per
