@@ -9,7 +9,8 @@ in this one command times
 * the devkit: ``NuScenes(...)`` plus looking up the two scenes' key frames;
 * build-shards of the two seed scenes, each in a fresh process and a fresh ``--out``:
   a first build (empty index cache) and a second one reusing the cache, with
-  ``--workers 1`` and ``--workers 2``.
+  ``--workers 1`` and ``--workers 2``; ``--second-repeats N`` runs each second build N
+  times and reports the median (and prints every total).
 
 Per build it reports the seconds until the index is ready (scene tasks start), until the
 first scene's records are written, and in all, and the peak RSS of the driver and of
@@ -84,6 +85,13 @@ def main() -> None:
     parser.add_argument("--fraction", type=float, default=1.0, help="of trainval's rows")
     parser.add_argument("--tmp", type=Path, default=None, help="work folder (default: a new one)")
     parser.add_argument(
+        "--second-repeats",
+        type=int,
+        default=1,
+        help="second builds per worker count (each a fresh process and --out); the row "
+        "gives their median, and the range is printed beside it",
+    )
+    parser.add_argument(
         "--devkit-python",
         default=os.environ.get("NOVA_DEVKIT_PYTHON", str(ROOT / ".venv-devkit/bin/python")),
     )
@@ -130,9 +138,19 @@ def main() -> None:
     rows = []
     for workers in (1, 2):
         cache = tmp / f"cache-w{workers}"
+        shutil.rmtree(cache, ignore_errors=True)  # a rerun with --tmp: a cold first build
         for run in ("first build", "second build"):
             out = tmp / f"out-w{workers}-{run.split()[0]}"
-            res = _build(big.root, out, workers, cache, names)
+            repeats = args.second_repeats if run == "second build" else 1
+            tries = []
+            for _ in range(repeats):
+                shutil.rmtree(out, ignore_errors=True)  # never a resumed build
+                tries.append(_build(big.root, out, workers, cache, names))
+            tries.sort(key=lambda r: r["total"])
+            res = tries[len(tries) // 2]
+            if repeats > 1:
+                totals = [round(r["total"], 2) for r in tries]
+                print(f"{run}, {workers} worker(s), {repeats} runs: totals {totals} s", flush=True)
             (index,) = (cache / "nuscenes-index").glob("*/index.json")
             child = json.loads(index.read_text())["summary"].get("indexing_child", {})
             first = run == "first build"
