@@ -25,6 +25,7 @@ from typing import Any
 from nova_data import __version__
 from nova_data.build_lock import build_lock
 from nova_data.cache_dir import cache_root
+from nova_data.config_check import check_declared
 from nova_data.confine import confined
 from nova_data.contract import load_contract
 from nova_data.done_markers import read_marker, write_marker
@@ -59,26 +60,26 @@ class BuildConfig:
     """What build-shards does. ``source``: nuscenes, or town (the synthetic default)."""
 
     out: Path | str  # a local folder or a filesystem URI (s3://..., gs://..., memory://...)
-    source: str = "town"
+    source: str = field(default="town", metadata={"choices": SOURCES})
     root: Path | None = None
     # nuScenes version folder; None: v1.0-mini, or for the town the folder of its export
     # (v1.0-mini up to 10 scenes, v1.0-trainval above: town.export.nuscenes_export.town_version).
     version: str | None = None
     scenes: tuple[str, ...] | None = None
     workers: int = 1
-    on_error: str = "skip"
+    on_error: str = field(default="skip", metadata={"choices": ON_ERROR})
     max_error_rate: float = 0.1
     val_fraction: float = 0.2
     split_file: Path | None = None
     # How a scene's split is chosen when no split file names it: "official" (nuScenes'
     # official scene lists for the version, the log hash for a scene none names; Waymo's
     # split folders) or "log-hash" (val for a deterministic val_fraction of logs).
-    split_by: str = "official"
+    split_by: str = field(default="official", metadata={"choices": SPLIT_BY})
     # The camera records use; None: the front one (nuScenes / town CAM_FRONT, Waymo FRONT).
     camera: str | None = None
     row_group_size: int = 16
     max_shard_mb: float = 512.0  # a new shard starts once the current one holds this much
-    format: str = "parquet"  # parquet | mcap | both
+    format: str = field(default="parquet", metadata={"choices": OUTPUT_FORMATS})
     sweeps: int = 0  # preceding LiDAR sweeps accumulated into each key frame
     allow_empty_map: bool = False  # Waymo: build segments without a TFRecord map
     record: RecordConfig = field(default_factory=RecordConfig)
@@ -94,28 +95,17 @@ class BuildConfig:
     # nuScenes table index: its cache folder (None: nova_data.cache_dir.cache_root()) and
     # how tables are recognised there ("quick": size, mtime and both ends; "full": sha256).
     index_cache: Path | None = None
-    index_fingerprint: str = "quick"
+    index_fingerprint: str = field(default="quick", metadata={"choices": FINGERPRINTS})
     # The fastest ego step between poses a source accepts (faster: a pose glitch, and the
     # scene fails naming the poses): nova_data.sources.plausibility.
     max_speed_mps: float = MAX_SPEED_MPS
 
     def __post_init__(self) -> None:
-        if self.source not in SOURCES:
-            raise ConfigError(f"source: {self.source!r} is not one of {list(SOURCES)}")
+        check_declared(self)  # the fields' choices (SOURCES, OUTPUT_FORMATS, ...)
         if self.source != "town" and self.root is None:
             raise ConfigError(f"source {self.source} needs --root (the dataset root)")
-        if self.format not in OUTPUT_FORMATS:
-            raise ConfigError(f"format: {self.format!r} is not one of {list(OUTPUT_FORMATS)}")
-        if self.on_error not in ON_ERROR:
-            raise ConfigError(f"on_error: {self.on_error!r} is not one of {list(ON_ERROR)}")
         if not (isinstance(self.max_speed_mps, (int, float)) and 0 < self.max_speed_mps < 1e4):
             raise ConfigError(f"max_speed_mps: {self.max_speed_mps!r} is not in (0, 10000) m/s")
-        if self.index_fingerprint not in FINGERPRINTS:
-            raise ConfigError(
-                f"index_fingerprint: {self.index_fingerprint!r} is not one of {list(FINGERPRINTS)}"
-            )
-        if self.split_by not in SPLIT_BY:
-            raise ConfigError(f"split_by: {self.split_by!r} is not one of {list(SPLIT_BY)}")
         if self.camera is None:
             camera = "FRONT" if self.source in ("waymo", "waymo-e2e") else "CAM_FRONT"
             object.__setattr__(self, "camera", camera)

@@ -16,7 +16,7 @@ from typing import Any
 
 from nova_data.errors import ConfigError
 
-__all__ = ["CHOICES", "RANGES", "check_config", "check_value"]
+__all__ = ["CHOICES", "RANGES", "check_config", "check_declared", "check_value"]
 
 # (low, high) inclusive bounds per dotted key below the record config; None: unbounded.
 RANGES: dict[str, tuple[float | None, float | None]] = {
@@ -113,3 +113,19 @@ def check_config(config: Any, prefix: str = "") -> None:
         for item in value if isinstance(value, tuple) else (value,):
             if (low is not None and item < low) or (high is not None and item > high):
                 raise ConfigError(f"{key}: {item!r} is outside [{low}, {high or 'inf'}]")
+
+
+def check_declared(config: Any, prefix: str = "") -> None:
+    """ConfigError naming ``prefix + field`` for the first field of the dataclass
+    ``config`` whose value is outside what its declaration allows: ``choices`` or the
+    inclusive bounds ``low`` / ``high`` in the field's metadata (None values pass)."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if value is None:
+            continue
+        key = f"{prefix}{f.name}"
+        choices, low, high = (f.metadata.get(k) for k in ("choices", "low", "high"))
+        if choices is not None and value not in choices:
+            raise ConfigError(f"{key}: {value!r} is not one of {list(choices)}")
+        if (low is not None and value < low) or (high is not None and value > high):
+            raise ConfigError(f"{key}: {value!r} is outside [{low}, {high or 'inf'}]")

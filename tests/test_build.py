@@ -387,3 +387,27 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
         2 * default.vehicles,
         2 * default.pedestrians,
     )
+
+
+@pytest.mark.parametrize(
+    ("setting", "choices"),
+    [
+        ("source", "['nuscenes', 'waymo', 'waymo-e2e', 'town']"),
+        ("format", "['parquet', 'mcap', 'both']"),
+        ("on_error", "['skip', 'fail']"),
+        ("split_by", "['official', 'log-hash']"),
+        ("index_fingerprint", "['quick', 'full']"),
+    ],
+)
+def test_a_choice_outside_its_declaration_is_refused_by_name(setting, choices, tmp_path):
+    """Each choice is declared once, on its field (metadata "choices"), and checked there
+    (config_check.check_declared); the command line offers the same tuples."""
+    import re
+
+    from nova_data.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape(f"{setting}: 'nope' is not one of {choices}")):
+        BuildConfig(out=tmp_path, **{setting: "nope"})
+    option = "--" + setting.replace("_", "-")
+    params = {p.opts[0]: p for p in cli.get_command(None, "build-shards").params}
+    assert str(list(params[option].type.choices)) == choices

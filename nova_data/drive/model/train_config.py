@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from nova_data.config_check import check_value
+from nova_data.config_check import check_declared, check_value
 from nova_data.drive.model.config import (
     ABLATIONS,
     LIGHT_SOURCES,
@@ -73,13 +73,7 @@ def _check_section(section: Any, name: str) -> None:
             object.__setattr__(section, f.name, value)
         if not isinstance(value, Path):
             check_value(value, hints[f.name], key)
-        if value is None:
-            continue
-        choices, low, high = (f.metadata.get(k) for k in ("choices", "low", "high"))
-        if choices is not None and value not in choices:
-            raise ConfigError(f"{key}: {value!r} is not one of {list(choices)}")
-        if (low is not None and value < low) or (high is not None and value > high):
-            raise ConfigError(f"{key}: {value!r} is outside [{low}, {high or 'inf'}]")
+    check_declared(section, f"{name}.")
 
 
 class _Section:
