@@ -32,6 +32,17 @@ def test_workers_take_the_drivers_environment_folder_and_path(tmp_path, monkeypa
     assert list(map_scenes(dict, (), _where, 4, 1)) == want  # as in one process
 
 
-def test_prepare_does_nothing_for_one_worker_or_ray():
-    prepare_workers(EngineConfig(), 1)
-    prepare_workers(EngineConfig(kind="ray"), 4)  # Ray has nothing to start ahead
+def test_preparing_starts_no_server_for_one_worker_and_does_not_import_ray():
+    """One worker runs in the driver: no forkserver. Ray has nothing to start ahead, and
+    preparing for it must not import Ray (an optional extra)."""
+    import subprocess
+
+    code = (
+        "import sys, multiprocessing.forkserver as fs\n"
+        "from nova_data.engine import EngineConfig, prepare_workers\n"
+        "prepare_workers(EngineConfig(), 1)\n"
+        "prepare_workers(EngineConfig(kind='ray'), 4)\n"
+        "print(fs._forkserver._forkserver_pid, 'ray' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["None", "False"]
