@@ -188,6 +188,7 @@ def export(cfg: ExportConfig) -> ExportResult:
     with build_lock(out, state=_STATE, command="nova-data export"):
         for stale in out.rglob(".*.tmp-*"):  # left by a killed run: never part of an export
             stale.unlink()
+        Store(out).remove_partials(_STATE)  # a done marker a kill cut short (done_markers)
         write_atomic(state, json.dumps(settings, indent=1, sort_keys=True).encode())
         return _export(cfg, manifest, settings)
 
