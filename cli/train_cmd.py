@@ -3,52 +3,21 @@
 from __future__ import annotations
 
 import sys
-import typing
 from pathlib import Path
 
 import click
-from nova_data_cli.params import DatasetLocation, FiniteFloat, FiniteFloatRange, NonEmptyPath
+from nova_data_cli.declared import option_for
+from nova_data_cli.params import DatasetLocation, NonEmptyPath
 
 from nova_data.drive.model.train_config import setting_fields
 from nova_data.errors import NovaDataError
-
-
-def _option_type(hint, meta: dict):
-    """The click type of a setting of type ``hint`` with ``meta``'s choices or bounds."""
-    kinds = [a for a in typing.get_args(hint) if a is not type(None)] or [hint]
-    kind = kinds[0]
-    if meta["choices"] is not None:
-        return click.Choice(meta["choices"])
-    if kind is Path:
-        return NonEmptyPath(path_type=Path, exists=True, dir_okay=False)
-    if kind is int and meta["low"] is None and meta["high"] is None:
-        return click.INT
-    if kind is int:
-        return click.IntRange(min=meta["low"], max=meta["high"])
-    if kind is float:
-        if meta["low"] is None and meta["high"] is None:
-            return FiniteFloat
-        return FiniteFloatRange(min=meta["low"], max=meta["high"])
-    return str
 
 
 def setting_options(command):
     """One option per training setting (train_config.py), named, typed, defaulted and
     explained by its declaration there: ``lr`` becomes ``--lr``, a bool a flag."""
     for name, (_, field, hint) in reversed(setting_fields().items()):
-        flag = "--" + name.replace("_", "-")
-        meta, default = field.metadata, field.default
-        if hint is bool:
-            option = click.option(flag, is_flag=True, default=default, help=meta["help"])
-        else:
-            option = click.option(
-                flag,
-                type=_option_type(hint, meta),
-                default=default,
-                show_default=default is not None,
-                help=meta["help"],
-            )
-        command = option(command)
+        command = option_for(name, field, hint)(command)
     return command
 
 

@@ -16,8 +16,9 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,9 @@ from nova_data.done_markers import read_marker, write_marker
 from nova_data.engine import EngineConfig, peak_rss_mb, prepare_workers, run_scenes
 from nova_data.errors import ConfigError, NovaDataError, ShardError, SourceError
 from nova_data.manifest import MANIFEST_FORMAT, Manifest
+from nova_data.record_toml import record_config_from_toml
 from nova_data.records import RecordConfig, iter_scene_records
+from nova_data.settings import CliForm, section, setting
 from nova_data.sinks.packer import pack, parts_digest
 from nova_data.sinks.parquet import write_parquet_shard
 from nova_data.sources.nuscenes.source import NuScenesSource
@@ -55,57 +58,176 @@ OUTPUT_FORMATS = ("parquet", "mcap", "both")
 ON_ERROR = ("skip", "fail")
 
 
+def scene_list(text: str) -> tuple[str, ...] | None:
+    """Scene names from ``--scenes``: a file with one name per line, else names separated
+    by commas (None: none given, every scene)."""
+    if Path(text).is_file():
+        names = tuple(ln.strip() for ln in Path(text).read_text().splitlines() if ln.strip())
+    else:
+        names = tuple(s for s in text.split(",") if s)
+    return names or None
+
+
+def _cpu_count() -> int:
+    return os.cpu_count() or 1
+
+
+_TOWN = "Synthetic default: "  # the help of the town's settings begins so
+
+
 @dataclass(frozen=True)
 class BuildConfig:
-    """What build-shards does. ``source``: nuscenes, or town (the synthetic default)."""
+    """What build-shards does; each field is also its option (:mod:`nova_data.settings`).
+    ``source`` None: nuscenes with a ``root``, else the synthetic town."""
 
-    out: Path | str  # a local folder or a filesystem URI (s3://..., gs://..., memory://...)
-    source: str = field(default="town", metadata={"choices": SOURCES})
-    root: Path | None = None
-    # nuScenes version folder; None: v1.0-mini, or for the town the folder of its export
-    # (v1.0-mini up to 10 scenes, v1.0-trainval above: town.export.nuscenes_export.town_version).
-    version: str | None = None
-    scenes: tuple[str, ...] | None = None
-    workers: int = 1
-    on_error: str = field(default="skip", metadata={"choices": ON_ERROR})
-    max_error_rate: float = 0.1
-    val_fraction: float = 0.2
-    split_file: Path | None = None
-    # How a scene's split is chosen when no split file names it: "official" (nuScenes'
-    # official scene lists for the version, the log hash for a scene none names; Waymo's
-    # split folders) or "log-hash" (val for a deterministic val_fraction of logs).
-    split_by: str = field(default="official", metadata={"choices": SPLIT_BY})
-    # The camera records use; None: the front one (nuScenes / town CAM_FRONT, Waymo FRONT).
-    camera: str | None = None
-    row_group_size: int = 16
-    max_shard_mb: float = 512.0  # a new shard starts once the current one holds this much
-    format: str = field(default="parquet", metadata={"choices": OUTPUT_FORMATS})
-    sweeps: int = 0  # preceding LiDAR sweeps accumulated into each key frame
-    allow_empty_map: bool = False  # Waymo: build segments without a TFRecord map
-    record: RecordConfig = field(default_factory=RecordConfig)
-    town_scenes: int = 2
-    town_seed: int = 0
-    town_duration_s: float = 20.0
-    town_drift_m: float = 0.0  # recovery pushes of the synthetic ego (town.world.drift), m
-    # Junctions along x and y; traffic keeps the default 3 x 3 town's density per road.
-    town_grid: tuple[int, int] = (3, 3)
-    # What controls the town's 3-way junctions: stop_sign | traffic_light (TownConfig).
-    town_three_way: str = "stop_sign"
-    engine: EngineConfig = field(default_factory=EngineConfig)
+    # A local folder or a filesystem URI (s3://..., gs://..., memory://...).
+    out: Path | str = setting(
+        help="Dataset folder to build, or a filesystem URI (s3://, gs://, hdfs://, fsspec URIs).",
+        cli=CliForm(required=True),
+    )
+    source: str | None = setting(
+        None,
+        "Input kind: nuscenes, waymo (perception v2 / v1), waymo-e2e (end-to-end driving "
+        "TFRecords) or town [default: nuscenes with --root, else the synthetic town].",
+        choices=SOURCES,
+    )
+    root: Path | None = setting(
+        None,
+        "Dataset root: nuScenes dataroot (version folder, maps/, can_bus/) or Waymo v2 root.",
+        cli=CliForm(path="dir"),
+    )
+    # None: v1.0-mini, or for the town the folder of its export (v1.0-mini up to 10
+    # scenes, v1.0-trainval above: town.export.nuscenes_export.town_version).
+    version: str | None = setting(
+        None,
+        "nuScenes version folder [default: v1.0-mini; the synthetic town: v1.0-mini up to "
+        "10 scenes, v1.0-trainval above].",
+    )
+    scenes: tuple[str, ...] | None = setting(
+        None,
+        "Scene names (comma-separated) or a file with one per line.",
+        cli=CliForm(parse=scene_list),
+    )
+    workers: int = setting(
+        1,
+        "Scenes converted in parallel (the output does not depend on it).",
+        low=1,
+        cli=CliForm(default=_cpu_count, default_text="CPU count"),
+    )
+    on_error: str = setting(
+        "skip",
+        "A scene that fails is recorded in the manifest and skipped; the run fails with "
+        "fail, or with skip above --max-error-rate.",
+        choices=ON_ERROR,
+    )
+    max_error_rate: float = setting(
+        0.1,
+        "With --on-error skip: fail the run when more scenes than this share fail.",
+        low=0.0,
+        high=1.0,
+    )
+    val_fraction: float = setting(
+        0.2, "Share of logs put in val by the log hash.", low=0.0, high=1.0
+    )
+    split_file: Path | None = setting(
+        None,
+        'JSON {"train": [...], "val": [...], "test": [...]} of log or scene names.',
+        cli=CliForm(path="file"),
+    )
+    # How a scene's split is chosen when no split file names it.
+    split_by: str = setting(
+        "official",
+        "Splits of scenes no --split-file names: nuScenes' official scene lists for the "
+        "version (mini_train / mini_val, train / val / test) and Waymo's split folders, the "
+        "log hash for scenes none names; or the log hash for every scene.",
+        choices=SPLIT_BY,
+    )
+    # None: the front one (nuScenes / town CAM_FRONT, Waymo FRONT).
+    camera: str | None = setting(
+        None,
+        "Camera the records use [default: the front one, CAM_FRONT / Waymo FRONT]: a "
+        "nuScenes channel (CAM_BACK, ...) or a Waymo camera (FRONT_LEFT, SIDE_LEFT, ...).",
+    )
+    row_group_size: int = setting(16, "Records per Parquet row group.", low=1, cli=None)
+    max_shard_mb: float = setting(
+        512.0,
+        "Shard size: a new shard starts once the current one holds this many MB.",
+        low=0.001,
+    )
+    format: str = setting(
+        "parquet",
+        "Shard files: Parquet, the MCAP mirror (opens in Foxglove), or both.",
+        choices=OUTPUT_FORMATS,
+    )
+    sweeps: int = setting(
+        0, "Preceding LiDAR sweeps accumulated (motion-compensated) into each key frame.", low=0
+    )
+    allow_empty_map: bool = setting(
+        False, "Waymo: build segments that have no TFRecord map (records say map_available=false)."
+    )
+    record: RecordConfig = setting(
+        default_factory=RecordConfig,
+        help="TOML with [record], [depth], [map], [goal], [motion] settings.",
+        cli=CliForm(flag="--config", path="file", parse=record_config_from_toml),
+    )
+    town_scenes: int = setting(2, _TOWN + "scenes to drive.", low=1)
+    town_seed: int = setting(0, _TOWN + "town seed.", cli=CliForm(flag="--seed"))
+    town_duration_s: float = setting(
+        20.0, _TOWN + "seconds per scene.", low=2.0, cli=CliForm(flag="--town-duration")
+    )
+    # Recovery pushes of the synthetic ego (town.world.drift), m.
+    town_drift_m: float = setting(
+        0.0,
+        _TOWN + "largest sideways push of the ego, m (recovery data; 0 = none).",
+        low=0.0,
+        high=2.0,
+        cli=CliForm(flag="--town-drift"),
+    )
+    # Traffic keeps the default 3 x 3 town's density per road.
+    town_grid: tuple[int, int] = setting(
+        (3, 3),
+        _TOWN + "junctions along x and y (4-way ones get traffic lights, 3-way ones stop "
+        "signs); traffic scales with the road count.",
+        low=2,
+    )
+    # TownConfig's three_way.
+    town_three_way: str = setting(
+        "stop_sign",
+        _TOWN + "what controls 3-way junctions (traffic-light: most routes then meet a light).",
+        choices=("stop_sign", "traffic_light"),
+        cli=CliForm(hyphens=True),
+    )
+    engine: EngineConfig = section(EngineConfig)
     # nuScenes table index: its cache folder (None: nova_data.cache_dir.cache_root()) and
-    # how tables are recognised there ("quick": size, mtime and both ends; "full": sha256).
-    index_cache: Path | None = None
-    index_fingerprint: str = field(default="quick", metadata={"choices": FINGERPRINTS})
-    # The fastest ego step between poses a source accepts (faster: a pose glitch, and the
-    # scene fails naming the poses): nova_data.sources.plausibility.
-    max_speed_mps: float = MAX_SPEED_MPS
+    # how tables are recognised there.
+    index_cache: Path | None = setting(
+        None,
+        "nuScenes: folder of the cached table index and parsed maps, shared by every "
+        "build of a dataroot (waymo-e2e: of the shard index) "
+        "[default: $XDG_CACHE_HOME/nova-data, else ~/.cache/nova-data].",
+        cli=CliForm(path="folder"),
+    )
+    index_fingerprint: str = setting(
+        "quick",
+        "nuScenes: how the cache recognises unchanged tables: size, mtime and a hash of "
+        "each table's first and last MiB (quick), or a hash of every byte (full).",
+        choices=FINGERPRINTS,
+    )
+    # nova_data.sources.plausibility.
+    max_speed_mps: float = setting(
+        MAX_SPEED_MPS,
+        "Fastest ego step between two poses a source accepts; a faster one is a pose "
+        "glitch and fails its scene, naming the poses.",
+        low=0.1,
+        high=1000.0,
+    )
 
     def __post_init__(self) -> None:
-        check_declared(self)  # the fields' choices (SOURCES, OUTPUT_FORMATS, ...)
+        if self.source is None:
+            object.__setattr__(self, "source", "nuscenes" if self.root is not None else "town")
+        check_declared(self)  # the fields' choices and bounds (SOURCES, OUTPUT_FORMATS, ...)
         if self.source != "town" and self.root is None:
             raise ConfigError(f"source {self.source} needs --root (the dataset root)")
-        if not (isinstance(self.max_speed_mps, (int, float)) and 0 < self.max_speed_mps < 1e4):
-            raise ConfigError(f"max_speed_mps: {self.max_speed_mps!r} is not in (0, 10000) m/s")
         if self.camera is None:
             camera = "FRONT" if self.source in ("waymo", "waymo-e2e") else "CAM_FRONT"
             object.__setattr__(self, "camera", camera)

@@ -118,7 +118,8 @@ def check_config(config: Any, prefix: str = "") -> None:
 def check_declared(config: Any, prefix: str = "") -> None:
     """ConfigError naming ``prefix + field`` for the first field of the dataclass
     ``config`` whose value is outside what its declaration allows: ``choices`` or the
-    inclusive bounds ``low`` / ``high`` in the field's metadata (None values pass)."""
+    inclusive bounds ``low`` / ``high`` in the field's metadata
+    (:func:`nova_data.settings.setting`; each item of a tuple; None values pass)."""
     for f in dataclasses.fields(config):
         value = getattr(config, f.name)
         if value is None:
@@ -127,5 +128,10 @@ def check_declared(config: Any, prefix: str = "") -> None:
         choices, low, high = (f.metadata.get(k) for k in ("choices", "low", "high"))
         if choices is not None and value not in choices:
             raise ConfigError(f"{key}: {value!r} is not one of {list(choices)}")
-        if (low is not None and value < low) or (high is not None and value > high):
-            raise ConfigError(f"{key}: {value!r} is outside [{low}, {high or 'inf'}]")
+        if low is None and high is None:
+            continue
+        for item in value if isinstance(value, tuple) else (value,):
+            if isinstance(item, bool) or not isinstance(item, (int, float)):
+                raise ConfigError(f"{key}: {item!r} is not a number")
+            if (low is not None and item < low) or (high is not None and item > high):
+                raise ConfigError(f"{key}: {item!r} is outside [{low}, {high or 'inf'}]")

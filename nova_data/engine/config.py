@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from nova_data.config_check import check_declared
 from nova_data.errors import ConfigError
+from nova_data.settings import CliForm, setting
 
 __all__ = ["ENGINES", "EngineConfig"]
 
@@ -30,14 +32,27 @@ class EngineConfig:
         max_retries: times Ray reruns a task whose worker died.
     """
 
-    kind: str = "local"
-    address: str | None = None
-    cpus_per_task: float = 1.0
-    memory_mb: float = 1536.0
-    max_retries: int = 3
+    kind: str = setting(
+        "local",
+        "Run scene tasks in local worker processes or as Ray tasks (nova-data[ray]).",
+        choices=tuple(sorted(ENGINES)),
+        cli=CliForm(flag="--engine"),
+    )
+    address: str | None = setting(
+        None,
+        "Ray cluster to join (auto, HOST:PORT, ray://HOST:10001) [default: a private "
+        "local Ray instance with --workers CPUs].",
+    )
+    cpus_per_task: float = setting(1.0, "Ray: CPUs reserved per scene task.", low=0.0, cli=None)
+    memory_mb: float = setting(
+        1536.0,
+        "Ray: memory reserved per scene task.",
+        low=1.0,
+        cli=CliForm(flag="--task-memory-mb"),
+    )
+    max_retries: int = setting(3, "Ray: reruns of a scene task whose worker died.", low=0)
 
     def __post_init__(self) -> None:
-        if self.kind not in ENGINES:
-            raise ConfigError(f"engine: {self.kind!r} is not one of {sorted(ENGINES)}")
+        check_declared(self, "engine.")
         if self.address and self.kind != "ray":
             raise ConfigError("--address needs --engine ray")

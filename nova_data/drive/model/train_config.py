@@ -4,11 +4,11 @@
 sections of what it is: :class:`RunSettings`, :class:`OptimSettings`,
 :class:`LossSettings`, :class:`ModelSettings` and :class:`InitSettings`. A section's
 field carries its default, its help text and its bounds or choices
-(:func:`setting`); from that one declaration come the check of the value (here), the
-``nova-data train`` option of the same name (``cli/train_cmd.py``) and the recipe key
-``[section] name`` (``recipe.py``). Setting names are unique across sections, so a run's
-settings also read as one flat mapping (:meth:`TrainConfig.flat`, the ``train`` object
-of a run's ``config.json``, unchanged since runs were first written).
+(:func:`nova_data.settings.setting`); from that one declaration come the check of the
+value (here), the ``nova-data train`` option of the same name (``cli/train_cmd.py``) and
+the recipe key ``[section] name`` (``recipe.py``). Setting names are unique across
+sections, so a run's settings also read as one flat mapping (:meth:`TrainConfig.flat`,
+the ``train`` object of a run's ``config.json``, unchanged since runs were first written).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from nova_data.drive.model.config import (
 )
 from nova_data.errors import ConfigError
 from nova_data.features.goals import GOAL_MODES
+from nova_data.settings import CliForm, setting
 
 __all__ = [
     "SECTIONS",
@@ -39,24 +40,8 @@ __all__ = [
     "OptimSettings",
     "RunSettings",
     "TrainConfig",
-    "setting",
     "setting_fields",
 ]
-
-
-def setting(
-    default: Any,
-    help: str,
-    *,
-    choices: tuple[str, ...] | None = None,
-    low: float | None = None,
-    high: float | None = None,
-) -> Any:
-    """A section field: its default, help text (the CLI's), allowed ``choices`` or
-    inclusive bounds ``low`` / ``high`` (None: unbounded)."""
-    return field(
-        default=default, metadata={"help": help, "choices": choices, "low": low, "high": high}
-    )
 
 
 def _check_section(section: Any, name: str) -> None:
@@ -177,9 +162,10 @@ class ModelSettings(_Section):
 
 @dataclass(frozen=True)
 class InitSettings(_Section):
-    # setting() returns a dataclass field, whose default (None) is not shared state.
-    init: Path | None = setting(  # noqa: RUF009
-        None, "Start from this checkpoint's weights (e.g. fine-tune the top layers)."
+    init: Path | None = setting(
+        None,
+        "Start from this checkpoint's weights (e.g. fine-tune the top layers).",
+        cli=CliForm(path="file"),
     )
     train_added_only: bool = setting(
         False,

@@ -1,0 +1,151 @@
+"""Click options made from declared settings (:mod:`nova_data.settings`).
+
+A config dataclass's fields declare their default, help, choices or bounds and command-line
+form once; :func:`declared_options` turns every field of such a config (and of its
+:func:`~nova_data.settings.section` fields) into an option, and :func:`config_values`
+turns the parsed options back into the config's keyword arguments. ``build-shards`` is
+made this way from BuildConfig, ``train`` from the training settings (option_for).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from collections.abc import Callable, Iterator
+from dataclasses import MISSING
+from pathlib import Path
+from typing import Any
+
+import click
+from nova_data_cli.params import FiniteFloat, FiniteFloatRange, NonEmptyPath, NonEmptyText
+
+from nova_data.settings import FIELD_DEFAULT, CliForm
+
+__all__ = ["config_values", "declared_options", "option_for"]
+
+_PATHS = {
+    "dir": {"exists": True, "file_okay": False},
+    "file": {"exists": True, "dir_okay": False},
+    "folder": {"file_okay": False},
+}
+
+
+def _kind(hint: Any) -> Any:
+    """The type a ``X | None`` hint holds (X), else the hint."""
+    if typing.get_origin(hint) not in (typing.Union, types.UnionType):
+        return hint
+    return next(a for a in typing.get_args(hint) if a is not type(None))
+
+
+def _scalar_type(kind: Any, meta: dict, form: CliForm):
+    """The click type of one value of type ``kind`` with ``meta``'s choices or bounds."""
+    low, high = meta.get("low"), meta.get("high")
+    if meta.get("choices") is not None:
+        choices = meta["choices"]
+        return click.Choice([c.replace("_", "-") for c in choices] if form.hyphens else choices)
+    if form.path is not None:
+        return NonEmptyPath(path_type=Path, **_PATHS[form.path])
+    if kind is int:
+        return click.INT if low is None and high is None else click.IntRange(min=low, max=high)
+    if kind is float:
+        return FiniteFloat if low is None and high is None else FiniteFloatRange(low, high)
+    if kind is bool:
+        return click.BOOL
+    return NonEmptyText
+
+
+def option_for(dest: str, field: dataclasses.Field, hint: Any) -> Callable:
+    """The click option of the setting ``field`` (type ``hint``), whose value the command
+    receives as ``dest``."""
+    meta = field.metadata
+    form: CliForm = meta["cli"]
+    flag = form.flag or "--" + field.name.replace("_", "-")
+    default = form.default
+    if default is FIELD_DEFAULT:
+        default = None if field.default is MISSING else field.default
+    elif callable(default):
+        default = default()
+    if form.hyphens and isinstance(default, str):
+        default = default.replace("_", "-")
+    kind = _kind(hint)
+    if kind is bool:
+        return click.option(flag, dest, is_flag=True, default=default, help=meta["help"])
+    nargs = 1
+    if typing.get_origin(kind) is tuple and form.parse is None:
+        items = typing.get_args(kind)
+        nargs, kind = len(items), items[0]
+    shown = form.default_text or (default is not None and default != ())
+    return click.option(
+        flag,
+        dest,
+        type=_scalar_type(kind, meta, form),
+        nargs=nargs,
+        default=default,
+        required=form.required,
+        show_default=shown,
+        help=meta["help"] or None,
+    )
+
+
+def _declared(cls: type) -> Iterator[tuple[tuple[str, ...], dataclasses.Field, Any]]:
+    """(path of field names, field, hint) of every command-line setting of ``cls`` and of
+    its sections, in declaration order."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("section"):
+            for path, inner, hint in _declared(hints[f.name]):
+                yield (f.name, *path), inner, hint
+        elif f.metadata.get("cli") is not None:
+            yield (f.name,), f, hints[f.name]
+
+
+def _dest(path: tuple[str, ...], field: dataclasses.Field) -> str:
+    """The name a command receives a setting's value as: its flag's, without the dashes."""
+    form: CliForm = field.metadata["cli"]
+    return form.flag[2:].replace("-", "_") if form.flag else path[-1]
+
+
+def declared_options(cls: type) -> Callable:
+    """A decorator adding one option per command-line setting of the config ``cls``."""
+    declared = list(_declared(cls))
+    dests = [_dest(path, f) for path, f, _ in declared]
+    if len(set(dests)) != len(dests):
+        raise TypeError(f"{cls.__name__}: two settings share an option name ({dests})")
+
+    def add(command: Callable) -> Callable:
+        for (_, f, hint), dest in reversed(list(zip(declared, dests))):
+            command = option_for(dest, f, hint)(command)
+        return command
+
+    return add
+
+
+def _value(field: dataclasses.Field, value: Any) -> Any:
+    """A parsed option's value as the field holds it."""
+    form: CliForm = field.metadata["cli"]
+    if form.hyphens:
+        value = value.replace("-", "_")
+    if form.parse is not None:
+        return form.parse(value)
+    return tuple(value) if isinstance(value, list) else value
+
+
+def config_values(cls: type, options: dict[str, Any]) -> dict[str, Any]:
+    """Keyword arguments for ``cls(...)`` from the command's ``options`` (by dest), each
+    section's made in turn; an option left at None is not passed (the field's default)."""
+    values: dict[str, Any] = {}
+    sections: dict[str, dict[str, Any]] = {}
+    for path, f, _ in _declared(cls):
+        value = options[_dest(path, f)]
+        if value is None:
+            continue
+        value = _value(f, value)
+        if len(path) == 1:
+            values[path[0]] = value
+        else:  # one level of sections (BuildConfig.engine)
+            sections.setdefault(path[0], {})[path[1]] = value
+    hints = typing.get_type_hints(cls)
+    for name, inner in sections.items():
+        values[name] = hints[name](**inner)
+    return values

@@ -1,0 +1,82 @@
+"""Settings declared once, on the frozen config dataclass that holds them.
+
+:func:`setting` makes a dataclass field that carries, beside its default, what the rest of
+the project needs to know about it: its help text, its allowed ``choices`` or inclusive
+bounds ``low`` / ``high`` (checked by :func:`nova_data.config_check.check_declared` when
+the config is made) and how a command offers it (:class:`CliForm`). From that one
+declaration come the check, the command-line option (``cli/declared.py`` builds the
+click options of ``build-shards`` and ``train`` from it) and, for training settings, the
+recipe key. :func:`section` marks a nested config whose own settings are offered as
+options of the same command (BuildConfig's ``engine``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import MISSING, dataclass
+from typing import Any
+
+__all__ = ["FIELD_DEFAULT", "CliForm", "section", "setting"]
+
+
+class _FieldDefault:
+    """CliForm.default's marker: the option's default is the field's."""
+
+    def __repr__(self) -> str:
+        return "FIELD_DEFAULT"
+
+
+FIELD_DEFAULT = _FieldDefault()
+
+
+@dataclass(frozen=True)
+class CliForm:
+    """How a setting is offered on the command line.
+
+    Attributes:
+        flag: the option's name; None: ``--`` and the field's name, ``_`` written ``-``.
+        default: the option's default where it is not the field's (a callable is called
+            when the command is built, e.g. the CPU count); FIELD_DEFAULT: the field's.
+        default_text: what ``--help`` shows as the default; None: the default itself
+            (nothing for None).
+        path: what a path option names: ``"dir"`` (an existing folder), ``"file"`` (an
+            existing file) or ``"folder"`` (a folder, made when missing).
+        parse: turns the option's value (a str, a Path or a tuple) into the field's; None:
+            taken as it is. An option left at None is not passed (the field's default).
+        hyphens: the choices are written with ``-`` for ``_`` on the command line.
+        required: the command refuses to run without it.
+    """
+
+    flag: str | None = None
+    default: Any = FIELD_DEFAULT
+    default_text: str | None = None
+    path: str | None = None
+    parse: Callable[[Any], Any] | None = None
+    hyphens: bool = False
+    required: bool = False
+
+
+def setting(
+    default: Any = MISSING,
+    help: str = "",
+    *,
+    default_factory: Callable[[], Any] | Any = MISSING,
+    choices: tuple[str, ...] | None = None,
+    low: float | None = None,
+    high: float | None = None,
+    cli: CliForm | None = CliForm(),  # frozen: one shared instance is safe
+) -> Any:
+    """A config field: its ``default`` (or ``default_factory``), ``help`` text, allowed
+    ``choices`` or inclusive bounds ``low`` / ``high`` (None: unbounded; a tuple's items
+    are each checked) and its command-line form (None: not an option)."""
+    metadata = {"help": help, "choices": choices, "low": low, "high": high, "cli": cli}
+    if default_factory is not MISSING:
+        return dataclasses.field(default_factory=default_factory, metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def section(factory: Callable[[], Any]) -> Any:
+    """A nested config field (made by ``factory`` by default) whose settings are offered
+    as options of the command that offers its holder's."""
+    return dataclasses.field(default_factory=factory, metadata={"section": True})

@@ -1,0 +1,176 @@
+"""Command-line options made from declared settings (cli/declared.py, nova_data/settings.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+import pytest
+from click.testing import CliRunner
+from nova_data_cli.declared import config_values, declared_options
+from nova_data_cli.main import cli
+
+from nova_data.build import BuildConfig, scene_list
+from nova_data.config_check import check_declared
+from nova_data.engine import EngineConfig
+from nova_data.errors import ConfigError
+from nova_data.settings import CliForm, section, setting
+
+
+def _probe(command: click.Command, args: list[str]) -> BuildConfig:
+    """The BuildConfig build-shards makes of ``args`` (the build itself not run)."""
+    seen = []
+
+    def capture(cfg):
+        seen.append(cfg)
+        raise SystemExit(0)
+
+    import nova_data_cli.build_cmd as build_cmd
+
+    original = build_cmd._build_with_progress
+    build_cmd._build_with_progress = capture
+    try:
+        result = CliRunner().invoke(command, args)
+    finally:
+        build_cmd._build_with_progress = original
+    assert result.exit_code == 0, result.output
+    return seen[0]
+
+
+def test_every_build_shards_option_is_a_declared_setting_and_back():
+    """build-shards offers exactly the fields of BuildConfig and EngineConfig that declare
+    a command-line form, each with the declaration's help text."""
+    command = cli.get_command(None, "build-shards")
+    options = {p.name: p for p in command.params if p.name != "help"}
+    declared = {}
+    for cls, skip in ((BuildConfig, {"engine"}), (EngineConfig, set())):
+        for f in dataclasses.fields(cls):
+            form = f.metadata.get("cli")
+            if f.name in skip or form is None:
+                continue
+            dest = form.flag[2:].replace("-", "_") if form.flag else f.name
+            declared[dest] = f
+    assert set(options) == set(declared)
+    for dest, f in declared.items():
+        assert options[dest].help == (f.metadata["help"] or None), dest
+    # Not offered: how Parquet row groups and Ray's CPUs per task are sized.
+    assert "row_group_size" not in options and "cpus_per_task" not in options
+
+
+def test_the_command_line_forms_become_the_fields_values(tmp_path):
+    command = cli.get_command(None, "build-shards")
+    names = tmp_path / "scenes.txt"
+    names.write_text("scene-0001\n\nscene-0002\n")
+    record = tmp_path / "record.toml"
+    record.write_text("[record]\nimage_size = [128, 128]\n[depth]\ngrid = 8\n")
+    cfg = _probe(
+        command,
+        [
+            *("--out", str(tmp_path / "o"), "--scenes", str(names), "--config", str(record)),
+            *("--town-three-way", "traffic-light", "--town-grid", "4", "5", "--seed", "7"),
+            *("--town-duration", "3", "--engine", "local", "--task-memory-mb", "64"),
+        ],
+    )
+    assert cfg.source == "town" and cfg.scenes == ("scene-0001", "scene-0002")
+    assert cfg.record.image_size == (128, 128) and cfg.record.depth.grid == 8
+    assert cfg.town_three_way == "traffic_light" and cfg.town_grid == (4, 5)
+    assert (cfg.town_seed, cfg.town_duration_s) == (7, 3.0)
+    assert cfg.engine == EngineConfig(kind="local", memory_mb=64.0)
+    assert cfg.workers == (os.cpu_count() or 1)  # the CLI's own default
+    root = ["--root", str(tmp_path), "--scenes", "a,b,,c"]
+    listed = _probe(command, ["--out", str(tmp_path / "o"), *root])
+    assert listed.source == "nuscenes" and listed.scenes == ("a", "b", "c")
+
+
+def test_defaults_left_alone_give_the_library_config(tmp_path):
+    """Options not given are the fields' defaults, so the command's config hash is the
+    library's (only the worker count, which no output depends on, differs)."""
+    cfg = _probe(cli.get_command(None, "build-shards"), ["--out", str(tmp_path)])
+    library = BuildConfig(out=str(tmp_path), workers=cfg.workers)
+    assert cfg == library and cfg.config_hash == library.config_hash
+
+
+def test_a_bad_record_toml_is_an_error_naming_the_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[depth]\nnope = 1\n")
+    result = CliRunner().invoke(
+        cli, ["build-shards", "--out", str(tmp_path / "o"), "--config", str(bad)]
+    )
+    assert result.exit_code == 1
+    assert f"{bad}: [depth] has unknown keys ['nope']" in result.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_bounds_are_checked_in_the_library_and_offered_by_the_option(tmp_path):
+    with pytest.raises(ConfigError, match=r"town_grid: 1 is outside \[2, inf\]"):
+        BuildConfig(out=tmp_path, town_grid=(3, 1))
+    with pytest.raises(ConfigError, match=r"town_drift_m: 2.5 is outside \[0.0, 2.0\]"):
+        BuildConfig(out=tmp_path, town_drift_m=2.5)
+    with pytest.raises(ConfigError, match="max_speed_mps: 'fast' is not a number"):
+        BuildConfig(out=tmp_path, max_speed_mps="fast")
+    with pytest.raises(ConfigError, match=r"engine.max_retries: -1 is outside"):
+        EngineConfig(max_retries=-1)
+    result = CliRunner().invoke(
+        cli, ["build-shards", "--out", str(tmp_path), "--town-grid", "1", "3"]
+    )
+    assert result.exit_code == 2 and "1 is not in the range x>=2" in result.output
+
+
+def test_scene_list_reads_a_file_or_commas(tmp_path):
+    assert scene_list("a,b") == ("a", "b")
+    assert scene_list(",") is None
+    listed = tmp_path / "s.txt"
+    listed.write_text(" x \ny\n")
+    assert scene_list(str(listed)) == ("x", "y")
+
+
+@dataclass(frozen=True)
+class _Inner:
+    level: int = setting(1, "A level.", low=0)
+
+
+@dataclass(frozen=True)
+class _Outer:
+    path: Path | None = setting(None, "A file.", cli=CliForm(path="file"))
+    mode: str = setting(
+        "one_way", "A mode.", choices=("one_way", "two_way"), cli=CliForm(hyphens=True)
+    )
+    hidden: int = setting(3, "Not on the command line.", cli=None)
+    inner: _Inner = section(_Inner)
+
+    def __post_init__(self) -> None:
+        check_declared(self)
+
+
+def test_a_made_up_config_round_trips_through_its_options(tmp_path):
+    seen = []
+
+    @click.command()
+    @declared_options(_Outer)
+    def command(**options):
+        seen.append(_Outer(**config_values(_Outer, options)))
+
+    given = tmp_path / "f"
+    given.write_text("")
+    result = CliRunner().invoke(
+        command, ["--path", str(given), "--mode", "two-way", "--level", "4"]
+    )
+    assert result.exit_code == 0, result.output
+    assert seen == [_Outer(path=given, mode="two_way", inner=_Inner(level=4))]
+    result = CliRunner().invoke(command, ["--help"])
+    assert "[one-way|two-way]" in result.output and "--hidden" not in result.output
+    missing = CliRunner().invoke(command, ["--path", str(tmp_path / "absent")])
+    assert missing.exit_code == 2 and "does not exist" in missing.output
+
+
+def test_two_settings_may_not_share_an_option():
+    @dataclass(frozen=True)
+    class Clash:
+        seed: int = setting(0, "One.")
+        town_seed: int = setting(0, "Two.", cli=CliForm(flag="--seed"))
+
+    with pytest.raises(TypeError, match="share an option name"):
+        declared_options(Clash)
