@@ -12,8 +12,8 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from nova_data.drive.model.config import LIGHT_CLASSES
+from nova_data.drive.model.heads import light_loss
 from nova_data.drive.model.light_labels import LightLabels, inverse_sqrt_class_weights
-from nova_data.drive.model.losses import light_loss
 from nova_data.errors import ConfigError
 from nova_data.town.config import TownConfig
 from nova_data.town.export.nuscenes_export import BASE_TIMESTAMP_US, SCENE_SPACING_US, scene_time_s

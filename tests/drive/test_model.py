@@ -593,7 +593,7 @@ def test_a_run_folder_is_scored_without_its_training_shards(built_dataset, tmp_p
 
 
 def test_future_loss_is_zero_on_the_path_and_skips_steps_past_the_log():
-    from nova_data.drive.model.losses import future_loss
+    from nova_data.drive.model.heads import future_loss
 
     future = torch.zeros(1, 4, 3)
     future[0, :, 0] = torch.tensor([2.0, 4.0, 6.0, 8.0])  # straight ahead at 4 m/s

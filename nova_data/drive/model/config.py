@@ -81,13 +81,13 @@ class ModelConfig:
     # past step below EGO_STOPPED_MPS); before that the stop looks like driving to it.
     ego_min_stop_steps: int = 1
     # A head that predicts the expert's future path (future_xyyaw's x, y) from the <act>
-    # token, trained as an auxiliary loss (losses.future_loss); future_steps: its length.
+    # token, trained as an auxiliary loss (heads.future_loss); future_steps: its length.
     future_head: bool = False
     future_steps: int = 8
     # Max-pooled conv features of the camera added to the <act> token (colour_pool.py).
     colour_pool: bool = False
     # A head that classifies the light ahead (light_labels.LIGHT_CLASSES), trained as an
-    # auxiliary loss (losses.light_loss) on the town's light states. light_from: what it
+    # auxiliary loss (heads.light_loss) on the town's light states. light_from: what it
     # reads, "act" (a linear layer on <act>) or "camera" (light_reader.py: the camera
     # alone, apart from the policy).
     light_head: bool = False

@@ -3,7 +3,7 @@
 What the label is: the state of the light the ego drives towards at the record's time,
 one of LIGHT_CLASSES (``none`` when no signalled stop line lies within 45 m ahead;
 town/signals.LightsAhead says which line counts). The model's light head predicts it
-from the <act> token (losses.light_loss), an auxiliary target that makes the token carry
+from the <act> token (heads.light_loss), an auxiliary target that makes the token carry
 the colour the action has to depend on.
 
 Where it comes from: the records' ``light_ahead`` column (record contract v4), which the

@@ -5,19 +5,8 @@ predicted action between consecutive frames) + 0.05 x collision (occupancy under
 rolled-out footprint); the rationale cross-entropy (our addition: the paper decodes a
 rationale but gives no weight) defaults to 0.01, small enough not to crowd out the action.
 
-``future`` (0 by default; ``nova-data train --future-loss W``) weighs an auxiliary loss on
-the model's future head (:func:`future_loss`): the expert's path over the record's future
-steps (4 s in the town's records). The action is one speed 0.5 s ahead, and at 25 m from a
-light it is nearly the same whether the light is red or green; the path 4 s ahead is not
-(it stops at the line, or crosses the junction), so that loss rewards the encoders for
-what decides the stop well before the next step's speed shows it (its effect in the town:
-docs/experiments/scoring-studies.md, "The expert's 4 s path as a second target").
-
-``light`` (0 by default; ``nova-data train --light-loss W``) weighs the cross-entropy of
-the model's light head against the town's light state ahead (:func:`light_loss`,
-model/light_labels.py). Every other target leaves the colour for the model to discover
-from the few frames in which it decides the speed; this one names it in every frame near
-a light, so that the <act> token the action head reads carries it.
+Each auxiliary head (heads.py: the expert's future path, the light ahead) adds its own
+loss, weighted by its training setting (0 by default: no head, no loss).
 
 ``action_scale`` (2,) standardises the action MSE per dimension (training divides by the
 training set's standard deviations): raw speed_norm varies ~3x more than steering in
@@ -41,18 +30,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 
-from nova_data.drive.model.config import FUTURE_UNIT_M, SPEED_SPACES, SPEED_TARGETS
+from nova_data.drive.model.config import SPEED_SPACES, SPEED_TARGETS
+from nova_data.drive.model.heads import AUX_HEADS
 from nova_data.drive.model.safety import collision_penalty
 
 __all__ = [
     "LossWeights",
     "coded_actions",
-    "future_loss",
-    "light_loss",
     "smoothness_loss",
     "speed_code",
     "target_actions",
@@ -70,6 +59,7 @@ class LossWeights:
     smoothness: float = 0.1
     collision: float = 0.05
     rationale: float = 0.01
+    # One weight per auxiliary head (heads.AUX_HEADS), named as the head.
     future: float = 0.0
     light: float = 0.0
 
@@ -77,30 +67,6 @@ class LossWeights:
 def smoothness_loss(action: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
     """Mean squared change between consecutive frames' predicted actions (B, 2)."""
     return ((action - prev_action) ** 2).sum(1).mean()
-
-
-def future_loss(
-    pred: torch.Tensor, future: torch.Tensor, future_valid: torch.Tensor
-) -> torch.Tensor:
-    """Smooth-L1 (quadratic below 1 m) between the predicted path ``pred`` (B, T, 2) m and
-    the expert's ``future`` (B, T, 3) m / rad (x, y used), ego frame, in units of
-    FUTURE_UNIT_M, averaged over the steps with ``future_valid`` (B, T) (steps past the end
-    of the log carry no target); 0 when a batch has none."""
-    target = future[..., :2].to(pred.dtype) / FUTURE_UNIT_M
-    err = F.smooth_l1_loss(pred / FUTURE_UNIT_M, target, reduction="none", beta=1.0 / FUTURE_UNIT_M)
-    mask = future_valid.to(pred.dtype)[..., None]
-    return (err * mask).sum() / (2.0 * mask.sum()).clamp_min(1.0)
-
-
-def light_loss(
-    logits: torch.Tensor, labels: torch.Tensor, class_weight: torch.Tensor | None = None
-) -> torch.Tensor:
-    """Cross-entropy of the light head's ``logits`` (B, C) against ``labels`` (B,) int64
-    (indices into LIGHT_CLASSES), each class weighted by ``class_weight`` (C,) when given
-    (training passes the inverse square root of the classes' frequencies: most frames have
-    no light ahead)."""
-    weight = None if class_weight is None else class_weight.to(logits.device, logits.dtype)
-    return F.cross_entropy(logits.float(), labels.to(logits.device), weight=weight)
 
 
 def speed_code(speed_norm: torch.Tensor, space: str) -> torch.Tensor:
@@ -157,13 +123,14 @@ def total_loss(
     action_scale: torch.Tensor | None = None,
     sample_weight: torch.Tensor | None = None,
     speed_space: str = "linear",
-    light_weight: torch.Tensor | None = None,
+    head_inputs: dict[str, Any] | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """The weighted sum and its parts (floats, for logging); ``action`` is the MSE of the
     actions (steer rad, :func:`speed_code` of speed_norm in ``speed_space``) divided by
     ``action_scale`` when given (the scale is then of the coded actions), each frame's
-    error times its ``sample_weight`` (B,) when given (model/balance.py). ``light`` needs
-    the batch's ``light`` labels; ``light_weight``: :func:`light_loss`'s class weights."""
+    error times its ``sample_weight`` (B,) when given (model/balance.py). Each auxiliary
+    head with a weight and an output adds its loss (heads.AUX_HEADS; the batch has the
+    keys it ``needs``), given ``head_inputs[name]`` (the light classes' weights) when set."""
     action = out["action"]
     pred = coded_actions(action, speed_space)
     target = coded_actions(batch["action"], speed_space)
@@ -185,9 +152,9 @@ def total_loss(
         parts["rationale"] = F.cross_entropy(
             logits.flatten(0, 1), batch["rationale_ids"].flatten(), ignore_index=0
         )
-    if weights.future and "future" in out:
-        parts["future"] = future_loss(out["future"], batch["future"], batch["future_valid"])
-    if weights.light and "light_logits" in out:
-        parts["light"] = light_loss(out["light_logits"], batch["light"], light_weight)
+    for head in AUX_HEADS.values():
+        if getattr(weights, head.name) and head.output in out:
+            fixed = (head_inputs or {}).get(head.name)
+            parts[head.name] = head.loss(out[head.output], batch, fixed)
     total = sum(getattr(weights, k) * v for k, v in parts.items())
     return total, {k: float(v.detach()) for k, v in parts.items()}

@@ -1,15 +1,13 @@
 """NovaDrive: goal-conditioned two-stage cross-attention fusion over camera, depth, map.
 
 forward(batch) -> {"action": (B, 2) steer rad / speed_norm, "rationale_logits":
-(B, k_r, V_r)}, and with ``cfg.future_head`` "future": (B, T, 2) m, the predicted path's
-(x, y) in the ego frame at each future step (from the <act> token). Tokens: goal (k),
+(B, k_r, V_r)}, and the output of each auxiliary head the config turns on (heads.py:
+with ``cfg.future_head`` "future": (B, T, 2) m, the predicted path; with
+``cfg.light_head`` "light_logits": (B, 4), the light ahead). Tokens: goal (k),
 vision (256), depth (256), map (64), [ego], <act>, <reason>; the ego-history token
 (past_speed (B, P) m/s) only with ``cfg.ego_history``;
 with ``cfg.goal_skip`` an MLP of the goal values is added to the action (GoalSkip);
-with ``cfg.colour_pool`` max-pooled conv features of the camera are added to <act>;
-with ``cfg.light_head`` "light_logits": (B, 4), the light ahead (none, green, yellow, red:
-light_labels.LIGHT_CLASSES) read from <act>, or with ``cfg.light_from == "camera"`` from the
-camera alone (light_reader.py).
+with ``cfg.colour_pool`` max-pooled conv features of the camera are added to <act>.
 Stage 1: goal queries attend over [vision; map]; stage 2: the refined goals attend over
 [vision; depth]. The backbone runs over [goal; vision; depth; map; <act>; <reason>].
 """
@@ -20,7 +18,7 @@ import torch
 from torch import nn
 
 from nova_data.drive.model.colour_pool import ColourPool
-from nova_data.drive.model.config import FUTURE_UNIT_M, LIGHT_CLASSES, ModelConfig
+from nova_data.drive.model.config import ModelConfig
 from nova_data.drive.model.encoders import (
     DepthTokens,
     EgoHistory,
@@ -30,7 +28,7 @@ from nova_data.drive.model.encoders import (
     ViTEncoder,
     _layer,
 )
-from nova_data.drive.model.light_reader import LightReader
+from nova_data.drive.model.heads import AUX_HEADS
 
 __all__ = ["NovaDrive"]
 
@@ -59,17 +57,10 @@ class NovaDrive(nn.Module):
         self.goal_skip = GoalSkip(cfg) if cfg.goal_skip and cfg.use_goal else None
         self.rationale_head = nn.Linear(d, cfg.rationale_k * cfg.rationale_vocab)
         self.colour_pool = ColourPool(cfg) if cfg.colour_pool else None
-        self.future_head = (
-            nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, 2 * cfg.future_steps))
-            if cfg.future_head
-            else None
-        )
-        # On <act>: linear, so that what it is trained to tell apart is there in <act>
-        # itself, for the action head to use. From the camera: apart from the policy.
-        self.light_head = None
-        if cfg.light_head:
-            camera = cfg.light_from == "camera"
-            self.light_head = LightReader() if camera else nn.Linear(d, len(LIGHT_CLASSES))
+        # The auxiliary heads (heads.py) whose ModelConfig flag is on, as <name>_head.
+        for head in AUX_HEADS.values():
+            on = getattr(cfg, f"{head.name}_head")
+            setattr(self, f"{head.name}_head", head.build(cfg) if on else None)
         self.freeze_lower_layers()
 
     def freeze_lower_layers(self) -> None:
@@ -124,10 +115,8 @@ class NovaDrive(nn.Module):
         if self.goal_skip is not None:
             action = action + self.goal_skip(batch["goal_ids"])
         out = {"action": action, "rationale_logits": logits}
-        if self.light_head is not None:
-            camera = cfg.light_from == "camera"
-            out["light_logits"] = self.light_head(batch["image"] if camera else act)
-        if self.future_head is not None:
-            path = self.future_head(act).view(B, cfg.future_steps, 2)
-            out["future"] = path * FUTURE_UNIT_M
+        for head in AUX_HEADS.values():
+            module = getattr(self, f"{head.name}_head")
+            if module is not None:
+                out[head.output] = head.run(module, cfg, act, batch)
         return out

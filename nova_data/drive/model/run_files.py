@@ -19,6 +19,7 @@ from typing import IO
 
 import torch
 
+from nova_data.drive.model.heads import AUX_HEADS
 from nova_data.errors import ConfigError
 
 __all__ = [
@@ -113,13 +114,14 @@ def load_weights(model: torch.nn.Module, state: dict, path: Path, strict: bool =
         raise ConfigError(f"{path}: its weights do not fit this model: {exc}") from None
 
 
-# Parts a run may add to the weights it starts from (--init); they start fresh.
-ADDABLE_PARTS = ("future_head.", "colour_pool.", "light_head.")
+# Parts a run may add to the weights it starts from (--init); they start fresh: the
+# colour pool and every auxiliary head (heads.py).
+ADDABLE_PARTS = ("colour_pool.", *(f"{name}_head." for name in AUX_HEADS))
 
 
 def load_init_weights(model: torch.nn.Module, path: Path, device) -> set[str]:
-    """Start from another run's weights. A part this run adds (the future head, the colour
-    pool, the light head) starts fresh; any other difference in the parameters is an error
+    """Start from another run's weights. A part this run adds (the colour pool, an
+    auxiliary head) starts fresh; any other difference in the parameters is an error
     that names the checkpoint. Returns the names of the fresh parameters."""
     state = read_checkpoint(path, device)["model"]
     missing, unexpected = load_weights(model, state, path, strict=False)

@@ -24,14 +24,9 @@ from torch.utils.data import DataLoader, Sampler
 from nova_data.dataset import ShardDataset, collate, remote_cache, to_tensors
 from nova_data.drive.model.balance import StartBalance, SteerBalance
 from nova_data.drive.model.config import LIGHT_CLASSES, PRESETS, ModelConfig, apply_ablation
+from nova_data.drive.model.heads import AUX_HEADS, light_loss
 from nova_data.drive.model.light_labels import FolderTagged, LightLabels, inverse_sqrt_class_weights
-from nova_data.drive.model.losses import (
-    LossWeights,
-    coded_actions,
-    light_loss,
-    target_actions,
-    total_loss,
-)
+from nova_data.drive.model.losses import LossWeights, coded_actions, target_actions, total_loss
 from nova_data.drive.model.novadrive import NovaDrive
 from nova_data.drive.model.run_files import (
     load_init_weights,
@@ -88,14 +83,14 @@ def model_config_for(
     ego_history: bool = False,
     ego_min_stop_steps: int = 1,
     goal_skip: bool = False,
-    future_head: bool = False,
     colour_pool: bool = False,
-    light_head: bool = False,
+    heads: tuple[str, ...] = (),
     light_from: str = "act",
     goal_mode: str | None = None,
 ) -> ModelConfig:
-    """The preset sized to the shards' dimensions (from their manifest), its goal
-    vocabulary that of ``goal_mode``'s built-in tokenizer (None: the shards' mode)."""
+    """The preset sized to the shards' dimensions (from their manifest), with the
+    auxiliary ``heads`` (names in heads.AUX_HEADS), its goal vocabulary that of
+    ``goal_mode``'s built-in tokenizer (None: the shards' mode)."""
     dims = manifest.dims
     mode = goal_mode or shards_goal_mode(manifest)
     if manifest.normalisation is None:
@@ -117,9 +112,8 @@ def model_config_for(
         past_steps=dims.get("past_steps", PRESETS[preset].past_steps),
         ego_min_stop_steps=ego_min_stop_steps,
         goal_skip=goal_skip,
-        future_head=future_head,
         colour_pool=colour_pool,
-        light_head=light_head,
+        **{f"{name}_head": name in heads for name in AUX_HEADS},
         light_from=light_from,
         future_steps=dims.get("future_steps", PRESETS[preset].future_steps),
     )
@@ -214,7 +208,8 @@ def load_data(cfg: TrainConfig) -> TrainData:
 
 
 def build_model_config(cfg: TrainConfig, data: TrainData) -> ModelConfig:
-    """The model of ``cfg`` sized to ``data``'s shards; its heads from the loss weights."""
+    """The model of ``cfg`` sized to ``data``'s shards, with each auxiliary head whose loss
+    weight (``LossSettings.<name>_loss``) is above 0."""
     m = cfg.model
     return model_config_for(
         cfg.run.preset,
@@ -223,9 +218,8 @@ def build_model_config(cfg: TrainConfig, data: TrainData) -> ModelConfig:
         ego_history=m.ego_history,
         ego_min_stop_steps=m.ego_min_stop_steps,
         goal_skip=m.goal_skip,
-        future_head=cfg.loss.future_loss > 0,
         colour_pool=m.colour_pool,
-        light_head=cfg.loss.light_loss > 0,
+        heads=tuple(name for name in AUX_HEADS if getattr(cfg.loss, f"{name}_loss") > 0),
         light_from=m.light_from,
         goal_mode=data.goal_mode,
     )
@@ -246,8 +240,7 @@ class LossSetup:
         self.step_s = data.manifest.future_step_s
         self.weights = LossWeights(
             smoothness=0.0 if cfg.model.ablation == "no-smoothness" else 0.1,
-            future=cfg.loss.future_loss,
-            light=cfg.loss.light_loss,
+            **{name: getattr(cfg.loss, f"{name}_loss") for name in AUX_HEADS},
         )
         # The constant baseline predicts the mean training target; read just those columns.
         cols = ShardDataset(
@@ -335,7 +328,7 @@ class LossSetup:
             action_scale=self.action_scale,
             sample_weight=self.sample_weight(cur),
             speed_space=self.cfg.loss.speed_loss,
-            light_weight=self.light_weight,
+            head_inputs={"light": self.light_weight},
         )
 
     def validate(self, model: NovaDrive, loader: DataLoader, device) -> dict[str, float]:
@@ -348,7 +341,7 @@ class LossSetup:
             self.action_scale,
             self.cfg.loss.speed_loss,
             self.prepare,
-            self.light_weight,
+            {"light": self.light_weight},
         )
 
 

@@ -4,6 +4,7 @@ baseline, and the light head's accuracy per class (``nova-data train --val-every
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import torch
 
@@ -28,13 +29,13 @@ def evaluate(
     action_scale: torch.Tensor | None = None,
     speed_space: str = "linear",
     retarget: Callable[[dict], dict] | None = None,
-    light_weight: torch.Tensor | None = None,
+    head_inputs: dict[str, Any] | None = None,
 ) -> dict[str, float]:
     """Validation loss parts, the model's raw action MSE (``action_mse``: steer rad and
     speed_norm, unscaled; also ``steer_mse`` and ``speed_norm_mse``) and the constant
     baseline's (``baseline_action``, ``baseline_steer_mse``, ``baseline_speed_norm_mse``),
     all against the trained target (``retarget`` of the batch: TrainConfig.speed_target,
-    and the light labels).
+    and the light labels); ``head_inputs``: as losses.total_loss takes them.
     With a light head and labels: ``light_acc`` over all frames, and the share of each
     class's frames it names right (``light_recall_<class>``; none for a class with none)."""
     model.eval()
@@ -57,7 +58,7 @@ def evaluate(
                 wheelbase_m=model.cfg.wheelbase_m,
                 action_scale=action_scale,
                 speed_space=speed_space,
-                light_weight=light_weight,
+                head_inputs=head_inputs,
             )
             b = cur["action"].shape[0]
             if "light_logits" in out and "light" in cur:
