@@ -4,7 +4,8 @@ A config dataclass's fields declare their default, help, choices or bounds and c
 form once; :func:`declared_options` turns every field of such a config (and of its
 :func:`~nova_data.settings.section` fields) into an option, and :func:`config_values`
 turns the parsed options back into the config's keyword arguments. ``build-shards`` is
-made this way from BuildConfig, ``train`` from the training settings (option_for).
+made this way from BuildConfig, ``synth``'s town options from TownConfig, ``train`` from
+the training settings (option_for).
 """
 
 from __future__ import annotations

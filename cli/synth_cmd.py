@@ -7,10 +7,11 @@ import sys
 from pathlib import Path
 
 import click
+from nova_data_cli.declared import config_values, declared_options
 from nova_data_cli.params import FiniteFloatRange, NonEmptyPath
 
 from nova_data.errors import NovaDataError
-from nova_data.town.config import CAMERA_SETS, LOCATIONS, TownConfig
+from nova_data.town.config import TownConfig
 from nova_data.town.export.synth import FORMATS, synthesize
 
 
@@ -51,60 +52,11 @@ def _size(text: str) -> tuple[int, int]:
     show_default=True,
     help="Town and traffic seed: same seed and options, same bytes.",
 )
-@click.option(
-    "--duration",
-    type=FiniteFloatRange(min=1.0),
-    default=20.0,
-    show_default=True,
-    help="Seconds per scene.",
-)
-@click.option(
-    "--location",
-    type=click.Choice(sorted(LOCATIONS)),
-    default="boston-seaport",
-    show_default=True,
-    help="nuScenes location (calibration, traffic side, map name).",
-)
-@click.option(
-    "--vehicles",
-    type=click.IntRange(min=0),
-    default=10,
-    show_default=True,
-    help="Moving vehicles besides the ego.",
-)
-@click.option(
-    "--pedestrians",
-    type=click.IntRange(min=0),
-    default=8,
-    show_default=True,
-    help="Pedestrians crossing at crosswalks.",
-)
-@click.option(
-    "--parked",
-    type=FiniteFloatRange(min=0.0),
-    default=2.0,
-    show_default=True,
-    help="Mean parked cars per road.",
-)
+@declared_options(TownConfig)
 @click.option(
     "--image-size",
     default=None,
     help="Camera WIDTHxHEIGHT [default: 1600x900 nuScenes, 1920x1280 Waymo].",
-)
-@click.option(
-    "--camera-hz",
-    type=FiniteFloatRange(min=2.0, max=12.0),
-    default=12.0,
-    show_default=True,
-    help="nuScenes CAM_FRONT rate (key frames stay at 2 Hz).",
-)
-@click.option(
-    "--cameras",
-    type=click.Choice(CAMERA_SETS),
-    default="front",
-    show_default=True,
-    help="front: CAM_FRONT (Waymo: FRONT) alone; all: nuScenes' six cameras with real "
-    "calibrations, or Waymo's five.",
 )
 @click.option(
     "--e2e-split",
@@ -136,38 +88,15 @@ def _size(text: str) -> tuple[int, int]:
     help="Scenes rendered in parallel.",
 )
 def synth(
-    fmt,
-    out,
-    scenes,
-    seed,
-    duration,
-    location,
-    vehicles,
-    pedestrians,
-    parked,
-    image_size,
-    camera_hz,
-    cameras,
-    e2e_split,
-    e2e_scale,
-    e2e_traps,
-    workers,
+    fmt, out, scenes, seed, image_size, e2e_split, e2e_scale, e2e_traps, workers, **town
 ) -> None:
     """Drive the synthetic town and write the logs in a real dataset format."""
     kwargs = {}
     if image_size:
         kwargs["waymo_image_size" if fmt == "waymo" else "image_size"] = _size(image_size)
     try:
-        config = TownConfig(
-            scene_duration_s=duration,
-            location=location,
-            vehicles=vehicles,
-            pedestrians=pedestrians,
-            parked_per_road=parked,
-            camera_hz=camera_hz,
-            cameras=cameras,
-            **kwargs,
-        )
+        # The town's settings synth offers are TownConfig's declared ones (town/config.py).
+        config = TownConfig(**config_values(TownConfig, town), **kwargs)
         with click.progressbar(length=scenes, label=f"synth {fmt}", file=sys.stderr) as bar:
             last = [0]
 

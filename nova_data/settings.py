@@ -5,8 +5,8 @@ the project needs to know about it: its help text, its allowed ``choices`` or in
 bounds ``low`` / ``high`` (checked by :func:`nova_data.config_check.check_declared` when
 the config is made) and how a command offers it (:class:`CliForm`). From that one
 declaration come the check, the command-line option (``cli/declared.py`` builds the
-click options of ``build-shards`` and ``train`` from it) and, for training settings, the
-recipe key. :func:`section` marks a nested config whose own settings are offered as
+click options of ``build-shards``, ``train`` and ``synth`` from it) and, for training
+settings, the recipe key. :func:`section` marks a nested config whose own settings are offered as
 options of the same command (BuildConfig's ``engine``).
 """
 

@@ -174,3 +174,23 @@ def test_two_settings_may_not_share_an_option():
 
     with pytest.raises(TypeError, match="share an option name"):
         declared_options(Clash)
+
+
+def test_synth_offers_the_town_settings_town_config_declares():
+    from nova_data.town.config import TownConfig
+
+    command = cli.get_command(None, "synth")
+    options = {p.name: p for p in command.params}
+    for f in dataclasses.fields(TownConfig):
+        form = f.metadata.get("cli")
+        if form is None:
+            continue
+        dest = form.flag[2:].replace("-", "_") if form.flag else f.name
+        assert options[dest].help == f.metadata["help"]
+        assert options[dest].default == f.default  # the CLI's default is the library's
+    with pytest.raises(ConfigError, match=r"camera_hz: 20.0 is outside \[2.0, 12.0\]"):
+        TownConfig(camera_hz=20.0)
+    with pytest.raises(ConfigError, match="location: 'atlantis' is not one of"):
+        TownConfig(location="atlantis")
+    result = CliRunner().invoke(cli, ["synth", "--out", "x", "--vehicles", "-1"])
+    assert result.exit_code == 2 and "-1 is not in the range x>=0" in result.output

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 
+from nova_data.config_check import check_declared
 from nova_data.errors import ConfigError
+from nova_data.settings import CliForm, setting
 
 __all__ = [
     "CAMERA_SETS",
@@ -127,14 +129,25 @@ class TownConfig:
 
     grid: tuple[int, int] = (3, 3)
     block_m: tuple[float, float] = (90.0, 130.0)
-    scene_duration_s: float = 20.0
-    location: str = "boston-seaport"
-    vehicles: int = 10
-    pedestrians: int = 8
-    parked_per_road: float = 2.0
+    # The settings `nova-data synth` offers are declared with their option (settings.py).
+    scene_duration_s: float = setting(
+        20.0, "Seconds per scene.", low=1.0, cli=CliForm(flag="--duration")
+    )
+    location: str = setting(
+        "boston-seaport",
+        "nuScenes location (calibration, traffic side, map name).",
+        choices=tuple(sorted(LOCATIONS)),
+    )
+    vehicles: int = setting(10, "Moving vehicles besides the ego.", low=0)
+    pedestrians: int = setting(8, "Pedestrians crossing at crosswalks.", low=0)
+    parked_per_road: float = setting(
+        2.0, "Mean parked cars per road.", low=0.0, cli=CliForm(flag="--parked")
+    )
     image_size: tuple[int, int] = (1600, 900)
     waymo_image_size: tuple[int, int] = (1920, 1280)
-    camera_hz: float = 12.0
+    camera_hz: float = setting(
+        12.0, "nuScenes CAM_FRONT rate (key frames stay at 2 Hz).", low=2.0, high=12.0
+    )
     lidar_hz: float = 20.0
     route_length_m: tuple[float, float] = (150.0, 260.0)
     lane_width_m: float = 3.5
@@ -144,27 +157,25 @@ class TownConfig:
     stop_sign_wait_s: float = 3.0
     three_way_control: str = "stop_sign"
     lidar_sweep_files: bool = True
-    cameras: str = "front"
+    cameras: str = setting(
+        "front",
+        "front: CAM_FRONT (Waymo: FRONT) alone; all: nuScenes' six cameras with real "
+        "calibrations, or Waymo's five.",
+        choices=CAMERA_SETS,
+    )
 
     def __post_init__(self) -> None:
-        if self.location not in LOCATIONS:
-            raise ConfigError(f"location: {self.location!r} is not one of {sorted(LOCATIONS)}")
+        check_declared(self)  # location, duration, traffic, camera rate, cameras
         if min(self.grid) < 2:
             raise ConfigError(f"grid: needs at least 2x2 intersections, got {self.grid}")
-        if self.scene_duration_s <= 0:
-            raise ConfigError(f"scene_duration_s: must be positive, got {self.scene_duration_s}")
         if min(self.image_size) < 16 or min(self.waymo_image_size) < 16:
             raise ConfigError("image_size: both sides must be at least 16 px")
-        if self.vehicles < 0 or self.pedestrians < 0 or self.parked_per_road < 0:
-            raise ConfigError("vehicles, pedestrians, parked_per_road: must not be negative")
         if not 0.0 <= self.ego_drift_m <= 2.0:
             raise ConfigError(f"ego_drift_m: must be in [0, 2] m, got {self.ego_drift_m}")
         if self.stop_sign_wait_s < 0:
             raise ConfigError(
                 f"stop_sign_wait_s: must not be negative, got {self.stop_sign_wait_s}"
             )
-        if self.cameras not in CAMERA_SETS:
-            raise ConfigError(f"cameras: {self.cameras!r} is not one of {list(CAMERA_SETS)}")
         if self.three_way_control not in THREE_WAY_CONTROLS:
             raise ConfigError(
                 f"three_way_control: {self.three_way_control!r} is not one of "
