@@ -4,8 +4,8 @@ A config dataclass's fields declare their default, help, choices or bounds and c
 form once; :func:`declared_options` turns every field of such a config (and of its
 :func:`~nova_data.settings.section` fields) into an option, and :func:`config_values`
 turns the parsed options back into the config's keyword arguments. ``build-shards`` is
-made this way from BuildConfig, ``synth``'s town options from TownConfig, ``train`` from
-the training settings (option_for).
+made this way from BuildConfig, ``ablate`` from AblationConfig, ``synth``'s town options
+from TownConfig, ``train`` from the training settings (option_for).
 """
 
 from __future__ import annotations
@@ -51,8 +51,6 @@ def _scalar_type(kind: Any, meta: dict, form: CliForm):
         return click.INT if low is None and high is None else click.IntRange(min=low, max=high)
     if kind is float:
         return FiniteFloat if low is None and high is None else FiniteFloatRange(low, high)
-    if kind is bool:
-        return click.BOOL
     return NonEmptyText
 
 
@@ -89,13 +87,17 @@ def option_for(dest: str, field: dataclasses.Field, hint: Any) -> Callable:
     )
 
 
-def _declared(cls: type) -> Iterator[tuple[tuple[str, ...], dataclasses.Field, Any]]:
+def _declared(
+    cls: type, inside: str | None = None
+) -> Iterator[tuple[tuple[str, ...], dataclasses.Field, Any]]:
     """(path of field names, field, hint) of every command-line setting of ``cls`` and of
-    its sections, in declaration order."""
+    its sections (one level: a section holds no section), in declaration order."""
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         if f.metadata.get("section"):
-            for path, inner, hint in _declared(hints[f.name]):
+            if inside is not None:
+                raise TypeError(f"{inside}.{f.name}: a section inside a section")
+            for path, inner, hint in _declared(hints[f.name], f.name):
                 yield (f.name, *path), inner, hint
         elif f.metadata.get("cli") is not None:
             yield (f.name,), f, hints[f.name]

@@ -9,7 +9,7 @@ import click
 from nova_data_cli.export_cmd import template_option
 from nova_data_cli.params import FiniteFloatRange, NonEmptyPath
 
-# Shared with `ablate`, which scores its variants the same way.
+# The closed-loop episodes in worker processes (ablate declares the same on AblationConfig).
 episode_workers_option = click.option(
     "--workers",
     type=click.IntRange(min=1),

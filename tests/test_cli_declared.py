@@ -194,3 +194,20 @@ def test_synth_offers_the_town_settings_town_config_declares():
         TownConfig(location="atlantis")
     result = CliRunner().invoke(cli, ["synth", "--out", "x", "--vehicles", "-1"])
     assert result.exit_code == 2 and "-1 is not in the range x>=0" in result.output
+
+
+def test_ablate_offers_ablation_config_and_refuses_an_unknown_variant(tmp_path):
+    from nova_data.drive.scoring.ablation_config import AblationConfig
+
+    command = cli.get_command(None, "ablate")
+    offered = {p.name for p in command.params if p.name != "help"}
+    declared = {f.name for f in dataclasses.fields(AblationConfig) if f.metadata.get("cli")}
+    assert offered == declared and "town" not in offered  # the scored town is fixed
+    result = CliRunner().invoke(
+        cli, ["ablate", "--data", str(tmp_path), "--out", str(tmp_path / "o"), "--variants", "x"]
+    )
+    assert result.exit_code == 1 and "ablate: unknown variant(s) ['x']" in result.output
+    options = {p.name: p.default for p in command.params if p.name != "help"}
+    options.update(data=tmp_path, out=tmp_path, variants="full, no-map-tokens", steps=3)
+    cfg = AblationConfig(**config_values(AblationConfig, options))
+    assert cfg.variants == ("full", "no-map-tokens") and cfg.steps == 3

@@ -16,47 +16,18 @@ goal modes are compared with the same paired intervals (``full`` is the shards' 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 from nova_data.drive.model.config import VARIANTS
 from nova_data.drive.model.train import TrainConfig, train
-from nova_data.drive.scoring.closed_loop import MODEL_TOWN, score_run
-from nova_data.errors import ConfigError
-from nova_data.town.config import TownConfig
+from nova_data.drive.scoring.ablation_config import (
+    GOAL_MODE_VARIANTS,
+    KNOWN_VARIANTS,
+    AblationConfig,
+)
+from nova_data.drive.scoring.closed_loop import score_run
 
 __all__ = ["GOAL_MODE_VARIANTS", "VARIANTS", "AblationConfig", "run_ablations"]
-
-# Variant -> the goal mode it trains and drives with (not in the default --variants).
-GOAL_MODE_VARIANTS = {
-    "goal-command": "command",
-    "goal-intent": "intent",
-    "goal-route-text": "route_text",
-}
-_KNOWN = (*VARIANTS, *GOAL_MODE_VARIANTS)
-
-
-@dataclass(frozen=True)
-class AblationConfig:
-    data: Path
-    out: Path
-    variants: tuple[str, ...] = VARIANTS
-    preset: str = "tiny"
-    steps: int = 100
-    batch_size: int = 16
-    lr: float = 1e-3
-    episodes: int = 10
-    seed: int = 0
-    town: TownConfig = MODEL_TOWN
-    max_episode_s: float | None = None  # caps episode time limits (smoke runs)
-    workers: int = 1  # processes driving the closed-loop episodes (same results as 1)
-
-    def __post_init__(self) -> None:
-        unknown = [v for v in self.variants if v not in _KNOWN]
-        if unknown:
-            raise ConfigError(f"ablate: unknown variant(s) {unknown}; known {list(_KNOWN)}")
-        if "full" not in self.variants:
-            raise ConfigError("ablate: the variants must include full (the reference row)")
 
 
 def run_ablations(
@@ -100,4 +71,4 @@ def run_ablations(
 
 def _ordered(variants: Sequence[str]) -> list[str]:
     """``full`` first, then the rest in Table II order, then the goal modes."""
-    return [v for v in _KNOWN if v in variants]
+    return [v for v in KNOWN_VARIANTS if v in variants]
