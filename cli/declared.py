@@ -4,8 +4,9 @@ A config dataclass's fields declare their default, help, choices or bounds and c
 form once; :func:`declared_options` turns every field of such a config (and of its
 :func:`~nova_data.settings.section` fields) into an option, and :func:`config_values`
 turns the parsed options back into the config's keyword arguments. ``build-shards`` is
-made this way from BuildConfig, ``ablate`` from AblationConfig, ``synth``'s town options
-from TownConfig, ``train`` from the training settings (option_for).
+made this way from BuildConfig, ``ablate`` from AblationConfig, ``export``'s conversation
+options from ExportConfig, ``synth``'s town options from TownConfig, ``train`` from the
+training settings (option_for).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from nova_data_cli.params import FiniteFloat, FiniteFloatRange, NonEmptyPath, No
 
 from nova_data.settings import FIELD_DEFAULT, CliForm
 
-__all__ = ["config_values", "declared_options", "option_for"]
+__all__ = ["config_values", "declared_options", "option_for", "setting_option"]
 
 _PATHS = {
     "dir": {"exists": True, "file_okay": False},
@@ -70,21 +71,30 @@ def option_for(dest: str, field: dataclasses.Field, hint: Any) -> Callable:
     kind = _kind(hint)
     if kind is bool:
         return click.option(flag, dest, is_flag=True, default=default, help=meta["help"])
-    nargs = 1
+    nargs, kind_type = 1, None
     if typing.get_origin(kind) is tuple and form.parse is None:
         items = typing.get_args(kind)
         nargs, kind = len(items), items[0]
+    elif typing.get_origin(kind) is tuple:  # one text its parse splits; the config checks it
+        kind_type = NonEmptyText
     shown = form.default_text or (default is not None and default != ())
     return click.option(
         flag,
         dest,
-        type=_scalar_type(kind, meta, form),
+        type=kind_type or _scalar_type(kind, meta, form),
         nargs=nargs,
         default=default,
         required=form.required,
         show_default=shown,
         help=meta["help"] or None,
     )
+
+
+def setting_option(cls: type, name: str) -> Callable:
+    """The option of the setting ``name`` of the config ``cls`` alone (for a command that
+    shares one setting of another's config: score's --template is export's)."""
+    field = next(f for f in dataclasses.fields(cls) if f.name == name)
+    return option_for(_dest((name,), field), field, typing.get_type_hints(cls)[name])
 
 
 def _declared(

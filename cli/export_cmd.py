@@ -7,31 +7,15 @@ import json
 from pathlib import Path
 
 import click
+from nova_data_cli.declared import config_values, declared_options, setting_option
 from nova_data_cli.params import NonEmptyPath
 
-SPLITS = ("train", "val", "test")
+from nova_data.errors import NovaDataError
+from nova_data.export.config import FORMATS, ExportConfig
+
 # Shared with `score --predictions`, which must read answers in the export's format.
-template_option = click.option(
-    "--template",
-    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
-    default=None,
-    help="Conversation template (JSON, the keys of schemas/conversation.v1.json; the same "
-    "file for export and for scoring its answers) [default: the built-in one].",
-)
-VIEWS = ("camera", "map", "depth")
-
-
-def _names(allowed: tuple[str, ...]):
-    def parse(ctx, param, value):
-        if value is None:
-            return ()
-        names = tuple(dict.fromkeys(v.strip() for v in value.split(",") if v.strip()))
-        bad = [n for n in names if n not in allowed]
-        if bad or not names:
-            raise click.BadParameter(f"{value!r}: give names from {', '.join(allowed)}")
-        return names
-
-    return parse
+template_option = setting_option(ExportConfig, "template")
+_SUBMISSION = "wod-e2e-submission"
 
 
 @click.command("export")
@@ -39,57 +23,17 @@ def _names(allowed: tuple[str, ...]):
 @click.option(
     "--to",
     "to",
-    type=click.Choice(["llava", "sharegpt", "hf", "wod-e2e-submission"]),
+    type=click.Choice([*FORMATS, _SUBMISSION]),
     required=True,
     help="llava: <split>.json + images/; sharegpt: LLaMA-Factory's layout + dataset_info.json; "
     "hf: a Hugging Face datasets folder (Parquet + README.md); wod-e2e-submission: the "
     "WOD-E2E challenge's submission protos of a method's plans (+ .tar.gz).",
 )
-@click.option("--out", type=NonEmptyPath(path_type=Path), required=True, help="Folder to write.")
-@click.option(
-    "--split",
-    "splits",
-    callback=_names(SPLITS),
-    default=None,
-    help="Splits to export, comma-separated (train,val,test) [default: every split].",
-)
-@click.option(
-    "--limit",
-    type=click.IntRange(min=1),
-    default=None,
-    help="At most this many records per split (the first, in the dataset's order).",
-)
-@template_option
-@click.option(
-    "--views",
-    callback=_names(VIEWS),
-    default="camera",
-    show_default=True,
-    help="Images per conversation, comma-separated: camera, map (the raster in colour), "
-    "depth (the depth image in grey).",
-)
-@click.option(
-    "--waypoints", is_flag=True, help="The answer also gives the future waypoints (m, ego frame)."
-)
-@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True)
-@click.option(
-    "--part-records",
-    type=click.IntRange(min=1),
-    default=256,
-    show_default=True,
-    help="Records per resumable part (a rerun redoes only the unfinished parts).",
-)
+@declared_options(ExportConfig)
 @click.option(
     "--report",
     is_flag=True,
     help="Print the token counts of each turn (min / median / max).",
-)
-@click.option(
-    "--tokenizer",
-    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
-    default=None,
-    help="A Hugging Face tokenizer.json to count tokens with (the tokenizers extra); "
-    "without it the report gives the built-in count, labelled as such.",
 )
 @click.option(
     "--checkpoint",
@@ -126,68 +70,43 @@ def _names(allowed: tuple[str, ...]):
     "affiliation, description, method_link, public_model_names).",
 )
 def export_cmd(
-    shards,
-    to,
-    out,
-    splits,
-    limit,
-    template,
-    views,
-    waypoints,
-    workers,
-    part_records,
-    report,
-    tokenizer,
-    checkpoint,
-    predictions,
-    plan_baseline,
-    frames,
-    submission_meta,
+    shards, to, report, checkpoint, predictions, plan_baseline, frames, submission_meta, **options
 ) -> None:
     """Write the records of SHARDS as conversations for vision-language trainers
     (resumable), or a method's plans on SHARDS as a WOD-E2E challenge submission."""
-    from nova_data.export.run import ExportConfig, export
+    from nova_data.export.run import export
 
-    if to == "wod-e2e-submission":
-        _submission(
-            shards,
-            out,
-            splits,
-            template,
-            checkpoint,
-            predictions,
-            plan_baseline,
-            frames,
-            submission_meta,
-        )
-        return
-    given = [
-        n
-        for n, v in (
-            ("--checkpoint", checkpoint),
-            ("--predictions", predictions),
-            ("--plan-baseline", plan_baseline),
-            ("--frames", frames),
-            ("--submission-meta", submission_meta),
-        )
-        if v is not None
-    ]
-    if given:
-        raise click.UsageError(f"{', '.join(given)}: only for --to wod-e2e-submission")
-
-    cfg = ExportConfig(
-        shards=shards,
-        out=out,
-        to=to,
-        splits=splits,
-        limit=limit,
-        template=template,
-        views=views,
-        waypoints=waypoints,
-        workers=workers,
-        part_records=part_records,
-        tokenizer=tokenizer,
-    )
+    try:
+        values = config_values(ExportConfig, options)
+        if to == _SUBMISSION:
+            _submission(
+                shards,
+                values["out"],
+                values.get("splits", ()),
+                values.get("template"),
+                checkpoint,
+                predictions,
+                plan_baseline,
+                frames,
+                submission_meta,
+            )
+            return
+        given = [
+            n
+            for n, v in (
+                ("--checkpoint", checkpoint),
+                ("--predictions", predictions),
+                ("--plan-baseline", plan_baseline),
+                ("--frames", frames),
+                ("--submission-meta", submission_meta),
+            )
+            if v is not None
+        ]
+        if given:
+            raise click.UsageError(f"{', '.join(given)}: only for --to {_SUBMISSION}")
+        cfg = ExportConfig(shards=shards, to=to, **values)
+    except NovaDataError as exc:
+        raise click.ClickException(str(exc)) from exc
     result = export(cfg)
     counts = ", ".join(f"{split} {n}" for split, n in result.records.items())
     click.echo(

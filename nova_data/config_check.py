@@ -126,8 +126,10 @@ def check_declared(config: Any, prefix: str = "") -> None:
             continue
         key = f"{prefix}{f.name}"
         choices, low, high = (f.metadata.get(k) for k in ("choices", "low", "high"))
-        if choices is not None and value not in choices:
-            raise ConfigError(f"{key}: {value!r} is not one of {list(choices)}")
+        if choices is not None:
+            for item in value if isinstance(value, tuple) else (value,):
+                if item not in choices:
+                    raise ConfigError(f"{key}: {item!r} is not one of {list(choices)}")
         if low is None and high is None:
             continue
         for item in value if isinstance(value, tuple) else (value,):

@@ -211,3 +211,26 @@ def test_ablate_offers_ablation_config_and_refuses_an_unknown_variant(tmp_path):
     options.update(data=tmp_path, out=tmp_path, variants="full, no-map-tokens", steps=3)
     cfg = AblationConfig(**config_values(AblationConfig, options))
     assert cfg.variants == ("full", "no-map-tokens") and cfg.steps == 3
+
+
+def test_export_offers_export_config_and_score_shares_its_template(tmp_path):
+    from nova_data.export.config import ExportConfig
+
+    command = cli.get_command(None, "export")
+    offered = {p.name for p in command.params}
+    declared = {
+        (f.metadata["cli"].flag or "--" + f.name)[2:].replace("-", "_")
+        for f in dataclasses.fields(ExportConfig)
+        if f.metadata.get("cli")
+    }
+    assert declared <= offered and {"shards", "to"} <= offered  # SHARDS and --to the command's
+    score_template = next(p for p in cli.get_command(None, "score").params if p.name == "template")
+    export_template = next(p for p in command.params if p.name == "template")
+    assert score_template.help == export_template.help
+    args = ["export", str(tmp_path), "--to", "llava", "--out", str(tmp_path / "o")]
+    result = CliRunner().invoke(cli, [*args, "--views", "camera,sonar"])
+    assert result.exit_code == 1 and "views: 'sonar' is not one of" in result.output
+    result = CliRunner().invoke(cli, [*args, "--split", "train,dev"])
+    assert result.exit_code == 1 and "splits: 'dev' is not one of" in result.output
+    cfg = ExportConfig(shards=tmp_path, out=tmp_path, to="hf", splits=("val", "train"))
+    assert cfg.splits == ("val", "train") and cfg.views == ("camera",)

@@ -32,6 +32,7 @@ from nova_data.done_markers import read_marker, write_marker
 from nova_data.engine import limit_threads
 from nova_data.errors import ConfigError, ShardError
 from nova_data.export import formats
+from nova_data.export.config import FORMATS, ExportConfig
 from nova_data.export.conversation import VIEWS, load_template
 from nova_data.export.files import HF_SPLITS, sha256_file, write_atomic
 from nova_data.export.tokens import TokenCounter
@@ -41,43 +42,7 @@ from nova_data.store import Store
 __all__ = ["FORMATS", "ExportConfig", "ExportResult", "export"]
 
 log = logging.getLogger(__name__)
-FORMATS = ("llava", "sharegpt", "hf")
 _STATE = ".export"
-
-
-@dataclass(frozen=True)
-class ExportConfig:
-    """``splits``: the dataset's split names to export (train / val / test; () = every
-    split that has records); ``limit``: at most this many records per split, the first
-    in the dataset's order; ``views``: images per conversation (camera, map, depth);
-    ``waypoints``: the answer also gives the future waypoints; ``tokenizer``: a Hugging
-    Face tokenizer.json whose counts the token report gives beside the built-in count."""
-
-    shards: Path
-    out: Path
-    to: str
-    splits: tuple[str, ...] = ()
-    limit: int | None = None
-    template: Path | None = None
-    views: tuple[str, ...] = ("camera",)
-    waypoints: bool = False
-    workers: int = 1
-    part_records: int = 256
-    tokenizer: Path | None = None
-
-    def __post_init__(self) -> None:
-        if self.to not in FORMATS:
-            raise ConfigError(f"export format {self.to!r} is not one of {FORMATS}")
-        bad = [s for s in self.splits if s not in HF_SPLITS]
-        if bad:
-            raise ConfigError(f"splits {bad} are not among {list(HF_SPLITS)}")
-        bad = [v for v in self.views if v not in VIEWS]
-        if bad or not self.views:
-            raise ConfigError(f"views {list(self.views)}: choose from {list(VIEWS)}")
-        if self.limit is not None and self.limit < 1:
-            raise ConfigError(f"limit: {self.limit} is not a positive number of records")
-        if self.workers < 1 or self.part_records < 1:
-            raise ConfigError("workers and part_records must be at least 1")
 
 
 @dataclass

@@ -1,0 +1,79 @@
+"""What ``nova-data export`` writes: :class:`ExportConfig`, each setting declared once
+(:mod:`nova_data.settings`: export's options are made from it)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from nova_data.config_check import check_declared
+from nova_data.errors import ConfigError
+from nova_data.export.conversation import VIEWS
+from nova_data.export.files import HF_SPLITS
+from nova_data.settings import CliForm, setting
+
+__all__ = ["FORMATS", "ExportConfig", "name_list"]
+
+FORMATS = ("llava", "sharegpt", "hf")
+
+
+def name_list(text: str) -> tuple[str, ...]:
+    """Names separated by commas, each once, in the order given (``--split``, ``--views``)."""
+    names = tuple(dict.fromkeys(v.strip() for v in text.split(",") if v.strip()))
+    if not names:
+        raise ConfigError(f"{text!r}: no names given")
+    return names
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """``splits``: the dataset's split names to export (train / val / test; () = every
+    split that has records); ``limit``: at most this many records per split, the first
+    in the dataset's order; ``views``: images per conversation (camera, map, depth);
+    ``waypoints``: the answer also gives the future waypoints; ``tokenizer``: a Hugging
+    Face tokenizer.json whose counts the token report gives beside the built-in count."""
+
+    shards: Path = setting(help="Dataset folder (build-shards output).", cli=None)
+    out: Path = setting(help="Folder to write.", cli=CliForm(path="folder", required=True))
+    # export's --to offers these and the WOD-E2E submission (cli/export_cmd.py).
+    to: str = setting(help="Conversation layout.", choices=FORMATS, cli=None)
+    splits: tuple[str, ...] = setting(
+        (),
+        "Splits to export, comma-separated (train,val,test) [default: every split].",
+        choices=tuple(HF_SPLITS),
+        cli=CliForm(flag="--split", default=None, parse=name_list),
+    )
+    limit: int | None = setting(
+        None, "At most this many records per split (the first, in the dataset's order).", low=1
+    )
+    template: Path | None = setting(
+        None,
+        "Conversation template (JSON, the keys of schemas/conversation.v1.json; the same "
+        "file for export and for scoring its answers) [default: the built-in one].",
+        cli=CliForm(path="file"),
+    )
+    views: tuple[str, ...] = setting(
+        ("camera",),
+        "Images per conversation, comma-separated: camera, map (the raster in colour), "
+        "depth (the depth image in grey).",
+        choices=VIEWS,
+        cli=CliForm(default="camera", parse=name_list),
+    )
+    waypoints: bool = setting(False, "The answer also gives the future waypoints (m, ego frame).")
+    workers: int = setting(
+        1, "Processes writing the parts (the output does not depend on it).", low=1
+    )
+    part_records: int = setting(
+        256, "Records per resumable part (a rerun redoes only the unfinished parts).", low=1
+    )
+    tokenizer: Path | None = setting(
+        None,
+        "A Hugging Face tokenizer.json to count tokens with (the tokenizers extra); "
+        "without it the report gives the built-in count, labelled as such.",
+        cli=CliForm(path="file"),
+    )
+
+    def __post_init__(self) -> None:
+        check_declared(self)  # the format, split and view names, the bounds
+        if not self.views:
+            raise ConfigError(f"views: choose from {list(VIEWS)}")
