@@ -100,7 +100,7 @@ def test_a_bad_record_toml_is_an_error_naming_the_file(tmp_path):
         cli, ["build-shards", "--out", str(tmp_path / "o"), "--config", str(bad)]
     )
     assert result.exit_code == 1
-    assert f"{bad}: [depth] has unknown keys ['nope']" in result.output
+    assert f"{bad}: depth.nope is not a setting of [depth]" in result.output
     assert not (tmp_path / "o").exists()
 
 
@@ -234,3 +234,30 @@ def test_export_offers_export_config_and_score_shares_its_template(tmp_path):
     assert result.exit_code == 1 and "splits: 'dev' is not one of" in result.output
     cfg = ExportConfig(shards=tmp_path, out=tmp_path, to="hf", splits=("val", "train"))
     assert cfg.splits == ("val", "train") and cfg.views == ("camera",)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("jpeg_quality = 90\n", r"unknown section \[jpeg_quality\]"),
+        ("[lidar]\nx = 1\n", r"unknown section \[lidar\]; a record config has"),
+        ("depth = 3\n[record]\n", r"depth is not a \[section\]"),
+        ("[record]\ndepth = 3\n", "record.depth: 3 is not a table of DepthConfig settings"),
+        ("[goal]\nmode = 'telepathy'\n", "record.goal.mode: 'telepathy' is not one of"),
+        ("[record]\nimage_size = [128, 96]\n[map]\nsize_px = 128\n", None),
+    ],
+)
+def test_a_record_toml_is_read_by_the_shared_section_reader(text, message, tmp_path):
+    """build-shards --config and train --recipe share config_toml's reader: every error
+    names the file and the section or key."""
+    from nova_data.record_toml import record_config_from_toml
+
+    path = tmp_path / "r.toml"
+    path.write_text(text)
+    if message is None:
+        cfg = record_config_from_toml(path)
+        assert cfg.image_size == (128, 96) and cfg.map.size_px == 128
+        return
+    with pytest.raises(ConfigError, match=message) as caught:
+        record_config_from_toml(path)
+    assert str(path) in str(caught.value)

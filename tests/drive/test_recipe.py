@@ -48,7 +48,10 @@ def test_every_recipe_in_the_repo_loads(monkeypatch, tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[optim]\nsteps = 3\n", r"optim.steps is not a recipe setting \(it belongs in \[run\]\)"),
+        (
+            "[optim]\nsteps = 3\n",
+            r"optim.steps is not a setting of \[optim\] \(it belongs in \[run\]\)",
+        ),
         ("[data]\nbatch_size = 3\n", r"unknown section \[data\]"),
         ("[optim]\nlr = true\n", "optim.lr: True is not a number"),
         ("[run]\nsteps = 2.5\n", "run.steps: 2.5 is not an integer"),
@@ -87,7 +90,7 @@ def test_the_cli_reads_a_recipe_and_its_options_override_it(built_dataset, tmp_p
     bad = tmp_path / "bad.toml"
     bad.write_text("[optim]\nsteps = 3\n")
     result = CliRunner().invoke(cli, [*args[:-1], str(bad), "--out", str(tmp_path / "r2")])
-    assert result.exit_code != 0 and "optim.steps is not a recipe setting" in result.output
+    assert result.exit_code != 0 and "optim.steps is not a setting of [optim]" in result.output
 
 
 def test_every_train_option_is_a_setting_declared_once():

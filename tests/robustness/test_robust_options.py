@@ -35,7 +35,7 @@ def test_cli_refuses_non_finite_and_empty_values(args, key, tmp_path, monkeypatc
         ("[motion]\nv_max_mps = nan\n", "record.motion.v_max_mps"),
         ('[depth]\nwidth = "wide"\n', "record.depth.width"),
         ("[record]\nimage_size = [224]\n", "record.image_size"),
-        ("[depth\n", "not valid TOML"),
+        ("[depth\n", "not a readable TOML record config"),
     ],
 )
 def test_toml_values_are_typed_and_ranged(toml, key, tmp_path):

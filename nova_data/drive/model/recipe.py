@@ -19,13 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from nova_data.config_check import check_value
+from nova_data.config_toml import read_tables, table_values
 from nova_data.drive.model.train_config import SECTIONS, setting_fields
 from nova_data.errors import ConfigError
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 
 __all__ = ["RECIPE_SECTIONS", "load_recipe", "recipe_of"]
 
@@ -51,25 +47,15 @@ def _check(value: Any, hint: Any, key: str) -> Any:
 def load_recipe(path: Path) -> dict[str, Any]:
     """Setting name -> value of the recipe at ``path`` (only the keys it sets), for
     ``TrainConfig.of``."""
-    try:
-        raw = tomllib.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{path}: not a readable TOML recipe ({exc})") from None
     hints = {name: hint for name, (_, _, hint) in setting_fields().items()}
+
+    def home(key: str) -> str:  # where a key put in the wrong section belongs
+        section = next((s for s, keys in RECIPE_SECTIONS.items() if key in keys), None)
+        return f" (it belongs in [{section}])" if section else ""
+
     out: dict[str, Any] = {}
-    for section, table in raw.items():
-        if section not in RECIPE_SECTIONS:
-            raise ConfigError(
-                f"{path}: unknown section [{section}]; a recipe has {list(RECIPE_SECTIONS)} "
-                "(data, out and resume are given on the command line)"
-            )
-        if not isinstance(table, dict):
-            raise ConfigError(f"{path}: {section} is not a [section]")
-        for key, value in table.items():
-            if key not in RECIPE_SECTIONS[section]:
-                home = next((s for s, keys in RECIPE_SECTIONS.items() if key in keys), None)
-                where = f" (it belongs in [{home}])" if home else ""
-                raise ConfigError(f"{path}: {section}.{key} is not a recipe setting{where}")
+    for section, table in read_tables(path, RECIPE_SECTIONS, "recipe").items():
+        for key, value in table_values(path, section, table, SECTIONS[section], home).items():
             out[key] = _check(value, hints[key], f"{path}: {section}.{key}")
     return out
 
