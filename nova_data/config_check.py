@@ -112,7 +112,8 @@ def check_config(config: Any, prefix: str = "") -> None:
         low, high = bounds
         for item in value if isinstance(value, tuple) else (value,):
             if (low is not None and item < low) or (high is not None and item > high):
-                raise ConfigError(f"{key}: {item!r} is outside [{low}, {high or 'inf'}]")
+                top = "inf" if high is None else high
+                raise ConfigError(f"{key}: {item!r} is outside [{low}, {top}]")
 
 
 def check_declared(config: Any, prefix: str = "") -> None:
@@ -136,4 +137,5 @@ def check_declared(config: Any, prefix: str = "") -> None:
             if isinstance(item, bool) or not isinstance(item, (int, float)):
                 raise ConfigError(f"{key}: {item!r} is not a number")
             if (low is not None and item < low) or (high is not None and item > high):
-                raise ConfigError(f"{key}: {item!r} is outside [{low}, {high or 'inf'}]")
+                top = "inf" if high is None else high
+                raise ConfigError(f"{key}: {item!r} is outside [{low}, {top}]")

@@ -129,7 +129,8 @@ class TownConfig:
 
     grid: tuple[int, int] = (3, 3)
     block_m: tuple[float, float] = (90.0, 130.0)
-    # The settings `nova-data synth` offers are declared with their option (settings.py).
+    # Declared settings (settings.py): checked by check_declared; those with a command-line
+    # form are `nova-data synth`'s options (help there; the others' meaning is above).
     scene_duration_s: float = setting(
         20.0, "Seconds per scene.", low=1.0, cli=CliForm(flag="--duration")
     )
@@ -153,9 +154,9 @@ class TownConfig:
     lane_width_m: float = 3.5
     shoulder_m: float = 2.5
     speed_limit_mps: float = 11.0
-    ego_drift_m: float = 0.0
-    stop_sign_wait_s: float = 3.0
-    three_way_control: str = "stop_sign"
+    ego_drift_m: float = setting(0.0, "", low=0.0, high=2.0, cli=None)
+    stop_sign_wait_s: float = setting(3.0, "", low=0.0, cli=None)
+    three_way_control: str = setting("stop_sign", "", choices=THREE_WAY_CONTROLS, cli=None)
     lidar_sweep_files: bool = True
     cameras: str = setting(
         "front",
@@ -165,22 +166,12 @@ class TownConfig:
     )
 
     def __post_init__(self) -> None:
-        check_declared(self)  # location, duration, traffic, camera rate, cameras
+        # Location, duration, traffic, camera rate, cameras, drift, stop wait, 3-way control.
+        check_declared(self)
         if min(self.grid) < 2:
             raise ConfigError(f"grid: needs at least 2x2 intersections, got {self.grid}")
         if min(self.image_size) < 16 or min(self.waymo_image_size) < 16:
             raise ConfigError("image_size: both sides must be at least 16 px")
-        if not 0.0 <= self.ego_drift_m <= 2.0:
-            raise ConfigError(f"ego_drift_m: must be in [0, 2] m, got {self.ego_drift_m}")
-        if self.stop_sign_wait_s < 0:
-            raise ConfigError(
-                f"stop_sign_wait_s: must not be negative, got {self.stop_sign_wait_s}"
-            )
-        if self.three_way_control not in THREE_WAY_CONTROLS:
-            raise ConfigError(
-                f"three_way_control: {self.three_way_control!r} is not one of "
-                f"{list(THREE_WAY_CONTROLS)}"
-            )
 
     @property
     def spec(self) -> LocationSpec:
