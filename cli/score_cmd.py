@@ -6,17 +6,15 @@ import json
 from pathlib import Path
 
 import click
+from nova_data_cli.declared import setting_option
 from nova_data_cli.export_cmd import template_option
 from nova_data_cli.params import FiniteFloatRange, NonEmptyPath
 
-# The closed-loop episodes in worker processes (ablate declares the same on AblationConfig).
-episode_workers_option = click.option(
-    "--workers",
-    type=click.IntRange(min=1),
-    default=1,
-    show_default=True,
-    help="Closed loop: drive the episodes in this many processes (the same results as 1).",
-)
+from nova_data.drive.scoring.ablation_config import AblationConfig
+
+# The closed-loop episodes in worker processes: the setting ablate drives its variants
+# with, declared once on AblationConfig.
+episode_workers_option = setting_option(AblationConfig, "workers")
 
 
 @click.command("score")
