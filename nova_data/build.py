@@ -42,7 +42,7 @@ from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.sources.nuscenes.splits import OFFICIAL_ROLE, official_split
 from nova_data.sources.nuscenes.table_index import FINGERPRINTS
 from nova_data.sources.plausibility import MAX_SPEED_MPS
-from nova_data.sources.protocol import Source
+from nova_data.sources.protocol import Source, selection
 from nova_data.store import Store
 
 __all__ = ["BuildConfig", "BuildResult", "build_shards"]
@@ -60,12 +60,8 @@ ON_ERROR = ("skip", "fail")
 
 def scene_list(text: str) -> tuple[str, ...] | None:
     """Scene names from ``--scenes``: a file with one name per line, else names separated
-    by commas (None: none given, every scene)."""
-    if Path(text).is_file():
-        names = tuple(ln.strip() for ln in Path(text).read_text().splitlines() if ln.strip())
-    else:
-        names = tuple(s for s in text.split(",") if s)
-    return names or None
+    by commas or spaces (None: none given, every scene)."""
+    return tuple(selection(text)) or None
 
 
 def _cpu_count() -> int:

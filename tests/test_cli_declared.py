@@ -120,7 +120,7 @@ def test_bounds_are_checked_in_the_library_and_offered_by_the_option(tmp_path):
 
 
 def test_scene_list_reads_a_file_or_commas(tmp_path):
-    assert scene_list("a,b") == ("a", "b")
+    assert scene_list("a,b") == ("a", "b") == scene_list("a, b")
     assert scene_list(",") is None
     listed = tmp_path / "s.txt"
     listed.write_text(" x \ny\n")

@@ -10,24 +10,27 @@ from typing import Any, Protocol, runtime_checkable
 from nova_data.errors import SourceError
 from nova_data.log_objects import Scene
 
-__all__ = ["Source", "select_scenes"]
+__all__ = ["Source", "select_scenes", "selection"]
+
+
+def selection(select: str | Path) -> list[str]:
+    """The names a selection gives: the lines of a file, else the names of a comma /
+    space separated string (``build-shards --scenes``)."""
+    if Path(select).is_file():
+        return [ln.strip() for ln in Path(select).read_text().splitlines() if ln.strip()]
+    return [s for s in re.split(r"[,\s]+", str(select)) if s]
 
 
 def select_scenes(
     names: Iterable[str], select: Iterable[str] | str | Path | None, where: object, noun: str
 ) -> list[str]:
     """``names`` sorted, or those ``select`` lists: names, a comma / space separated string,
-    or a file with one per line; a SourceError naming ``where`` lists any unknown
-    ``noun``s (scene, segment, sequence)."""
+    or a file with one per line (:func:`selection`); a SourceError naming ``where`` lists
+    any unknown ``noun``s (scene, segment, sequence)."""
     names = sorted(names)
     if select is None:
         return names
-    if isinstance(select, str | Path) and Path(select).is_file():
-        wanted = [ln.strip() for ln in Path(select).read_text().splitlines() if ln.strip()]
-    elif isinstance(select, str):
-        wanted = [s for s in re.split(r"[,\s]+", select) if s]
-    else:
-        wanted = list(select)
+    wanted = selection(select) if isinstance(select, str | Path) else list(select)
     unknown = sorted(set(wanted) - set(names))
     if unknown:
         raise SourceError(f"{where}: unknown {noun}(s) {', '.join(unknown)}")
