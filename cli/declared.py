@@ -24,7 +24,38 @@ from nova_data_cli.params import FiniteFloat, FiniteFloatRange, NonEmptyPath, No
 
 from nova_data.settings import FIELD_DEFAULT, CliForm
 
-__all__ = ["config_values", "declared_options", "option_for", "setting_option"]
+__all__ = [
+    "SectionedCommand",
+    "config_values",
+    "declared_options",
+    "option_for",
+    "setting_option",
+]
+
+
+class _SectionOption(click.Option):
+    """An option that belongs to a section of its config (``[loss]`` for --light-loss)."""
+
+    def __init__(self, *args: Any, section: str | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.section = section
+
+
+class SectionedCommand(click.Command):
+    """A command whose ``--help`` lists the options of each config section under its own
+    heading (``[run] settings``, ...), after the command's own options."""
+
+    def format_options(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        groups: dict[str | None, list[tuple[str, str]]] = {None: []}
+        for param in self.get_params(ctx):
+            row = param.get_help_record(ctx)
+            if row is not None:
+                groups.setdefault(getattr(param, "section", None), []).append(row)
+        for section, rows in groups.items():
+            title = "Options" if section is None else f"[{section}] settings"
+            with formatter.section(title):
+                formatter.write_dl(rows)
+
 
 _PATHS = {
     "dir": {"exists": True, "file_okay": False},
@@ -55,9 +86,12 @@ def _scalar_type(kind: Any, meta: dict, form: CliForm):
     return NonEmptyText
 
 
-def option_for(dest: str, field: dataclasses.Field, hint: Any) -> Callable:
+def option_for(
+    dest: str, field: dataclasses.Field, hint: Any, section: str | None = None
+) -> Callable:
     """The click option of the setting ``field`` (type ``hint``), whose value the command
-    receives as ``dest``."""
+    receives as ``dest``; ``section``: the config section it is listed under in the help
+    of a :class:`SectionedCommand`."""
     meta = field.metadata
     form: CliForm = meta["cli"]
     flag = form.flag or "--" + field.name.replace("_", "-")
@@ -70,7 +104,15 @@ def option_for(dest: str, field: dataclasses.Field, hint: Any) -> Callable:
         default = default.replace("_", "-")
     kind = _kind(hint)
     if kind is bool:
-        return click.option(flag, dest, is_flag=True, default=default, help=meta["help"])
+        return click.option(
+            flag,
+            dest,
+            cls=_SectionOption,
+            section=section,
+            is_flag=True,
+            default=default,
+            help=meta["help"],
+        )
     nargs, kind_type = 1, None
     if typing.get_origin(kind) is tuple and form.parse is None:
         items = typing.get_args(kind)
@@ -81,6 +123,8 @@ def option_for(dest: str, field: dataclasses.Field, hint: Any) -> Callable:
     return click.option(
         flag,
         dest,
+        cls=_SectionOption,
+        section=section,
         type=kind_type or _scalar_type(kind, meta, form),
         nargs=nargs,
         default=default,

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 import click
-from nova_data_cli.declared import option_for
+from nova_data_cli.declared import SectionedCommand, option_for
 from nova_data_cli.params import DatasetLocation, NonEmptyPath
 
 from nova_data.drive.model.train_config import setting_fields
@@ -15,13 +15,14 @@ from nova_data.errors import NovaDataError
 
 def setting_options(command):
     """One option per training setting (train_config.py), named, typed, defaulted and
-    explained by its declaration there: ``lr`` becomes ``--lr``, a bool a flag."""
-    for name, (_, field, hint) in reversed(setting_fields().items()):
-        command = option_for(name, field, hint)(command)
+    explained by its declaration there: ``lr`` becomes ``--lr``, a bool a flag; ``--help``
+    lists them by recipe section."""
+    for name, (section, field, hint) in reversed(setting_fields().items()):
+        command = option_for(name, field, hint, section)(command)
     return command
 
 
-@click.command("train")
+@click.command("train", cls=SectionedCommand)
 @click.option(
     "--data",
     type=DatasetLocation(),

@@ -261,3 +261,15 @@ def test_a_record_toml_is_read_by_the_shared_section_reader(text, message, tmp_p
     with pytest.raises(ConfigError, match=message) as caught:
         record_config_from_toml(path)
     assert str(path) in str(caught.value)
+
+
+def test_train_help_lists_the_settings_by_recipe_section():
+    from nova_data.drive.model.train_config import SECTIONS, setting_fields
+
+    text = CliRunner().invoke(cli, ["train", "--help"], terminal_width=200).output
+    headings = [text.index(f"[{name}] settings:") for name in SECTIONS]
+    assert headings == sorted(headings) and text.index("--resume") < headings[0]
+    for name, (home, _, _) in setting_fields().items():
+        at = text.index("--" + name.replace("_", "-") + " ")
+        before = [s for s in SECTIONS if text.index(f"[{s}] settings:") < at]
+        assert before[-1] == home, name  # under its own section's heading
