@@ -101,7 +101,7 @@ class BuildConfig:
     )
     scenes: tuple[str, ...] | None = setting(
         None,
-        "Scene names (comma-separated) or a file with one per line.",
+        "Scene names (separated by commas or spaces) or a file with one per line.",
         cli=CliForm(parse=scene_list),
     )
     workers: int = setting(
