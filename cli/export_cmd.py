@@ -10,6 +10,7 @@ import click
 from nova_data_cli.declared import config_values, declared_options, setting_option
 from nova_data_cli.params import NonEmptyPath
 
+from nova_data.config_check import check_setting
 from nova_data.errors import NovaDataError
 from nova_data.export.config import FORMATS, ExportConfig
 
@@ -78,7 +79,8 @@ def export_cmd(
 
     try:
         values = config_values(ExportConfig, options)
-        if to == _SUBMISSION:
+        if to == _SUBMISSION:  # its splits are checked as the export's are
+            check_setting(ExportConfig, "splits", values.get("splits", ()))
             _submission(
                 shards,
                 values["out"],

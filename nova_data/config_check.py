@@ -16,7 +16,15 @@ from typing import Any
 
 from nova_data.errors import ConfigError
 
-__all__ = ["CHOICES", "RANGES", "check_config", "check_declared", "check_value"]
+__all__ = [
+    "CHOICES",
+    "RANGES",
+    "check_config",
+    "check_declared",
+    "check_field",
+    "check_setting",
+    "check_value",
+]
 
 # (low, high) inclusive bounds per dotted key below the record config; None: unbounded.
 RANGES: dict[str, tuple[float | None, float | None]] = {
@@ -122,20 +130,31 @@ def check_declared(config: Any, prefix: str = "") -> None:
     inclusive bounds ``low`` / ``high`` in the field's metadata
     (:func:`nova_data.settings.setting`; each item of a tuple; None values pass)."""
     for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
-        if value is None:
-            continue
-        key = f"{prefix}{f.name}"
-        choices, low, high = (f.metadata.get(k) for k in ("choices", "low", "high"))
-        if choices is not None:
-            for item in value if isinstance(value, tuple) else (value,):
-                if item not in choices:
-                    raise ConfigError(f"{key}: {item!r} is not one of {list(choices)}")
-        if low is None and high is None:
-            continue
-        for item in value if isinstance(value, tuple) else (value,):
-            if isinstance(item, bool) or not isinstance(item, (int, float)):
-                raise ConfigError(f"{key}: {item!r} is not a number")
-            if (low is not None and item < low) or (high is not None and item > high):
-                top = "inf" if high is None else high
-                raise ConfigError(f"{key}: {item!r} is outside [{low}, {top}]")
+        check_field(f, getattr(config, f.name), f"{prefix}{f.name}")
+
+
+def check_setting(cls: type, name: str, value: Any) -> None:
+    """:func:`check_declared` for one value of the setting ``name`` of the dataclass
+    ``cls`` (a value used without making the config: export's splits of a submission)."""
+    check_field(next(f for f in dataclasses.fields(cls) if f.name == name), value, name)
+
+
+def check_field(f: dataclasses.Field, value: Any, key: str) -> None:
+    """ConfigError naming ``key`` when ``value`` is outside the choices or bounds the
+    field ``f`` declares (None passes)."""
+    if value is None:
+        return
+    choices, low, high = (f.metadata.get(k) for k in ("choices", "low", "high"))
+    items = value if isinstance(value, tuple) else (value,)
+    if choices is not None:
+        for item in items:
+            if item not in choices:
+                raise ConfigError(f"{key}: {item!r} is not one of {list(choices)}")
+    if low is None and high is None:
+        return
+    for item in items:
+        if isinstance(item, bool) or not isinstance(item, (int, float)):
+            raise ConfigError(f"{key}: {item!r} is not a number")
+        if (low is not None and item < low) or (high is not None and item > high):
+            top = "inf" if high is None else high
+            raise ConfigError(f"{key}: {item!r} is outside [{low}, {top}]")

@@ -232,6 +232,9 @@ def test_export_offers_export_config_and_score_shares_its_template(tmp_path):
     assert result.exit_code == 1 and "views: 'sonar' is not one of" in result.output
     result = CliRunner().invoke(cli, [*args, "--split", "train,dev"])
     assert result.exit_code == 1 and "splits: 'dev' is not one of" in result.output
+    submit = ["export", str(tmp_path), "--to", "wod-e2e-submission", "--out", str(tmp_path / "s")]
+    result = CliRunner().invoke(cli, [*submit, "--split", "dev"])
+    assert result.exit_code == 1 and "splits: 'dev' is not one of" in result.output
     cfg = ExportConfig(shards=tmp_path, out=tmp_path, to="hf", splits=("val", "train"))
     assert cfg.splits == ("val", "train") and cfg.views == ("camera",)
 
