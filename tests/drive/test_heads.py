@@ -70,6 +70,9 @@ def test_each_head_is_built_run_and_trained_by_its_entry(light_from):
     assert set(parts) == {"action", "future", "light"}
     expected = parts["action"] + parts["future"] + 2.0 * parts["light"]
     assert float(total) == pytest.approx(expected, rel=1e-6)
+    unlabelled = {k: v for k, v in batch.items() if k != "light"}
+    with pytest.raises(KeyError, match=r"the light head's loss needs the batch's \['light'\]"):
+        total_loss(out_on, unlabelled, weighted, **kw)
     # The light classes' weights reach the light loss.
     heavy = torch.tensor([1.0, 1.0, 1.0, 50.0])
     _, reweighted = total_loss(out_on, batch, weighted, **kw, head_inputs={"light": heavy})

@@ -154,6 +154,9 @@ def total_loss(
         )
     for head in AUX_HEADS.values():
         if getattr(weights, head.name) and head.output in out:
+            missing = [k for k in head.needs if k not in batch]
+            if missing:
+                raise KeyError(f"the {head.name} head's loss needs the batch's {missing}")
             fixed = (head_inputs or {}).get(head.name)
             parts[head.name] = head.loss(out[head.output], batch, fixed)
     total = sum(getattr(weights, k) * v for k, v in parts.items())
