@@ -15,7 +15,7 @@ from nova_data.drive.model.run_files import ADDABLE_PARTS
 from nova_data.drive.model.train_config import LossSettings, TrainConfig
 
 
-def test_every_head_has_its_flag_weight_setting_and_option():
+def test_every_head_has_its_model_flag_loss_weight_and_init_part():
     model_flags = {f.name for f in dataclasses.fields(ModelConfig)}
     loss_settings = {f.name: f for f in dataclasses.fields(LossSettings)}
     weights = {f.name: f for f in dataclasses.fields(LossWeights)}
