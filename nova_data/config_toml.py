@@ -26,10 +26,13 @@ except ModuleNotFoundError:  # Python 3.10
 __all__ = ["read_tables", "table_values"]
 
 
-def read_tables(path: Path, sections: Iterable[str], what: str) -> dict[str, dict[str, Any]]:
+def read_tables(
+    path: Path, sections: Iterable[str], what: str, note: str = ""
+) -> dict[str, dict[str, Any]]:
     """Section name -> its table, for the TOML file at ``path`` (a ``what``: "record
     config", "recipe"); ConfigError naming the file when it cannot be read or parsed,
-    when a top-level key is not a table, or when a table is not one of ``sections``."""
+    when a top-level key is not a table, or when a table is not one of ``sections``
+    (followed by ``note``: what such a file does not hold)."""
     try:
         data = tomllib.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
@@ -37,7 +40,7 @@ def read_tables(path: Path, sections: Iterable[str], what: str) -> dict[str, dic
     known = list(sections)
     for name, table in data.items():
         if name not in known:
-            raise ConfigError(f"{path}: unknown section [{name}]; a {what} has {known}")
+            raise ConfigError(f"{path}: unknown section [{name}]; a {what} has {known}{note}")
         if not isinstance(table, dict):
             raise ConfigError(f"{path}: {name} is not a [section]")
     return data

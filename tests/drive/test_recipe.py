@@ -52,7 +52,7 @@ def test_every_recipe_in_the_repo_loads(monkeypatch, tmp_path):
             "[optim]\nsteps = 3\n",
             r"optim.steps is not a setting of \[optim\] \(it belongs in \[run\]\)",
         ),
-        ("[data]\nbatch_size = 3\n", r"unknown section \[data\]"),
+        ("[data]\nbatch_size = 3\n", r"unknown section \[data\].*given on the command line"),
         ("[optim]\nlr = true\n", "optim.lr: True is not a number"),
         ("[run]\nsteps = 2.5\n", "run.steps: 2.5 is not an integer"),
         ("[init]\ninit = 'nowhere.pt'\n", "init.init: nowhere.pt is not a file"),

@@ -54,7 +54,8 @@ def load_recipe(path: Path) -> dict[str, Any]:
         return f" (it belongs in [{section}])" if section else ""
 
     out: dict[str, Any] = {}
-    for section, table in read_tables(path, RECIPE_SECTIONS, "recipe").items():
+    where = " (data, out and resume are given on the command line)"
+    for section, table in read_tables(path, RECIPE_SECTIONS, "recipe", where).items():
         for key, value in table_values(path, section, table, SECTIONS[section], home).items():
             out[key] = _check(value, hints[key], f"{path}: {section}.{key}")
     return out
