@@ -17,7 +17,9 @@ from collections.abc import Callable
 from dataclasses import MISSING, dataclass
 from typing import Any
 
-__all__ = ["FIELD_DEFAULT", "CliForm", "section", "setting"]
+from nova_data.errors import ConfigError
+
+__all__ = ["FIELD_DEFAULT", "CliForm", "name_list", "section", "setting"]
 
 
 class _FieldDefault:
@@ -80,3 +82,12 @@ def section(factory: Callable[[], Any]) -> Any:
     """A nested config field (made by ``factory`` by default) whose settings are offered
     as options of the command that offers its holder's."""
     return dataclasses.field(default_factory=factory, metadata={"section": True})
+
+
+def name_list(text: str) -> tuple[str, ...]:
+    """A CliForm ``parse`` for names separated by commas: each once, in the order given
+    (``export --views``, ``ablate --variants``); ConfigError when there are none."""
+    names = tuple(dict.fromkeys(v.strip() for v in text.split(",") if v.strip()))
+    if not names:
+        raise ConfigError(f"{text!r}: no names given")
+    return names

@@ -10,19 +10,11 @@ from nova_data.config_check import check_declared
 from nova_data.errors import ConfigError
 from nova_data.export.conversation import VIEWS
 from nova_data.export.files import HF_SPLITS
-from nova_data.settings import CliForm, setting
+from nova_data.settings import CliForm, name_list, setting
 
-__all__ = ["FORMATS", "ExportConfig", "name_list"]
+__all__ = ["FORMATS", "ExportConfig"]
 
 FORMATS = ("llava", "sharegpt", "hf")
-
-
-def name_list(text: str) -> tuple[str, ...]:
-    """Names separated by commas, each once, in the order given (``--split``, ``--views``)."""
-    names = tuple(dict.fromkeys(v.strip() for v in text.split(",") if v.strip()))
-    if not names:
-        raise ConfigError(f"{text!r}: no names given")
-    return names
 
 
 @dataclass(frozen=True)

@@ -11,10 +11,10 @@ from nova_data.config_check import check_declared
 from nova_data.drive.model.config import PRESETS, VARIANTS
 from nova_data.drive.scoring.closed_loop import MODEL_TOWN
 from nova_data.errors import ConfigError
-from nova_data.settings import CliForm, setting
+from nova_data.settings import CliForm, name_list, setting
 from nova_data.town.config import TownConfig
 
-__all__ = ["GOAL_MODE_VARIANTS", "KNOWN_VARIANTS", "AblationConfig", "variant_list"]
+__all__ = ["GOAL_MODE_VARIANTS", "KNOWN_VARIANTS", "AblationConfig"]
 
 # Variant -> the goal mode it trains and drives with (not in the default --variants).
 GOAL_MODE_VARIANTS = {
@@ -23,11 +23,6 @@ GOAL_MODE_VARIANTS = {
     "goal-route-text": "route_text",
 }
 KNOWN_VARIANTS = (*VARIANTS, *GOAL_MODE_VARIANTS)
-
-
-def variant_list(text: str) -> tuple[str, ...]:
-    """``--variants``: names separated by commas."""
-    return tuple(v.strip() for v in text.split(",") if v.strip())
 
 
 @dataclass(frozen=True)
@@ -46,7 +41,7 @@ class AblationConfig:
         "Comma-separated variants; full (no ablation) is the reference row. Also "
         "goal-command, goal-intent, goal-route-text: the full model trained and driven with "
         "the goal in that mode (docs/goal-prompt.md).",
-        cli=CliForm(default=",".join(VARIANTS), parse=variant_list),
+        cli=CliForm(default=",".join(VARIANTS), parse=name_list),
     )
     preset: str = setting("tiny", "", choices=tuple(sorted(PRESETS)))
     steps: int = setting(100, "", low=1)
