@@ -35,8 +35,8 @@ from town_data import town_shards
 
 from nova_data import ShardIterableDataset
 from nova_data.engine import limit_threads
-from nova_data.shard_cache import ShardCache
-from nova_data.store import Store
+from nova_data.reading.shard_cache import ShardCache
+from nova_data.storage.store import Store
 
 
 def _epoch(root, cache=None, verify=True) -> float:

@@ -28,8 +28,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from nova_data.build import BuildConfig, build_shards
-from nova_data.dataset import ShardDataset
 from nova_data.engine import limit_threads
+from nova_data.reading.dataset import ShardDataset
 from nova_data.town.config import TownConfig
 from nova_data.town.export.nuscenes_export import export_nuscenes
 

@@ -15,9 +15,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from nova_data.dataset import ShardDataset, collate
 from nova_data.drive.model.inference import Policy
 from nova_data.errors import ShardError
+from nova_data.reading.dataset import ShardDataset, collate
 
 BINS_RAD = ((0.0, 0.03), (0.03, 0.08), (0.08, 0.15), (0.15, 0.30), (0.30, np.inf))
 

@@ -20,7 +20,12 @@ def town_shards(tmp: Path, scenes: int, name: str = "shards", **build) -> Path:
     out = tmp / name
     if not (out / "manifest.json").is_file():
         cfg = BuildConfig(
-            out=out, source="nuscenes", root=root, version=version, split_by="log-hash", **build
+            out=out,
+            source="nuscenes",
+            root=root,
+            source_options={"version": version},
+            split_by="log-hash",
+            **build,
         )
         build_shards(cfg)
     return out

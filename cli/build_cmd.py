@@ -1,5 +1,5 @@
-"""``nova-data build-shards`` (its options are BuildConfig's declared settings),
-``nova-data validate`` and ``nova-data inspect``."""
+"""``nova-data build-shards`` (its options are BuildConfig's declared settings and those of
+the source it reads), ``nova-data validate`` and ``nova-data inspect``."""
 
 from __future__ import annotations
 
@@ -8,24 +8,92 @@ import time
 from pathlib import Path
 
 import click
-from nova_data_cli.declared import config_values, declared_options
+from nova_data_cli.declared import (
+    SectionedCommand,
+    config_values,
+    declared_options,
+    declared_params,
+)
 from nova_data_cli.params import NonEmptyPath
 
 from nova_data.build import BuildConfig, build_shards
-from nova_data.check_dataset import validate_dataset
 from nova_data.errors import NovaDataError
+from nova_data.reading.check import validate_dataset
+from nova_data.sources.registry import source_names, source_spec
 
 
-@click.command("build-shards")
+def _named_source(args: list[str]) -> str:
+    """The source a command line reads: its ``--source``, else nuscenes with ``--root``
+    and the town without (as BuildConfig resolves it)."""
+    for i, arg in enumerate(args):
+        if arg == "--source" and i + 1 < len(args):
+            return args[i + 1]
+        if arg.startswith("--source="):
+            return arg.split("=", 1)[1]
+    rooted = any(a == "--root" or a.startswith("--root=") for a in args)
+    return "nuscenes" if rooted else "town"
+
+
+class SourceCommand(SectionedCommand):
+    """build-shards: the shared options, then the options of the source the command line
+    names (``--source NAME``; its module imported only for that source), under their own
+    heading."""
+
+    section_title = "Options of --source {}"
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        name = _named_source(args)
+        shared = [p for p in self.params if getattr(p, "section", None) is None]
+        own = []
+        if name in source_names():
+            own = declared_params(source_spec(name).options, section=name)
+        self.params = shared + own
+        ctx.meta["nova_data.source"] = name
+        try:
+            return super().parse_args(ctx, args)
+        except click.NoSuchOption as exc:
+            raise _with_its_source(exc, name) from None
+
+
+def _with_its_source(exc: click.NoSuchOption, name: str) -> click.UsageError:
+    """An unknown option's error, naming the source whose option it is, if any."""
+    for other in source_names():
+        flags = {o for p in declared_params(source_spec(other).options) for o in p.opts}
+        if other != name and exc.option_name in flags:
+            return click.UsageError(
+                f"{exc.option_name} is an option of --source {other}; this build reads {name}",
+                exc.ctx,
+            )
+    return exc
+
+
+_SOURCES_HELP = (
+    "Sources: "
+    + ", ".join(source_names())
+    + ". `nova-data build-shards --source NAME --help` lists a source's own options."
+)
+
+
+@click.command("build-shards", cls=SourceCommand, epilog=_SOURCES_HELP)
 @declared_options(BuildConfig)
-def build_shards_cmd(**options) -> None:
+@click.pass_context
+def build_shards_cmd(ctx: click.Context, **options) -> None:
     """Convert driving logs into validated Parquet shards plus a manifest (resumable)."""
+    spec = source_spec(ctx.meta["nova_data.source"])
+    shared = {k: v for k, v in options.items() if k in _SHARED}
+    own = {k: v for k, v in options.items() if k not in _SHARED}
     try:
-        cfg = BuildConfig(**config_values(BuildConfig, options))
+        values = config_values(BuildConfig, shared)
+        values["source_options"] = spec.options(**config_values(spec.options, own))
+        cfg = BuildConfig(**values)
         result, took = _build_with_progress(cfg)
     except NovaDataError as exc:
         raise click.ClickException(str(exc)) from exc
     _report(result, took)
+
+
+# The dests of BuildConfig's own options (the others are the source's).
+_SHARED = {p.name for p in build_shards_cmd.params}
 
 
 def _build_with_progress(cfg: BuildConfig) -> tuple:
@@ -97,7 +165,7 @@ def inspect_cmd(root: Path, record_id: str | None, episode_id: str | None, out: 
     import cv2
     import numpy as np
 
-    from nova_data.inspect_sheet import contact_sheet, records_from_dataset
+    from nova_data.reading.inspect_sheet import contact_sheet, records_from_dataset
 
     if bool(record_id) == bool(episode_id):
         raise click.UsageError("give exactly one of --record or --episode")

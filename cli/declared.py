@@ -1,8 +1,8 @@
-"""Click options made from declared settings (:mod:`nova_data.settings`).
+"""Click options made from declared settings (:mod:`nova_data.config.settings`).
 
 A config dataclass's fields declare their default, help, choices or bounds and command-line
 form once; :func:`declared_options` turns every field of such a config (and of its
-:func:`~nova_data.settings.section` fields) into an option, and :func:`config_values`
+:func:`~nova_data.config.settings.section` fields) into an option, and :func:`config_values`
 turns the parsed options back into the config's keyword arguments. ``build-shards`` is
 made this way from BuildConfig, ``ablate`` from AblationConfig, ``export``'s conversation
 options from ExportConfig, ``synth``'s town options from TownConfig, ``train`` from the
@@ -22,13 +22,15 @@ from typing import Any
 import click
 from nova_data_cli.params import FiniteFloat, FiniteFloatRange, NonEmptyPath, NonEmptyText
 
-from nova_data.settings import FIELD_DEFAULT, CliForm
+from nova_data.config.settings import FIELD_DEFAULT, CliForm
 
 __all__ = [
     "SectionedCommand",
     "config_values",
     "declared_options",
+    "declared_params",
     "option_for",
+    "option_object",
     "setting_option",
 ]
 
@@ -43,7 +45,9 @@ class _SectionOption(click.Option):
 
 class SectionedCommand(click.Command):
     """A command whose ``--help`` lists the options of each config section under its own
-    heading (``[run] settings``, ...), after the command's own options."""
+    heading (``[run] settings``, ...: ``section_title``), after the command's own options."""
+
+    section_title = "[{}] settings"
 
     def format_options(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         groups: dict[str | None, list[tuple[str, str]]] = {None: []}
@@ -52,7 +56,7 @@ class SectionedCommand(click.Command):
             if row is not None:
                 groups.setdefault(getattr(param, "section", None), []).append(row)
         for section, rows in groups.items():
-            title = "Options" if section is None else f"[{section}] settings"
+            title = "Options" if section is None else self.section_title.format(section)
             with formatter.section(title):
                 formatter.write_dl(rows)
 
@@ -89,9 +93,25 @@ def _scalar_type(kind: Any, meta: dict, form: CliForm):
 def option_for(
     dest: str, field: dataclasses.Field, hint: Any, section: str | None = None
 ) -> Callable:
-    """The click option of the setting ``field`` (type ``hint``), whose value the command
-    receives as ``dest``; ``section``: the config section it is listed under in the help
-    of a :class:`SectionedCommand`."""
+    """The click option (a decorator) of the setting ``field`` (type ``hint``), whose value
+    the command receives as ``dest``; ``section``: the config section it is listed under
+    in the help of a :class:`SectionedCommand`."""
+    decls, kwargs = _option_args(dest, field, hint, section)
+    return click.option(*decls, cls=_SectionOption, **kwargs)
+
+
+def option_object(
+    dest: str, field: dataclasses.Field, hint: Any, section: str | None = None
+) -> click.Option:
+    """:func:`option_for` as the option itself, for a command that adds it at parse time."""
+    decls, kwargs = _option_args(dest, field, hint, section)
+    return _SectionOption(list(decls), **kwargs)
+
+
+def _option_args(
+    dest: str, field: dataclasses.Field, hint: Any, section: str | None
+) -> tuple[tuple[str, str], dict[str, Any]]:
+    """The parameter declarations and keyword arguments of a setting's click option."""
     meta = field.metadata
     form: CliForm = meta["cli"]
     flag = form.flag or "--" + field.name.replace("_", "-")
@@ -103,16 +123,9 @@ def option_for(
     if form.hyphens and isinstance(default, str):
         default = default.replace("_", "-")
     kind = _kind(hint)
+    common = {"section": section, "default": default, "help": meta["help"] or None}
     if kind is bool:
-        return click.option(
-            flag,
-            dest,
-            cls=_SectionOption,
-            section=section,
-            is_flag=True,
-            default=default,
-            help=meta["help"],
-        )
+        return (flag, dest), {**common, "is_flag": True}
     nargs, kind_type = 1, None
     if typing.get_origin(kind) is tuple and form.parse is None:
         items = typing.get_args(kind)
@@ -120,18 +133,13 @@ def option_for(
     elif typing.get_origin(kind) is tuple:  # one text its parse splits; the config checks it
         kind_type = NonEmptyText
     shown = form.default_text or (default is not None and default != ())
-    return click.option(
-        flag,
-        dest,
-        cls=_SectionOption,
-        section=section,
-        type=kind_type or _scalar_type(kind, meta, form),
-        nargs=nargs,
-        default=default,
-        required=form.required,
-        show_default=shown,
-        help=meta["help"] or None,
-    )
+    return (flag, dest), {
+        **common,
+        "type": kind_type or _scalar_type(kind, meta, form),
+        "nargs": nargs,
+        "required": form.required,
+        "show_default": shown,
+    }
 
 
 def setting_option(cls: type, name: str) -> Callable:
@@ -165,17 +173,29 @@ def _dest(path: tuple[str, ...], field: dataclasses.Field) -> str:
 
 def declared_options(cls: type) -> Callable:
     """A decorator adding one option per command-line setting of the config ``cls``."""
-    declared = list(_declared(cls))
-    dests = [_dest(path, f) for path, f, _ in declared]
-    if len(set(dests)) != len(dests):
-        raise TypeError(f"{cls.__name__}: two settings share an option name ({dests})")
+    declared = _unique(cls)
 
     def add(command: Callable) -> Callable:
-        for (_, f, hint), dest in reversed(list(zip(declared, dests))):
+        for (_, f, hint), dest in reversed(declared):
             command = option_for(dest, f, hint)(command)
         return command
 
     return add
+
+
+def declared_params(cls: type, section: str | None = None) -> list[click.Option]:
+    """The options of every command-line setting of the config ``cls``, as objects
+    (listed under ``section`` in a :class:`SectionedCommand`'s help)."""
+    return [option_object(dest, f, hint, section) for (_, f, hint), dest in _unique(cls)]
+
+
+def _unique(cls: type) -> list[tuple[tuple[tuple[str, ...], dataclasses.Field, Any], str]]:
+    """(declared setting, dest) of ``cls``; TypeError when two share an option name."""
+    declared = list(_declared(cls))
+    dests = [_dest(path, f) for path, f, _ in declared]
+    if len(set(dests)) != len(dests):
+        raise TypeError(f"{cls.__name__}: two settings share an option name ({dests})")
+    return list(zip(declared, dests))
 
 
 def _value(field: dataclasses.Field, value: Any) -> Any:

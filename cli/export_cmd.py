@@ -10,7 +10,7 @@ import click
 from nova_data_cli.declared import config_values, declared_options, setting_option
 from nova_data_cli.params import NonEmptyPath
 
-from nova_data.config_check import check_setting
+from nova_data.config.check import check_setting
 from nova_data.errors import NovaDataError
 from nova_data.export.config import FORMATS, ExportConfig
 
@@ -126,11 +126,11 @@ def _submission(
     """The plans of one method on SHARDS' WOD-E2E frames as a challenge submission."""
     import tomllib
 
-    from nova_data.dataset import ShardDataset
     from nova_data.drive.scoring import wod_e2e_submission as sub
     from nova_data.drive.scoring.open_loop import future_step_s, score_open_loop, score_text_answers
     from nova_data.drive.scoring.rater_feedback import rfs_reference_plans
     from nova_data.errors import NovaDataError
+    from nova_data.reading.dataset import ShardDataset
 
     sources = [v for v in (checkpoint, predictions, plan_baseline) if v is not None]
     if len(sources) != 1:

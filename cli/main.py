@@ -8,9 +8,9 @@ from __future__ import annotations
 import importlib
 
 import click
+from nova_data_cli.logging_setup import LOG_LEVELS, configure_logging
 
-from nova_data import __version__
-from nova_data.logging_setup import LOG_LEVELS, configure_logging
+from nova_data.version import __version__
 
 # Command name -> "module:attribute". A command's module is imported when it runs (or
 # when --help lists the commands), so `build-shards` and the worker processes it spawns

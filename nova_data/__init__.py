@@ -6,8 +6,6 @@ lazily by the dataset and model modules.
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
 from nova_data.errors import (
     ConfigError,
     GeometryError,
@@ -16,11 +14,7 @@ from nova_data.errors import (
     ShardError,
     SourceError,
 )
-
-try:
-    __version__ = version("nova-data")
-except PackageNotFoundError:  # running from a source tree without an install
-    __version__ = "0.0.0+unknown"
+from nova_data.version import __version__
 
 _DATASET_NAMES = ("ShardDataset", "ShardIterableDataset", "collate", "to_tensors")
 
@@ -28,11 +22,11 @@ _DATASET_NAMES = ("ShardDataset", "ShardIterableDataset", "collate", "to_tensors
 def __getattr__(name: str):
     """``from nova_data import ShardDataset``: torch is imported only when asked for."""
     if name in _DATASET_NAMES:
-        from nova_data import dataset
+        from nova_data.reading import dataset
 
         return getattr(dataset, name)
     if name == "ShardMixture":
-        from nova_data.mixture import ShardMixture
+        from nova_data.reading.mixture import ShardMixture
 
         return ShardMixture
     raise AttributeError(f"module 'nova_data' has no attribute {name!r}")

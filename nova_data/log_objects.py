@@ -17,9 +17,10 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
+from nova_data.contract import LIGHT_STATES
 from nova_data.errors import NovaDataError, SourceError
 from nova_data.geometry import SE3
-from nova_data.sources.plausibility import check_focal
+from nova_data.plausibility import check_focal
 
 __all__ = [
     "AgentBox",
@@ -545,7 +546,7 @@ class Frame:
         _check_int(f"Frame({self.token})", "timestamp_us", self.timestamp_us)
         if self.intent is not None and self.intent not in (0, 1, 2, 3):
             raise SourceError(f"Frame({self.token}).intent: {self.intent} is not 0-3")
-        if self.light_ahead not in (None, "none", "green", "yellow", "red"):
+        if self.light_ahead is not None and self.light_ahead not in LIGHT_STATES:
             raise SourceError(f"Frame({self.token}).light_ahead: {self.light_ahead!r}")
 
 

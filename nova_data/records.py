@@ -17,8 +17,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from nova_data import __version__
-from nova_data.config_check import check_config
+from nova_data.config.check import check_config
 from nova_data.contract import check_record, load_contract
 from nova_data.contract.image_headers import jpeg_size
 from nova_data.errors import SourceError
@@ -48,6 +47,7 @@ from nova_data.features.motion import (
 from nova_data.features.route_goal import RouteTurns, route_turns
 from nova_data.geometry import SE3, intrinsics_after_resize
 from nova_data.log_objects import Frame, PlanLabels, Scene
+from nova_data.version import __version__
 
 __all__ = [
     "RecordConfig",

@@ -119,7 +119,11 @@ def town_shards(tmp_path_factory, small_record_config) -> Path:
 
     out = tmp_path_factory.mktemp("lights") / "town"
     result = build_shards(
-        BuildConfig(out=out, town_scenes=2, town_duration_s=2.0, record=small_record_config)
+        BuildConfig(
+            out=out,
+            source_options={"scenes": 2, "duration_s": 2.0},
+            record=small_record_config,
+        )
     )
     assert not result.errors and not result.failed
     return out

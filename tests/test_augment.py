@@ -11,10 +11,10 @@ import pytest
 import torch
 
 from nova_data import ShardDataset
-from nova_data.augment import Augment, AugmentConfig, mirror_record
 from nova_data.errors import ConfigError
 from nova_data.features.context import RationaleTokenizer, occupancy
 from nova_data.features.goals import GoalTokenizer
+from nova_data.reading.augment import Augment, AugmentConfig, mirror_record
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,8 @@ from click.testing import CliRunner
 from nova_data_cli.main import cli
 
 from nova_data.build import BuildConfig, build_shards
-from nova_data.check_dataset import validate_dataset
 from nova_data.contract import load_contract, table_to_records
+from nova_data.reading.check import validate_dataset
 from nova_data.town.config import DRIVE_REVISION
 from tests.build_helpers import BUILD, kill_after_first_scene_then_resume
 from tests.build_helpers import tree_digest as _digest
@@ -346,8 +346,6 @@ def test_shards_are_sized_by_bytes(nuscenes_root3, small_record_config, tmp_path
 def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
     """A rebuild with other town options into the same output synthesises anew."""
     import nova_data.town.export.nuscenes_export as export
-    from nova_data.build import _dataroot
-    from nova_data.store import Store
 
     made, towns = [], []
 
@@ -357,17 +355,18 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
         (root / kwargs["version"]).mkdir(parents=True)
 
     monkeypatch.setattr(export, "export_nuscenes", fake_export)
-    store = Store(tmp_path / "out")
-    for cfg in (
-        BuildConfig(out=tmp_path / "out", town_scenes=2),
-        BuildConfig(out=tmp_path / "out", town_scenes=3),
-        BuildConfig(out=tmp_path / "out", town_scenes=3, town_drift_m=1.5),
-        BuildConfig(out=tmp_path / "out", town_scenes=3, town_drift_m=1.5),  # reused
-        BuildConfig(out=tmp_path / "out", town_scenes=3, town_grid=(4, 4), town_seed=4),
-        BuildConfig(out=tmp_path / "out", town_scenes=3, town_three_way="traffic_light"),
-        BuildConfig(out=tmp_path / "out", town_scenes=3, sweeps=2),
+    for options, sweeps in (
+        ({"scenes": 2}, 0),
+        ({"scenes": 3}, 0),
+        ({"scenes": 3, "drift_m": 1.5}, 0),
+        ({"scenes": 3, "drift_m": 1.5}, 0),  # reused
+        ({"scenes": 3, "grid": (4, 4), "seed": 4}, 0),
+        ({"scenes": 3, "three_way": "traffic_light"}, 0),
+        ({"scenes": 3}, 2),
     ):
-        _dataroot(cfg, store)
+        cfg = BuildConfig(out=tmp_path / "out", source_options=options, sweeps=sweeps)
+        root = cfg.spec.prepare(cfg.request(output=tmp_path / "out"))
+        assert root == tmp_path / "out" / "_source" / made[-1][0]
     r = f"town-r{DRIVE_REVISION}"
     assert made == [
         (f"{r}-seed0-2x20s-keyframes", 0.0, 2),
@@ -396,7 +395,6 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
         ("format", "['parquet', 'mcap', 'both']"),
         ("on_error", "['skip', 'fail']"),
         ("split_by", "['official', 'log-hash']"),
-        ("index_fingerprint", "['quick', 'full']"),
     ],
 )
 def test_a_choice_outside_its_declaration_is_refused_by_name(setting, choices, tmp_path):

@@ -9,7 +9,7 @@ import sys
 from click.testing import CliRunner
 from nova_data_cli.main import cli
 
-from nova_data import __version__
+from nova_data.version import __version__
 
 
 def test_version_and_help():

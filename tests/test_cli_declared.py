@@ -1,4 +1,4 @@
-"""Command-line options made from declared settings (cli/declared.py, nova_data/settings.py)."""
+"""Command-line options made from declared settings (cli/declared.py, config/settings.py)."""
 
 from __future__ import annotations
 
@@ -14,10 +14,11 @@ from nova_data_cli.declared import config_values, declared_options
 from nova_data_cli.main import cli
 
 from nova_data.build import BuildConfig, scene_list
-from nova_data.config_check import check_declared
+from nova_data.config.check import check_declared
+from nova_data.config.settings import CliForm, section, setting
 from nova_data.engine import EngineConfig
 from nova_data.errors import ConfigError
-from nova_data.settings import CliForm, section, setting
+from nova_data.sources.registry import source_names, source_spec
 
 
 def _probe(command: click.Command, args: list[str]) -> BuildConfig:
@@ -40,13 +41,22 @@ def _probe(command: click.Command, args: list[str]) -> BuildConfig:
     return seen[0]
 
 
-def test_every_build_shards_option_is_a_declared_setting_and_back():
+@pytest.mark.parametrize("source", source_names())
+def test_every_build_shards_option_is_a_declared_setting_and_back(source):
     """build-shards offers exactly the fields of BuildConfig and EngineConfig that declare
-    a command-line form, each with the declaration's help text."""
+    a command-line form, and those of the source it reads, each with the declaration's
+    help text."""
     command = cli.get_command(None, "build-shards")
+    root = ["--root", "/"] if source_spec(source).needs_root else []
+    command.parse_args(click.Context(command), ["--source", source, "--out", "o", *root])
     options = {p.name: p for p in command.params if p.name != "help"}
     declared = {}
-    for cls, skip in ((BuildConfig, {"engine"}), (EngineConfig, set())):
+    classes = (
+        (BuildConfig, {"engine"}),
+        (EngineConfig, set()),
+        (source_spec(source).options, set()),
+    )
+    for cls, skip in classes:
         for f in dataclasses.fields(cls):
             form = f.metadata.get("cli")
             if f.name in skip or form is None:
@@ -76,8 +86,9 @@ def test_the_command_line_forms_become_the_fields_values(tmp_path):
     )
     assert cfg.source == "town" and cfg.scenes == ("scene-0001", "scene-0002")
     assert cfg.record.image_size == (128, 128) and cfg.record.depth.grid == 8
-    assert cfg.town_three_way == "traffic_light" and cfg.town_grid == (4, 5)
-    assert (cfg.town_seed, cfg.town_duration_s) == (7, 3.0)
+    town = cfg.source_options
+    assert town.three_way == "traffic_light" and town.grid == (4, 5)
+    assert (town.seed, town.duration_s) == (7, 3.0)
     assert cfg.engine == EngineConfig(kind="local", memory_mb=64.0)
     assert cfg.workers == (os.cpu_count() or 1)  # the CLI's own default
     root = ["--root", str(tmp_path), "--scenes", "a,b,,c"]
@@ -105,10 +116,12 @@ def test_a_bad_record_toml_is_an_error_naming_the_file(tmp_path):
 
 
 def test_bounds_are_checked_in_the_library_and_offered_by_the_option(tmp_path):
-    with pytest.raises(ConfigError, match=r"town_grid: 1 is outside \[2, inf\]"):
-        BuildConfig(out=tmp_path, town_grid=(3, 1))
-    with pytest.raises(ConfigError, match=r"town_drift_m: 2.5 is outside \[0.0, 2.0\]"):
-        BuildConfig(out=tmp_path, town_drift_m=2.5)
+    with pytest.raises(ConfigError, match=r"town.grid: 1 is outside \[2, inf\]"):
+        BuildConfig(out=tmp_path, source_options={"grid": (3, 1)})
+    with pytest.raises(ConfigError, match=r"town.drift_m: 2.5 is outside \[0.0, 2.0\]"):
+        BuildConfig(out=tmp_path, source_options={"drift_m": 2.5})
+    with pytest.raises(ConfigError, match=r"nuscenes.index_fingerprint: 'nope' is not one of"):
+        BuildConfig(out=tmp_path, root=tmp_path, source_options={"index_fingerprint": "nope"})
     with pytest.raises(ConfigError, match="max_speed_mps: 'fast' is not a number"):
         BuildConfig(out=tmp_path, max_speed_mps="fast")
     with pytest.raises(ConfigError, match=r"engine.max_retries: -1 is outside"):
@@ -253,7 +266,7 @@ def test_export_offers_export_config_and_score_shares_its_template(tmp_path):
 def test_a_record_toml_is_read_by_the_shared_section_reader(text, message, tmp_path):
     """build-shards --config and train --recipe share config_toml's reader: every error
     names the file and the section or key."""
-    from nova_data.record_toml import record_config_from_toml
+    from nova_data.build.record_toml import record_config_from_toml
 
     path = tmp_path / "r.toml"
     path.write_text(text)

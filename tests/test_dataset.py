@@ -140,7 +140,7 @@ class _Worker:
 def _rank_stream(ds, workers, monkeypatch):
     """The records a DataLoader with ``workers`` workers yields from ``ds``, in its order:
     batch i comes from worker i % workers (skipping exhausted ones), as torch does."""
-    import nova_data.dataset as dataset_mod
+    import nova_data.reading.dataset as dataset_mod
 
     iters = []
     for w in range(workers):

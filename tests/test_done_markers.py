@@ -1,4 +1,4 @@
-"""Done markers (nova_data/done_markers.py), the one resume record of build-shards, the
+"""Done markers (nova_data/storage/done_markers.py), the one resume record of build-shards, the
 town's exporters and export: read back whole or not at all."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import logging
 
 import pytest
 
-from nova_data.done_markers import marker_checksum, read_marker, write_marker
-from nova_data.store import Store
+from nova_data.storage.done_markers import marker_checksum, read_marker, write_marker
+from nova_data.storage.store import Store
 
 
 def test_a_marker_reads_back_as_written(tmp_path):

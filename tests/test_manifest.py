@@ -7,8 +7,8 @@ import json
 
 import pytest
 
+from nova_data.contract.manifest import MANIFEST_FORMAT, Manifest
 from nova_data.errors import ShardError
-from nova_data.manifest import MANIFEST_FORMAT, Manifest
 
 
 def test_a_built_manifest_round_trips_exactly(built_dataset):

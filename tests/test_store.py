@@ -8,9 +8,9 @@ import json
 import pytest
 
 from nova_data.build import BuildConfig, build_shards
-from nova_data.check_dataset import validate_dataset
 from nova_data.errors import ConfigError
-from nova_data.store import Store
+from nova_data.reading.check import validate_dataset
+from nova_data.storage.store import Store
 
 
 @pytest.mark.parametrize("kind", ["local", "file-uri", "memory"])

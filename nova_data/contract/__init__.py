@@ -1,4 +1,6 @@
-"""The record contract (schema v1): specs, Arrow schema and codec, validator, docs."""
+"""The record contract: its field specs (``schemas/record.v<N>.json``), the Arrow schema and
+codec, the validator, the dataset manifest (:mod:`nova_data.contract.manifest`) and the
+value sets records use (:data:`LIGHT_STATES`)."""
 
 from __future__ import annotations
 
@@ -27,8 +29,13 @@ from nova_data.contract.validate import (
     validate_table,
 )
 
+# The states of the light ahead (the records' light_ahead values), in the contract's order:
+# what a model that classifies lights predicts.
+LIGHT_STATES: tuple[str, ...] = tuple(load_contract().field("light_ahead").allowed)
+
 __all__ = [
     "FIELD_KINDS",
+    "LIGHT_STATES",
     "METADATA_CONTRACT_KEY",
     "METADATA_DIMS_KEY",
     "METADATA_VERSION_KEY",

@@ -10,23 +10,28 @@ so a job retried after a lost worker gives the same output. Two engines run them
 * ``ray``: Ray tasks on a local Ray instance or a cluster (:mod:`nova_data.engine.ray_tasks`),
   with per-task CPU and memory resources and retries when a worker dies.
 
-:func:`run_scenes` yields ``(index, result)`` as jobs finish (for progress);
-:func:`map_scenes` yields results in scene order. Neither lets the output depend on the
-engine or the number of workers: callers order results by index.
+Both implement :class:`nova_data.engine.protocol.Engine` (``prepare`` and ``run`` over
+:class:`Jobs`). :func:`run_scenes` yields ``(index, result)`` as jobs finish (for
+progress); :func:`map_scenes` yields results in job order. Neither lets the output depend
+on the engine or the number of workers: callers order results by index.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 from nova_data.engine.config import ENGINES, EngineConfig
 from nova_data.engine.process import limit_threads, peak_rss_mb
+from nova_data.engine.protocol import Engine, Jobs
 
 __all__ = [
     "ENGINES",
+    "Engine",
     "EngineConfig",
+    "Jobs",
+    "engine_for",
     "limit_threads",
     "map_scenes",
     "peak_rss_mb",
@@ -35,43 +40,33 @@ __all__ = [
 ]
 
 
+def engine_for(config: EngineConfig) -> Engine:
+    """The engine ``config.kind`` names in ENGINES (its module imported now: Ray is an
+    optional extra)."""
+    module, name = ENGINES[config.kind].split(":")
+    return getattr(importlib.import_module(module), name)()
+
+
 def prepare_workers(engine: EngineConfig, workers: int, preload: tuple[str, ...] = ()) -> None:
     """Let the engine start what its workers need before the first job is given (the
-    local engine's forkserver, importing ``preload``); returns at once. An engine with
-    nothing to start ahead has no ``prepare``."""
-    runner = importlib.import_module(ENGINES[engine.kind])
-    prepare = getattr(runner, "prepare", None)
-    if prepare is not None:
-        prepare(workers, preload)
+    local engine's forkserver, importing ``preload``); returns at once."""
+    engine_for(engine).prepare(workers, preload)
 
 
 def run_scenes(
-    setup: Callable[..., Any],
-    setup_args: tuple,
-    job: Callable[[Any, int], Any],
-    scenes: int,
-    workers: int,
-    engine: EngineConfig | None = None,
+    jobs: Jobs, workers: int, engine: EngineConfig | None = None
 ) -> Iterator[tuple[int, Any]]:
-    """Yield ``(i, job(setup(*setup_args), i))`` for i in 0..scenes-1 as jobs finish, on
-    the engine ``engine.kind`` names (ENGINES)."""
-    engine = engine or EngineConfig()
-    runner = importlib.import_module(ENGINES[engine.kind])
-    yield from runner.run(setup, setup_args, job, scenes, workers, engine)
+    """Yield ``(i, result)`` of every job as it finishes, on the engine ``engine.kind``
+    names (ENGINES; None: the local one)."""
+    config = engine or EngineConfig()
+    yield from engine_for(config).run(jobs, workers, config)
 
 
-def map_scenes(
-    setup: Callable[..., Any],
-    setup_args: tuple,
-    job: Callable[[Any, int], Any],
-    scenes: int,
-    workers: int,
-    engine: EngineConfig | None = None,
-) -> Iterator[Any]:
-    """Yield ``job(setup(*setup_args), i)`` for i in 0..scenes-1, in order."""
+def map_scenes(jobs: Jobs, workers: int, engine: EngineConfig | None = None) -> Iterator[Any]:
+    """Every job's result, in job order."""
     waiting: dict[int, Any] = {}
     next_index = 0
-    for i, result in run_scenes(setup, setup_args, job, scenes, workers, engine):
+    for i, result in run_scenes(jobs, workers, engine):
         waiting[i] = result
         while next_index in waiting:
             yield waiting.pop(next_index)

@@ -4,17 +4,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from nova_data.config_check import check_declared
+from nova_data.config.check import check_declared
+from nova_data.config.settings import CliForm, setting
 from nova_data.errors import ConfigError
-from nova_data.settings import CliForm, setting
 
 __all__ = ["ENGINES", "EngineConfig"]
 
-# Engine name -> the module whose ``run(setup, setup_args, job, scenes, workers, engine)``
-# runs the jobs (imported when used: Ray is an optional extra).
+# Engine name -> "module:class" of its Engine (nova_data.engine.protocol), imported when
+# used: Ray is an optional extra.
 ENGINES = {
-    "local": "nova_data.engine.local",
-    "ray": "nova_data.engine.ray_tasks",
+    "local": "nova_data.engine.local:LocalEngine",
+    "ray": "nova_data.engine.ray_tasks:RayEngine",
 }
 
 

@@ -17,9 +17,10 @@ from typing import Any
 
 from nova_data.engine.config import EngineConfig
 from nova_data.engine.process import limit_threads
+from nova_data.engine.protocol import Jobs
 from nova_data.errors import ConfigError
 
-__all__ = ["run"]
+__all__ = ["RayEngine"]
 
 log = logging.getLogger(__name__)
 _WORKER: dict[str, Any] = {}
@@ -46,15 +47,18 @@ def _import_ray():
     return ray
 
 
-def run(
-    setup: Callable[..., Any],
-    setup_args: tuple,
-    job: Callable[[Any, int], Any],
-    scenes: int,
-    workers: int,
-    engine: EngineConfig,
-) -> Iterator[tuple[int, Any]]:
-    """Yield ``(i, result)`` as Ray tasks finish; see :func:`nova_data.engine.run_scenes`."""
+class RayEngine:
+    """The ``ray`` engine (:class:`nova_data.engine.protocol.Engine`)."""
+
+    def prepare(self, workers: int, preload: tuple[str, ...] = ()) -> None:
+        """Nothing to start ahead: Ray starts (or joins) its instance in :meth:`run`."""
+
+    def run(self, jobs: Jobs, workers: int, config: EngineConfig) -> Iterator[tuple[int, Any]]:
+        """Yield ``(i, result)`` as Ray tasks finish."""
+        yield from _run(jobs, workers, config)
+
+
+def _run(jobs: Jobs, workers: int, engine: EngineConfig) -> Iterator[tuple[int, Any]]:
     ray = _import_ray()
     owned = not ray.is_initialized()
     if owned:
@@ -71,8 +75,12 @@ def run(
         retry_exceptions=False,
         name="nova-data-scene",
     )
-    key = hashlib.sha256(pickle.dumps((setup.__module__, setup.__qualname__, setup_args)))
-    refs = {task.remote(key.hexdigest(), setup, setup_args, job, i): i for i in range(scenes)}
+    setup = jobs.setup
+    key = hashlib.sha256(pickle.dumps((setup.__module__, setup.__qualname__, jobs.setup_args)))
+    refs = {
+        task.remote(key.hexdigest(), setup, jobs.setup_args, jobs.job, i): i
+        for i in range(jobs.count)
+    }
     pending = list(refs)
     try:
         while pending:

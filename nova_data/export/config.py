@@ -1,16 +1,16 @@
 """What ``nova-data export`` writes: :class:`ExportConfig`, each setting declared once
-(:mod:`nova_data.settings`: export's options are made from it)."""
+(:mod:`nova_data.config.settings`: export's options are made from it)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
-from nova_data.config_check import check_declared
+from nova_data.config.check import check_declared
+from nova_data.config.settings import CliForm, name_list, setting
 from nova_data.errors import ConfigError
 from nova_data.export.conversation import VIEWS
 from nova_data.export.files import HF_SPLITS
-from nova_data.settings import CliForm, name_list, setting
 
 __all__ = ["FORMATS", "ExportConfig"]
 

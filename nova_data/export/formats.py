@@ -13,12 +13,12 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from nova_data.contract.manifest import Manifest
 from nova_data.errors import ShardError
 from nova_data.export.conversation import Conversation, Template, render
 from nova_data.export.files import HF_SPLITS, atomic_file, safe_name, write_atomic
 from nova_data.export.tokens import TokenCounter
 from nova_data.export.views import view_image
-from nova_data.manifest import Manifest
 
 __all__ = ["columns_needed", "dataset_meta", "token_report", "writer"]
 

@@ -26,9 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from nova_data.build_lock import build_lock
-from nova_data.dataset import ShardDataset, read_manifest
-from nova_data.done_markers import read_marker, write_marker
+from nova_data.contract.manifest import Manifest
 from nova_data.engine import limit_threads
 from nova_data.errors import ConfigError, ShardError
 from nova_data.export import formats
@@ -36,8 +34,10 @@ from nova_data.export.config import FORMATS, ExportConfig
 from nova_data.export.conversation import VIEWS, load_template
 from nova_data.export.files import HF_SPLITS, sha256_file, write_atomic
 from nova_data.export.tokens import TokenCounter
-from nova_data.manifest import Manifest
-from nova_data.store import Store
+from nova_data.reading.dataset import ShardDataset, read_manifest
+from nova_data.storage.build_lock import build_lock
+from nova_data.storage.done_markers import read_marker, write_marker
+from nova_data.storage.store import Store
 
 __all__ = ["FORMATS", "ExportConfig", "ExportResult", "export"]
 

@@ -22,14 +22,14 @@ import numpy as np
 import pyarrow as pa
 from mcap.reader import make_reader
 
-from nova_data.contract import Contract, arrow_schema, records_to_table
+from nova_data.contract import Contract, arrow_schema, records_to_table, table_to_records
 from nova_data.errors import ShardError
+from nova_data.sinks.base import PackSettings, PartFiles, ShardInfo, describe_local
 from nova_data.sinks.foxglove_mcap import FoxgloveMcapWriter
 from nova_data.sinks.foxglove_schemas import SCHEMAS
-from nova_data.sinks.parquet import ShardInfo, describe_local
-from nova_data.store import Store
+from nova_data.storage.store import Store
 
-__all__ = ["RECORD_TOPIC", "read_mcap_tables", "write_mcap_shard"]
+__all__ = ["RECORD_TOPIC", "McapSink", "read_mcap_tables", "write_mcap_shard"]
 
 RECORD_TOPIC = "/nova/record"
 RECORD_ENCODING = "nova-data.arrow-ipc"
@@ -252,3 +252,17 @@ def read_mcap_tables(source: Path | BinaryIO, *, name: str | None = None) -> pa.
     if not tables:
         raise ShardError(f"{name}: no {RECORD_TOPIC} messages")
     return pa.concat_tables(tables)
+
+
+class McapSink:
+    """The MCAP mirror (:class:`nova_data.sinks.base.Sink`): the parts' records decoded
+    and written as Foxglove messages plus the full record per frame."""
+
+    name, suffix = "mcap", ".mcap"
+
+    def write(self, parts: PartFiles, rel: str, settings: PackSettings) -> ShardInfo:
+        contract, dims = settings.contract, settings.dims
+        records = (
+            rec for table in parts.tables() for rec in table_to_records(table, contract, dims)
+        )
+        return write_mcap_shard(records, rel, parts.store, contract, dims, settings.metadata)

@@ -3,44 +3,30 @@
 Row groups of ``row_group_size`` records (default 16); tensors and bit-planes are
 fixed-size binary with shape / dtype in field metadata (nova_data.contract.arrow); the
 contract, its version and the dims ride in the file's schema metadata. Files are
-published whole through :class:`nova_data.store.Store`, so a reader never sees half one.
+published whole through :class:`nova_data.storage.store.Store`, so a reader never sees half one.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from nova_data.contract import Contract, arrow_schema, records_to_table
-from nova_data.store import Store, sha256_of
+from nova_data.sinks.base import PackSettings, PartFiles, ShardInfo, describe_local
+from nova_data.storage.store import Store
 
 __all__ = [
+    "ParquetSink",
     "ShardInfo",
     "describe_local",
-    "sha256_of",
     "write_parquet_shard",
     "write_parquet_tables",
 ]
 
 UNCOMPRESSED = ("camera_jpeg", "depth_u16")  # already compressed (JPEG / PNG)
-
-
-@dataclass(frozen=True)
-class ShardInfo:
-    path: str  # relative to the dataset root, POSIX
-    rows: int
-    bytes: int
-    sha256: str
-    row_groups: int
-
-
-def describe_local(path: Path, rel: str, rows: int, row_groups: int) -> ShardInfo:
-    return ShardInfo(rel, rows, path.stat().st_size, sha256_of(path), row_groups)
 
 
 def _options(schema: pa.Schema, contract: Contract) -> dict[str, Any]:
@@ -113,3 +99,20 @@ def write_parquet_shard(
             yield records_to_table(batch, contract, dims, metadata)
 
     return write_parquet_tables(tables(), schema, rel, store, contract, row_group_size)
+
+
+class ParquetSink:
+    """Parquet shards (:class:`nova_data.sinks.base.Sink`): the parts' rows concatenated
+    in full row groups, streamed one part at a time."""
+
+    name, suffix = "parquet", ".parquet"
+
+    def write(self, parts: PartFiles, rel: str, settings: PackSettings) -> ShardInfo:
+        return write_parquet_tables(
+            parts.tables(),
+            parts.schema(),
+            rel,
+            parts.store,
+            settings.contract,
+            settings.row_group_size,
+        )

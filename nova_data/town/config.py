@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 
-from nova_data.config_check import check_declared
+from nova_data.config.check import check_declared
+from nova_data.config.settings import CliForm, setting
 from nova_data.errors import ConfigError
-from nova_data.settings import CliForm, setting
 
 __all__ = [
     "CAMERA_SETS",
@@ -27,7 +27,9 @@ __all__ = [
 # 4: the nuScenes export's CAN bus on the tables' clock with every message type, boxes
 #    that enclose their points, whole instance chains, official scene names, shared map
 #    nodes.
-DRIVE_REVISION = 4
+# 5: the export writes town.json (the ego box, each key frame's light ahead), which the
+#    town source reads instead of generating the town in every worker.
+DRIVE_REVISION = 5
 
 THREE_WAY_CONTROLS = ("stop_sign", "traffic_light")
 # front: CAM_FRONT (Waymo: FRONT) alone; all: nuScenes' six cameras, Waymo's five.
@@ -127,7 +129,9 @@ class TownConfig:
             ``image_size`` / ``waymo_image_size``, scaled as CAM_FRONT is.
     """
 
-    grid: tuple[int, int] = (3, 3)
+    grid: tuple[int, int] = setting(
+        (3, 3), "Junctions along x and y (4-way ones get traffic lights).", low=2, cli=None
+    )
     block_m: tuple[float, float] = (90.0, 130.0)
     # Declared settings (settings.py): checked by check_declared; those with a command-line
     # form are `nova-data synth`'s options (help there; the others' meaning is above).
@@ -154,9 +158,13 @@ class TownConfig:
     lane_width_m: float = 3.5
     shoulder_m: float = 2.5
     speed_limit_mps: float = 11.0
-    ego_drift_m: float = setting(0.0, "", low=0.0, high=2.0, cli=None)
+    ego_drift_m: float = setting(
+        0.0, "Largest sideways push of the ego, m (0 = none).", low=0.0, high=2.0, cli=None
+    )
     stop_sign_wait_s: float = setting(3.0, "", low=0.0, cli=None)
-    three_way_control: str = setting("stop_sign", "", choices=THREE_WAY_CONTROLS, cli=None)
+    three_way_control: str = setting(
+        "stop_sign", "What controls 3-way junctions.", choices=THREE_WAY_CONTROLS, cli=None
+    )
     lidar_sweep_files: bool = True
     cameras: str = setting(
         "front",
@@ -168,8 +176,6 @@ class TownConfig:
     def __post_init__(self) -> None:
         # Location, duration, traffic, camera rate, cameras, drift, stop wait, 3-way control.
         check_declared(self)
-        if min(self.grid) < 2:
-            raise ConfigError(f"grid: needs at least 2x2 intersections, got {self.grid}")
         if min(self.image_size) < 16 or min(self.waymo_image_size) < 16:
             raise ConfigError("image_size: both sides must be at least 16 px")
 

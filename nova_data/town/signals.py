@@ -30,7 +30,6 @@ __all__ = [
     "HOUSING_LWH",
     "HOUSING_RGB",
     "LAMP_RGB",
-    "LIGHT_STATES",
     "PLATE_LWH",
     "YELLOW_S",
     "LightsAhead",
@@ -96,10 +95,6 @@ def signal_heads(net: RoadNetwork) -> list[SignalHead]:
         xy = at_line + max(to_center, 0.0) * direction
         heads.append(SignalHead(sid, (float(xy[0]), float(xy[1]), HEAD_HEIGHT_M), h + math.pi))
     return heads
-
-
-# The values of the records' light_ahead: no signalled stop line ahead, then the colours.
-LIGHT_STATES = ("none", "green", "yellow", "red")
 
 
 class LightsAhead:

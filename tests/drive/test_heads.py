@@ -80,8 +80,8 @@ def test_each_head_is_built_run_and_trained_by_its_entry(light_from):
 
 
 def test_training_turns_on_the_heads_whose_loss_weight_is_above_zero(built_dataset):
-    from nova_data.dataset import read_manifest
     from nova_data.drive.model.train import TrainData, build_model_config
+    from nova_data.reading.dataset import read_manifest
 
     data = TrainData(None, None, "", read_manifest(built_dataset), "waypoint", None, [], None)
     cases = [

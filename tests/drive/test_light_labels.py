@@ -143,10 +143,7 @@ def lit_shards(small_record_config, tmp_path_factory):
     lit = tmp_path_factory.mktemp("lit") / "lit"
     cfg = BuildConfig(
         out=lit,
-        town_scenes=2,
-        town_duration_s=2.0,
-        town_seed=1,
-        town_three_way="traffic_light",
+        source_options={"scenes": 2, "duration_s": 2.0, "seed": 1, "three_way": "traffic_light"},
         record=small_record_config,
     )
     assert not build_shards(cfg).errors
@@ -189,17 +186,15 @@ def test_the_light_column_is_the_towns_light_at_the_records_pose_and_time(which,
     same town says at each record's pose and scene time."""
     from nova_data import ShardDataset
     from nova_data.geometry.quaternion import rotation_from_quaternion, yaw_from_rotation
-    from nova_data.town.source import town_lights
+    from nova_data.town.signals import LightsAhead
+    from nova_data.town.source import TownSourceOptions
+    from nova_data.town.world.town import Town
 
     shards = request.getfixturevalue(which)
-    built = ShardDataset(shards, transform=None).shards.manifest.config
-    lights = town_lights(
-        tuple(built["town_grid"]),
-        built["town_duration_s"],
-        built["town_drift_m"],
-        built["town_three_way"],
-        built["town_seed"],
-    )
+    built = ShardDataset(shards, transform=None).shards.manifest.config["source_options"]
+    options = TownSourceOptions(**{**built, "grid": tuple(built["grid"])})
+    town = Town.generate(options.town_config(sweep_files=False, cameras="front"), options.seed)
+    lights = LightsAhead(town.network)
     rows = ShardDataset(shards, columns=["light_ahead", "timestamp_us", "ego_pose"], transform=None)
     states = set()
     for i in range(len(rows)):

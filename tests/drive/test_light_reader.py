@@ -27,7 +27,7 @@ def test_a_camera_reader_sees_the_camera_and_nothing_else(town_shards):
     # The <act> head can take "standing" for "red"; the reader cannot see the ego history.
     torch.manual_seed(0)
     model = NovaDrive(ModelConfig(ego_history=True, light_head=True, light_from="camera")).eval()
-    from nova_data.dataset import collate
+    from nova_data.reading.dataset import collate
 
     batch = collate([ShardDataset(town_shards)[i] for i in range(2)])
     with torch.no_grad():

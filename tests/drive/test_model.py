@@ -434,8 +434,8 @@ def test_ego_min_stop_steps_hides_a_stop_until_it_has_lasted():
 def test_ego_history_needs_contract_v2_shards(built_dataset):
     import dataclasses
 
-    from nova_data.dataset import read_manifest
     from nova_data.drive.model.train import model_config_for
+    from nova_data.reading.dataset import read_manifest
 
     manifest = read_manifest(built_dataset)
     cfg = model_config_for("tiny", manifest, None, ego_history=True)

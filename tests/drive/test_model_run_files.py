@@ -69,10 +69,10 @@ def test_a_packed_run_drives_as_the_run_and_starts_runs_but_does_not_resume(
     from click.testing import CliRunner
     from nova_data_cli.main import cli
 
-    from nova_data.dataset import ShardDataset
     from nova_data.drive.model.inference import Policy
     from nova_data.drive.model.run_files import pack_run
     from nova_data.drive.scoring.controllers import ModelDriver
+    from nova_data.reading.dataset import ShardDataset
 
     shards = tmp_path / "shards"
     shutil.copytree(built_dataset, shards, ignore=shutil.ignore_patterns("_source"))

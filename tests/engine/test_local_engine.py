@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from nova_data.engine import EngineConfig, map_scenes, prepare_workers
+from nova_data.engine import EngineConfig, Jobs, map_scenes, prepare_workers
 
 
 def _where(ctx: dict, i: int) -> tuple:
@@ -26,10 +26,10 @@ def test_workers_take_the_drivers_environment_folder_and_path(tmp_path, monkeypa
     monkeypatch.setenv("NOVA_DATA_TEST_MARK", "set after the server started")
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend("/nowhere/test")
-    got = list(map_scenes(dict, (), _where, 4, 2))
+    got = list(map_scenes(Jobs(dict, (), _where, 4), 2))
     want = [(i, "set after the server started", str(tmp_path), True) for i in range(4)]
     assert got == want
-    assert list(map_scenes(dict, (), _where, 4, 1)) == want  # as in one process
+    assert list(map_scenes(Jobs(dict, (), _where, 4), 1)) == want  # as in one process
 
 
 def test_preparing_starts_no_server_for_one_worker_and_does_not_import_ray():

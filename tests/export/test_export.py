@@ -15,11 +15,11 @@ import pytest
 from click.testing import CliRunner
 from nova_data_cli.main import cli
 
-from nova_data.dataset import ShardDataset, read_manifest
 from nova_data.drive.scoring.open_loop import score_text_answers
 from nova_data.errors import ConfigError
 from nova_data.export.conversation import load_template, parse_answer, stated_action
 from nova_data.export.run import ExportConfig, export
+from nova_data.reading.dataset import ShardDataset, read_manifest
 
 
 @pytest.fixture(scope="module")

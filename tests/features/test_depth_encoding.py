@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from nova_data.config_check import CHOICES
+from nova_data.config.check import CHOICES
 from nova_data.errors import ConfigError
 from nova_data.features.depth import (
     PNG_FILTERS,

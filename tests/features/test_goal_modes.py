@@ -137,7 +137,7 @@ def test_the_waypoint_vocabulary_and_ids_are_unchanged_by_the_modes():
 def test_the_command_agrees_with_the_logged_future(built_dataset):
     """The command is the expert's position 3 s on, 2 m left or right: checked against the
     records' own future trajectory (the same point in the ego frame, as logged)."""
-    from nova_data.dataset import ShardDataset
+    from nova_data.reading.dataset import ShardDataset
 
     ds = ShardDataset(built_dataset, transform=None)
     checked = 0
@@ -162,8 +162,8 @@ def test_one_build_serves_every_mode_and_workers_agree(
     (waypoint, one worker) build, its prompts those GoalView writes from the default
     build's records, and nothing else changed but the config hash."""
     from nova_data.build import BuildConfig, build_shards
-    from nova_data.dataset import ShardDataset
-    from nova_data.goal_view import GoalView
+    from nova_data.reading.dataset import ShardDataset
+    from nova_data.reading.goal_view import GoalView
 
     record = replace(small_record_config, goal=replace(small_record_config.goal, mode="route_text"))
     out = tmp_path / "route"

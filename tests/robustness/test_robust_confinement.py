@@ -7,10 +7,10 @@ import shutil
 
 import pytest
 
-from nova_data.check_dataset import validate_dataset
-from nova_data.confine import confined
-from nova_data.dataset import ShardDataset, ShardIterableDataset
 from nova_data.errors import ShardError
+from nova_data.reading.check import validate_dataset
+from nova_data.reading.dataset import ShardDataset, ShardIterableDataset
+from nova_data.storage.confine import confined
 
 
 @pytest.mark.parametrize(

@@ -19,9 +19,9 @@ from pathlib import Path
 import pytest
 
 from nova_data.build import BuildConfig, build_shards
-from nova_data.check_dataset import validate_dataset
-from nova_data.dataset import ShardDataset
 from nova_data.errors import NovaDataError
+from nova_data.reading.check import validate_dataset
+from nova_data.reading.dataset import ShardDataset
 from nova_data.records import iter_scene_records
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.sources.waymo.source import WaymoSource

@@ -8,9 +8,9 @@ import json
 import pytest
 
 from nova_data.build import BuildConfig, build_shards
-from nova_data.check_dataset import validate_dataset
-from nova_data.dataset import ShardDataset
 from nova_data.errors import ShardError
+from nova_data.reading.check import validate_dataset
+from nova_data.reading.dataset import ShardDataset
 
 
 def _flip(path, at=-200):

@@ -6,8 +6,8 @@ import pytest
 from click.testing import CliRunner
 from nova_data_cli.main import cli as main
 
-from nova_data.dataset import ShardDataset, ShardIterableDataset
 from nova_data.errors import ConfigError
+from nova_data.reading.dataset import ShardDataset, ShardIterableDataset
 
 
 @pytest.mark.parametrize(

@@ -80,7 +80,7 @@ def test_map_tiles_of_a_long_scene_use_bounded_windows(nuscenes_root, small_reco
 def test_the_speed_limit_is_a_build_setting(
     nuscenes_root3, small_record_config, tmp_path, monkeypatch
 ):
-    import nova_data.sources.plausibility as plausibility
+    import nova_data.plausibility as plausibility
     from nova_data.build import BuildConfig, build_shards
 
     monkeypatch.setattr(plausibility, "_SLACK_M", 0.0)  # no noise allowance: speed alone

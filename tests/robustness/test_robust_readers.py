@@ -7,9 +7,9 @@ import json
 import pytest
 import torch
 
-from nova_data.dataset import ShardDataset, ShardIterableDataset, collate
 from nova_data.drive.model.run_files import read_checkpoint
 from nova_data.errors import ConfigError, ShardError
+from nova_data.reading.dataset import ShardDataset, ShardIterableDataset, collate
 
 
 def _first_shard(dataset):

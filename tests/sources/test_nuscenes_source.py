@@ -137,8 +137,8 @@ def test_records_from_another_camera(small_town_config, small_record_config, tmp
 
     from nova_data import ShardDataset
     from nova_data.build import BuildConfig, build_shards
-    from nova_data.check_dataset import validate_dataset
     from nova_data.errors import ConfigError
+    from nova_data.reading.check import validate_dataset
     from nova_data.town.export.nuscenes_export import export_nuscenes
 
     config = replace(small_town_config, scene_duration_s=1.5, camera_hz=2.0, image_size=(480, 270))

@@ -13,11 +13,11 @@ import msgspec
 import numpy as np
 import pytest
 
-from nova_data import cache_dir
 from nova_data.errors import SourceError
 from nova_data.sources.nuscenes.json_chunks import iter_json_chunks
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.sources.nuscenes.table_index import TableIndex
+from nova_data.storage import cache_dir
 
 VERSION = "v1.0-mini"
 

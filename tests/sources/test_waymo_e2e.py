@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from nova_data.build import BuildConfig, build_shards
-from nova_data.dataset import ShardDataset
 from nova_data.drive.scoring.open_loop import score_rater_feedback
 from nova_data.errors import SourceError
 from nova_data.formats.protobuf_wire import Message
 from nova_data.formats.tfrecord import iter_records, write_records
+from nova_data.reading.dataset import ShardDataset
 from nova_data.sources.waymo_e2e.index import discover_shards, index_shards
 from nova_data.sources.waymo_e2e.protos import decode_frame, frame_name_prefix
 from nova_data.sources.waymo_e2e.source import WaymoE2ESource
@@ -220,7 +220,7 @@ def test_records_say_what_the_source_lacks_and_score_rfs(export, tmp_path):
         BuildConfig(out=out, source="waymo-e2e", root=export, index_cache=tmp_path / "c")
     )
     assert not result.errors and result.records > 0
-    from nova_data.check_dataset import validate_dataset
+    from nova_data.reading.check import validate_dataset
 
     assert validate_dataset(out) == []
     cols = [
@@ -278,7 +278,7 @@ def test_the_test_split_has_no_future_and_still_aligns(tmp_path):
 
 
 def test_both_formats_build_and_inspect_and_export_read_the_parquet_side(export, tmp_path):
-    from nova_data.inspect_sheet import records_from_dataset
+    from nova_data.reading.inspect_sheet import records_from_dataset
 
     out = tmp_path / "both"
     cfg = BuildConfig(

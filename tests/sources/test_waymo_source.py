@@ -207,7 +207,7 @@ def test_empty_range_image_is_named_and_the_build_goes_on(
             out=tmp_path / "out",
             source="waymo",
             root=broken,
-            allow_empty_map=True,
+            source_options={"allow_empty_map": True},
             record=small_record_config,
             max_error_rate=1.0,
         )

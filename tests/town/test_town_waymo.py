@@ -148,7 +148,11 @@ def test_five_cameras_leave_the_front_records_unchanged(small_town_config, tmp_p
     digests = {}
     for cams, root in roots.items():
         out = tmp_path / f"ds-{cams}"
-        result = build_shards(BuildConfig(out=out, source="waymo", root=root, allow_empty_map=True))
+        result = build_shards(
+            BuildConfig(
+                out=out, source="waymo", root=root, source_options={"allow_empty_map": True}
+            )
+        )
         assert not result.errors and result.records > 0
         digests[cams] = {k: v for k, v in tree_digest(out).items() if k != "manifest.json"}
     assert digests["front"] == digests["all"]

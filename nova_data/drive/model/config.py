@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from nova_data.contract import LIGHT_STATES
 from nova_data.errors import ConfigError
-from nova_data.town.signals import LIGHT_STATES
 
 __all__ = [
     "ABLATIONS",

@@ -9,13 +9,13 @@ from typing import Any
 
 import torch
 
-from nova_data.dataset import collate
 from nova_data.drive.model.config import LIGHT_CLASSES, ModelConfig
 from nova_data.drive.model.novadrive import NovaDrive
 from nova_data.drive.model.run_files import load_weights, read_checkpoint
 from nova_data.drive.model.safety import safety_check
 from nova_data.errors import ConfigError
 from nova_data.features.context import RationaleTokenizer
+from nova_data.reading.dataset import collate
 
 __all__ = ["Policy"]
 

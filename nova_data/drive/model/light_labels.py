@@ -22,9 +22,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from nova_data.dataset import ShardDataset
 from nova_data.drive.model.config import LIGHT_CLASSES
 from nova_data.errors import ConfigError
+from nova_data.reading.dataset import ShardDataset
 
 __all__ = [
     "LIGHT_CLASSES",

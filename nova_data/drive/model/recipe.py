@@ -18,8 +18,8 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from nova_data.config_check import check_value
-from nova_data.config_toml import read_tables, table_values
+from nova_data.config.check import check_value
+from nova_data.config.toml_tables import read_tables, table_values
 from nova_data.drive.model.train_config import SECTIONS, setting_fields
 from nova_data.errors import ConfigError
 

@@ -21,7 +21,6 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from nova_data.dataset import ShardDataset, collate, remote_cache, to_tensors
 from nova_data.drive.model.balance import StartBalance, SteerBalance
 from nova_data.drive.model.config import LIGHT_CLASSES, PRESETS, ModelConfig, apply_ablation
 from nova_data.drive.model.heads import AUX_HEADS, light_loss
@@ -39,7 +38,8 @@ from nova_data.drive.model.train_config import TrainConfig
 from nova_data.drive.model.validation import evaluate, to_device
 from nova_data.errors import ConfigError, ShardError
 from nova_data.features.goals import GoalTokenizer
-from nova_data.goal_view import GoalView, shards_goal_mode
+from nova_data.reading.dataset import ShardDataset, collate, remote_cache, to_tensors
+from nova_data.reading.goal_view import GoalView, shards_goal_mode
 
 __all__ = ["TrainConfig", "learning_rate", "model_config_for", "train"]
 

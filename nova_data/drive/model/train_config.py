@@ -4,7 +4,7 @@
 sections of what it is: :class:`RunSettings`, :class:`OptimSettings`,
 :class:`LossSettings`, :class:`ModelSettings` and :class:`InitSettings`. A section's
 field carries its default, its help text and its bounds or choices
-(:func:`nova_data.settings.setting`); from that one declaration come the check of the
+(:func:`nova_data.config.settings.setting`); from that one declaration come the check of the
 value (here), the ``nova-data train`` option of the same name (``cli/train_cmd.py``) and
 the recipe key ``[section] name`` (``recipe.py``). Setting names are unique across
 sections, so a run's settings also read as one flat mapping (:meth:`TrainConfig.flat`,
@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from nova_data.config_check import check_declared, check_value
+from nova_data.config.check import check_declared, check_value
+from nova_data.config.settings import CliForm, setting
 from nova_data.drive.model.config import (
     ABLATIONS,
     LIGHT_SOURCES,
@@ -30,7 +31,6 @@ from nova_data.drive.model.config import (
 )
 from nova_data.errors import ConfigError
 from nova_data.features.goals import GOAL_MODES
-from nova_data.settings import CliForm, setting
 
 __all__ = [
     "SECTIONS",

@@ -9,7 +9,7 @@ not repeated (their checkpoints are at the step budget).
 
 Besides Table II's ablations, ``goal-command``, ``goal-intent`` and ``goal-route-text``
 train the full model on the same shards with the goal stated in that mode
-(:class:`nova_data.goal_view.GoalView`) and drive it with the same mode's prompts, so the
+(:class:`nova_data.reading.goal_view.GoalView`) and drive it with the same mode's prompts, so the
 goal modes are compared with the same paired intervals (``full`` is the shards' mode).
 """
 

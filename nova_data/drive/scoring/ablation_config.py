@@ -1,5 +1,5 @@
 """What ``nova-data ablate`` runs: :class:`AblationConfig`, each setting declared once
-(:mod:`nova_data.settings`: the ``ablate`` options are made from it). Torch-free, so the
+(:mod:`nova_data.config.settings`: the ``ablate`` options are made from it). Torch-free, so the
 command line can offer the options without importing training."""
 
 from __future__ import annotations
@@ -7,11 +7,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from nova_data.config_check import check_declared
+from nova_data.config.check import check_declared
+from nova_data.config.settings import CliForm, name_list, setting
 from nova_data.drive.model.config import PRESETS, VARIANTS
 from nova_data.drive.scoring.closed_loop import MODEL_TOWN
 from nova_data.errors import ConfigError
-from nova_data.settings import CliForm, name_list, setting
 from nova_data.town.config import TownConfig
 
 __all__ = ["GOAL_MODE_VARIANTS", "KNOWN_VARIANTS", "AblationConfig"]

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from nova_data.engine import map_scenes
+from nova_data.engine import Jobs, map_scenes
 from nova_data.town.config import TownConfig
 from nova_data.town.env.closed_loop import ClosedLoopTown
 from nova_data.town.env.protocols import ClosedLoopEnv, Controller
@@ -97,7 +97,7 @@ def run_episodes(
     if first_episode < 0:
         raise ValueError(f"first_episode must be >= 0, got {first_episode}")
     setup_args = (controller, seed, config or TownConfig(), render, max_episode_s, first_episode)
-    return list(map_scenes(_episode_context, setup_args, _drive_episode, episodes, workers))
+    return list(map_scenes(Jobs(_episode_context, setup_args, _drive_episode, episodes), workers))
 
 
 def _episode_context(controller, seed, config, render, max_episode_s, first_episode):

@@ -154,7 +154,7 @@ class ModelDriver:
         return Frame(0, t_us, "closed-loop", ego, cam, lidar, agents)
 
     def act(self, env: ClosedLoopTown, obs: Observation) -> tuple[float, float]:
-        from nova_data.dataset import to_tensors
+        from nova_data.reading.dataset import to_tensors
 
         self.history_t.append(obs.t_s)
         self.history_v.append(obs.speed_mps)

@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from nova_data.dataset import ShardDataset, collate, model_columns, to_tensors
 from nova_data.drive.model.config import ModelConfig
 from nova_data.drive.model.safety import _sample, rollout_footprint
 from nova_data.drive.scoring.planning import (
@@ -31,6 +30,7 @@ from nova_data.drive.scoring.planning import (
     waypoint_plan,
 )
 from nova_data.errors import ShardError
+from nova_data.reading.dataset import ShardDataset, collate, tensor_columns, to_tensors
 
 __all__ = ["score_open_loop", "score_planning", "score_text_answers"]
 
@@ -57,7 +57,7 @@ def _dataset(root: Path) -> ShardDataset:
     return ShardDataset(
         root,
         transform=None,
-        columns=[*model_columns(names), "scene_id", "split", "speed_mps"],
+        columns=[*tensor_columns(names), "scene_id", "split", "speed_mps"],
     )
 
 

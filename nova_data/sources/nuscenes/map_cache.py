@@ -16,7 +16,7 @@ Opening reads the files (a few MB) and checks their sha256; geometries stay WKB 
 scene's region query decodes the few hundred it meets (:meth:`VectorMap.from_wkb`), so a
 worker's start-up does not grow with the city's size. A cache that fails its check is
 discarded with a warning and rebuilt; the folder is written atomically
-(:mod:`nova_data.cache_dir`).
+(:mod:`nova_data.storage.cache_dir`).
 """
 
 from __future__ import annotations
@@ -30,16 +30,16 @@ from typing import Any
 
 import numpy as np
 
-from nova_data.cache_dir import (
+from nova_data.errors import SourceError
+from nova_data.log_objects import VectorMap
+from nova_data.sources.nuscenes.map_expansion import load_vector_map
+from nova_data.storage.cache_dir import (
     CorruptCacheError,
     discard_folder,
     file_fingerprint,
     publish_folder,
     read_verified,
 )
-from nova_data.errors import SourceError
-from nova_data.log_objects import VectorMap
-from nova_data.sources.nuscenes.map_expansion import load_vector_map
 
 __all__ = ["MAP_CACHE_FORMAT", "cached_vector_map"]
 

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from nova_data.cache_dir import cache_root
 from nova_data.errors import ConfigError, SourceError
 from nova_data.geometry import SE3
 from nova_data.log_objects import (
@@ -28,15 +27,17 @@ from nova_data.log_objects import (
     Scene,
     VectorMap,
 )
-from nova_data.sources.nuscenes.can import load_can
-from nova_data.sources.nuscenes.map_cache import cached_vector_map
-from nova_data.sources.nuscenes.tables import NuScenesTables
-from nova_data.sources.plausibility import (
+from nova_data.plausibility import (
     MAX_SPEED_MPS,
     check_ego_track,
     check_pose_near_track,
 )
+from nova_data.sources.nuscenes.can import load_can
+from nova_data.sources.nuscenes.map_cache import cached_vector_map
+from nova_data.sources.nuscenes.splits import OFFICIAL_ROLE, official_split
+from nova_data.sources.nuscenes.tables import NuScenesTables
 from nova_data.sources.protocol import select_scenes
+from nova_data.storage.cache_dir import cache_root
 
 __all__ = ["NUSCENES_EGO_DIMENSIONS_M", "NUSCENES_WHEELBASE_M", "NuScenesSource", "read_pcd_bin"]
 
@@ -96,13 +97,16 @@ class NuScenesSource:
         index_fingerprint: str = "quick",
         max_speed_mps: float = MAX_SPEED_MPS,
         index_verified: dict[str, list[int]] | None = None,
+        ego_dimensions_m: tuple[float, float, float] = NUSCENES_EGO_DIMENSIONS_M,
     ) -> None:
         """``dataset`` labels the records: nuscenes, or synthetic for the town's export;
+        ``ego_dimensions_m``: the ego box (length, width, rear overhang, m), which nuScenes
+        tables have no field for (default: the Renault Zoe of nuScenes);
         ``camera``: the camera channel records use (CAM_FRONT, or any of the other five);
         ``index_cache`` / ``index_fingerprint``: where the table index and the parsed map
         expansions are cached and how their files are recognised (:class:`NuScenesTables`,
         :mod:`nova_data.sources.nuscenes.map_cache`); ``max_speed_mps``: the fastest
-        ego step between poses that is not a glitch (:mod:`nova_data.sources.plausibility`);
+        ego step between poses that is not a glitch (:mod:`nova_data.plausibility`);
         ``index_verified``: :attr:`index_stamps` of the same source opened by the build's
         driver, so that a worker does not hash the index's files again."""
         self.max_speed_mps = max_speed_mps
@@ -110,6 +114,7 @@ class NuScenesSource:
             raise ConfigError(f"camera: {camera!r} is not a nuScenes camera {CAMERA_CHANNELS}")
         self.camera = camera
         self.dataset = dataset
+        self.ego_dimensions_m = tuple(ego_dimensions_m)
         self.dataroot = Path(dataroot)
         self.version = version
         self._cache = (cache_root(index_cache), index_fingerprint)
@@ -128,16 +133,11 @@ class NuScenesSource:
         """The table index's files as this process verified them (``file_stamp`` each)."""
         return self.tables.index.stamps
 
-    def _ego_dimensions(self) -> tuple[float, float, float]:
-        """The ego box (length, width, rear overhang, m): the Renault Zoe of nuScenes, or,
-        for the town's export (dataset synthetic), the town's own vehicle, which nuScenes
-        tables have no field for."""
-        if self.dataset != "synthetic":
-            return NUSCENES_EGO_DIMENSIONS_M
-        from nova_data.town.world.driver import DriverParams
-
-        car = DriverParams()
-        return (car.length_m, car.width_m, car.rear_overhang_m)
+    def handoff(self) -> dict[str, list[int]]:
+        """What the workers' copies take from the driver's: :attr:`index_stamps`, so that a
+        worker checks the index's files are the ones the driver hashed instead of hashing
+        them again (``index_verified``)."""
+        return self.index_stamps
 
     def scene_names(self, select: Iterable[str] | str | None = None) -> list[str]:
         """Scene names in name order: all, a list of names, or the lines of a split file."""
@@ -146,6 +146,12 @@ class NuScenesSource:
     def log_of(self, name: str) -> dict:
         scene = self._by_name[name]
         return self.tables.get("log", scene["log_token"], referrer=f"scene {name}")
+
+    def official_split(self, name: str) -> tuple[str, str] | None:
+        """The split of the official list that names scene ``name`` for this version
+        (mini_train / mini_val in v1.0-mini, train / val / test otherwise), or None."""
+        listed = official_split(name, self.version)
+        return None if listed is None else (OFFICIAL_ROLE[listed], f"official:{listed}")
 
     def vector_map(self, location: str) -> VectorMap | None:
         if location not in self._maps:
@@ -229,7 +235,7 @@ class NuScenesSource:
             track,
             self.vector_map(location) if with_map else None,
             NUSCENES_WHEELBASE_M,
-            self._ego_dimensions(),
+            self.ego_dimensions_m,
             self.dataroot,
         )
 

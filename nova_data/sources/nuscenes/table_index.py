@@ -48,20 +48,20 @@ from typing import Annotated, Any
 import msgspec
 import numpy as np
 
-from nova_data.cache_dir import (
-    CorruptCacheError,
-    discard_folder,
-    file_fingerprint,
-    file_stamp,
-    publish_folder,
-    read_verified,
-)
 from nova_data.errors import ConfigError, SourceError
 from nova_data.sources.nuscenes.json_chunks import (
     CHUNK_BYTES,
     RecordValidationError,
     decode_json_file,
     iter_json_chunks,
+)
+from nova_data.storage.cache_dir import (
+    CorruptCacheError,
+    discard_folder,
+    file_fingerprint,
+    file_stamp,
+    publish_folder,
+    read_verified,
 )
 
 __all__ = ["FINGERPRINTS", "INDEX_FORMAT", "TableIndex", "table_fingerprint"]

@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from nova_data.cache_dir import cache_root
 from nova_data.errors import SourceError
 from nova_data.sources.nuscenes.json_chunks import decode_json_file, decode_record
 from nova_data.sources.nuscenes.table_index import INDEXED, TableIndex
+from nova_data.storage.cache_dir import cache_root
 
 __all__ = ["TABLES", "NuScenesTables", "read_json"]
 
@@ -44,7 +44,7 @@ class NuScenesTables:
     """Tables of ``<dataroot>/<version>``; a missing table raises SourceError naming it.
 
     ``index_cache``: the cache folder of the table index (default
-    :func:`nova_data.cache_dir.cache_root`); ``fingerprint``: ``quick`` or ``full`` (see
+    :func:`nova_data.storage.cache_dir.cache_root`); ``fingerprint``: ``quick`` or ``full`` (see
     :mod:`nova_data.sources.nuscenes.table_index`); ``index_verified``: the index's
     ``stamps`` as another process of the same build verified them (TableIndex.open).
     """

@@ -32,8 +32,8 @@ from nova_data.log_objects import (
     PoseTrack,
     Scene,
 )
-from nova_data.sources.plausibility import MAX_SPEED_MPS, check_ego_track
-from nova_data.sources.protocol import select_scenes
+from nova_data.plausibility import MAX_SPEED_MPS, check_ego_track
+from nova_data.sources.protocol import folder_split, select_scenes
 from nova_data.sources.waymo.columns import BOX, CAL, CAM, CAMERA_NAMES, INTRINSICS, LCAL, TOP
 from nova_data.sources.waymo.components import (
     Segment,
@@ -91,7 +91,7 @@ class WaymoSource:
     ) -> None:
         """``camera``: the camera records use (FRONT, FRONT_LEFT, FRONT_RIGHT, SIDE_LEFT,
         SIDE_RIGHT); ``max_speed_mps``: the fastest ego step between frames that is not a
-        pose glitch (:mod:`nova_data.sources.plausibility`)."""
+        pose glitch (:mod:`nova_data.plausibility`)."""
         self.max_speed_mps = max_speed_mps
         by_name = {v: k for k, v in CAMERA_NAMES.items()}
         if camera not in by_name:
@@ -112,6 +112,10 @@ class WaymoSource:
 
     def log_of(self, name: str) -> dict:
         return {"logfile": name, "split": self.segments[name].split}
+
+    def official_split(self, name: str) -> tuple[str, str] | None:
+        """The segment's split folder (training, validation, testing) as its split."""
+        return folder_split(self.segments[name].split)
 
     def load(self, name: str, *, with_map: bool = True, sweeps: int = 0) -> Scene:
         if sweeps:

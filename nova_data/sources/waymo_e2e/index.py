@@ -30,10 +30,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from nova_data.cache_dir import cache_root
 from nova_data.errors import SourceError
 from nova_data.formats.tfrecord import masked_crc32c, read_record_at
 from nova_data.sources.waymo_e2e.protos import decode_frame, frame_name_prefix, split_frame_name
+from nova_data.storage.cache_dir import cache_root
 
 __all__ = ["FrameIndex", "discover_shards", "index_shards", "split_folder"]
 
@@ -163,7 +163,7 @@ def _load(path: Path, n_shards: int) -> dict[str, np.ndarray] | None:
 def index_shards(root: Path, cache_dir: Path | None = None) -> FrameIndex:
     """The index of every shard under ``root``, from the cache when it is current.
 
-    ``cache_dir``: the cache folder (None: :func:`nova_data.cache_dir.cache_root`). A
+    ``cache_dir``: the cache folder (None: :func:`nova_data.storage.cache_dir.cache_root`). A
     cache that cannot be written (a read-only folder) is skipped with a warning.
     """
     root = Path(root)

@@ -38,8 +38,8 @@ from nova_data.log_objects import (
     PoseTrack,
     Scene,
 )
-from nova_data.sources.plausibility import MAX_SPEED_MPS, check_ego_track
-from nova_data.sources.protocol import select_scenes
+from nova_data.plausibility import MAX_SPEED_MPS, check_ego_track
+from nova_data.sources.protocol import folder_split, select_scenes
 from nova_data.sources.waymo.source import (
     WAYMO_EGO_DIMENSIONS_M,
     WAYMO_FROM_OPENCV,
@@ -100,6 +100,10 @@ class WaymoE2ESource:
                 f"sequence {name}: frames in shards of several splits {sorted(folders)}"
             )
         return {"logfile": name, "split": folders.pop()}
+
+    def official_split(self, name: str) -> tuple[str, str] | None:
+        """The split folder of the sequence's shards (training, validation, testing)."""
+        return folder_split(self.log_of(name)["split"])
 
     def load(self, name: str, *, with_map: bool = True, sweeps: int = 0) -> Scene:
         if sweeps:

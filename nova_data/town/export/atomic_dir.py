@@ -4,10 +4,10 @@ The tree is built under ``<out>.partial`` and renamed into place when every scen
 so a reader never sees half a dataset. A synthesis of 160 full-size scenes takes ~40 min
 and ~36 GB, so a killed one is not started over: each scene job, once its files are
 written, saves its result (the table rows the main process collects) as a done marker
-(nova_data.done_markers, as build-shards' scenes) at ``<out>.partial/.state/scenes/<i>.json``,
-and the next run with the same settings (``.state/key.json``) renders only the scenes
-without a whole one. Scene files are named by
-scene and timestamp, so a scene a kill cut short is simply written again over its own
+(nova_data.storage.done_markers, as build-shards' scenes) at
+``<out>.partial/.state/scenes/<i>.json``, and the next run with the same settings
+(``.state/key.json``) renders only the scenes without a whole one. Scene files are named
+by scene and timestamp, so a scene a kill cut short is simply written again over its own
 files, and the finished tree is byte-identical to an uninterrupted run's (tested). A
 ``.partial`` written with other settings, or by another release, is discarded.
 """
@@ -23,12 +23,12 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from nova_data import __version__
-from nova_data.done_markers import read_marker, write_marker
-from nova_data.engine import map_scenes
+from nova_data.engine import Jobs, map_scenes
 from nova_data.errors import ConfigError
-from nova_data.store import Store
+from nova_data.storage.done_markers import read_marker, write_marker
+from nova_data.storage.store import Store
 from nova_data.town.config import DRIVE_REVISION, TownConfig
+from nova_data.version import __version__
 
 __all__ = ["finish_output", "map_scenes_resumable", "start_output", "town_output_key"]
 
@@ -93,9 +93,8 @@ def map_scenes_resumable(
         log.info("%s: resuming, %d of %d scenes already written", tmp, len(saved), scenes)
     fresh: Iterator[Any] = iter(())
     if todo:
-        fresh = map_scenes(
-            _saving_setup, (setup, setup_args, job, tmp, todo), _saving_job, len(todo), workers
-        )
+        jobs = Jobs(_saving_setup, (setup, setup_args, job, tmp, todo), _saving_job, len(todo))
+        fresh = map_scenes(jobs, workers)
     for i in range(scenes):
         yield saved[i] if i in saved else next(fresh)
 

@@ -9,6 +9,7 @@ Layout (see shared/reference/nuscenes-format.md)::
     <out>/maps/<hash>.png                 (semantic prior, 10 px/m)
     <out>/maps/expansion/<location>.json  (map expansion v1.3)
     <out>/can_bus/scene-NNNN_<message>.json
+    <out>/town.json                       (what no table holds: town/export/town_extras.py)
 
 The whole tree is written under ``<out>.partial`` and renamed into place at the end, so
 a reader never sees half a dataset; a killed run resumes at its unfinished scenes.
@@ -38,10 +39,13 @@ from nova_data.town.export.can_bus import can_messages
 from nova_data.town.export.nuscenes_map import build_map_expansion
 from nova_data.town.export.nuscenes_scene import SceneWriter
 from nova_data.town.export.tokens import Tokens
+from nova_data.town.export.town_extras import EXTRAS_FILE, town_extras
 from nova_data.town.render.sensors import SensorRig
 from nova_data.town.render.surround import SURROUND
 from nova_data.town.render.texture import paint_ground
+from nova_data.town.signals import LightsAhead
 from nova_data.town.world.drive import record_drive
+from nova_data.town.world.driver import DriverParams
 from nova_data.town.world.town import Town, World
 
 __all__ = [
@@ -169,6 +173,8 @@ def export_nuscenes(
     )
     for name, rows in tables.items():
         _write_json(tmp / version / f"{name}.json", rows)
+    extras = town_extras(tables, LightsAhead(town.network), DriverParams(), scene_time_s)
+    _write_json(tmp / EXTRAS_FILE, extras)
     return finish_output(tmp, out_dir)
 
 

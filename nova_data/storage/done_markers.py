@@ -20,7 +20,7 @@ import json
 import logging
 from typing import Any
 
-from nova_data.store import Store
+from nova_data.storage.store import Store
 
 __all__ = ["marker_checksum", "read_marker", "write_marker"]
 

@@ -53,7 +53,7 @@ def check_ego_track(
         raise SourceError(
             f"{where}: pose {tokens[i]} (t={int(timestamps_us[i])} us) has translation "
             f"{xyz[i].tolist()}, beyond the limit of {MAX_ABS_COORD_M:g} m "
-            "(nova_data.sources.plausibility.MAX_ABS_COORD_M)"
+            "(nova_data.plausibility.MAX_ABS_COORD_M)"
         )
     if len(xyz) < 2:
         return
@@ -103,5 +103,5 @@ def check_focal(intrinsics: np.ndarray, owner: str) -> None:
     if not (np.all(np.isfinite(K)) and low <= fx <= high and low <= fy <= high):
         raise SourceError(
             f"{owner}: focal lengths fx={fx:g}, fy={fy:g} px outside [{low:g}, {high:g}] "
-            "(nova_data.sources.plausibility.FOCAL_PX) or intrinsics not finite"
+            "(nova_data.plausibility.FOCAL_PX) or intrinsics not finite"
         )

@@ -128,7 +128,7 @@ def check_declared(config: Any, prefix: str = "") -> None:
     """ConfigError naming ``prefix + field`` for the first field of the dataclass
     ``config`` whose value is outside what its declaration allows: ``choices`` or the
     inclusive bounds ``low`` / ``high`` in the field's metadata
-    (:func:`nova_data.settings.setting`; each item of a tuple; None values pass)."""
+    (:func:`nova_data.config.settings.setting`; each item of a tuple; None values pass)."""
     for f in dataclasses.fields(config):
         check_field(f, getattr(config, f.name), f"{prefix}{f.name}")
 

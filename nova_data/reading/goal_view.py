@@ -14,9 +14,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from nova_data.contract.manifest import Manifest
 from nova_data.errors import ConfigError
 from nova_data.features.goals import GOAL_COLUMNS, GOAL_MODES, GoalTokenizer, render_goal
-from nova_data.manifest import Manifest
 
 __all__ = ["GoalView", "shards_goal_mode"]
 
@@ -28,11 +28,11 @@ def shards_goal_mode(manifest: Manifest) -> str:
 
 class GoalView:
     """A dataset transform: the goal prompt and ids in ``mode``, written from the record's
-    goal columns, then ``then`` (default :func:`nova_data.dataset.to_tensors`; None: the
+    goal columns, then ``then`` (default :func:`nova_data.reading.dataset.to_tensors`; None: the
     record)."""
 
     def __init__(self, mode: str, *, goal_k: int, then="tensors") -> None:
-        from nova_data.dataset import to_tensors
+        from nova_data.reading.dataset import to_tensors
 
         if mode not in GOAL_MODES:
             raise ConfigError(f"goal mode {mode!r} is not one of {GOAL_MODES}")
@@ -42,7 +42,7 @@ class GoalView:
     def columns(self, available: Sequence[str]) -> list[str]:
         """What the model reads plus the goal columns; ConfigError for shards of a contract
         before v3, which lack them."""
-        from nova_data.dataset import model_columns
+        from nova_data.reading.tensors import tensor_columns
 
         missing = [c for c in GOAL_COLUMNS if c not in available]
         if missing:
@@ -50,7 +50,7 @@ class GoalView:
                 f"goal mode {self.mode}: these shards have no {', '.join(missing)} (record "
                 "contract v3 added them); rebuild them, or train in the mode they were built in"
             )
-        return [*model_columns(available), *GOAL_COLUMNS, "goal_prompt"]
+        return [*tensor_columns(available), *GOAL_COLUMNS, "goal_prompt"]
 
     def __call__(self, rec: dict[str, Any]) -> Any:
         out = dict(rec)

@@ -2,7 +2,7 @@
 
 :func:`setting` makes a dataclass field that carries, beside its default, what the rest of
 the project needs to know about it: its help text, its allowed ``choices`` or inclusive
-bounds ``low`` / ``high`` (checked by :func:`nova_data.config_check.check_declared` when
+bounds ``low`` / ``high`` (checked by :func:`nova_data.config.check.check_declared` when
 the config is made) and how a command offers it (:class:`CliForm`). From that one
 declaration come the check, the command-line option (``cli/declared.py`` builds the
 click options of ``build-shards``, ``train`` and ``synth`` from it) and, for training
@@ -19,7 +19,15 @@ from typing import Any
 
 from nova_data.errors import ConfigError
 
-__all__ = ["FIELD_DEFAULT", "CliForm", "name_list", "section", "setting"]
+__all__ = [
+    "FIELD_DEFAULT",
+    "CliForm",
+    "hashed_values",
+    "like",
+    "name_list",
+    "section",
+    "setting",
+]
 
 
 class _FieldDefault:
@@ -68,20 +76,72 @@ def setting(
     low: float | None = None,
     high: float | None = None,
     cli: CliForm | None = CliForm(),  # frozen: one shared instance is safe
+    hashed: bool = True,
 ) -> Any:
     """A config field: its ``default`` (or ``default_factory``), ``help`` text, allowed
     ``choices`` or inclusive bounds ``low`` / ``high`` (None: unbounded; a tuple's items
-    are each checked) and its command-line form (None: not an option)."""
-    metadata = {"help": help, "choices": choices, "low": low, "high": high, "cli": cli}
+    are each checked), its command-line form (None: not an option) and whether it shapes
+    the output (``hashed`` False: paths, workers, caches; left out of config hashes)."""
+    metadata = {
+        "help": help,
+        "choices": choices,
+        "low": low,
+        "high": high,
+        "cli": cli,
+        "hashed": hashed,
+    }
     if default_factory is not MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=metadata)
     return dataclasses.field(default=default, metadata=metadata)
 
 
-def section(factory: Callable[[], Any]) -> Any:
+_UNSET: Any = object()
+
+
+def like(
+    cls: type,
+    name: str,
+    *,
+    help: str | None = None,
+    low: float | None = _UNSET,
+    high: float | None = _UNSET,
+    cli: CliForm | None = _UNSET,
+) -> Any:
+    """A field declared as the setting ``name`` of the config ``cls`` is (its default,
+    help, choices and bounds), for a config that offers the same setting in another form:
+    the town's scene length is ``synth --duration`` on TownConfig and ``build-shards
+    --town-duration`` on the town source's options. ``help``, ``low``, ``high`` and
+    ``cli`` replace the original's where given."""
+    original = next(f for f in dataclasses.fields(cls) if f.name == name)
+    meta = dict(original.metadata)
+    if "cli" not in meta:
+        raise TypeError(f"{cls.__name__}.{name} is not a declared setting")
+    for key, value in (("help", help), ("low", low), ("high", high), ("cli", cli)):
+        if value is not _UNSET and not (key == "help" and value is None):
+            meta[key] = value
+    if original.default_factory is not MISSING:
+        return dataclasses.field(default_factory=original.default_factory, metadata=meta)
+    return dataclasses.field(default=original.default, metadata=meta)
+
+
+def section(factory: Callable[[], Any], *, hashed: bool = True) -> Any:
     """A nested config field (made by ``factory`` by default) whose settings are offered
-    as options of the command that offers its holder's."""
-    return dataclasses.field(default_factory=factory, metadata={"section": True})
+    as options of the command that offers its holder's (``hashed``: as :func:`setting`)."""
+    return dataclasses.field(
+        default_factory=factory, metadata={"section": True, "hashed": hashed}
+    )
+
+
+def hashed_values(config: Any) -> dict[str, Any]:
+    """The fields of the dataclass ``config`` that shape the output (every field not
+    declared ``hashed=False``), nested dataclasses as dicts of theirs."""
+    out = {}
+    for f in dataclasses.fields(config):
+        if not f.metadata.get("hashed", True):
+            continue
+        value = getattr(config, f.name)
+        out[f.name] = hashed_values(value) if dataclasses.is_dataclass(value) else value
+    return out
 
 
 def name_list(text: str) -> tuple[str, ...]:

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from nova_data.dataset import ShardIterableDataset, _ElasticStream
 from nova_data.errors import ConfigError, ShardError
+from nova_data.reading.dataset import ShardIterableDataset, _ElasticStream
 
 __all__ = ["ShardMixture"]
 

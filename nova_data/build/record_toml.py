@@ -3,7 +3,7 @@
 ``[record]`` holds RecordConfig's own keys (image_size, jpeg_quality, goal_k, ...);
 ``[depth]``, ``[map]``, ``[goal]`` and ``[motion]`` its sections' keys. Every key given
 replaces the default; an unknown table or key, or a value of the wrong type or range
-(:mod:`nova_data.config_check`), is a ConfigError naming the file and the key.
+(:mod:`nova_data.config.check`), is a ConfigError naming the file and the key.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from nova_data.config_toml import read_tables, table_values
+from nova_data.config.toml_tables import read_tables, table_values
 from nova_data.errors import ConfigError
 from nova_data.records import RecordConfig
 
@@ -35,7 +35,7 @@ def record_config_from_toml(path: Path) -> RecordConfig:
         except (ConfigError, TypeError, ValueError) as exc:
             raise ConfigError(f"{path}: [{name}]: {exc}") from None
     try:
-        # RecordConfig checks every value's type and range (nova_data.config_check).
+        # RecordConfig checks every value's type and range (nova_data.config.check).
         return replace(base, **top)
     except (ConfigError, TypeError) as exc:  # TypeError: e.g. a section given as a key
         raise ConfigError(f"{path}: {exc}") from None

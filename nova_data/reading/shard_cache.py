@@ -20,7 +20,7 @@ import uuid
 from pathlib import Path
 
 from nova_data.errors import ConfigError, ShardError
-from nova_data.store import Store, shown_uri
+from nova_data.storage.store import Store, shown_uri
 
 __all__ = ["ShardCache"]
 

@@ -111,7 +111,7 @@ def records_from_dataset(
     root: Path, *, record_id: str | None = None, episode_id: str | None = None
 ) -> list[dict]:
     """Decoded records of one record or one episode, read from the shards of ``root``."""
-    from nova_data.dataset import read_manifest
+    from nova_data.reading.dataset import read_manifest
 
     manifest = read_manifest(Path(root))
     contract = load_contract(manifest.schema_version)

@@ -7,11 +7,11 @@ import os
 
 import pyarrow.parquet as pq
 
-from nova_data.confine import confined
 from nova_data.contract import load_contract, validate_table
 from nova_data.contract.arrow import METADATA_VERSION_KEY
 from nova_data.errors import NovaDataError, ShardError
-from nova_data.store import Store
+from nova_data.storage.confine import confined
+from nova_data.storage.store import Store
 
 __all__ = ["validate_dataset"]
 

@@ -191,7 +191,7 @@ def mirror_record(
 
 class Augment:
     """A dataset transform: decode the camera, draw and apply the augmentations, then
-    ``then`` (default :func:`nova_data.dataset.to_tensors`; None: the augmented record)."""
+    ``then`` (default :func:`nova_data.reading.dataset.to_tensors`; None: the augmented record)."""
 
     def __init__(
         self,
@@ -202,7 +202,7 @@ class Augment:
         goal_mode: str = "waypoint",
         then="tensors",
     ):
-        from nova_data.dataset import to_tensors
+        from nova_data.reading.dataset import to_tensors
 
         self.cfg, self.goal_k, self.rationale_k = cfg, goal_k, rationale_k
         self.goal_mode = goal_mode
@@ -214,10 +214,10 @@ class Augment:
 
     def columns(self, available) -> list[str]:
         """The columns to read: what the model reads plus what a flip needs."""
-        from nova_data.dataset import model_columns
+        from nova_data.reading.tensors import tensor_columns
 
         names = set(available)
-        return [*model_columns(available), *(c for c in _FLIP_COLUMNS if c in names)]
+        return [*tensor_columns(available), *(c for c in _FLIP_COLUMNS if c in names)]
 
     def __call__(self, rec: dict[str, Any]) -> Any:
         rid = str(rec.get("record_id", ""))

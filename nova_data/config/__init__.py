@@ -1,0 +1,1 @@
+"""Settings declared once (setting / section / CliForm), their checks and the TOML reader."""
