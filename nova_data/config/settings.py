@@ -127,9 +127,7 @@ def like(
 def section(factory: Callable[[], Any], *, hashed: bool = True) -> Any:
     """A nested config field (made by ``factory`` by default) whose settings are offered
     as options of the command that offers its holder's (``hashed``: as :func:`setting`)."""
-    return dataclasses.field(
-        default_factory=factory, metadata={"section": True, "hashed": hashed}
-    )
+    return dataclasses.field(default_factory=factory, metadata={"section": True, "hashed": hashed})
 
 
 def hashed_values(config: Any) -> dict[str, Any]:
