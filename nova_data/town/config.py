@@ -23,7 +23,7 @@ __all__ = [
 # the sensors render changed), so a town synthesised by an older version is never reused
 # from a cache folder (build.py).
 # 2: stop signs are held for stop_sign_wait_s (3 s) instead of 1 s.
-# 3: traffic-signal heads are rendered (town/signals.py), and the map's lights hang there.
+# 3: traffic-signal heads are rendered (town/world/signals.py), and the map's lights hang there.
 # 4: the nuScenes export's CAN bus on the tables' clock with every message type, boxes
 #    that enclose their points, whole instance chains, official scene names, shared map
 #    nodes.

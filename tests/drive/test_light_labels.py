@@ -1,4 +1,4 @@
-"""The light ahead (town/signals.LightsAhead), its labels per record and the light head."""
+"""The light ahead (town/world/signals.LightsAhead), its labels per record and the light head."""
 
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ from nova_data.drive.model.light_labels import LightLabels, inverse_sqrt_class_w
 from nova_data.errors import ConfigError
 from nova_data.town.config import TownConfig
 from nova_data.town.export.nuscenes_export import BASE_TIMESTAMP_US, SCENE_SPACING_US, scene_time_s
-from nova_data.town.signals import GREEN_S, LightsAhead, light_phase
 from nova_data.town.world.polyline import heading_at, point_at
+from nova_data.town.world.signals import GREEN_S, LightsAhead, light_phase
 from nova_data.town.world.town import Town
 
 
@@ -186,8 +186,8 @@ def test_the_light_column_is_the_towns_light_at_the_records_pose_and_time(which,
     same town says at each record's pose and scene time."""
     from nova_data import ShardDataset
     from nova_data.geometry.quaternion import rotation_from_quaternion, yaw_from_rotation
-    from nova_data.town.signals import LightsAhead
     from nova_data.town.source import TownSourceOptions
+    from nova_data.town.world.signals import LightsAhead
     from nova_data.town.world.town import Town
 
     shards = request.getfixturevalue(which)

@@ -10,10 +10,10 @@ from click.testing import CliRunner
 from nova_data_cli.main import cli
 
 from nova_data import ShardDataset
+from nova_data.drive.env.baselines import ConstantVelocity, Expert
+from nova_data.drive.env.closed_loop import EpisodeStatus
 from nova_data.drive.scoring.closed_loop import EpisodeResult, bootstrap_ci, run_episodes, summarize
 from nova_data.drive.scoring.report import compare_sr, table_markdown, write_report
-from nova_data.town.env.baselines import ConstantVelocity, Expert
-from nova_data.town.env.closed_loop import EpisodeStatus
 
 
 def test_spl_of_a_detour_and_failures():

@@ -17,7 +17,7 @@ from nova_data.errors import SourceError
 from nova_data.features.map_raster import MapRasterConfig, rasterize_vector
 from nova_data.records import RecordConfig, scene_records
 from nova_data.sources.waymo.source import WaymoSource
-from nova_data.town.env.closed_loop import town_vector_map
+from nova_data.town.export.nuscenes_map import town_vector_map
 from nova_data.town.export.waymo_export import BASE_TIMESTAMP_US
 from nova_data.town.render.sensors import SensorRig
 from nova_data.town.render.texture import paint_ground

@@ -143,6 +143,27 @@ def test_map_expansion_and_map_table(nuscenes_root):
     assert (nuscenes_root / map_row["filename"]).stat().st_size > 0
 
 
+def test_the_towns_own_map_is_what_the_nuscenes_reader_reads_of_its_export(
+    nuscenes_root, small_town_config
+):
+    """town_vector_map (what the closed loop draws) gives, layer by layer and geometry by
+    geometry, exactly the VectorMap the nuScenes reader makes of the written expansion
+    (what the training shards are drawn from): same coordinates, same order, no repair."""
+    import shapely
+
+    from nova_data.sources.nuscenes.map_expansion import load_vector_map
+    from nova_data.town.export.nuscenes_map import town_vector_map
+    from nova_data.town.world.town import Town
+
+    read = load_vector_map(nuscenes_root / "maps" / "expansion" / "boston-seaport.json")
+    own = town_vector_map(Town.generate(small_town_config, 0))
+    assert read.repairs == () and set(own.layers) == set(read.layers)
+    for name in read.layers:
+        a, b = own.layers[name], read.layers[name]
+        assert len(a) == len(b) > 0, name
+        assert [shapely.to_wkb(g) for g in a] == [shapely.to_wkb(g) for g in b], name
+
+
 def test_can_bus_steering_sign_matches_yaw_rate(nuscenes_root):
     can = nuscenes_root / "can_bus"
     steer = json.loads((can / "scene-0061_steeranglefeedback.json").read_text())

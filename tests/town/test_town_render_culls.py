@@ -12,12 +12,12 @@ import math
 import numpy as np
 import pytest
 
-import nova_data.town.env.closed_loop as closed_loop
+import nova_data.drive.env.closed_loop as closed_loop
 import nova_data.town.render.camera_render as camera_render
 import nova_data.town.render.lidar_render as lidar_render
+from nova_data.drive.env.closed_loop import ClosedLoopTown
 from nova_data.geometry import SE3
 from nova_data.town.config import TownConfig
-from nova_data.town.env.closed_loop import ClosedLoopTown
 from nova_data.town.render.camera_render import RenderBox, render_camera
 from nova_data.town.render.lidar_render import BoxSet, cast_rays, nuscenes_beam_directions
 from nova_data.town.render.texture import paint_ground

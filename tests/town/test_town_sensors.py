@@ -108,8 +108,8 @@ def test_a_car_waiting_at_a_light_sees_its_colour_and_the_map_knows_where_it_han
     from nova_data.geometry import SE3
     from nova_data.town.export.nuscenes_map import build_map_expansion
     from nova_data.town.render.sensors import SIGNAL_INSTANCE
-    from nova_data.town.signals import light_phase
     from nova_data.town.world.polyline import heading_at, point_at
+    from nova_data.town.world.signals import light_phase
 
     town, rig, _ = scene
     assert rig.signal_heads, "this town has no traffic lights: pick another seed"

@@ -2,7 +2,7 @@
 
 What the label is: the state of the light the ego drives towards at the record's time,
 one of LIGHT_CLASSES (``none`` when no signalled stop line lies within 45 m ahead;
-town/signals.LightsAhead says which line counts). The model's light head predicts it
+town/world/signals.LightsAhead says which line counts). The model's light head predicts it
 from the <act> token (heads.light_loss), an auxiliary target that makes the token carry
 the colour the action has to depend on.
 

@@ -1,7 +1,7 @@
 """Closed-loop scoring in the synthetic town: SR, SPL, collision rate with bootstrap CIs.
 
 Episodes use scene seeds ``EPISODE_SEED_BASE + i`` (held out from build-shards' town
-scenes, which use 0, 1, ...). Metrics per episode (nova_data.town.env.closed_loop):
+scenes, which use 0, 1, ...). Metrics per episode (nova_data.drive.env.closed_loop):
 success = goal reached within the radius and time limit with no collision and no rule
 violation; SPL = S x L_opt / max(L_agent, L_opt); collision = contact with an obstacle or a
 traffic-rule violation (off the drivable area, a red light or a stop sign run).
@@ -13,10 +13,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from nova_data.drive.env.closed_loop import ClosedLoopTown
+from nova_data.drive.env.protocols import ClosedLoopEnv, Controller
 from nova_data.engine import Jobs, map_scenes
 from nova_data.town.config import TownConfig
-from nova_data.town.env.closed_loop import ClosedLoopTown
-from nova_data.town.env.protocols import ClosedLoopEnv, Controller
 
 __all__ = [
     "EPISODE_SEED_BASE",

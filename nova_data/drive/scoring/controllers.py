@@ -1,10 +1,10 @@
 """The trained model as a closed-loop controller, and its red-light hold.
 
-A controller (nova_data.town.env.protocols.Controller) is ``reset(env)`` then ``act(env, obs) ->
+A controller (nova_data.drive.env.protocols.Controller) is ``reset(env)`` then ``act(env, obs) ->
 (steer_rad, speed_mps)``. The model controller turns each observation into record fields
 with ``records.frame_features`` (the code build-shards uses) and then into tensors with
 ``dataset.to_tensors``. The reference controllers (expert, constant velocity, lane
-follower) are the town's: nova_data.town.env.baselines, re-exported here.
+follower) are the town's: nova_data.drive.env.baselines, re-exported here.
 """
 
 from __future__ import annotations
@@ -13,14 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
+from nova_data.drive.env.baselines import ConstantVelocity, Expert, LaneFollower
+from nova_data.drive.env.closed_loop import ClosedLoopTown, Observation
 from nova_data.errors import ConfigError
 from nova_data.features.goals import GoalTokenizer, path_arclength
 from nova_data.features.map_raster import SceneRaster
 from nova_data.features.motion import past_speeds
 from nova_data.log_objects import AgentBox, CameraFrame, EgoPose, Frame, LidarSweep
 from nova_data.records import RecordConfig, frame_features, scene_goal_route
-from nova_data.town.env.baselines import ConstantVelocity, Expert, LaneFollower
-from nova_data.town.env.closed_loop import ClosedLoopTown, Observation
 
 __all__ = [
     "HOLD_BELOW_MPS",

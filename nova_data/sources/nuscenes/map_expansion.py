@@ -19,7 +19,15 @@ from nova_data.errors import SourceError
 from nova_data.log_objects import VectorMap
 from nova_data.sources.nuscenes.tables import read_json
 
-__all__ = ["MIN_MAP_VERSION", "load_vector_map", "vector_map_from_expansion"]
+__all__ = [
+    "CONTROL_STOP_LINES",
+    "LIGHT_BUFFER_M",
+    "LINE_LAYERS",
+    "MIN_MAP_VERSION",
+    "POLYGON_LAYERS",
+    "load_vector_map",
+    "vector_map_from_expansion",
+]
 
 log = logging.getLogger(__name__)
 MIN_MAP_VERSION = (1, 3)
@@ -35,6 +43,9 @@ POLYGON_LAYERS = (
     "carpark_area",
 )
 LINE_LAYERS = ("road_divider", "lane_divider", "traffic_light")
+# The traffic_control layer: stop lines of these types, and the lights buffered so (m).
+CONTROL_STOP_LINES = ("TRAFFIC_LIGHT", "STOP_SIGN")
+LIGHT_BUFFER_M = 0.5
 
 
 def _version(text: str) -> tuple[int, ...]:
@@ -114,10 +125,10 @@ def vector_map_from_expansion(
     control = [
         g
         for rec in data.get("stop_line", [])
-        if rec.get("stop_line_type") in ("TRAFFIC_LIGHT", "STOP_SIGN")
+        if rec.get("stop_line_type") in CONTROL_STOP_LINES
         for g in polygon(rec["polygon_token"], f"stop_line {rec['token']}")
     ]
-    control += [line.buffer(0.5) for line in layers["traffic_light"]]
+    control += [line.buffer(LIGHT_BUFFER_M) for line in layers["traffic_light"]]
     layers["traffic_control"] = control
     for message in repairs:
         log.warning("%s: %s", where, message)

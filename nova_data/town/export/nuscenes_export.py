@@ -43,9 +43,9 @@ from nova_data.town.export.town_extras import EXTRAS_FILE, town_extras
 from nova_data.town.render.sensors import SensorRig
 from nova_data.town.render.surround import SURROUND
 from nova_data.town.render.texture import paint_ground
-from nova_data.town.signals import LightsAhead
 from nova_data.town.world.drive import record_drive
 from nova_data.town.world.driver import DriverParams
+from nova_data.town.world.signals import LightsAhead
 from nova_data.town.world.town import Town, World
 
 __all__ = [

@@ -14,13 +14,20 @@ from typing import Any
 import numpy as np
 import shapely
 
+from nova_data.log_objects import VectorMap
+from nova_data.sources.nuscenes.map_expansion import (
+    CONTROL_STOP_LINES,
+    LIGHT_BUFFER_M,
+    LINE_LAYERS,
+    POLYGON_LAYERS,
+)
 from nova_data.town.export.tokens import Tokens
-from nova_data.town.signals import SignalHead, signal_heads
 from nova_data.town.world.network import RoadNetwork
 from nova_data.town.world.polyline import heading_at
+from nova_data.town.world.signals import SignalHead, signal_heads
 from nova_data.town.world.town import Town
 
-__all__ = ["MAP_VERSION", "build_map_expansion"]
+__all__ = ["MAP_VERSION", "build_map_expansion", "town_vector_map"]
 
 MAP_VERSION = "1.3"
 _LIST_LAYERS = (
@@ -62,7 +69,13 @@ class _MapBuilder:
         self.layers: dict[str, list[dict[str, Any]]] = {name: [] for name in _LIST_LAYERS}
         self._n = 0
         self._by_xy: dict[tuple[float, float], str] = {}
+        self._xy_of: dict[str, tuple[float, float]] = {}
         self.joints = np.asarray(joints, np.float64).reshape(-1, 2)
+        # Each polygon's and line's geometry at the written coordinates, by token.
+        self.geometry: dict[str, shapely.Geometry] = {}
+        # The lanes' arcline paths and connectivity, by lane token.
+        self.arclines: dict[str, list] = {}
+        self.connectivity: dict[str, dict[str, list[str]]] = {}
 
     def _nodes(self, points) -> list[str]:
         """The node tokens of the (N, 2) points (m), new nodes made where none is."""
@@ -73,6 +86,7 @@ class _MapBuilder:
             if token is None:
                 self._n += 1
                 token = self._by_xy[(x, y)] = self.tok("node", self._n)
+                self._xy_of[token] = (x, y)
                 self.layers["node"].append({"token": token, "x": x, "y": y})
             tokens.append(token)
         return tokens
@@ -125,16 +139,33 @@ class _MapBuilder:
         holes = [
             {"node_tokens": self._ring_nodes(np.asarray(r.coords)[:-1])} for r in poly.interiors
         ]
+        shell = self._ring_nodes(ext)
         self.layers["polygon"].append(
-            {"token": token, "exterior_node_tokens": self._ring_nodes(ext), "holes": holes}
+            {"token": token, "exterior_node_tokens": shell, "holes": holes}
         )
+        rings = [self._xy(shell)] + [self._xy(h["node_tokens"]) for h in holes]
+        self.geometry[token] = shapely.Polygon(rings[0], rings[1:])
         return token
 
     def line(self, key: str, coords) -> tuple[str, list[str]]:
         token = self.tok("line", key)
         nodes = self._nodes(coords)
         self.layers["line"].append({"token": token, "node_tokens": nodes})
+        self.geometry[token] = shapely.LineString(self._xy(nodes))
         return token, nodes
+
+    def _xy(self, tokens: list[str]) -> list[tuple[float, float]]:
+        return [self._xy_of[t] for t in tokens]
+
+    def expansion(self, town: Town) -> dict[str, Any]:
+        """The map expansion document of the built map."""
+        return {
+            "version": MAP_VERSION,
+            "canvas_edge": list(town.config.spec.canvas_edge_m),
+            **self.layers,
+            "arcline_path_3": self.arclines,
+            "connectivity": self.connectivity,
+        }
 
 
 def _largest(geom) -> shapely.Polygon:
@@ -187,23 +218,47 @@ def build_map_expansion(town: Town) -> dict[str, Any]:
 
     Layers are written in a fixed order (each layer's nodes and lines are numbered as
     they are made, so the order is part of the file's bytes)."""
+    return _build(town).expansion(town)
+
+
+def town_vector_map(town: Town) -> VectorMap:
+    """The town's map exactly as its exports write it (every coordinate at the written
+    precision): the VectorMap a reader of any of them gets, from the town's own geometry.
+    Its layers are the nuScenes reader's (sources/nuscenes/map_expansion.py): the record
+    rasters the closed loop draws are the training shards' (tested against the reader)."""
+    mb = _build(town)
+    layers: dict[str, tuple] = {}
+    for name in POLYGON_LAYERS:
+        layers[name] = tuple(
+            mb.geometry[tok]
+            for rec in mb.layers[name]
+            for tok in rec.get("polygon_tokens") or [rec["polygon_token"]]
+        )
+    for name in LINE_LAYERS:
+        layers[name] = tuple(mb.geometry[rec["line_token"]] for rec in mb.layers[name])
+    control = [
+        mb.geometry[rec["polygon_token"]]
+        for rec in mb.layers["stop_line"]
+        if rec["stop_line_type"] in CONTROL_STOP_LINES
+    ]
+    control += [line.buffer(LIGHT_BUFFER_M) for line in layers["traffic_light"]]
+    layers["traffic_control"] = tuple(control)
+    return VectorMap(town.config.location, layers)
+
+
+def _build(town: Town) -> _MapBuilder:
+    """The town's map built: every layer's records and geometry."""
     net: RoadNetwork = town.network
     lay = town.layout
     tok = Tokens(f"map/{town.seed}/{town.config.location}")
     mb = _MapBuilder(tok, _joints(net))
     segment_of = _road_segments(mb, tok, lay)
     block_of = _road_blocks(mb, tok, net, lay, segment_of)
-    arclines, connectivity = _lanes(mb, tok, net, lay)
+    mb.arclines, mb.connectivity = _lanes(mb, tok, net, lay)
     crossing_tokens = _crossings_and_walkways(mb, tok, lay, segment_of)
     _stop_lines(mb, tok, net, crossing_tokens, block_of)
     _carparks_and_dividers(mb, tok, lay, block_of, segment_of)
-    return {
-        "version": MAP_VERSION,
-        "canvas_edge": list(town.config.spec.canvas_edge_m),
-        **mb.layers,
-        "arcline_path_3": arclines,
-        "connectivity": connectivity,
-    }
+    return mb
 
 
 def _road_segments(mb: _MapBuilder, tok: Tokens, lay) -> dict[str, str]:
@@ -393,7 +448,7 @@ def _carparks_and_dividers(
 
 def _traffic_light(mb, tok, sid, stop, head: SignalHead, block_of) -> str:
     """The light at its head over the junction, facing the approaching traffic
-    (:func:`nova_data.town.signals.signal_heads`: where the sensors see it)."""
+    (:func:`nova_data.town.world.signals.signal_heads`: where the sensors see it)."""
     pos = np.array(head.center[:2])
     facing = np.array([math.cos(head.yaw_rad), math.sin(head.yaw_rad)])
     line_token, _ = mb.line(f"tl-{sid}", np.stack([pos, pos + 0.3 * facing]))

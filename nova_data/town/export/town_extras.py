@@ -8,7 +8,7 @@ reads it, so that reading the export needs no simulator::
      "light_ahead": {"<sample token>": "none" | "green" | "yellow" | "red", ...}}
 
 ``light_ahead`` is the state of the light each key frame drives towards
-(:class:`nova_data.town.signals.LightsAhead`), evaluated at the key frame's ego pose as
+(:class:`nova_data.town.world.signals.LightsAhead`), evaluated at the key frame's ego pose as
 the export writes it (its LIDAR_TOP sample_data's ego_pose row) and at the sample's scene
 time: the pose and time a reader of the tables gets.
 """

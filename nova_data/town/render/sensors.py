@@ -18,7 +18,8 @@ from nova_data.town.render.camera_render import CameraImage, RenderBox, render_c
 from nova_data.town.render.lidar_render import BoxSet, RayHits, cast_rays, nuscenes_beam_directions
 from nova_data.town.render.surround import SURROUND
 from nova_data.town.render.texture import GroundTexture
-from nova_data.town.signals import (
+from nova_data.town.world.drive import actor_colour
+from nova_data.town.world.signals import (
     HOUSING_LWH,
     HOUSING_RGB,
     LAMP_RGB,
@@ -26,7 +27,6 @@ from nova_data.town.signals import (
     light_phase,
     signal_heads,
 )
-from nova_data.town.world.drive import actor_colour
 from nova_data.town.world.town import ActorBox, Town
 
 __all__ = ["LidarScan", "SensorRig"]

@@ -14,7 +14,6 @@ import numpy as np
 
 from nova_data.errors import ConfigError
 from nova_data.town.config import TownConfig
-from nova_data.town.signals import light_phase
 from nova_data.town.world.drift import EgoDrift
 from nova_data.town.world.driver import Vehicle, VehicleState
 from nova_data.town.world.layout import CAR_SIZE_LWH, PED_SIZE_LWH, TownLayout, build_layout
@@ -22,6 +21,7 @@ from nova_data.town.world.network import JUNCTION_RADIUS_M, RoadNetwork, generat
 from nova_data.town.world.pedestrians import Pedestrian, crossing_line
 from nova_data.town.world.polyline import heading_at, point_at
 from nova_data.town.world.route import Route
+from nova_data.town.world.signals import light_phase
 
 __all__ = ["TOWN_ORIGIN_M", "ActorBox", "Town", "World"]
 

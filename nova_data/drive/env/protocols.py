@@ -1,13 +1,13 @@
 """What closed-loop scoring drives: an environment and the controllers that drive in it.
 
 :class:`ClosedLoopEnv` is the environment's side (the town's is
-:class:`nova_data.town.env.closed_loop.ClosedLoopTown`): episodes by number, a step per
+:class:`nova_data.drive.env.closed_loop.ClosedLoopTown`): episodes by number, a step per
 control decision, the episode's status, the ego's pose. :class:`Controller` is the
 driver's side: ``reset(env)`` at an episode's start, then ``act(env, obs)`` ->
 (steer_rad, speed_mps) until the status says the episode is done. Scoring
 (nova_data/drive/scoring/closed_loop.py) depends on these two and nothing else of the
 town; the town's reference controllers (its expert, constant velocity, the goal-ignoring
-lane follower) are in :mod:`nova_data.town.env.baselines`.
+lane follower) are in :mod:`nova_data.drive.env.baselines`.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The town's reference controllers for closed-loop scoring: its expert, a car that drives
 straight at a fixed speed, and the goal-ignoring lane follower. Each is a
-:class:`nova_data.town.env.protocols.Controller` of :class:`ClosedLoopTown` (they read the town's
+:class:`nova_data.drive.env.protocols.Controller` of :class:`ClosedLoopTown` (they read the town's
 own state: the expert's plan, the lane graph), so they live with the town.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nova_data.town.env.closed_loop import ClosedLoopTown, Observation
+from nova_data.drive.env.closed_loop import ClosedLoopTown, Observation
 from nova_data.town.world.driver import Vehicle
 from nova_data.town.world.polyline import project_to_polyline
 from nova_data.town.world.route import Route

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from nova_data.geometry import SE3
 from nova_data.log_objects import VectorMap
 from nova_data.town.config import TownConfig
+from nova_data.town.export.nuscenes_map import town_vector_map
 from nova_data.town.render.sensors import SensorRig
 from nova_data.town.render.texture import paint_ground
 from nova_data.town.world.boxes import footprint, footprints_overlap
@@ -28,7 +29,7 @@ from nova_data.town.world.layout import CAR_SIZE_LWH
 from nova_data.town.world.polyline import heading_at, point_at
 from nova_data.town.world.town import Town, World
 
-__all__ = ["ClosedLoopTown", "EpisodeStatus", "Observation", "town_vector_map"]
+__all__ = ["ClosedLoopTown", "EpisodeStatus", "Observation"]
 
 STOP_SPEED_MPS = 0.3
 STOP_ZONE_M = 5.0
@@ -97,15 +98,6 @@ class EpisodeStatus:
     @property
     def done(self) -> bool:
         return self.reached_goal or self.collided or self.off_road or self.t_s >= self.time_limit_s
-
-
-def town_vector_map(town: Town) -> VectorMap:
-    """The town's map as the nuScenes source reads it from the town's own map expansion,
-    so closed-loop observations carry exactly the layers the training shards carry."""
-    from nova_data.sources.nuscenes.map_expansion import vector_map_from_expansion
-    from nova_data.town.export.nuscenes_map import build_map_expansion
-
-    return vector_map_from_expansion(build_map_expansion(town), town.config.location)
 
 
 class ClosedLoopTown:

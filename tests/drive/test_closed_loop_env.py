@@ -8,8 +8,8 @@ import re
 import numpy as np
 import pytest
 
+from nova_data.drive.env.closed_loop import STOP_SPEED_MPS, ClosedLoopTown
 from nova_data.town.config import TownConfig
-from nova_data.town.env.closed_loop import STOP_SPEED_MPS, ClosedLoopTown
 
 
 @pytest.fixture(scope="module")
@@ -116,10 +116,11 @@ def test_observation_has_camera_lidar_map_and_goal():
 
 
 def test_the_town_and_its_controllers_have_the_shapes_scoring_drives(env):
-    """Scoring drives a ClosedLoopEnv with Controllers (nova_data/town/env/protocols.py) and nothing
-    else of the town: an episode driven through those methods alone reaches the goal."""
-    from nova_data.town.env.baselines import ConstantVelocity, Expert, LaneFollower
-    from nova_data.town.env.protocols import ClosedLoopEnv, Controller
+    """Scoring drives a ClosedLoopEnv with Controllers (nova_data/drive/env/protocols.py)
+    and nothing else of the town: an episode driven through those methods alone reaches
+    the goal."""
+    from nova_data.drive.env.baselines import ConstantVelocity, Expert, LaneFollower
+    from nova_data.drive.env.protocols import ClosedLoopEnv, Controller
 
     assert isinstance(env, ClosedLoopEnv)
     for controller in (Expert(), ConstantVelocity(), LaneFollower()):
