@@ -23,9 +23,9 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from nova_data.drive.env.closed_loop import ClosedLoopTown
 from nova_data.drive.scoring.closed_loop import EPISODE_SEED_BASE, MODEL_TOWN
 from nova_data.engine import limit_threads
-from nova_data.drive.env.closed_loop import ClosedLoopTown
 
 
 class _Timed:

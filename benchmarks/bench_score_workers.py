@@ -23,8 +23,8 @@ from nova_data.engine import limit_threads
 
 
 def _controller(run: Path | None):
-    from nova_data.drive.scoring.controllers import ModelDriver
     from nova_data.drive.env.baselines import Expert
+    from nova_data.drive.scoring.controllers import ModelDriver
 
     return Expert() if run is None else ModelDriver.from_run(run)
 

@@ -123,9 +123,9 @@ def score_cmd(
         return
     if predictions is not None or template is not None:
         raise click.UsageError("--predictions / --template score open loop: give --data SHARDS")
+    from nova_data.drive.env.baselines import ConstantVelocity, Expert, LaneFollower
     from nova_data.drive.scoring.closed_loop import run_episodes, score_run, summarize
     from nova_data.drive.scoring.report import compare_sr, write_figures, write_report
-    from nova_data.drive.env.baselines import ConstantVelocity, Expert, LaneFollower
 
     controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
     rows = []

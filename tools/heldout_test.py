@@ -26,9 +26,9 @@ import json
 import sys
 from pathlib import Path
 
+from nova_data.drive.env.baselines import LaneFollower
 from nova_data.drive.scoring.closed_loop import run_episodes, score_run, summarize
 from nova_data.drive.scoring.report import paired_delta
-from nova_data.drive.env.baselines import LaneFollower
 
 
 def _drive(args: argparse.Namespace) -> None:
