@@ -124,10 +124,14 @@ def _option_args(
         default = default.replace("_", "-")
     kind = _kind(hint)
     common = {"section": section, "default": default, "help": meta["help"] or None}
-    if kind is bool:
-        return (flag, dest), {**common, "is_flag": True}
+    if kind is bool:  # --name, or --name/--no-name
+        pair = {"show_default": True} if "/" in flag else {"is_flag": True}
+        return (flag, dest), {**common, **pair}
     nargs, kind_type = 1, None
-    if typing.get_origin(kind) is tuple and form.parse is None:
+    if form.multiple:  # a tuple, one item each time the option is given
+        kind = typing.get_args(kind)[0]
+        common["multiple"] = True
+    elif typing.get_origin(kind) is tuple and form.parse is None:
         items = typing.get_args(kind)
         nargs, kind = len(items), items[0]
     elif typing.get_origin(kind) is tuple:  # one text its parse splits; the config checks it
@@ -166,9 +170,10 @@ def _declared(
 
 
 def _dest(path: tuple[str, ...], field: dataclasses.Field) -> str:
-    """The name a command receives a setting's value as: its flag's, without the dashes."""
+    """The name a command receives a setting's value as: its flag's (the first of an
+    ``--on/--off`` pair), without the dashes."""
     form: CliForm = field.metadata["cli"]
-    return form.flag[2:].replace("-", "_") if form.flag else path[-1]
+    return form.flag.split("/")[0][2:].replace("-", "_") if form.flag else path[-1]
 
 
 def declared_options(cls: type) -> Callable:

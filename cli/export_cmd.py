@@ -1,5 +1,6 @@
-"""``nova-data export``: shards -> LLaVA, ShareGPT (LLaMA-Factory) or Hugging Face datasets,
-or a method's plans -> a WOD-E2E challenge submission."""
+"""``nova-data export`` (its options are ExportRequest's, ExportConfig's and, for a
+submission, SubmissionInputs' declared settings): shards -> LLaVA, ShareGPT (LLaMA-Factory)
+or Hugging Face datasets, or a method's plans -> a WOD-E2E challenge submission."""
 
 from __future__ import annotations
 
@@ -7,106 +8,45 @@ import json
 from pathlib import Path
 
 import click
-from nova_data_cli.declared import config_values, declared_options, setting_option
+from nova_data_cli.declared import config_values, declared_options, declared_params
 from nova_data_cli.params import NonEmptyPath
 
 from nova_data.config.check import check_setting
+from nova_data.drive.scoring.submission_config import SubmissionInputs
 from nova_data.errors import NovaDataError
-from nova_data.export.config import FORMATS, ExportConfig
+from nova_data.export.config import SUBMISSION, ExportConfig, ExportRequest
 
-# Shared with `score --predictions`, which must read answers in the export's format.
-template_option = setting_option(ExportConfig, "template")
-_SUBMISSION = "wod-e2e-submission"
+
+def _split(options: dict, cls: type) -> dict:
+    """The options that are settings of ``cls``."""
+    return {k: v for k, v in options.items() if k in _DESTS[cls]}
 
 
 @click.command("export")
 @click.argument("shards", type=NonEmptyPath(path_type=Path, exists=True, file_okay=False))
-@click.option(
-    "--to",
-    "to",
-    type=click.Choice([*FORMATS, _SUBMISSION]),
-    required=True,
-    help="llava: <split>.json + images/; sharegpt: LLaMA-Factory's layout + dataset_info.json; "
-    "hf: a Hugging Face datasets folder (Parquet + README.md); wod-e2e-submission: the "
-    "WOD-E2E challenge's submission protos of a method's plans (+ .tar.gz).",
-)
+@declared_options(ExportRequest)
 @declared_options(ExportConfig)
-@click.option(
-    "--report",
-    is_flag=True,
-    help="Print the token counts of each turn (min / median / max).",
-)
-@click.option(
-    "--checkpoint",
-    type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
-    default=None,
-    help="wod-e2e-submission: the training run whose plans are submitted.",
-)
-@click.option(
-    "--predictions",
-    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
-    default=None,
-    help="wod-e2e-submission: text answers (JSON lines, as score --predictions reads) "
-    "whose waypoints are submitted.",
-)
-@click.option(
-    "--plan-baseline",
-    type=click.Choice(["constant-velocity", "logged-future"]),
-    default=None,
-    help="wod-e2e-submission: submit a reference row's plans instead (a format check).",
-)
-@click.option(
-    "--frames",
-    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
-    default=None,
-    help="wod-e2e-submission: the frames to submit (test_sequence_frames_for_submission.json) "
-    "[default: every record with a source frame name].",
-)
-@click.option(
-    "--submission-meta",
-    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
-    default=None,
-    help="wod-e2e-submission: TOML of the submission's metadata (account_name, "
-    "unique_method_name, uses_public_model_pretraining, num_model_parameters; authors, "
-    "affiliation, description, method_link, public_model_names).",
-)
-def export_cmd(
-    shards, to, report, checkpoint, predictions, plan_baseline, frames, submission_meta, **options
-) -> None:
+@declared_options(SubmissionInputs)
+def export_cmd(shards, **options) -> None:
     """Write the records of SHARDS as conversations for vision-language trainers
     (resumable), or a method's plans on SHARDS as a WOD-E2E challenge submission."""
     from nova_data.export.run import export
 
     try:
-        values = config_values(ExportConfig, options)
-        if to == _SUBMISSION:  # its splits are checked as the export's are
+        request = ExportRequest(**config_values(ExportRequest, _split(options, ExportRequest)))
+        values = config_values(ExportConfig, _split(options, ExportConfig))
+        inputs = SubmissionInputs(
+            **config_values(SubmissionInputs, _split(options, SubmissionInputs))
+        )
+        if request.to == SUBMISSION:  # its splits are checked as the export's are
             check_setting(ExportConfig, "splits", values.get("splits", ()))
             _submission(
-                shards,
-                values["out"],
-                values.get("splits", ()),
-                values.get("template"),
-                checkpoint,
-                predictions,
-                plan_baseline,
-                frames,
-                submission_meta,
+                shards, values["out"], values.get("splits", ()), values.get("template"), inputs
             )
             return
-        given = [
-            n
-            for n, v in (
-                ("--checkpoint", checkpoint),
-                ("--predictions", predictions),
-                ("--plan-baseline", plan_baseline),
-                ("--frames", frames),
-                ("--submission-meta", submission_meta),
-            )
-            if v is not None
-        ]
-        if given:
-            raise click.UsageError(f"{', '.join(given)}: only for --to {_SUBMISSION}")
-        cfg = ExportConfig(shards=shards, to=to, **values)
+        if inputs.given():
+            raise click.UsageError(f"{', '.join(inputs.given())}: only for --to {SUBMISSION}")
+        cfg = ExportConfig(shards=shards, to=request.to, **values)
     except NovaDataError as exc:
         raise click.ClickException(str(exc)) from exc
     result = export(cfg)
@@ -115,15 +55,26 @@ def export_cmd(
         f"exported {counts} records to {result.out} ({result.parts_done} part(s) written, "
         f"{result.parts_reused} reused)"
     )
-    if report:
+    if request.report:
         click.echo(_report_table(result.token_report))
         click.echo(json.dumps(result.token_report["counters"], indent=1))
 
 
-def _submission(
-    shards, out, splits, template, checkpoint, predictions, plan_baseline, frames, meta_path
-) -> None:
+# Each config's option dests.
+_DESTS = {
+    cls: {p.name for p in declared_params(cls)}
+    for cls in (ExportRequest, ExportConfig, SubmissionInputs)
+}
+
+
+def _submission(shards, out, splits, template, inputs: SubmissionInputs) -> None:
     """The plans of one method on SHARDS' WOD-E2E frames as a challenge submission."""
+    checkpoint, predictions, plan_baseline = (
+        inputs.checkpoint,
+        inputs.predictions,
+        inputs.plan_baseline,
+    )
+    frames, meta_path = inputs.frames, inputs.submission_meta
     import tomllib
 
     from nova_data.drive.scoring import wod_e2e_submission as sub

@@ -1,173 +1,81 @@
-"""``nova-data score``: closed loop in the synthetic town (Table I) or open loop on shards."""
+"""``nova-data score`` (its options are ScoreConfig's declared settings): closed loop in the
+synthetic town (Table I) or open loop on shards."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import click
-from nova_data_cli.declared import setting_option
-from nova_data_cli.export_cmd import template_option
-from nova_data_cli.params import FiniteFloatRange, NonEmptyPath
+from nova_data_cli.declared import config_values, declared_options
 
-from nova_data.drive.scoring.ablation_config import AblationConfig
-
-# The closed-loop episodes in worker processes: the setting ablate drives its variants
-# with, declared once on AblationConfig.
-episode_workers_option = setting_option(AblationConfig, "workers")
+from nova_data.drive.scoring.score_config import ScoreConfig
+from nova_data.errors import NovaDataError
 
 
 @click.command("score")
-@click.option(
-    "--checkpoint",
-    "runs",
-    type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
-    multiple=True,
-    help="Training run folder (config.json + checkpoint.pt); repeat it to score several in "
-    "the same episodes, each row named by its folder. Without it only the reference rows.",
-)
-@click.option(
-    "--town", is_flag=True, help="Closed loop in held-out synthetic-town episodes (the default)."
-)
-@click.option(
-    "--data",
-    type=NonEmptyPath(path_type=Path, exists=True, file_okay=False),
-    default=None,
-    help="Open loop on these shards instead: the checkpoint's and / or the answers' errors, "
-    "and L2 / collision at 1, 2, 3 s in the ST-P3 and UniAD conventions (docs/scoring.md).",
-)
-@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True, help="Town seed.")
-@click.option(
-    "--first-episode",
-    type=click.IntRange(min=0),
-    default=0,
-    show_default=True,
-    help="Closed loop: number of the first episode; a later range is held out in the same town.",
-)
-@click.option(
-    "--out", type=NonEmptyPath(path_type=Path), default=Path("score_out"), show_default=True
-)
-@click.option(
-    "--baselines/--no-baselines",
-    default=True,
-    show_default=True,
-    help="Also score the expert, constant velocity and goal-ignoring lane following "
-    "(open loop: the logged future and constant velocity).",
-)
-@click.option(
-    "--plots/--no-plots",
-    default=True,
-    show_default=True,
-    help="Closed loop: write spl_hist.png and episodes.png (paths over the map).",
-)
-@click.option("--mcap", is_flag=True, help="Closed loop: also write episodes.mcap for Foxglove.")
-@click.option(
-    "--max-episode-s",
-    type=FiniteFloatRange(min=1.0),
-    default=None,
-    help="Cap every episode's time limit (smoke runs; SR then means reached within the cap).",
-)
-@click.option(
-    "--safety-override",
-    is_flag=True,
-    help="Closed loop: also score the model with the safety monitor's brake override on.",
-)
-@click.option(
-    "--light-hold",
-    is_flag=True,
-    help="Closed loop: also score the model with the red-light hold (speed 0 while it is "
-    "below 1 m/s and its light head names red or yellow; a run trained with --light-loss).",
-)
-@click.option(
-    "--hold-only",
-    is_flag=True,
-    help="With --light-hold: score the runs that have a light head with the hold alone, "
-    "not also without it (their plain row is their driving weights', "
-    "e.g. models/reader320's is models/tiny320's).",
-)
-@click.option(
-    "--predictions",
-    type=NonEmptyPath(path_type=Path, exists=True, dir_okay=False),
-    default=None,
-    help='Open loop (--data): also score text answers, JSON lines {"id": record_id, '
-    '"answer": text}, e.g. a VLM fine-tuned on `nova-data export` (docs/export.md).',
-)
-@template_option
-@episode_workers_option
-def score_cmd(
-    runs,
-    town,
-    data,
-    episodes,
-    seed,
-    first_episode,
-    out,
-    baselines,
-    plots,
-    mcap,
-    max_episode_s,
-    safety_override,
-    light_hold,
-    hold_only,
-    predictions,
-    template,
-    workers,
-) -> None:
+@declared_options(ScoreConfig)
+def score_cmd(**options) -> None:
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards (of
     a checkpoint and / or of text answers)."""
-    if data is not None:
-        if town:
+    try:
+        cfg = ScoreConfig(**config_values(ScoreConfig, options))
+    except NovaDataError as exc:
+        raise click.ClickException(str(exc)) from exc
+    if cfg.data is not None:
+        if cfg.town:
             raise click.UsageError("--town scores closed loop, --data open loop: give one")
-        _score_open_loop(runs, data, predictions, template, out, baselines)
+        _score_open_loop(cfg)
         return
-    if predictions is not None or template is not None:
+    if cfg.predictions is not None or cfg.template is not None:
         raise click.UsageError("--predictions / --template score open loop: give --data SHARDS")
+    _score_closed_loop(cfg)
+
+
+def _score_closed_loop(cfg: ScoreConfig) -> None:
+    """Table I: the reference controllers and each model variant in the same episodes."""
     from nova_data.drive.env.baselines import ConstantVelocity, Expert, LaneFollower
     from nova_data.drive.scoring.closed_loop import run_episodes, score_run, summarize
     from nova_data.drive.scoring.report import compare_sr, write_figures, write_report
 
-    controllers = [Expert(), ConstantVelocity(), LaneFollower()] if baselines else []
-    rows = []
-    for flag, given in (("--safety-override", safety_override), ("--light-hold", light_hold)):
-        if given and not runs:
+    controllers = [Expert(), ConstantVelocity(), LaneFollower()] if cfg.baselines else []
+    for flag, given in (
+        ("--safety-override", cfg.safety_override),
+        ("--light-hold", cfg.light_hold),
+    ):
+        if given and not cfg.runs:
             raise click.UsageError(f"{flag} needs --checkpoint")
-    if hold_only and not light_hold:
+    if cfg.hold_only and not cfg.light_hold:
         raise click.UsageError("--hold-only needs --light-hold")
-    variants = _model_variants(runs, safety_override, light_hold, hold_only)
+    variants = _model_variants(cfg.runs, cfg.safety_override, cfg.light_hold, cfg.hold_only)
+    episodes = {
+        "seed": cfg.seed,
+        "max_episode_s": cfg.max_episode_s,
+        "first_episode": cfg.first_episode,
+        "workers": cfg.workers,
+    }
+    rows = []
     with click.progressbar(length=len(controllers) + len(variants), label="scoring") as bar:
         for controller in controllers:
-            results = run_episodes(
-                controller,
-                episodes,
-                seed=seed,
-                max_episode_s=max_episode_s,
-                first_episode=first_episode,
-                workers=workers,
-            )
-            rows.append(summarize(results))
+            rows.append(summarize(run_episodes(controller, cfg.episodes, **episodes)))
             bar.update(1)
         for run, name, override, hold in variants:
             rows.append(
                 score_run(
                     run,
-                    episodes,
+                    cfg.episodes,
                     name=name,
-                    seed=seed,
-                    max_episode_s=max_episode_s,
                     brake_override=override,
                     light_hold=hold,
-                    first_episode=first_episode,
-                    workers=workers,
+                    **episodes,
                 )
             )
             bar.update(1)
     if not rows:
         raise click.UsageError("nothing to score: give --checkpoint or keep --baselines")
-    # Every model row against the goal-ignoring lane follower (#8's bar), paired per episode.
+    # Every model row against the goal-ignoring lane follower, paired per episode.
     models = [r["method"] for r in rows[len(controllers) :]]
-    click.echo(write_report(rows, out, compare_sr(rows, models, against=LaneFollower.name)))
-    for line in write_figures(rows, out, seed=seed, plots=plots, mcap=mcap):
+    click.echo(write_report(rows, cfg.out, compare_sr(rows, models, against=LaneFollower.name)))
+    for line in write_figures(rows, cfg.out, seed=cfg.seed, plots=cfg.plots, mcap=cfg.mcap):
         click.echo(line)
 
 
@@ -206,10 +114,12 @@ def _model_variants(
     return variants
 
 
-def _score_open_loop(runs, data, predictions, template, out, baselines) -> None:
+def _score_open_loop(cfg: ScoreConfig) -> None:
     """Open loop: the model's actions (--checkpoint) and / or text answers (--predictions),
     each into its own JSON and one Markdown table of both; then the planning metrics of
     every method and the reference rows in both conventions (open_loop_planning.json)."""
+    runs, data, predictions, template = cfg.runs, cfg.data, cfg.predictions, cfg.template
+    out, baselines = cfg.out, cfg.baselines
     from nova_data.drive.scoring.open_loop import (
         score_open_loop,
         score_planning,

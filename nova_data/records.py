@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from nova_data.config.check import check_config
+from nova_data.config.settings import setting
 from nova_data.contract import check_record, load_contract
 from nova_data.contract.image_headers import jpeg_size
 from nova_data.errors import SourceError
@@ -60,17 +61,23 @@ __all__ = [
 
 @dataclass(frozen=True)
 class RecordConfig:
-    image_size: tuple[int, int] = (224, 224)
-    jpeg_quality: int = 90
-    depth: DepthConfig = field(default_factory=DepthConfig)
-    map: MapRasterConfig = field(default_factory=MapRasterConfig)
-    goal: GoalConfig = field(default_factory=GoalConfig)
-    motion: MotionConfig = field(default_factory=MotionConfig)
-    goal_k: int = 8
-    rationale_k: int = 16
+    """What every record of a build holds, section by section (``[record]``, ``[depth]``,
+    ``[map]``, ``[goal]``, ``[motion]`` of a build's TOML), each setting declared with its
+    bounds or choices (:mod:`nova_data.config.settings`)."""
+
+    image_size: tuple[int, int] = setting(
+        (224, 224), "Camera image (width, height), px.", low=1, high=8192, cli=None
+    )
+    jpeg_quality: int = setting(90, "Camera JPEG quality.", low=1, high=100, cli=None)
+    depth: DepthConfig = setting(default_factory=DepthConfig, help="[depth]", cli=None)
+    map: MapRasterConfig = setting(default_factory=MapRasterConfig, help="[map]", cli=None)
+    goal: GoalConfig = setting(default_factory=GoalConfig, help="[goal]", cli=None)
+    motion: MotionConfig = setting(default_factory=MotionConfig, help="[motion]", cli=None)
+    goal_k: int = setting(8, "Goal token ids per record.", low=1, cli=None)
+    rationale_k: int = setting(16, "Rationale token ids per record.", low=1, cli=None)
 
     def __post_init__(self) -> None:
-        check_config(self, "record.")  # types, finite numbers, ranges (config_check.RANGES)
+        check_config(self, "record.")  # types, finite numbers, declared bounds and choices
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -189,6 +189,85 @@ def test_two_settings_may_not_share_an_option():
         declared_options(Clash)
 
 
+def _declared_dests(*classes: type) -> set[str]:
+    """The option dests of every command-line setting of ``classes``."""
+    out = set()
+    for cls in classes:
+        for f in dataclasses.fields(cls):
+            form = f.metadata.get("cli")
+            if form is not None:
+                out.add(form.flag.split("/")[0][2:].replace("-", "_") if form.flag else f.name)
+    return out
+
+
+def _configs(command: str) -> tuple[type, ...]:
+    from nova_data.drive.scoring.score_config import ScoreConfig
+    from nova_data.drive.scoring.submission_config import SubmissionInputs
+    from nova_data.export.config import ExportConfig, ExportRequest
+    from nova_data.town.config import TownConfig
+    from nova_data.town.export.synth import SynthConfig
+
+    return {
+        "score": (ScoreConfig,),
+        "synth": (SynthConfig, TownConfig),
+        "export": (ExportRequest, ExportConfig, SubmissionInputs),
+    }[command]
+
+
+@pytest.mark.parametrize("command", ["score", "synth", "export"])
+def test_every_option_of_score_synth_and_export_is_a_declared_setting(command):
+    """These commands offer exactly their configs' command-line settings (export also
+    its SHARDS argument), with each declaration's help."""
+    params = cli.get_command(None, command).params
+    offered = {p.name for p in params if isinstance(p, click.Option) and p.name != "help"}
+    assert offered == _declared_dests(*_configs(command))
+    helps = {
+        (f.metadata["cli"].flag or "").split("/")[0][2:].replace("-", "_") or f.name: f
+        for cls in _configs(command)
+        for f in dataclasses.fields(cls)
+        if f.metadata.get("cli")
+    }
+    for p in params:
+        if p.name in helps:
+            assert p.help == (helps[p.name].metadata["help"] or None), p.name
+
+
+def test_a_setting_two_commands_share_is_declared_once():
+    """score's episodes, seed, time cap and workers are ablate's; its template is
+    export's; export's answers file is score's; the town source's scenes and seed are
+    synth's; its scene length, drift, grid and 3-way control are TownConfig's."""
+    from nova_data.drive.scoring.ablation_config import AblationConfig
+    from nova_data.drive.scoring.score_config import ScoreConfig
+    from nova_data.drive.scoring.submission_config import SubmissionInputs
+    from nova_data.export.config import ExportConfig
+    from nova_data.town.config import TownConfig
+    from nova_data.town.export.synth import SynthConfig
+    from nova_data.town.source import TownSourceOptions
+
+    def field(cls, name):
+        return next(f for f in dataclasses.fields(cls) if f.name == name)
+
+    pairs = [
+        (ScoreConfig, "episodes", AblationConfig, "episodes"),
+        (ScoreConfig, "seed", AblationConfig, "seed"),
+        (ScoreConfig, "max_episode_s", AblationConfig, "max_episode_s"),
+        (ScoreConfig, "workers", AblationConfig, "workers"),
+        (ScoreConfig, "template", ExportConfig, "template"),
+        (SubmissionInputs, "predictions", ScoreConfig, "predictions"),
+        (TownSourceOptions, "scenes", SynthConfig, "scenes"),
+        (TownSourceOptions, "seed", SynthConfig, "seed"),
+        (TownSourceOptions, "duration_s", TownConfig, "scene_duration_s"),
+        (TownSourceOptions, "drift_m", TownConfig, "ego_drift_m"),
+        (TownSourceOptions, "grid", TownConfig, "grid"),
+        (TownSourceOptions, "three_way", TownConfig, "three_way_control"),
+    ]
+    for cls, name, original, of in pairs:
+        a, b = field(cls, name), field(original, of)
+        assert a.default == b.default and a.metadata["choices"] == b.metadata["choices"], name
+        if a.metadata["low"] != b.metadata["low"]:  # the town's scenes need 2 s at least
+            assert (cls, name) == (TownSourceOptions, "duration_s")
+
+
 def test_synth_offers_the_town_settings_town_config_declares():
     from nova_data.town.config import TownConfig
 

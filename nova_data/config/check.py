@@ -2,8 +2,9 @@
 
 A config read from a file is checked before any work starts: every field has its
 annotated type (``int`` not ``float`` or ``bool``; ``float`` finite, an ``int`` accepted),
-tuples have their length and element types, nested configs are checked in turn, and the
-ranges :data:`RANGES` states hold. Errors name the key: ``record.depth.width``.
+tuples have their length and element types, nested configs are checked in turn, and each
+field's declared choices and bounds hold (:func:`nova_data.config.settings.setting`).
+Errors name the key: ``record.depth.width``.
 """
 
 from __future__ import annotations
@@ -17,51 +18,12 @@ from typing import Any
 from nova_data.errors import ConfigError
 
 __all__ = [
-    "CHOICES",
-    "RANGES",
     "check_config",
     "check_declared",
     "check_field",
     "check_setting",
     "check_value",
 ]
-
-# (low, high) inclusive bounds per dotted key below the record config; None: unbounded.
-RANGES: dict[str, tuple[float | None, float | None]] = {
-    "jpeg_quality": (1, 100),
-    "image_size": (1, 8192),
-    "goal_k": (1, None),
-    "rationale_k": (1, None),
-    "depth.width": (1, 16384),
-    "depth.height": (1, 16384),
-    "depth.grid": (1, 1024),
-    "depth.max_depth_m": (1e-3, None),
-    "depth.completion_scale": (1, 64),
-    "depth.coverage_gap_px": (0, None),
-    "map.radius_m": (1e-3, None),
-    "map.size_px": (1, 8192),
-    "map.line_width_m": (0, None),
-    "goal.spacing_m": (1e-3, None),
-    "goal.lookahead_m": (0, None),
-    "goal.command_horizon_s": (0, None),
-    "goal.command_lateral_m": (0, None),
-    "goal.turn_angle_deg": (1e-3, 180),
-    "goal.turn_window_m": (1, None),
-    "goal.intent_horizon_m": (0, None),
-    "motion.smooth_s": (0, None),
-    "motion.min_speed_mps": (0, None),
-    "motion.v_max_mps": (1e-3, None),
-    "motion.future_steps": (1, None),
-    "motion.future_dt_s": (1e-3, None),
-    "motion.past_steps": (1, None),
-    "motion.past_dt_s": (1e-3, None),
-}
-
-# Allowed values of string settings, per dotted key below the record config.
-CHOICES: dict[str, tuple[str, ...]] = {
-    "depth.png_filter": ("up", "adaptive"),  # features.depth.PNG_FILTERS
-    "goal.mode": ("waypoint", "command", "intent", "route_text"),  # features.goals.GOAL_MODES
-}
 
 
 def check_value(value: Any, hint: Any, key: str) -> None:
@@ -102,7 +64,8 @@ def check_value(value: Any, hint: Any, key: str) -> None:
 
 
 def check_config(config: Any, prefix: str = "") -> None:
-    """Raise ConfigError naming the first field of ``config`` (a dataclass) that is wrong."""
+    """Raise ConfigError naming the first field of ``config`` (a dataclass, its nested
+    ones in turn) whose value has the wrong type or lies outside its declaration."""
     hints = typing.get_type_hints(type(config))
     for field in dataclasses.fields(config):
         key = f"{prefix}{field.name}"
@@ -110,18 +73,8 @@ def check_config(config: Any, prefix: str = "") -> None:
         check_value(value, hints[field.name], key)
         if dataclasses.is_dataclass(value):
             check_config(value, f"{key}.")
-            continue
-        short = key.split(".", 1)[1] if key.startswith("record.") else key
-        if short in CHOICES and value not in CHOICES[short]:
-            raise ConfigError(f"{key}: {value!r} is not one of {list(CHOICES[short])}")
-        bounds = RANGES.get(short)
-        if bounds is None:
-            continue
-        low, high = bounds
-        for item in value if isinstance(value, tuple) else (value,):
-            if (low is not None and item < low) or (high is not None and item > high):
-                top = "inf" if high is None else high
-                raise ConfigError(f"{key}: {item!r} is outside [{low}, {top}]")
+        else:
+            check_field(field, value, key)
 
 
 def check_declared(config: Any, prefix: str = "") -> None:

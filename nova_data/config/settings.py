@@ -56,6 +56,7 @@ class CliForm:
             taken as it is. An option left at None is not passed (the field's default).
         hyphens: the choices are written with ``-`` for ``_`` on the command line.
         required: the command refuses to run without it.
+        multiple: the option may be given several times (a tuple field, one item each).
     """
 
     flag: str | None = None
@@ -65,6 +66,7 @@ class CliForm:
     parse: Callable[[Any], Any] | None = None
     hyphens: bool = False
     required: bool = False
+    multiple: bool = False
 
 
 def setting(
@@ -103,6 +105,7 @@ def like(
     name: str,
     *,
     help: str | None = None,
+    choices: tuple[str, ...] | None = _UNSET,
     low: float | None = _UNSET,
     high: float | None = _UNSET,
     cli: CliForm | None = _UNSET,
@@ -110,13 +113,14 @@ def like(
     """A field declared as the setting ``name`` of the config ``cls`` is (its default,
     help, choices and bounds), for a config that offers the same setting in another form:
     the town's scene length is ``synth --duration`` on TownConfig and ``build-shards
-    --town-duration`` on the town source's options. ``help``, ``low``, ``high`` and
-    ``cli`` replace the original's where given."""
+    --town-duration`` on the town source's options. ``help``, ``choices``, ``low``,
+    ``high`` and ``cli`` replace the original's where given."""
     original = next(f for f in dataclasses.fields(cls) if f.name == name)
     meta = dict(original.metadata)
     if "cli" not in meta:
         raise TypeError(f"{cls.__name__}.{name} is not a declared setting")
-    for key, value in (("help", help), ("low", low), ("high", high), ("cli", cli)):
+    given = (("help", help), ("choices", choices), ("low", low), ("high", high), ("cli", cli))
+    for key, value in given:
         if value is not _UNSET and not (key == "help" and value is None):
             meta[key] = value
     if original.default_factory is not MISSING:

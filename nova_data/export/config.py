@@ -7,14 +7,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from nova_data.config.check import check_declared
-from nova_data.config.settings import CliForm, name_list, setting
+from nova_data.config.settings import CliForm, like, name_list, setting
 from nova_data.errors import ConfigError
 from nova_data.export.conversation import VIEWS
 from nova_data.export.files import HF_SPLITS
 
-__all__ = ["FORMATS", "ExportConfig"]
+__all__ = ["FORMATS", "SUBMISSION", "ExportConfig", "ExportRequest"]
 
 FORMATS = ("llava", "sharegpt", "hf")
+# export's --to also writes a WOD-E2E challenge submission (the harness's).
+SUBMISSION = "wod-e2e-submission"
 
 
 @dataclass(frozen=True)
@@ -27,7 +29,7 @@ class ExportConfig:
 
     shards: Path = setting(help="Dataset folder (build-shards output).", cli=None)
     out: Path = setting(help="Folder to write.", cli=CliForm(path="folder", required=True))
-    # export's --to offers these and the WOD-E2E submission (cli/export_cmd.py).
+    # export's --to offers these and the WOD-E2E submission (ExportRequest).
     to: str = setting(help="Conversation layout.", choices=FORMATS, cli=None)
     splits: tuple[str, ...] = setting(
         (),
@@ -69,3 +71,24 @@ class ExportConfig:
         check_declared(self)  # the format, split and view names, the bounds
         if not self.views:
             raise ConfigError(f"views: choose from {list(VIEWS)}")
+
+
+@dataclass(frozen=True)
+class ExportRequest:
+    """What ``nova-data export`` is asked beside the conversations' settings: the layout
+    (a conversation format, or a WOD-E2E submission) and the token report."""
+
+    to: str = like(
+        ExportConfig,
+        "to",
+        help="llava: <split>.json + images/; sharegpt: LLaMA-Factory's layout + "
+        "dataset_info.json; hf: a Hugging Face datasets folder (Parquet + README.md); "
+        "wod-e2e-submission: the WOD-E2E challenge's submission protos of a method's plans "
+        "(+ .tar.gz).",
+        choices=(*FORMATS, SUBMISSION),
+        cli=CliForm(required=True),
+    )
+    report: bool = setting(False, "Print the token counts of each turn (min / median / max).")
+
+    def __post_init__(self) -> None:
+        check_declared(self)

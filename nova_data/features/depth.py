@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from nova_data.config.settings import setting
 from nova_data.geometry import MIN_DEPTH_M, SE3
 
 __all__ = [
@@ -58,13 +59,20 @@ class DepthConfig:
     max_depth_m: clip (16-bit KITTI encoding tops out at 255.99 m); png_filter: how
     ``depth_u16`` is PNG-filtered, a key of :data:`PNG_FILTERS` (decoded values identical)."""
 
-    width: int = 1280
-    height: int = 720
-    grid: int = 16
-    max_depth_m: float = 80.0
-    completion_scale: int = 4
-    coverage_gap_px: int = 7  # at completion scale: ring gap a pixel may sit in and be valid
-    png_filter: str = "up"
+    width: int = setting(1280, "Depth image width, px.", low=1, high=16384, cli=None)
+    height: int = setting(720, "Depth image height, px.", low=1, high=16384, cli=None)
+    grid: int = setting(16, "Depth tokens per side.", low=1, high=1024, cli=None)
+    max_depth_m: float = setting(80.0, "Depth clip, m.", low=1e-3, cli=None)
+    completion_scale: int = setting(
+        4, "Completion runs at 1 / this resolution.", low=1, high=64, cli=None
+    )
+    # At completion scale: the ring gap a pixel may sit in and be valid.
+    coverage_gap_px: int = setting(
+        7, "Widest ring gap a valid pixel may sit in, px at completion scale.", low=0, cli=None
+    )
+    png_filter: str = setting(
+        "up", "PNG row filter of depth_u16.", choices=tuple(PNG_FILTERS), cli=None
+    )
 
 
 def lidar_in_camera(

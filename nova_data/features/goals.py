@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from nova_data.config.settings import setting
 from nova_data.errors import ConfigError
 from nova_data.features.route_goal import COMMANDS, INTENTS, ROUTE_TURNS
 
@@ -71,14 +72,24 @@ class GoalConfig:
     much within this much route; ``intent_horizon_m``: a turn this close along the route
     sets the intent (:mod:`nova_data.features.route_goal`)."""
 
-    spacing_m: float = 5.0
-    lookahead_m: float = 10.0
-    mode: str = "waypoint"
-    command_horizon_s: float = 3.0
-    command_lateral_m: float = 2.0
-    turn_angle_deg: float = 30.0
-    turn_window_m: float = 20.0
-    intent_horizon_m: float = 30.0
+    spacing_m: float = setting(5.0, "Waypoint spacing, m.", low=1e-3, cli=None)
+    lookahead_m: float = setting(
+        10.0, "Next waypoint at least this far ahead, m.", low=0.0, cli=None
+    )
+    mode: str = setting("waypoint", "The prompt's form.", choices=GOAL_MODES, cli=None)
+    command_horizon_s: float = setting(3.0, "Driving command horizon, s.", low=0.0, cli=None)
+    command_lateral_m: float = setting(
+        2.0, "Driving command lateral threshold, m.", low=0.0, cli=None
+    )
+    turn_angle_deg: float = setting(
+        30.0, "A turn's least heading change, deg.", low=1e-3, high=180.0, cli=None
+    )
+    turn_window_m: float = setting(
+        20.0, "Route length a turn is measured over, m.", low=1.0, cli=None
+    )
+    intent_horizon_m: float = setting(
+        30.0, "A turn this close along the route sets the intent, m.", low=0.0, cli=None
+    )
 
 
 def path_arclength(xy: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -25,6 +25,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from nova_data.config.settings import setting
 from nova_data.errors import ConfigError
 from nova_data.log_objects import VectorMap
 
@@ -67,19 +68,16 @@ _SHIFT = 4
 class MapRasterConfig:
     """radius_m: half the tile side (m); size_px: tile side (px); coarse ablation: size 125."""
 
-    radius_m: float = 25.0
-    size_px: int = 256
-    layers: tuple[str, ...] = DEFAULT_MAP_LAYERS
-    line_width_m: float = 0.4
+    radius_m: float = setting(25.0, "Half the tile side, m.", low=1e-3, cli=None)
+    size_px: int = setting(256, "Tile side, px.", low=8, high=8192, cli=None)
+    layers: tuple[str, ...] = setting(
+        DEFAULT_MAP_LAYERS, "Bit-planes, in order.", choices=tuple(LAYER_SOURCES), cli=None
+    )
+    line_width_m: float = setting(0.4, "Width lines are drawn with, m.", low=0.0, cli=None)
 
     def __post_init__(self) -> None:
-        if not self.layers or len(self.layers) > 8:
+        if not 1 <= len(self.layers) <= 8:
             raise ConfigError(f"map layers: need 1-8 layers, got {len(self.layers)}")
-        unknown = [name for name in self.layers if name not in LAYER_SOURCES]
-        if unknown:
-            raise ConfigError(f"map layers: unknown {unknown}; known {sorted(LAYER_SOURCES)}")
-        if self.radius_m <= 0 or self.size_px < 8:
-            raise ConfigError("map raster: radius_m must be > 0 and size_px >= 8")
 
     @property
     def resolution_m(self) -> float:

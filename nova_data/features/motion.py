@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from nova_data.config.settings import setting
 from nova_data.geometry import steering_from_yaw_rate, wrap_angle
 from nova_data.log_objects import PoseTrack
 
@@ -26,13 +27,17 @@ __all__ = [
 
 @dataclass(frozen=True)
 class MotionConfig:
-    smooth_s: float = 0.3
-    min_speed_mps: float = 1.0
-    v_max_mps: float = 15.0
-    future_steps: int = 8
-    future_dt_s: float = 0.5
-    past_steps: int = 10
-    past_dt_s: float = 0.5
+    """How actions, the future and the past speeds are derived from the ego path."""
+
+    smooth_s: float = setting(0.3, "Smoothing window of the path, s.", low=0.0, cli=None)
+    min_speed_mps: float = setting(
+        1.0, "Below this speed steering is held, m/s.", low=0.0, cli=None
+    )
+    v_max_mps: float = setting(15.0, "speed_norm's 1.0, m/s.", low=1e-3, cli=None)
+    future_steps: int = setting(8, "Future trajectory steps.", low=1, cli=None)
+    future_dt_s: float = setting(0.5, "Future trajectory step, s.", low=1e-3, cli=None)
+    past_steps: int = setting(10, "Past speed steps.", low=1, cli=None)
+    past_dt_s: float = setting(0.5, "Past speed step, s.", low=1e-3, cli=None)
 
 
 @dataclass(frozen=True)

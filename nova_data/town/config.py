@@ -6,7 +6,6 @@ from dataclasses import asdict, dataclass, replace
 
 from nova_data.config.check import check_declared
 from nova_data.config.settings import CliForm, setting
-from nova_data.errors import ConfigError
 
 __all__ = [
     "CAMERA_SETS",
@@ -148,8 +147,13 @@ class TownConfig:
     parked_per_road: float = setting(
         2.0, "Mean parked cars per road.", low=0.0, cli=CliForm(flag="--parked")
     )
-    image_size: tuple[int, int] = (1600, 900)
-    waymo_image_size: tuple[int, int] = (1920, 1280)
+    # Up to 8192 px a side: a 1600x900 frame is 4 MB of pixels, a 8192 x 8192 one 200 MB.
+    image_size: tuple[int, int] = setting(
+        (1600, 900), "nuScenes camera (width, height), px.", low=16, high=8192, cli=None
+    )
+    waymo_image_size: tuple[int, int] = setting(
+        (1920, 1280), "Waymo FRONT camera (width, height), px.", low=16, high=8192, cli=None
+    )
     camera_hz: float = setting(
         12.0, "nuScenes CAM_FRONT rate (key frames stay at 2 Hz).", low=2.0, high=12.0
     )
@@ -176,8 +180,6 @@ class TownConfig:
     def __post_init__(self) -> None:
         # Location, duration, traffic, camera rate, cameras, drift, stop wait, 3-way control.
         check_declared(self)
-        if min(self.image_size) < 16 or min(self.waymo_image_size) < 16:
-            raise ConfigError("image_size: both sides must be at least 16 px")
 
     @property
     def spec(self) -> LocationSpec:

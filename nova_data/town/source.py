@@ -20,19 +20,19 @@ from pathlib import Path
 from typing import Any
 
 from nova_data.config.check import check_declared
-from nova_data.config.settings import CliForm, like, setting
+from nova_data.config.settings import CliForm, like
 from nova_data.errors import ConfigError
 from nova_data.log_objects import Frame, Scene
 from nova_data.sources.nuscenes.spec import NuScenesOptions, open_nuscenes
 from nova_data.sources.protocol import Source, SourceRequest, SourceSpec
 from nova_data.storage.cache_dir import cache_root
 from nova_data.town.config import DRIVE_REVISION, TownConfig, build_town_config
+from nova_data.town.export.synth import SynthConfig
 from nova_data.town.export.town_extras import TownExtras, read_town_extras
 
 __all__ = ["SPEC", "TownSource", "TownSourceOptions", "town_folder_name"]
 
 log = logging.getLogger(__name__)
-_TOWN = "Synthetic default: "  # the help of the town's settings begins so
 
 
 @dataclass(frozen=True)
@@ -40,34 +40,35 @@ class TownSourceOptions:
     """The town source's own settings (build-shards' options with ``--source town``):
     what the driver synthesises. Those that are TownConfig settings are declared there."""
 
-    scenes: int = setting(2, _TOWN + "scenes to drive.", low=1, cli=CliForm(flag="--town-scenes"))
-    seed: int = setting(0, _TOWN + "town seed.", cli=CliForm(flag="--seed"))
+    scenes: int = like(
+        SynthConfig, "scenes", help="Scenes to drive.", cli=CliForm(flag="--town-scenes")
+    )
+    seed: int = like(SynthConfig, "seed", help="Town and traffic seed.")
     # 2 s at least: a scene then has 4 key frames at 2 Hz.
     duration_s: float = like(
         TownConfig,
         "scene_duration_s",
-        help=_TOWN + "seconds per scene.",
+        help="Seconds per scene.",
         low=2.0,
         cli=CliForm(flag="--town-duration"),
     )
     drift_m: float = like(
         TownConfig,
         "ego_drift_m",
-        help=_TOWN + "largest sideways push of the ego, m (recovery data; 0 = none).",
+        help="Largest sideways push of the ego, m (recovery data; 0 = none).",
         cli=CliForm(flag="--town-drift"),
     )
     grid: tuple[int, int] = like(
         TownConfig,
         "grid",
-        help=_TOWN + "junctions along x and y (4-way ones get traffic lights, 3-way ones stop "
+        help="Junctions along x and y (4-way ones get traffic lights, 3-way ones stop "
         "signs); traffic scales with the road count.",
         cli=CliForm(flag="--town-grid"),
     )
     three_way: str = like(
         TownConfig,
         "three_way_control",
-        help=_TOWN + "what controls 3-way junctions (traffic-light: most routes then meet a "
-        "light).",
+        help="What controls 3-way junctions (traffic-light: most routes then meet a light).",
         cli=CliForm(flag="--town-three-way", hyphens=True),
     )
 

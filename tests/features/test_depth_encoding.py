@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 
 import cv2
@@ -9,7 +10,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from nova_data.config.check import CHOICES
 from nova_data.errors import ConfigError
 from nova_data.features.depth import (
     PNG_FILTERS,
@@ -43,7 +43,8 @@ def test_every_png_filter_decodes_to_the_kitti_values_with_opencv_and_pil(dense,
 def test_the_filters_write_different_bytes_and_the_default_is_up(dense):
     assert depth_png16(dense, "up") != depth_png16(dense, "adaptive")
     assert DepthConfig().png_filter == "up" and depth_png16(dense) == depth_png16(dense, "up")
-    assert set(CHOICES["depth.png_filter"]) == set(PNG_FILTERS)
+    declared = next(f for f in dataclasses.fields(DepthConfig) if f.name == "png_filter")
+    assert set(declared.metadata["choices"]) == set(PNG_FILTERS)
 
 
 def test_an_unknown_png_filter_is_refused_by_name():
