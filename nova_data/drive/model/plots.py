@@ -50,4 +50,5 @@ def loss_curve(metrics_jsonl: Path, out_png: Path, size: tuple[int, int] = (640,
         1,
         cv2.LINE_AA,
     )
-    cv2.imwrite(str(out_png), img)
+    if not cv2.imwrite(str(out_png), img):
+        raise OSError(f"{out_png}: could not write the PNG")
