@@ -216,14 +216,13 @@ def build_town_config(
     sweep_files: bool = True,
     cameras: str = "front",
 ) -> TownConfig:
-    """The town ``build-shards`` synthesises for its default source (BuildConfig's
-    ``town_*`` options): ``grid`` junctions, scenes of ``duration_s`` s, recovery pushes of
-    ``drift_m`` m, ``three_way`` control; the camera at the 2 Hz key rate, since records use
-    key frames only; ``sweep_files`` False writes no LiDAR sweep files between key frames
+    """The town build-shards' town source synthesises (its options, town/source.py):
+    ``grid`` junctions, scenes of ``duration_s`` s, recovery pushes of ``drift_m`` m,
+    ``three_way`` control; the camera at the 2 Hz key rate, since records use key frames
+    only; ``sweep_files`` False writes no LiDAR sweep files between key frames
     (``TownConfig.lidar_sweep_files``: for a build that accumulates none); ``cameras``
-    "all" writes the surround cameras (for a build that reads one of them). One place, so
-    that what reads the town back (the light labels of model/light_labels.py) rebuilds the
-    same one: no such option changes the town, its drives or its lights."""
+    "all" writes the surround cameras (for a build that reads one of them). Neither of
+    these two changes the town, its drives or its lights."""
     return replace(
         town_with_grid(TownConfig(), tuple(grid)),
         scene_duration_s=duration_s,

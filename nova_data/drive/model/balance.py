@@ -1,23 +1,16 @@
 """Per-frame weights for the action loss: steering-balanced (``nova-data train
 --balance-steer P``) and start-balanced (``--balance-start P``).
 
-Driving logs are mostly straight: in the town 72 % of the training frames steer less than
-0.03 rad and 6 % more than 0.15 rad. Weighting each frame by the inverse frequency of its
-steering magnitude, raised to the power P (0 = off, 0.5 = square root, 1 = every magnitude
-bin counts the same), moves the fit towards the rare sharp frames. Measured on the town it
-adds nothing: the tiny model's under-fit bends came from a constant learning rate, which
-``--lr-schedule cosine`` fixes (docs/benchmarks.md). It is here for logs that are even
-more dominated by straight driving.
+Driving logs are mostly straight, so an unweighted loss fits the rare sharp frames least.
+``--balance-steer P`` weights each frame by the inverse frequency of its steering
+magnitude, raised to the power P (0 = off, 0.5 = square root, 1 = every magnitude bin
+counts the same). What it did on the town is in docs/experiments/scoring-studies.md.
 
-Pulling away is rarer still. Among the town's training frames at which the ego-history
-token shows a stop of 3 to 3.5 s (a stop sign's wait), 34 of 142 pull away; the rest wait
-(at a red light, behind a queue). The tiny model, trained unweighted, learnt "once stopped,
-stay stopped" from the token: at a stop sign with no one about, and at a red light that
-has turned green, it commanded < 0.1 m/s for whatever stop the token showed, and 0.9-1.6 m/s
-when the token was made to show the ego moving (docs/experiments/scoring-studies.md).
-``StartBalance`` weights,
-within each stop length the token can show, the rarer of pulling away and waiting up to the
-commoner, so that the scene (the light's colour, the empty junction) has to decide.
+Pulling away after a stop is rarer still: most frames at which the ego-history token shows
+a stop of a given length wait on (at a red light, behind a queue), so a model can learn
+"once stopped, stay stopped" from the token alone. ``StartBalance`` weights, within each
+stop length the token can show, the rarer of pulling away and waiting up to the commoner,
+so that the scene (the light's colour, the empty junction) has to decide.
 """
 
 from __future__ import annotations

@@ -189,11 +189,9 @@ class EgoHistory(nn.Module):
     the token is the same whatever its speed and history.
 
     Why so little: a policy shown its own recent motion learns to repeat it (the copycat or
-    inertia failure of behaviour cloning). Measured (docs/experiments/scoring-studies.md): with the
-    full stopped/moving pattern of the last 5 s, the tiny model's validation error fell to ~30 %,
-    and in closed loop it drove through every stop sign at ~8 m/s ("it was moving, so it
-    keeps moving"). What the rules need and the scene cannot show is how long a stop has
-    lasted.
+    inertia failure of behaviour cloning; the study with the full stopped / moving pattern
+    is in docs/experiments/scoring-studies.md). What the rules need and the scene cannot
+    show is how long a stop has lasted.
 
     ``cfg.ego_min_stop_steps`` = m > 1 blanks inputs 0..m-2: the token shows a stop only
     once it has lasted m past steps, so the arrival and the first seconds of a wait share
