@@ -14,13 +14,9 @@ def ablate_cmd(**options) -> None:
     """Train and score every Table II variant with the same seeds and budget."""
     from nova_data.drive.scoring.ablate import run_ablations
     from nova_data.drive.scoring.report import write_figures, write_table2
-    from nova_data.errors import NovaDataError
 
-    try:
-        cfg = AblationConfig(**config_values(AblationConfig, options))
-        rows = run_ablations(cfg, lambda v, stage: click.echo(f"{v}: {stage}", err=True))
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
+    cfg = AblationConfig(**config_values(AblationConfig, options))
+    rows = run_ablations(cfg, lambda v, stage: click.echo(f"{v}: {stage}", err=True))
     click.echo(write_table2(rows, cfg.out))
     click.echo(f"Table II: {cfg.out / 'table2.md'} (and table2.json)")
     for line in write_figures(rows, cfg.out, seed=cfg.seed):

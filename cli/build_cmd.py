@@ -17,9 +17,9 @@ from nova_data_cli.declared import (
 from nova_data_cli.params import NonEmptyPath
 
 from nova_data.build import BuildConfig, build_shards
-from nova_data.errors import NovaDataError
 from nova_data.reading.check import validate_dataset
 from nova_data.sources.registry import source_names, source_spec
+from nova_data.storage.store import redacted, shown_uri
 
 
 def _named_source(args: list[str]) -> str:
@@ -82,13 +82,10 @@ def build_shards_cmd(ctx: click.Context, **options) -> None:
     spec = source_spec(ctx.meta["nova_data.source"])
     shared = {k: v for k, v in options.items() if k in _SHARED}
     own = {k: v for k, v in options.items() if k not in _SHARED}
-    try:
-        values = config_values(BuildConfig, shared)
-        values["source_options"] = spec.options(**config_values(spec.options, own))
-        cfg = BuildConfig(**values)
-        result, took = _build_with_progress(cfg)
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
+    values = config_values(BuildConfig, shared)
+    values["source_options"] = spec.options(**config_values(spec.options, own))
+    cfg = BuildConfig(**values)
+    result, took = _build_with_progress(cfg)
     _report(result, took)
 
 
@@ -141,16 +138,14 @@ def validate_cmd(root: str, no_records: bool) -> None:
 
     ROOT is a dataset folder or a filesystem URI (as build-shards' --out).
     """
-    try:
-        problems = validate_dataset(root, records=not no_records)
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
+    problems = validate_dataset(root, records=not no_records)
+    shown = shown_uri(root)
     for p in problems:
-        click.echo(p)
+        click.echo(redacted(p, root))
     if problems:
-        click.echo(f"{len(problems)} problem(s) in {root}", err=True)
+        click.echo(f"{len(problems)} problem(s) in {shown}", err=True)
         raise SystemExit(1)
-    click.echo(f"{root}: OK")
+    click.echo(f"{shown}: OK")
 
 
 @click.command("inspect")
@@ -169,10 +164,7 @@ def inspect_cmd(root: Path, record_id: str | None, episode_id: str | None, out: 
 
     if bool(record_id) == bool(episode_id):
         raise click.UsageError("give exactly one of --record or --episode")
-    try:
-        records = records_from_dataset(root, record_id=record_id, episode_id=episode_id)
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
+    records = records_from_dataset(root, record_id=record_id, episode_id=episode_id)
     sheet = np.concatenate([contact_sheet(r) for r in records], axis=0)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), sheet):

@@ -13,7 +13,6 @@ from nova_data_cli.params import NonEmptyPath
 
 from nova_data.config.check import check_setting
 from nova_data.drive.scoring.submission_config import SubmissionInputs
-from nova_data.errors import NovaDataError
 from nova_data.export.config import SUBMISSION, ExportConfig, ExportRequest
 
 
@@ -32,23 +31,16 @@ def export_cmd(shards, **options) -> None:
     (resumable), or a method's plans on SHARDS as a WOD-E2E challenge submission."""
     from nova_data.export.run import export
 
-    try:
-        request = ExportRequest(**config_values(ExportRequest, _split(options, ExportRequest)))
-        values = config_values(ExportConfig, _split(options, ExportConfig))
-        inputs = SubmissionInputs(
-            **config_values(SubmissionInputs, _split(options, SubmissionInputs))
-        )
-        if request.to == SUBMISSION:  # its splits are checked as the export's are
-            check_setting(ExportConfig, "splits", values.get("splits", ()))
-            _submission(
-                shards, values["out"], values.get("splits", ()), values.get("template"), inputs
-            )
-            return
-        if inputs.given():
-            raise click.UsageError(f"{', '.join(inputs.given())}: only for --to {SUBMISSION}")
-        cfg = ExportConfig(shards=shards, to=request.to, **values)
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
+    request = ExportRequest(**config_values(ExportRequest, _split(options, ExportRequest)))
+    values = config_values(ExportConfig, _split(options, ExportConfig))
+    inputs = SubmissionInputs(**config_values(SubmissionInputs, _split(options, SubmissionInputs)))
+    if request.to == SUBMISSION:  # its splits are checked as the export's are
+        check_setting(ExportConfig, "splits", values.get("splits", ()))
+        _submission(shards, values["out"], values.get("splits", ()), values.get("template"), inputs)
+        return
+    if inputs.given():
+        raise click.UsageError(f"{', '.join(inputs.given())}: only for --to {SUBMISSION}")
+    cfg = ExportConfig(shards=shards, to=request.to, **values)
     result = export(cfg)
     counts = ", ".join(f"{split} {n}" for split, n in result.records.items())
     click.echo(
@@ -80,7 +72,6 @@ def _submission(shards, out, splits, template, inputs: SubmissionInputs) -> None
     from nova_data.drive.scoring import wod_e2e_submission as sub
     from nova_data.drive.scoring.open_loop import future_step_s, score_open_loop, score_text_answers
     from nova_data.drive.scoring.rater_feedback import rfs_reference_plans
-    from nova_data.errors import NovaDataError
     from nova_data.reading.dataset import ShardDataset
 
     sources = [v for v in (checkpoint, predictions, plan_baseline) if v is not None]
@@ -92,34 +83,31 @@ def _submission(shards, out, splits, template, inputs: SubmissionInputs) -> None
     if meta_path is None:
         raise click.UsageError("--to wod-e2e-submission needs --submission-meta FILE (TOML)")
     try:
-        try:
-            raw = tomllib.loads(meta_path.read_text())
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise click.ClickException(f"{meta_path}: not readable TOML ({exc})") from None
-        meta = sub.SubmissionMeta.from_mapping(raw, str(meta_path))
-        ds = ShardDataset(shards, transform=None, columns=list(sub.SUBMISSION_COLUMNS))
-        rows = [ds[i] for i in range(len(ds))]
-        step_s = future_step_s(ds)
-        plans: dict = {}
-        if checkpoint is not None:
-            from nova_data.drive.model.inference import Policy
+        raw = tomllib.loads(meta_path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise click.ClickException(f"{meta_path}: not readable TOML ({exc})") from None
+    meta = sub.SubmissionMeta.from_mapping(raw, str(meta_path))
+    ds = ShardDataset(shards, transform=None, columns=list(sub.SUBMISSION_COLUMNS))
+    rows = [ds[i] for i in range(len(ds))]
+    step_s = future_step_s(ds)
+    plans: dict = {}
+    if checkpoint is not None:
+        from nova_data.drive.model.inference import Policy
 
-            score_open_loop(Policy.load(checkpoint), shards, plans=plans)
-        elif predictions is not None:
-            score_text_answers(shards, predictions, template, plans=plans)
-        else:
-            refs = rfs_reference_plans(rows, step_s)
-            key = (
-                "constant velocity"
-                if plan_baseline == "constant-velocity"
-                else "expert (logged future)"
-            )
-            plans = {k: v for k, v in refs[key].items() if v is not None}
-        wanted = None if frames is None else sub.read_frame_list(frames)
-        chosen = sub.frame_predictions(rows, plans, step_s, splits=splits, frames=wanted)
-        archive = sub.write_submission(out, meta, chosen)
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
+        score_open_loop(Policy.load(checkpoint), shards, plans=plans)
+    elif predictions is not None:
+        score_text_answers(shards, predictions, template, plans=plans)
+    else:
+        refs = rfs_reference_plans(rows, step_s)
+        key = (
+            "constant velocity"
+            if plan_baseline == "constant-velocity"
+            else "expert (logged future)"
+        )
+        plans = {k: v for k, v in refs[key].items() if v is not None}
+    wanted = None if frames is None else sub.read_frame_list(frames)
+    chosen = sub.frame_predictions(rows, plans, step_s, splits=splits, frames=wanted)
+    archive = sub.write_submission(out, meta, chosen)
     click.echo(f"wrote {len(chosen)} frame predictions to {archive} (read back and checked)")
 
 

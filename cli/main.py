@@ -6,11 +6,42 @@ Commands only parse arguments into config objects and call the library.
 from __future__ import annotations
 
 import importlib
+import logging
 
 import click
 from nova_data_cli.logging_setup import LOG_LEVELS, configure_logging
 
+from nova_data.errors import (
+    ConfigError,
+    GeometryError,
+    NovaDataError,
+    SchemaError,
+    ShardError,
+    SourceError,
+)
 from nova_data.version import __version__
+
+log = logging.getLogger("nova_data_cli")
+
+# The exit code of each kind of error a command ends with (1: the command ran and found
+# failures, e.g. failed scenes or validation problems; 2: a usage error). docs/reliability.md.
+EXIT_CODES = (
+    (ConfigError, 3),
+    (SourceError, 4),
+    (ShardError, 5),
+    (SchemaError, 6),
+    (GeometryError, 7),
+    (NovaDataError, 3),
+)
+OS_ERROR_EXIT = 8  # the machine refused: a full disk, a permission, a missing file
+
+
+def exit_code(exc: BaseException) -> int:
+    """The exit code a command ends with for ``exc``."""
+    if isinstance(exc, OSError):
+        return OS_ERROR_EXIT
+    return next(code for kind, code in EXIT_CODES if isinstance(exc, kind))
+
 
 # Command name -> "module:attribute". A command's module is imported when it runs (or
 # when --help lists the commands), so `build-shards` and the worker processes it spawns
@@ -34,6 +65,18 @@ class _LazyGroup(click.Group):
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted(COMMANDS)
 
+    def invoke(self, ctx: click.Context):
+        """Run the command; the project's errors (and the machine's OSErrors) end it with
+        one ``Error:`` line naming the file, key or record and the code of their kind, the
+        traceback logged at debug level only."""
+        try:
+            return super().invoke(ctx)
+        except (NovaDataError, OSError) as exc:
+            log.debug("the command ended with this error", exc_info=exc)
+            message = str(exc) if not isinstance(exc, OSError) else _os_message(exc)
+            click.echo(f"Error: {message}", err=True)
+            ctx.exit(exit_code(exc))
+
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
         if name not in COMMANDS:
             return None
@@ -53,6 +96,13 @@ class _LazyGroup(click.Group):
 def cli(log_level: str) -> None:
     """Turn driving logs (nuScenes, Waymo, the synthetic town) into token-ready records."""
     configure_logging(log_level.lower())
+
+
+def _os_message(exc: OSError) -> str:
+    """An OSError as one line: the file, then what the system said."""
+    where = exc.filename if exc.filename is not None else ""
+    what = exc.strerror or str(exc)
+    return f"{where}: {what}" if where else what
 
 
 def main() -> None:

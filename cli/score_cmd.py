@@ -9,7 +9,6 @@ import click
 from nova_data_cli.declared import config_values, declared_options
 
 from nova_data.drive.scoring.score_config import ScoreConfig
-from nova_data.errors import NovaDataError
 
 
 @click.command("score")
@@ -17,10 +16,7 @@ from nova_data.errors import NovaDataError
 def score_cmd(**options) -> None:
     """Score a model: SR / SPL / collisions in the town, or open-loop errors on shards (of
     a checkpoint and / or of text answers)."""
-    try:
-        cfg = ScoreConfig(**config_values(ScoreConfig, options))
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
+    cfg = ScoreConfig(**config_values(ScoreConfig, options))
     if cfg.data is not None:
         if cfg.town:
             raise click.UsageError("--town scores closed loop, --data open loop: give one")

@@ -8,7 +8,6 @@ import sys
 import click
 from nova_data_cli.declared import config_values, declared_options
 
-from nova_data.errors import NovaDataError
 from nova_data.town.config import TownConfig
 from nova_data.town.export.synth import SynthConfig, synthesize
 
@@ -23,30 +22,25 @@ def synth(**options) -> None:
     """Drive the synthetic town and write the logs in a real dataset format."""
     own = {k: v for k, v in options.items() if k in _SYNTH}
     town = {k: v for k, v in options.items() if k not in _SYNTH}
-    try:
-        cfg = SynthConfig(**config_values(SynthConfig, own))
-        config = cfg.town(TownConfig(**config_values(TownConfig, town)))
-        with click.progressbar(
-            length=cfg.scenes, label=f"synth {cfg.format}", file=sys.stderr
-        ) as bar:
-            last = [0]
+    cfg = SynthConfig(**config_values(SynthConfig, own))
+    config = cfg.town(TownConfig(**config_values(TownConfig, town)))
+    with click.progressbar(length=cfg.scenes, label=f"synth {cfg.format}", file=sys.stderr) as bar:
+        last = [0]
 
-            def progress(done: int) -> None:
-                bar.update(done - last[0])
-                last[0] = done
+        def progress(done: int) -> None:
+            bar.update(done - last[0])
+            last[0] = done
 
-            path = synthesize(
-                cfg.format,
-                cfg.out,
-                config,
-                seed=cfg.seed,
-                scenes=cfg.scenes,
-                workers=cfg.workers,
-                progress=progress,
-                split=cfg.e2e_split,
-                traps=cfg.e2e_traps,
-                image_scale=cfg.e2e_scale,
-            )
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
+        path = synthesize(
+            cfg.format,
+            cfg.out,
+            config,
+            seed=cfg.seed,
+            scenes=cfg.scenes,
+            workers=cfg.workers,
+            progress=progress,
+            split=cfg.e2e_split,
+            traps=cfg.e2e_traps,
+            image_scale=cfg.e2e_scale,
+        )
     click.echo(f"wrote {cfg.scenes} {cfg.format} scene(s) to {path}")

@@ -10,7 +10,6 @@ from nova_data_cli.declared import SectionedCommand, option_for
 from nova_data_cli.params import DatasetLocation, NonEmptyPath
 
 from nova_data.drive.model.train_config import setting_fields
-from nova_data.errors import NovaDataError
 
 
 def setting_options(command):
@@ -61,18 +60,13 @@ def train_cmd(data, out, recipe, log_every, **options) -> None:
     from nova_data.drive.model.train_config import TrainConfig
 
     ctx = click.get_current_context()
-    try:  # a bad combination of options is the user's to fix: a message, not a traceback
-        settings = load_recipe(recipe) if recipe is not None else {}
-        for name, value in options.items():
-            if name not in settings or ctx.get_parameter_source(name) != ParameterSource.DEFAULT:
-                settings[name] = value
-        cfg = TrainConfig.of(data[0] if len(data) == 1 else tuple(data), out, **settings)
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
-    try:
-        summary = _train_with_progress(cfg, log_every)
-    except NovaDataError as exc:
-        raise click.ClickException(str(exc)) from exc
+    # a bad combination of options is the user's to fix: a message, not a traceback
+    settings = load_recipe(recipe) if recipe is not None else {}
+    for name, value in options.items():
+        if name not in settings or ctx.get_parameter_source(name) != ParameterSource.DEFAULT:
+            settings[name] = value
+    cfg = TrainConfig.of(data[0] if len(data) == 1 else tuple(data), out, **settings)
+    summary = _train_with_progress(cfg, log_every)
     click.echo(
         f"steps {summary['steps']}; val action MSE {summary['model_val_action_mse']:.5f} "
         f"vs constant baseline {summary['constant_baseline_val_action_mse']:.5f} (validated on the "

@@ -110,7 +110,7 @@ def test_a_bad_record_toml_is_an_error_naming_the_file(tmp_path):
     result = CliRunner().invoke(
         cli, ["build-shards", "--out", str(tmp_path / "o"), "--config", str(bad)]
     )
-    assert result.exit_code == 1
+    assert result.exit_code == 3
     assert f"{bad}: depth.nope is not a setting of [depth]" in result.output
     assert not (tmp_path / "o").exists()
 
@@ -298,7 +298,7 @@ def test_ablate_offers_ablation_config_and_refuses_an_unknown_variant(tmp_path):
     result = CliRunner().invoke(
         cli, ["ablate", "--data", str(tmp_path), "--out", str(tmp_path / "o"), "--variants", "x"]
     )
-    assert result.exit_code == 1 and "ablate: unknown variant(s) ['x']" in result.output
+    assert result.exit_code == 3 and "ablate: unknown variant(s) ['x']" in result.output
     options = {p.name: p.default for p in command.params if p.name != "help"}
     options.update(data=tmp_path, out=tmp_path, variants="full, no-map-tokens", steps=3)
     cfg = AblationConfig(**config_values(AblationConfig, options))
@@ -321,12 +321,12 @@ def test_export_offers_export_config_and_score_shares_its_template(tmp_path):
     assert score_template.help == export_template.help
     args = ["export", str(tmp_path), "--to", "llava", "--out", str(tmp_path / "o")]
     result = CliRunner().invoke(cli, [*args, "--views", "camera,sonar"])
-    assert result.exit_code == 1 and "views: 'sonar' is not one of" in result.output
+    assert result.exit_code == 3 and "views: 'sonar' is not one of" in result.output
     result = CliRunner().invoke(cli, [*args, "--split", "train,dev"])
-    assert result.exit_code == 1 and "splits: 'dev' is not one of" in result.output
+    assert result.exit_code == 3 and "splits: 'dev' is not one of" in result.output
     submit = ["export", str(tmp_path), "--to", "wod-e2e-submission", "--out", str(tmp_path / "s")]
     result = CliRunner().invoke(cli, [*submit, "--split", "dev"])
-    assert result.exit_code == 1 and "splits: 'dev' is not one of" in result.output
+    assert result.exit_code == 3 and "splits: 'dev' is not one of" in result.output
     cfg = ExportConfig(shards=tmp_path, out=tmp_path, to="hf", splits=("val", "train"))
     assert cfg.splits == ("val", "train") and cfg.views == ("camera",)
 

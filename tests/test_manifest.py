@@ -26,7 +26,9 @@ def test_an_early_manifest_opens_with_defaults():
     raw = {
         "schema_version": 1,
         "dims": {"goal_k": 8},
-        "shards": [{"path": "train/shard-00000.parquet", "rows": 3, "bytes": 10, "sha256": "x"}],
+        "shards": [
+            {"path": "train/shard-00000.parquet", "rows": 3, "bytes": 10, "sha256": "0" * 64}
+        ],
     }
     m = Manifest.from_json(raw)
     assert m.shards[0].format == "parquet" and m.shards[0].split == ""
@@ -42,8 +44,8 @@ def test_an_early_manifest_opens_with_defaults():
         ({"schema_version": "4"}, r"no 'schema_version' \(int\)"),
         ({"dims": {"goal_k": 8.5}}, "'dims' holds a value that is not an integer"),
         ({"shards": [3]}, "a shard entry is not an object"),
-        ({"shards": [{"path": "a", "rows": "3", "bytes": 1, "sha256": "x"}]}, "'rows' is str"),
-        ({"shards": [{"path": "a", "rows": 3, "sha256": "x"}]}, "no 'bytes'"),
+        ({"shards": [{"path": "a", "rows": "3", "bytes": 1, "sha256": "0" * 64}]}, "'rows' is str"),
+        ({"shards": [{"path": "a", "rows": 3, "sha256": "0" * 64}]}, "no 'bytes'"),
         ({"normalisation": {"speed_mps": {"mean": 1}}}, "no 'std'"),
         ({"source": {"kind": 5}}, "'kind' is int, not str"),
     ],
@@ -52,7 +54,7 @@ def test_wrong_types_are_named_by_key(change, message):
     raw = {
         "schema_version": 4,
         "dims": {"goal_k": 8},
-        "shards": [{"path": "a", "rows": 3, "bytes": 1, "sha256": "x"}],
+        "shards": [{"path": "a", "rows": 3, "bytes": 1, "sha256": "0" * 64}],
         **change,
     }
     with pytest.raises(ShardError, match=message):

@@ -13,6 +13,7 @@ defaults, so older datasets still open.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -50,6 +51,25 @@ def _kinds(kind: type | tuple[type, ...]) -> tuple[type, ...]:
     return kind if isinstance(kind, tuple) else (kind,)
 
 
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+
+
+def _sha256(raw: Mapping[str, Any], key: str, where: str) -> str:
+    """``raw[key]``: a sha256, 64 lower-case hex digits (a cache names its files by it)."""
+    value = _get(raw, key, str, where)
+    if not _SHA256.fullmatch(value):
+        raise ShardError(f"{where}: {key!r} {value[:80]!r} is not a sha256 (64 hex digits)")
+    return value
+
+
+def _count(raw: Mapping[str, Any], key: str, where: str, default=...) -> int:
+    """``raw[key]``: an integer count, 0 or more."""
+    value = _get(raw, key, int, where, default)
+    if value < 0:
+        raise ShardError(f"{where}: {key!r} is {value}, not a count")
+    return value
+
+
 def _strings(raw: Mapping[str, Any], key: str, where: str) -> tuple[str, ...]:
     values = _get(raw, key, list, where, [])
     if not all(isinstance(v, str) for v in values):
@@ -80,12 +100,12 @@ class ShardEntry:
         at = f"{where} (shard {raw.get('path')!r})"
         return cls(
             path=_get(raw, "path", str, at),
-            rows=_get(raw, "rows", int, at),
-            bytes=_get(raw, "bytes", int, at),
-            sha256=_get(raw, "sha256", str, at),
+            rows=_count(raw, "rows", at),
+            bytes=_count(raw, "bytes", at),
+            sha256=_sha256(raw, "sha256", at),
             format=_get(raw, "format", str, at, "parquet"),
             split=_get(raw, "split", str, at, ""),
-            row_groups=_get(raw, "row_groups", int, at, 0),
+            row_groups=_count(raw, "row_groups", at, 0),
             logs=_strings(raw, "logs", at),
             scenes=_strings(raw, "scenes", at),
         )

@@ -21,6 +21,7 @@ import hashlib
 import json
 import logging
 import multiprocessing
+import re
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +37,7 @@ from nova_data.export.files import HF_SPLITS, sha256_file, write_atomic
 from nova_data.export.tokens import TokenCounter
 from nova_data.reading.dataset import ShardDataset, read_manifest
 from nova_data.storage.build_lock import build_lock
+from nova_data.storage.confine import inside
 from nova_data.storage.done_markers import read_marker, write_marker
 from nova_data.storage.store import Store
 
@@ -95,17 +97,40 @@ def _marker_path(out: Path, task: dict[str, Any]) -> Path:
 
 
 def _finished(out: Path, task: dict[str, Any]) -> dict[str, Any] | None:
-    """The part's marker when it and every file it lists check out; else None."""
+    """The part's marker when it is this task's and every file it lists (inside ``out``)
+    checks out; else None (the part is redone)."""
     path = _marker_path(out, task)
     marker = read_marker(Store(out), str(path.relative_to(out)), "redoing the part")
     if marker is None:
         return None
+    problem = _marker_problem(marker, task)
+    if problem is not None:
+        log.warning("%s: %s; redoing the part", path, problem)
+        return None
     for name, digest in marker["files"].items():
-        file = out / name
+        try:
+            file = inside(out, name, what=f"file listed in {path}", root_name="--out")
+        except ShardError as exc:
+            log.warning("%s; redoing the part", exc)
+            return None
         if not file.is_file() or sha256_file(file) != digest:
             log.warning("%s: %s is missing or changed; redoing the part", path, name)
             return None
     return marker
+
+
+def _marker_problem(marker: Any, task: dict[str, Any]) -> str | None:
+    """What makes ``marker`` not a done marker of ``task``, or None."""
+    if not isinstance(marker, dict) or marker.get("task") != task:
+        return "not the marker of this part"
+    files = marker.get("files")
+    if not isinstance(files, dict) or not files:
+        return "lists no files"
+    if not all(isinstance(d, str) and re.fullmatch(r"[0-9a-f]{64}", d) for d in files.values()):
+        return "a listed file's sha256 is not one"
+    if not isinstance(marker.get("tokens"), dict):
+        return "holds no token counts"
+    return None
 
 
 @functools.lru_cache(maxsize=4)
@@ -132,6 +157,13 @@ def _run_part(cfg: ExportConfig, task: dict[str, Any], meta: dict[str, Any]) -> 
     return marker
 
 
+def _apart(shards: Path, out: Path) -> None:
+    """ConfigError when ``out`` is the shards' folder, inside it, or holds it."""
+    a, b = shards.resolve(), out.resolve()
+    if a == b or a in b.parents or b in a.parents:
+        raise ConfigError(f"--out {out}: must be apart from the shards' folder {shards}")
+
+
 def export(cfg: ExportConfig) -> ExportResult:
     """Export the shards at ``cfg.shards`` to ``cfg.out`` (resumable; see the module doc)."""
     manifest = read_manifest(cfg.shards)
@@ -150,6 +182,7 @@ def export(cfg: ExportConfig) -> ExportResult:
             )
     elif out.exists() and any(out.iterdir()):
         raise ConfigError(f"{out}: exists and is not an export folder; choose another --out")
+    _apart(Path(cfg.shards), out)
     with build_lock(out, state=_STATE, command="nova-data export"):
         for stale in out.rglob(".*.tmp-*"):  # left by a killed run: never part of an export
             stale.unlink()

@@ -14,7 +14,9 @@ unlink), one that had not yet opened it fetches it again.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
+import re
 import time
 import uuid
 from pathlib import Path
@@ -28,13 +30,22 @@ _BLOCK = 1 << 20
 _STALE_PARTIAL_S = 3600.0  # a partial this old belongs to a download that died
 
 
+def _size(limit: object) -> int | None:
+    """``cache_limit_bytes`` as bytes (a finite number of 0 or more; None: no limit)."""
+    if limit is None:
+        return None
+    number = isinstance(limit, (int, float)) and not isinstance(limit, bool)
+    if not number or not math.isfinite(limit) or limit < 0:
+        raise ConfigError(f"cache_limit_bytes: {limit!r} is not a size in bytes")
+    return int(limit)
+
+
 class ShardCache:
     """``folder``: the cache (created); ``limit_bytes``: evict down to this (None: keep
     everything)."""
 
     def __init__(self, folder: Path, limit_bytes: int | None = None) -> None:
-        if limit_bytes is not None and (isinstance(limit_bytes, bool) or limit_bytes < 0):
-            raise ConfigError(f"cache_limit_bytes: {limit_bytes!r} is not a size in bytes")
+        limit_bytes = _size(limit_bytes)
         self.folder, self.limit = Path(folder), limit_bytes
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
@@ -49,8 +60,15 @@ class ShardCache:
                 pass  # another process swept it first
 
     def fetch(self, store: Store, rel: str, sha256: str, size: int) -> Path:
-        """The local copy of ``rel`` in ``store``, downloaded and checked when missing."""
+        """The local copy of ``rel`` in ``store``, downloaded and checked when missing
+        (named by ``sha256``, which must be one: 64 hex digits)."""
+        if not re.fullmatch(r"[0-9a-f]{64}", str(sha256)):
+            raise ShardError(
+                f"{rel}: {str(sha256)[:80]!r} is not a sha256 to name a cached copy by"
+            )
         suffix = Path(rel).suffix
+        if suffix not in (".parquet", ".mcap"):
+            raise ShardError(f"{rel}: not a shard file (.parquet or .mcap)")
         path = self.folder / f"{sha256}{suffix}"
         try:
             if path.stat().st_size == size:

@@ -31,7 +31,7 @@ import pyarrow.fs as pafs
 
 from nova_data.errors import ConfigError
 
-__all__ = ["Store", "sha256_of", "shown_uri"]
+__all__ = ["Store", "redacted", "sha256_of", "shown_uri"]
 
 _BLOCK = 1 << 20
 
@@ -55,7 +55,18 @@ def shown_uri(uri: str) -> str:
     return uri.partition("?")[0].rstrip("/")
 
 
+def redacted(text: object, uri: str) -> str:
+    """``text`` with ``uri``'s query left out wherever the URI appears in it (an error
+    message of pyarrow or fsspec that quotes the URI it was given)."""
+    text, query = str(text), uri.partition("?")[2]
+    if not query:
+        return text
+    text = text.replace(uri, shown_uri(uri))
+    return text.replace(query, "...")
+
+
 def _filesystem(uri: str) -> tuple[pafs.FileSystem, str]:
+    shown = shown_uri(uri)
     try:
         return pafs.FileSystem.from_uri(uri)
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError, ValueError) as arrow_error:
@@ -63,13 +74,16 @@ def _filesystem(uri: str) -> tuple[pafs.FileSystem, str]:
             import fsspec
         except ModuleNotFoundError:
             raise ConfigError(
-                f"{uri}: pyarrow cannot open this URI ({arrow_error}) and fsspec is not "
-                "installed; pip install fsspec (plus its backend, e.g. adlfs for az://)"
-            ) from arrow_error
+                f"{shown}: pyarrow cannot open this URI ({redacted(arrow_error, uri)}) and "
+                "fsspec is not installed; pip install fsspec (plus its backend, e.g. adlfs "
+                "for az://)"
+            ) from None
         try:
             fs, path = fsspec.core.url_to_fs(uri)
         except (ValueError, ImportError) as exc:
-            raise ConfigError(f"{uri}: no filesystem for this URI ({exc})") from exc
+            raise ConfigError(
+                f"{shown}: no filesystem for this URI ({redacted(exc, uri)})"
+            ) from None
         return pafs.PyFileSystem(pafs.FSSpecHandler(fs)), path
 
 
@@ -89,7 +103,7 @@ class Store:
             self.base = base.rstrip("/")
 
     def __repr__(self) -> str:
-        return f"Store({self.uri!r})"
+        return f"Store({shown_uri(self.uri)!r})"
 
     def path(self, rel: str) -> str:
         """The filesystem path of ``rel`` (for ``self.fs``)."""

@@ -44,7 +44,7 @@ def test_toml_values_are_typed_and_ranged(toml, key, tmp_path):
     result = CliRunner().invoke(
         main, ["build-shards", "--out", str(tmp_path / "o"), "--config", str(config)]
     )
-    assert result.exit_code == 1 and key in result.output, result.output
+    assert result.exit_code == 3 and key in result.output, result.output
     assert not (tmp_path / "o").exists()
 
 

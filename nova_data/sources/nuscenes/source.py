@@ -38,6 +38,7 @@ from nova_data.sources.nuscenes.splits import OFFICIAL_ROLE, official_split
 from nova_data.sources.nuscenes.tables import NuScenesTables
 from nova_data.sources.protocol import select_scenes
 from nova_data.storage.cache_dir import cache_root
+from nova_data.storage.confine import inside, plain_name
 
 __all__ = ["NUSCENES_EGO_DIMENSIONS_M", "NUSCENES_WHEELBASE_M", "NuScenesSource", "read_pcd_bin"]
 
@@ -155,7 +156,8 @@ class NuScenesSource:
 
     def vector_map(self, location: str) -> VectorMap | None:
         if location not in self._maps:
-            path = self.dataroot / "maps" / "expansion" / f"{location}.json"
+            name = plain_name(location, what="log location", error=SourceError)
+            path = self.dataroot / "maps" / "expansion" / f"{name}.json"
             self._maps[location] = cached_vector_map(path, *self._cache) if path.is_file() else None
             if self._maps[location] is None:
                 log.warning("%s: no map expansion; records will have map_available = false", path)
@@ -188,7 +190,9 @@ class NuScenesSource:
             sample = t.get("sample", token, referrer=f"scene {name}")
             samples.append(sample)
             token = sample["next"]
-        can = load_can(self.dataroot / "can_bus", name)
+        can = load_can(
+            self.dataroot / "can_bus", plain_name(name, what="scene name", error=SourceError)
+        )
         track_rows, frames = [], []
         for index, sample in enumerate(samples):
             rows = t.sample_data_of(sample["token"], channels=(LIDAR, self.camera))
@@ -248,6 +252,18 @@ class NuScenesSource:
                 return r
         raise SourceError(f"sample {sample['token']}: no key-frame {channel} sample_data")
 
+    def _file(self, sd: dict) -> Path:
+        """The file a sample_data row names, inside the dataroot (a ``../`` or absolute
+        filename is a SourceError naming the row: nothing outside is read)."""
+        return inside(
+            self.dataroot,
+            sd["filename"],
+            what=f"sample_data {sd['token']} filename",
+            error=SourceError,
+            root_name="the dataroot",
+            links=False,
+        )
+
     def _ego(self, sd: dict) -> EgoPose:
         rec = self.tables.get(
             "ego_pose", sd["ego_pose_token"], referrer=f"sample_data {sd['token']}"
@@ -272,7 +288,7 @@ class NuScenesSource:
             world_from_sweep = self._ego(sd).world_from_ego @ _pose(
                 cal, f"calibrated_sensor {cal['token']}"
             )
-            pts = read_pcd_bin(self.dataroot / sd["filename"]).copy()
+            pts = read_pcd_bin(self._file(sd)).copy()
             pts[:, :3] = (key_from_world @ world_from_sweep).apply(pts[:, :3].astype(np.float64))
             parts.append(pts)
         return np.concatenate(parts).astype(np.float32)
@@ -299,10 +315,11 @@ class NuScenesSource:
             int(cam_sd["height"]),
             _pose(cam_cal, f"calibrated_sensor {cam_cal['token']}"),
             self._ego(cam_sd),
-            image_path=self.dataroot / cam_sd["filename"],
+            image_path=self._file(cam_sd),
             token=cam_sd["token"],
         )
-        points = read_pcd_bin(self.dataroot / lidar_sd["filename"])
+        lidar_path = self._file(lidar_sd)
+        points = read_pcd_bin(lidar_path)
         if sweeps:
             lidar_ego = self._ego(lidar_sd).world_from_ego
             world_from_key = lidar_ego @ _pose(lid_cal, f"calibrated_sensor {lid_cal['token']}")
@@ -313,7 +330,7 @@ class NuScenesSource:
             points,
             _pose(lid_cal, f"calibrated_sensor {lid_cal['token']}"),
             self._ego(lidar_sd),
-            source_path=self.dataroot / lidar_sd["filename"],
+            source_path=lidar_path,
         )
         agents = tuple(self._agent(a) for a in t.annotations_of(sample["token"]))
         can_state = can.at(int(sample["timestamp"])) if can is not None else None
