@@ -17,7 +17,7 @@ from nova_data_cli.declared import (
 from nova_data_cli.params import NonEmptyPath
 
 from nova_data.build import BuildConfig, build_shards
-from nova_data.reading.check import validate_dataset
+from nova_data.reading.check import validate_dataset, validate_sources
 from nova_data.sources.registry import source_names, source_spec
 from nova_data.storage.store import redacted, shown_uri
 
@@ -133,12 +133,19 @@ def _report(result, took: float) -> None:
 @click.command("validate")
 @click.argument("root")
 @click.option("--no-records", is_flag=True, help="Check files and checksums only (fast).")
-def validate_cmd(root: str, no_records: bool) -> None:
+@click.option(
+    "--sources",
+    is_flag=True,
+    help="Also check the source files the build recorded (size and sha256) are unchanged.",
+)
+def validate_cmd(root: str, no_records: bool, sources: bool) -> None:
     """Check every shard against the manifest and every record against the contract.
 
     ROOT is a dataset folder or a filesystem URI (as build-shards' --out).
     """
     problems = validate_dataset(root, records=not no_records)
+    if sources:
+        problems += validate_sources(root)
     shown = shown_uri(root)
     for p in problems:
         click.echo(redacted(p, root))

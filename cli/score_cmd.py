@@ -8,6 +8,7 @@ import json
 import click
 from nova_data_cli.declared import config_values, declared_options
 
+from nova_data.drive.scoring.json_out import write_scores
 from nova_data.drive.scoring.score_config import ScoreConfig
 
 
@@ -138,13 +139,13 @@ def _score_open_loop(cfg: ScoreConfig) -> None:
         plans[name] = {}
         result = score_open_loop(Policy.load(run), data, plans=plans[name])
         suffix = "" if len(runs) == 1 else f"_{run.name}"
-        (out / f"open_loop{suffix}.json").write_text(json.dumps(result, indent=1))
+        write_scores(out / f"open_loop{suffix}.json", result)
         rows[name] = result["all"]
     if predictions is not None:
         name = f"text answers ({predictions.name})"
         plans[name] = {}
         result = score_text_answers(data, predictions, template, plans=plans[name])
-        (out / "open_loop_answers.json").write_text(json.dumps(result, indent=1))
+        write_scores(out / "open_loop_answers.json", result)
         rows[name] = result["all"]
         a = result["answers"]
         share = a["unparseable_share"]
@@ -158,12 +159,12 @@ def _score_open_loop(cfg: ScoreConfig) -> None:
         for line in a["problems"]:
             click.echo(f"  {line}")
     planning = score_planning(data, plans, references=baselines)
-    (out / "open_loop_planning.json").write_text(json.dumps(planning, indent=1))
+    write_scores(out / "open_loop_planning.json", planning)
     tables = [_open_loop_table(rows)] if rows else []
     tables.append(_planning_tables(planning))
     rfs = score_rater_feedback(data, plans)
     if rfs is not None:
-        (out / "open_loop_rfs.json").write_text(json.dumps(rfs, indent=1))
+        write_scores(out / "open_loop_rfs.json", rfs)
         tables.append(_rfs_table(rfs))
     (out / "open_loop.md").write_text("\n\n".join(tables) + "\n")
     click.echo("\n\n".join(tables))

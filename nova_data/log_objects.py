@@ -20,7 +20,13 @@ from shapely.geometry.base import BaseGeometry
 from nova_data.contract import LIGHT_STATES
 from nova_data.errors import NovaDataError, SourceError
 from nova_data.geometry import SE3
-from nova_data.plausibility import check_focal
+from nova_data.plausibility import (
+    MAX_PLAN_OFFSET_M,
+    MAX_SPEED_MPS,
+    check_focal,
+    check_lidar_points,
+    check_mount,
+)
 
 __all__ = [
     "AgentBox",
@@ -89,6 +95,16 @@ class Deferred(Generic[T]):
 
     def __repr__(self) -> str:
         return f"Deferred({self.what})"
+
+
+def _check_offsets(owner: str, name: str, xy: NDArray[np.float64]) -> None:
+    """Ego-frame offsets of a few seconds' path within MAX_PLAN_OFFSET_M (1e30 m is
+    finite in float64 and inf in the float32 a record stores)."""
+    if np.any(np.abs(xy) > MAX_PLAN_OFFSET_M):
+        raise SourceError(
+            f"{owner}.{name}: a point {float(np.abs(xy).max()):.3g} m from the ego, beyond "
+            f"{MAX_PLAN_OFFSET_M:g} m (nova_data.plausibility.MAX_PLAN_OFFSET_M)"
+        )
 
 
 def _check_int(owner: str, name: str, value: Any) -> int:
@@ -163,7 +179,10 @@ class CameraFrame:
             "intrinsics",
             _frozen_array(owner, "intrinsics", self.intrinsics, np.float64, (3, 3)),
         )
-        check_focal(self.intrinsics, owner)
+        check_focal(self.intrinsics, owner, (self.width_px, self.height_px))
+        if not isinstance(self.ego_from_camera, SE3):
+            raise SourceError(f"{owner}.ego_from_camera: expected SE3")
+        check_mount(self.ego_from_camera.translation, f"{owner} camera")
         given = [v is not None for v in (self.image_path, self.image_rgb, self.image_jpeg)]
         if sum(given) != 1:
             raise SourceError(
@@ -210,6 +229,9 @@ class LidarSweep:
 
     def __post_init__(self) -> None:
         _check_int(self._owner(), "timestamp_us", self.timestamp_us)
+        if not isinstance(self.ego_from_lidar, SE3):
+            raise SourceError(f"{self._owner()}.ego_from_lidar: expected SE3")
+        check_mount(self.ego_from_lidar.translation, f"{self._owner()} LiDAR")
         if not isinstance(self.points, Deferred):
             object.__setattr__(self, "points", self._checked(self.points))
 
@@ -221,6 +243,7 @@ class LidarSweep:
         points = _frozen_array(owner, "points", points, np.float32, (None, None))
         if points.shape[1] < 3:
             raise SourceError(f"{owner}.points: expected at least 3 columns, got {points.shape[1]}")
+        check_lidar_points(points, f"{owner}.points")
         return points
 
     def load_points(self) -> NDArray[np.float32]:
@@ -485,6 +508,7 @@ class PlanLabels:
         owner = f"PlanLabels({self.name})"
         if self.future_xy is not None:
             fut = _frozen_array(owner, "future_xy", self.future_xy, np.float64, (20, 2))
+            _check_offsets(owner, "future_xy", fut)
             object.__setattr__(self, "future_xy", fut)
         rated = (self.rated_xy, self.rated_scores, self.rated_points)
         if any(v is not None for v in rated) and any(v is None for v in rated):
@@ -495,11 +519,16 @@ class PlanLabels:
             pts = _frozen_array(owner, "rated_points", self.rated_points, np.int64, (3,))
             if np.any(sc < 0) or np.any(sc > 10):
                 raise SourceError(f"{owner}.rated_scores: outside 0-10: {sc.tolist()}")
+            _check_offsets(owner, "rated_xy", xy)
             for name, value in (("rated_xy", xy), ("rated_scores", sc), ("rated_points", pts)):
                 object.__setattr__(self, name, value)
         _check_int(owner, "rated_entries", self.rated_entries)
-        if self.speed_mps is not None and not (np.isfinite(self.speed_mps) and self.speed_mps >= 0):
-            raise SourceError(f"{owner}.speed_mps: {self.speed_mps} is not a speed")
+        speed = self.speed_mps
+        if speed is not None and not (np.isfinite(speed) and 0 <= speed <= MAX_SPEED_MPS):
+            raise SourceError(
+                f"{owner}.speed_mps: {speed:g} is not a speed (0 to {MAX_SPEED_MPS:g} m/s, "
+                "nova_data.plausibility.MAX_SPEED_MPS)"
+            )
 
 
 @dataclass(frozen=True)

@@ -16,10 +16,16 @@ from nova_data.errors import SourceError
 __all__ = [
     "FOCAL_PX",
     "MAX_ABS_COORD_M",
+    "MAX_LIDAR_RANGE_M",
+    "MAX_MOUNT_M",
+    "MAX_PLAN_OFFSET_M",
     "MAX_SPEED_MPS",
     "check_ego_track",
     "check_focal",
+    "check_lidar_points",
+    "check_mount",
     "check_pose_near_track",
+    "check_sweep_sizes",
 ]
 
 # 70 m/s (252 km/h): above any road vehicle in nuScenes (urban, < 20 m/s) or Waymo
@@ -31,6 +37,15 @@ MAX_ABS_COORD_M = 1e6
 # Pinhole focal lengths: real cameras have 100-10,000 px.
 FOCAL_PX = (1.0, 1e5)
 _SLACK_M = 2.0  # pose noise allowed on top of MAX_SPEED_MPS * dt
+# A sensor sits on the vehicle: its mount is within a few metres of the rear axle.
+MAX_MOUNT_M = 100.0
+# Automotive LiDARs reach 75-300 m; a return beyond 1 km is corrupt.
+MAX_LIDAR_RANGE_M = 1000.0
+# A planned or logged future of a few seconds, in the ego frame.
+MAX_PLAN_OFFSET_M = 1000.0
+# A key frame's sweep with under this share of its scene's median point count is a file
+# cut short (a whole number of points, so its size alone does not tell).
+MIN_SWEEP_SHARE = 0.25
 
 
 def check_ego_track(
@@ -95,8 +110,10 @@ def check_pose_near_track(
         )
 
 
-def check_focal(intrinsics: np.ndarray, owner: str) -> None:
-    """fx, fy within FOCAL_PX and the principal point finite."""
+def check_focal(intrinsics: np.ndarray, owner: str, size_wh: tuple[int, int] | None = None) -> None:
+    """fx, fy within FOCAL_PX, the intrinsics finite and, with the image's ``size_wh``,
+    the principal point within one image size of the image (cx in [-w, 2w], cy in
+    [-h, 2h]: real cameras have it near the centre)."""
     K = np.asarray(intrinsics, np.float64)
     fx, fy = K[0, 0], K[1, 1]
     low, high = FOCAL_PX
@@ -105,3 +122,45 @@ def check_focal(intrinsics: np.ndarray, owner: str) -> None:
             f"{owner}: focal lengths fx={fx:g}, fy={fy:g} px outside [{low:g}, {high:g}] "
             "(nova_data.plausibility.FOCAL_PX) or intrinsics not finite"
         )
+    if size_wh is not None:
+        (w, h), (cx, cy) = size_wh, (K[0, 2], K[1, 2])
+        if not (-w <= cx <= 2 * w and -h <= cy <= 2 * h):
+            raise SourceError(
+                f"{owner}: principal point ({cx:g}, {cy:g}) px is not near a {w}x{h} image"
+            )
+
+
+def check_mount(translation: np.ndarray, owner: str) -> None:
+    """A sensor's mount (its translation from the ego origin) within MAX_MOUNT_M."""
+    t = np.asarray(translation, np.float64)
+    if not (np.all(np.isfinite(t)) and np.all(np.abs(t) <= MAX_MOUNT_M)):
+        raise SourceError(
+            f"{owner}: mounted at {t.tolist()} m from the ego origin, beyond the limit of "
+            f"{MAX_MOUNT_M:g} m (nova_data.plausibility.MAX_MOUNT_M)"
+        )
+
+
+def check_lidar_points(points: np.ndarray, owner: str) -> None:
+    """Every LiDAR return within MAX_LIDAR_RANGE_M on each axis (a return at 3e38 m would
+    project nowhere and leave the frame without depth, unnoticed)."""
+    xyz = np.asarray(points)[:, :3]
+    if len(xyz) and float(np.abs(xyz).max()) > MAX_LIDAR_RANGE_M:
+        far = int((np.abs(xyz) > MAX_LIDAR_RANGE_M).any(axis=1).sum())
+        raise SourceError(
+            f"{owner}: {far} of {len(xyz)} returns lie beyond {MAX_LIDAR_RANGE_M:g} m "
+            "(nova_data.plausibility.MAX_LIDAR_RANGE_M): a corrupt sweep"
+        )
+
+
+def check_sweep_sizes(counts: list[int], files: list[str]) -> None:
+    """No sweep of a scene with under MIN_SWEEP_SHARE of the scene's median point count:
+    a file cut to a whole number of points reads without error but has lost most of them."""
+    if len(counts) < 3:
+        return
+    median = float(np.median(counts))
+    for n, name in zip(counts, files):
+        if n < MIN_SWEEP_SHARE * median:
+            raise SourceError(
+                f"{name}: {n} points, against the scene's median of {median:.0f} per sweep "
+                f"(under {MIN_SWEEP_SHARE:.0%}: a file cut short?)"
+            )

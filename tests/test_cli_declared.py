@@ -61,7 +61,7 @@ def test_every_build_shards_option_is_a_declared_setting_and_back(source):
             form = f.metadata.get("cli")
             if f.name in skip or form is None:
                 continue
-            dest = form.flag[2:].replace("-", "_") if form.flag else f.name
+            dest = form.flag.split("/")[0][2:].replace("-", "_") if form.flag else f.name
             declared[dest] = f
     assert set(options) == set(declared)
     for dest, f in declared.items():

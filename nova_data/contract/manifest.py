@@ -27,6 +27,7 @@ __all__ = [
     "Moments",
     "Normalisation",
     "ShardEntry",
+    "SourceFile",
     "SourceInfo",
 ]
 
@@ -68,6 +69,22 @@ def _count(raw: Mapping[str, Any], key: str, where: str, default=...) -> int:
     if value < 0:
         raise ShardError(f"{where}: {key!r} is {value}, not a count")
     return value
+
+
+def _source_files(raw: Mapping[str, Any], where: str) -> tuple[SourceFile, ...]:
+    """An episode's ``source_files`` (absent: none recorded)."""
+    out = []
+    for item in _get(raw, "source_files", list, where, []):
+        if not isinstance(item, dict):
+            raise ShardError(f"{where}: a source file entry is not an object")
+        out.append(
+            SourceFile(
+                _get(item, "path", str, where),
+                _count(item, "bytes", where),
+                _sha256(item, "sha256", where),
+            )
+        )
+    return tuple(out)
 
 
 def _strings(raw: Mapping[str, Any], key: str, where: str) -> tuple[str, ...]:
@@ -184,24 +201,42 @@ class SourceInfo:
 
 
 @dataclass(frozen=True)
+class SourceFile:
+    """A file a scene's records were made from: its path relative to the source root,
+    size and sha256 when the build read it (``validate --sources`` compares them)."""
+
+    path: str
+    bytes: int
+    sha256: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"path": self.path, "bytes": self.bytes, "sha256": self.sha256}
+
+
+@dataclass(frozen=True)
 class EpisodeEntry:
-    """One converted scene: its ``episode_id``, record count, route length (m), split
-    and what chose the split (``official:mini_train``, ``waymo:training``, ...)."""
+    """One converted scene: its ``episode_id``, record count, route length (m), split,
+    what chose the split (``official:mini_train``, ``waymo:training``, ...) and the
+    source files its records were made from (empty when the build did not record them)."""
 
     episode_id: str
     records: int
     route_length_m: float
     split: str
     split_from: str = ""
+    source_files: tuple[SourceFile, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out = {
             "episode_id": self.episode_id,
             "records": self.records,
             "route_length_m": self.route_length_m,
             "split": self.split,
             "split_from": self.split_from,
         }
+        if self.source_files:
+            out["source_files"] = [f.to_json() for f in self.source_files]
+        return out
 
 
 @dataclass(frozen=True)
@@ -263,6 +298,7 @@ class Manifest:
                     _get(e, "route_length_m", (int, float), at),
                     _get(e, "split", str, at),
                     _get(e, "split_from", str, at, ""),
+                    _source_files(e, at),
                 )
             )
         splits = _get(raw, "splits", dict, where, {})

@@ -29,6 +29,7 @@ __all__ = [
     "Template",
     "load_template",
     "parse_answer",
+    "read_answer",
     "render",
     "stated_action",
 ]
@@ -122,7 +123,92 @@ def load_template(path: Path | None = None) -> Template:
         for view in VIEWS:
             if not isinstance(raw[key], dict) or view not in raw[key]:
                 raise ConfigError(f"{where}: {key} has no {view!r}")
-    return Template(raw, where)
+    _check_values(raw, where)
+    template = Template(raw, where)
+    _check_round_trip(template)
+    return template
+
+
+# The template's text keys: each a string (views, view_names, map_colour_names: a
+# string per entry).
+_TEXT_KEYS = (
+    "image_token",
+    "system",
+    "user",
+    "image_line",
+    "assistant",
+    "waypoints",
+    "waypoint",
+    "waypoint_separator",
+)
+
+
+def _check_values(raw: dict[str, Any], where: str) -> None:
+    """ConfigError naming the key of a value of the wrong kind: text that is not a
+    string, a map colour that is not three 0-255 integers, a depth range that is not a
+    positive finite number of metres."""
+    for key in _TEXT_KEYS:
+        if not isinstance(raw[key], str):
+            raise ConfigError(f"{where}: {key} is {raw[key]!r}, not a string")
+    for key in ("views", "view_names", "map_colour_names"):
+        if not isinstance(raw[key], dict):
+            raise ConfigError(f"{where}: {key} is not an object of strings")
+        for name, text in raw[key].items():
+            if not isinstance(text, str):
+                raise ConfigError(f"{where}: {key}.{name} is {text!r}, not a string")
+    colours = raw["map_colours"]
+    if not isinstance(colours, dict) or not colours:
+        raise ConfigError(f"{where}: map_colours is not an object of layer colours")
+    for name, rgb in colours.items():
+        ints = isinstance(rgb, list) and len(rgb) == 3
+        ints = ints and all(isinstance(c, int) and not isinstance(c, bool) for c in rgb)
+        if not ints or not all(0 <= c <= 255 for c in rgb):
+            raise ConfigError(f"{where}: map_colours.{name} is {rgb!r}, not [r, g, b] in 0-255")
+    depth = raw["depth_max_m"]
+    number = isinstance(depth, (int, float)) and not isinstance(depth, bool)
+    if not (number and math.isfinite(depth) and depth > 0):
+        raise ConfigError(f"{where}: depth_max_m is {depth!r}, not a distance in m above 0")
+
+
+# What the round trip renders: every placeholder filled, numbers of both signs.
+_PROBE = {
+    "goal_prompt": "<goal> east=12.3m, north=-4.5m, yaw=-20\u00b0 </goal>",
+    "rationale": "cruising",
+    "steer_rad": -0.1234,
+    "speed_mps": 7.89,
+    "past_speed_mps": [7.8, 7.5],
+    "future_xyyaw": [[3.9, -0.2, 0.0], [7.8, -0.6, 0.0]],
+    "future_valid": [True, True],
+}
+
+
+def _check_round_trip(template: Template) -> None:
+    """ConfigError unless a record renders with every view and waypoints, and the answer
+    parses back to the action and waypoints as written (a number format the template's
+    own patterns cannot read would leave every answer unparseable)."""
+    where = template.source
+    try:
+        conv = render(template, _PROBE, views=VIEWS, map_layers=("lane",), waypoints=True)
+    except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
+        raise ConfigError(f"{where}: a placeholder cannot be filled ({exc!r})") from None
+    parsed, why = read_answer(template, conv.assistant)
+    if parsed is None:
+        raise ConfigError(f"{where}: its own answer does not parse back ({why})")
+    stated = stated_action(template, _PROBE)
+    if (parsed.steer_rad, parsed.speed_mps) != stated:
+        raise ConfigError(
+            f"{where}: its answer reads back as {parsed.steer_rad}, {parsed.speed_mps}, "
+            f"not the written {stated[0]}, {stated[1]} (numbers vs answer_pattern)"
+        )
+    points = [
+        (_rounded(template, "waypoint_m", x), _rounded(template, "waypoint_m", y))
+        for x, y, _ in _PROBE["future_xyyaw"]
+    ]
+    if list(parsed.waypoints) != points:
+        raise ConfigError(
+            f"{where}: its waypoints read back as {list(parsed.waypoints)}, not {points} "
+            "(waypoint / waypoints vs their patterns)"
+        )
 
 
 def _num(template: Template, name: str, value: float) -> str:
@@ -202,30 +288,50 @@ def render(
             template["assistant"].format(**answer),
             views,
         )
-    except (KeyError, IndexError, ValueError) as exc:
+    except (KeyError, IndexError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{template.source}: a placeholder cannot be filled ({exc!r})") from None
 
 
 def parse_answer(template: Template, text: str) -> ParsedAnswer | None:
-    """The action of a text answer, or None when it does not parse (no action line, or a
-    number that is not finite)."""
+    """The action of a text answer, or None when it does not parse (:func:`read_answer`)."""
+    return read_answer(template, text)[0]
+
+
+def _finite32(value: float) -> bool:
+    """Finite as the scores store it (float32: 1e300 overflows to inf there)."""
+    return math.isfinite(value) and abs(value) <= _FLOAT32_MAX
+
+
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def read_answer(template: Template, text: object) -> tuple[ParsedAnswer | None, str]:
+    """The action (and stated waypoints) of a text answer, or None and why it does not
+    parse: not text, no action line, or a number (action or waypoint) that is not finite
+    in float32."""
     if not isinstance(text, str):
-        return None
+        return None, "the answer is not text"
     match = re.search(template["answer_pattern"], text)
     if match is None:
-        return None
+        return None, "no action line the template's answer pattern reads"
     try:
         steer, speed = float(match["steer_rad"]), float(match["speed_mps"])
     except (TypeError, ValueError):
-        return None
-    if not (math.isfinite(steer) and math.isfinite(speed)):
-        return None
+        return None, "the action's numbers do not read"
+    if not (_finite32(steer) and _finite32(speed)):
+        return None, f"the action ({steer:.3g}, {speed:.3g}) is not finite in float32"
     points: list[tuple[float, float]] = []
     wp = re.search(template["waypoints_pattern"], text)
     if wp is not None:
         for p in re.finditer(template["waypoint_pattern"], wp["points"]):
-            points.append((float(p["x"]), float(p["y"])))
-    return ParsedAnswer(steer, speed, tuple(points))
+            try:
+                x, y = float(p["x"]), float(p["y"])
+            except (TypeError, ValueError):
+                return None, "a waypoint's numbers do not read"
+            if not (_finite32(x) and _finite32(y)):
+                return None, f"a waypoint ({x:.3g}, {y:.3g}) is not finite in float32"
+            points.append((x, y))
+    return ParsedAnswer(steer, speed, tuple(points)), ""
 
 
 def stated_action(template: Template, record: dict[str, Any]) -> tuple[float, float]:

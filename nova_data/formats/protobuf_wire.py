@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from nova_data.errors import SourceError
 
 __all__ = [
+    "WIRE_KINDS",
     "Message",
     "decode_fields",
     "double_field",
@@ -19,6 +20,7 @@ __all__ = [
     "packed_doubles",
     "packed_varints",
     "read_varint",
+    "string_field",
     "varint",
 ]
 
@@ -134,28 +136,82 @@ def decode_fields(
         yield field, wire, value
 
 
-def fields_by_number(data: bytes | memoryview, where: str = "protobuf") -> dict[int, list]:
-    """The values of one message grouped by field number, in wire order."""
+# The wire types a field of each kind may arrive in (proto2 repeated scalars packed or not).
+WIRE_KINDS = {
+    "message": (2,),
+    "bytes": (2,),
+    "string": (2,),
+    "int": (0,),
+    "ints": (0, 2),
+    "double": (1,),
+    "doubles": (1, 2),
+    "float": (5,),
+    "floats": (5, 2),
+}
+
+
+def fields_by_number(
+    data: object, where: str = "protobuf", kinds: dict[int, str] | None = None
+) -> dict[int, list]:
+    """The values of one message grouped by field number, in wire order.
+
+    ``data`` must be a length-delimited value (bytes, memoryview); ``kinds`` (field number
+    -> a key of WIRE_KINDS) says what the fields used are, and a field in another wire
+    type is a SourceError naming ``where``: a file of another kind (a motion Scenario, a
+    tf.Example) is refused before any of its values is used as this message's."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise SourceError(f"{where}: expected a message, got a {type(data).__name__} field")
     out: dict[int, list] = {}
-    for number, _, value in decode_fields(data, where):
+    for number, wire, value in decode_fields(data, where):
+        if kinds is not None and number in kinds and wire not in WIRE_KINDS[kinds[number]]:
+            raise SourceError(
+                f"{where}: field {number} has wire type {wire}, not that of a {kinds[number]} "
+                "(not the message this file should hold)"
+            )
         out.setdefault(number, []).append(value)
     return out
 
 
-def double_field(fields: dict[int, list], number: int, default: float = 0.0) -> float:
+def double_field(
+    fields: dict[int, list], number: int, default: float = 0.0, where: str = "protobuf"
+) -> float:
     """The first value of a double (fixed64) field of :func:`fields_by_number`'s result."""
-    return struct.unpack("<d", fields[number][0])[0] if number in fields else default
+    if number not in fields:
+        return default
+    raw = fields[number][0]
+    if not isinstance(raw, bytes) or len(raw) != 8:
+        raise SourceError(f"{where}: field {number} is not a double")
+    return struct.unpack("<d", raw)[0]
+
+
+def string_field(fields: dict[int, list], number: int, where: str, default: str = "") -> str:
+    """The first value of a string field, decoded as UTF-8 (SourceError otherwise)."""
+    if number not in fields:
+        return default
+    value = fields[number][0]
+    if not isinstance(value, (bytes, memoryview)):
+        raise SourceError(f"{where}: field {number} is not a string")
+    try:
+        return bytes(value).decode("utf-8")
+    except UnicodeDecodeError:
+        raise SourceError(f"{where}: field {number} is not UTF-8 text") from None
 
 
 def packed_doubles(value: object) -> list[float]:
     """Doubles of a packed (length-delimited) or single fixed64 field value."""
-    raw = bytes(value)  # type: ignore[arg-type]
+    if not isinstance(value, (bytes, bytearray, memoryview)):
+        raise SourceError(f"doubles expected, got a {type(value).__name__} field")
+    raw = bytes(value)
+    if len(raw) % 8:
+        raise SourceError(f"packed doubles of {len(raw)} bytes (not a multiple of 8)")
     return list(struct.unpack(f"<{len(raw) // 8}d", raw))
 
 
 def packed_varints(value: object, where: str = "protobuf") -> list[int]:
     """Integers of a packed (length-delimited) run of varints."""
-    view = memoryview(bytes(value))  # type: ignore[arg-type]
+    if not isinstance(value, (bytes, bytearray, memoryview)):
+        raise SourceError(f"{where}: packed integers expected, got a {type(value).__name__}")
+    view = memoryview(bytes(value))
     out, pos = [], 0
     while pos < len(view):
         number, pos = read_varint(view, pos, where)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import pyarrow.parquet as pq
 
@@ -11,9 +12,9 @@ from nova_data.contract import load_contract, validate_table
 from nova_data.contract.arrow import METADATA_VERSION_KEY
 from nova_data.errors import NovaDataError, ShardError
 from nova_data.storage.confine import confined
-from nova_data.storage.store import Store
+from nova_data.storage.store import Store, sha256_of
 
-__all__ = ["validate_dataset"]
+__all__ = ["validate_dataset", "validate_sources"]
 
 
 def validate_dataset(root: str | os.PathLike, *, records: bool = True) -> list[str]:
@@ -37,9 +38,15 @@ def validate_dataset(root: str | os.PathLike, *, records: bool = True) -> list[s
         return [f"{path}: {exc}"]
     problems: list[str] = []
     listed = set()
-    if not manifest["shards"] or not any(s.get("rows") for s in manifest["shards"]):
+    entries = [s for s in manifest["shards"] if isinstance(s, dict)]
+    if len(entries) < len(manifest["shards"]):
+        bad = len(manifest["shards"]) - len(entries)
+        problems.append(
+            f"{path}: {bad} shard entr{'y is' if bad == 1 else 'ies are'} not an object"
+        )
+    if not entries or not any(s.get("rows") for s in entries):
         problems.append(f"{path}: the dataset holds no records")
-    for shard in manifest["shards"]:
+    for shard in entries:
         try:
             rel = confined(shard.get("path"), store.local, what="shard path in manifest.json")
             for key in ("bytes", "sha256", "rows"):
@@ -60,26 +67,39 @@ def validate_dataset(root: str | os.PathLike, *, records: bool = True) -> list[s
             continue
         if shard.get("format") == "mcap":
             problems.extend(_check_mcap(store, rel, shard, contract, records))
-            continue
-        try:
-            pf = pq.ParquetFile(store.open_input(rel))
-        except Exception as exc:  # pyarrow raises several types for a damaged file
-            problems.append(f"{rel}: unreadable Parquet ({exc})")
-            continue
-        if pf.metadata.num_rows != shard["rows"] or pf.metadata.num_row_groups != shard.get(
-            "row_groups"
-        ):
-            problems.append(
-                f"{rel}: {pf.metadata.num_rows} rows / {pf.metadata.num_row_groups} row groups, "
-                f"manifest says {shard['rows']} / {shard.get('row_groups')}"
-            )
-        version = (pf.schema_arrow.metadata or {}).get(METADATA_VERSION_KEY, b"").decode()
-        if version != str(manifest["schema_version"]):
-            problems.append(
-                f"{rel}: contract version {version!r}, manifest says {manifest['schema_version']}"
-            )
-        if records:
-            problems.extend(f"{rel}: {p}" for p in validate_table(pf.read(), contract))
+        else:
+            version = str(manifest.get("schema_version"))
+            problems.extend(_check_parquet(store, rel, shard, version, contract, records))
+    return problems + _unlisted(store, listed)
+
+
+def _check_parquet(
+    store: Store, rel: str, shard: dict, version: str, contract, records: bool
+) -> list[str]:
+    """A Parquet shard's rows, row groups and contract version against its manifest
+    entry, and (``records``) every record against the contract."""
+    try:
+        pf = pq.ParquetFile(store.open_input(rel))
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        return [f"{rel}: unreadable Parquet ({exc})"]
+    problems = []
+    meta = pf.metadata
+    if meta.num_rows != shard["rows"] or meta.num_row_groups != shard.get("row_groups"):
+        problems.append(
+            f"{rel}: {meta.num_rows} rows / {meta.num_row_groups} row groups, "
+            f"manifest says {shard['rows']} / {shard.get('row_groups')}"
+        )
+    found = (pf.schema_arrow.metadata or {}).get(METADATA_VERSION_KEY, b"").decode()
+    if found != version:
+        problems.append(f"{rel}: contract version {found!r}, manifest says {version}")
+    if records:
+        problems.extend(f"{rel}: {p}" for p in validate_table(pf.read(), contract))
+    return problems
+
+
+def _unlisted(store: Store, listed: set[str]) -> list[str]:
+    """Shard files on disk that the manifest does not list."""
+    problems = []
     on_disk = [
         rel
         for folder in store.dirs()
@@ -106,4 +126,33 @@ def _check_mcap(store: Store, rel: str, shard: dict, contract, records: bool) ->
         problems.append(f"{rel}: {table.num_rows} records, manifest says {shard['rows']}")
     if records:
         problems.extend(f"{rel}: {p}" for p in validate_table(table, contract))
+    return problems
+
+
+def validate_sources(root: str | os.PathLike) -> list[str]:
+    """Every source file the manifest records (``build-shards --source-hashes``) whose
+    size or sha256 differs now, or that is missing, each naming its episode: the source
+    changed since the build (empty: it has not, or nothing was recorded: said in the list).
+
+    The files are found under the manifest's source root (a town synthesised inside the
+    output: relative to ``root``)."""
+    from nova_data.reading.shards import read_manifest
+
+    manifest = read_manifest(root)
+    base = Path(manifest.source.root)
+    if not base.is_absolute() and Store(root).local is not None:
+        base = Store(root).local / base
+    problems, recorded = [], 0
+    for episode in manifest.episodes:
+        for f in episode.source_files:
+            recorded += 1
+            path = base / f.path if not Path(f.path).is_absolute() else Path(f.path)
+            if not path.is_file():
+                problems.append(f"{path}: a source file of episode {episode.episode_id} is missing")
+            elif path.stat().st_size != f.bytes or sha256_of(path) != f.sha256:
+                problems.append(
+                    f"{path}: a source file of episode {episode.episode_id} changed since the build"
+                )
+    if not recorded:
+        problems.append(f"{root}: the manifest records no source files (built --no-source-hashes)")
     return problems

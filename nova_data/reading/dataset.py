@@ -16,6 +16,8 @@ gives the decoded records instead. The shard files behind both are
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -59,6 +61,22 @@ def _checked_columns(columns: list[str] | None, names: Sequence[str]) -> None:
     unknown = sorted(set(columns) - set(names))
     if unknown:
         raise ConfigError(f"columns: {unknown} are not fields of the record contract")
+
+
+def _integer(state: dict, key: str) -> int:
+    """``state[key]``, an integer (ConfigError naming the key otherwise)."""
+    value = state.get(key)
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigError(f"resume state: {key} is {value!r}, not an integer")
+    return int(value)
+
+
+def _count(state: dict, key: str) -> int:
+    """``state[key]``, an integer of 0 or more."""
+    value = _integer(state, key)
+    if value < 0:
+        raise ConfigError(f"resume state: {key} is {value}, not a count")
+    return value
 
 
 def _checked_index(index: Any) -> int:
@@ -205,18 +223,42 @@ class _ElasticStream(IterableDataset):
             "consumed": consumed,
             "world_size": self.world_size,
             "samples_seen": int(samples_seen),
+            "stream": self.stream_id(),
         }
 
     def load_state_dict(self, state: dict[str, int]) -> None:
         """Resume from :meth:`state_dict` of any rank of a run with any number of ranks and
         workers: the records after the consumed prefix, split over this run's ranks. A
         state without ``consumed`` (written before elastic resume) skips ``samples_seen``
-        of this rank's own stream, as then."""
-        self.epoch, self.seed = int(state["epoch"]), int(state["seed"])
+        of this rank's own stream, as then. ConfigError for a state of another stream
+        (another dataset, split or mixture: ``stream``) or with counts that are not."""
+        if not isinstance(state, dict):
+            raise ConfigError(f"resume state: {type(state).__name__}, not a state_dict()")
+        if "stream" in state and state["stream"] != self.stream_id():
+            raise ConfigError(
+                "resume state: it is of another stream (another dataset, split, order or "
+                "mixture), not this one's"
+            )
+        epoch, seed = _count(state, "epoch"), _integer(state, "seed")
         if "consumed" in state:
-            self.consumed, self.skip = int(state["consumed"]), 0
+            consumed = _count(state, "consumed")
+            if consumed > self.epoch_size():
+                raise ConfigError(
+                    f"resume state: consumed {consumed} of an epoch of {self.epoch_size()} samples"
+                )
+            skip = 0
         else:
-            self.consumed, self.skip = 0, int(state["samples_seen"])
+            consumed, skip = 0, _count(state, "samples_seen")
+        self.epoch, self.seed, self.consumed, self.skip = epoch, seed, consumed, skip
+
+    def stream_id(self) -> str:
+        """What the stream is (its records and their order's settings), as a digest a
+        resume state carries."""
+        raise NotImplementedError
+
+    def epoch_size(self) -> int:
+        """Samples in one epoch (all ranks)."""
+        raise NotImplementedError
 
     def _order(self) -> list:
         """This rank's items in stream order: the epoch's global order less the consumed
@@ -272,6 +314,14 @@ class ShardIterableDataset(_ElasticStream):
         self.columns = None if columns is None else sorted(set(columns) | {"record_id"})
         self.shuffle, self.transform = shuffle, transform
         self._first_use: list[int] | None = None  # this pass's shards, in order of first use
+
+    def stream_id(self) -> str:
+        shards = [(s.path, s.sha256) for s in self.shards.shards]
+        text = json.dumps(["records", shards, self.shuffle], sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def epoch_size(self) -> int:
+        return sum(n for _, _, n in self.shards.units)
 
     def epoch_order(self, epoch: int | None = None) -> list[tuple[int, int, int]]:
         """(shard, row group, row) of every record, in the global order of ``epoch``

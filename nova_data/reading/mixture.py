@@ -21,6 +21,8 @@ stream (the sources' own are not used).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 from collections.abc import Sequence
 from typing import Any
@@ -76,9 +78,17 @@ class ShardMixture(_ElasticStream):
             raise ConfigError(f"mixture: {len(sources)} sources and {len(weights)} weights")
         if not all(isinstance(s, ShardIterableDataset) for s in sources):
             raise ConfigError("mixture: every source must be a ShardIterableDataset")
-        w = np.asarray(weights, np.float64)
-        if not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
-            raise ConfigError(f"mixture: weights {list(weights)} must be >= 0, not all 0")
+        numbers = all(
+            isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            for v in weights
+        )
+        w = np.asarray(weights, np.float64) if numbers else np.array([np.nan])
+        if not np.all(np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0):
+            raise ConfigError(
+                f"mixture: weights {list(weights)} must be finite numbers >= 0, not all 0"
+            )
+        if not np.isfinite(w.sum()):  # weights near the float limit: their sum overflows
+            w = w / w.max()
         _check_same_kind(sources)
         self._start(seed, rank, world_size, batch_size)
         self.sources, self.weights, self.replacement = list(sources), w / w.sum(), replacement
@@ -112,6 +122,14 @@ class ShardMixture(_ElasticStream):
         return [int(c) for c in counts]
 
     def __len__(self) -> int:
+        return self.samples
+
+    def stream_id(self) -> str:
+        parts = [s.stream_id() for s in self.sources]
+        spec = ["mixture", parts, self.weights.tolist(), self.samples, self.replacement]
+        return hashlib.sha256(json.dumps(spec).encode()).hexdigest()[:16]
+
+    def epoch_size(self) -> int:
         return self.samples
 
     def epoch_order(self, epoch: int | None = None) -> list[tuple[int, Any]]:

@@ -143,6 +143,7 @@ class Shards:
         self.dims = dict(self.manifest.dims)
         self._pid = None
         self._files: dict[int, pq.ParquetFile] = {}
+        self._opened: dict[int, tuple[int, int | None] | None] = {}  # identity at opening
         self._verified: set[int] = set()
         self._cache: OrderedDict = OrderedDict()
         self._fetches: dict[int, Any] = {}  # shard -> Future of its download (prefetch)
@@ -228,13 +229,14 @@ class Shards:
     def __getstate__(self) -> dict[str, Any]:
         # Open files and cached rows stay in their process (spawned workers reopen lazily).
         state = dict(self.__dict__)
-        state.update(_pid=None, _files={}, _cache=OrderedDict(), _verified=set())
+        state.update(_pid=None, _files={}, _cache=OrderedDict(), _verified=set(), _opened={})
         state.update(_fetches={}, _fetcher=None)
         return state
 
     def _own_process(self) -> None:
         if self._pid != os.getpid():  # a new (worker) process: never share file handles
             self._pid, self._files, self._cache = os.getpid(), {}, OrderedDict()
+            self._opened = {}
             self._verified = set()  # each process checks the bytes it reads itself
             self._fetches, self._fetcher = {}, None  # a forked copy's thread is not ours
 
@@ -256,6 +258,26 @@ class Shards:
             raise ShardError(f"{path}: sha256 differs from the manifest (damaged or replaced)")
         self._verified.add(k)
 
+    def _identity(self, k: int) -> tuple[int, int | None] | None:
+        """(size, mtime ns) of remote shard ``k`` read by range requests (no cache: a
+        cached copy was checked whole), or None."""
+        store = self.stores.get(self.shard_root[k])
+        if store is None or self.cache is not None:
+            return None
+        info = store.fs.get_file_info(store.path(self.shards[k].path))
+        mtime = getattr(info, "mtime_ns", None)
+        return info.size, mtime
+
+    def _same_object(self, k: int) -> None:
+        """ShardError when remote shard ``k`` is another object than the one opened: range
+        reads of a replacement would return its records as this shard's (each page is
+        checked by its CRC, so the object must be the same, not merely valid)."""
+        opened = self._opened.get(k)
+        if opened is not None and self._identity(k) != opened:
+            raise ShardError(
+                f"{self.path(k)}: replaced since the dataset opened it (size or time changed)"
+            )
+
     def file(self, k: int) -> pq.ParquetFile:
         self._own_process()
         if k not in self._files:
@@ -263,6 +285,7 @@ class Shards:
             for attempt in (0, 1):
                 try:
                     source = self._source(k)
+                    self._opened[k] = self._identity(k)
                     self._files[k] = pq.ParquetFile(source, page_checksum_verification=True)
                     break
                 except FileNotFoundError:
@@ -289,7 +312,9 @@ class Shards:
         else:
             # One thread: the DataLoader's workers are the parallelism (one core each).
             try:
-                table = self.file(k).read_row_group(g, columns=columns, use_threads=False)
+                parquet = self.file(k)
+                self._same_object(k)
+                table = parquet.read_row_group(g, columns=columns, use_threads=False)
             except (OSError, pa.ArrowException) as exc:
                 raise ShardError(f"{self.path(k)}: row group {g} unreadable ({exc})") from None
         group = self._cache[key] = _RowGroup(table)

@@ -162,6 +162,9 @@ class TownSource:
     def official_split(self, name: str) -> tuple[str, str] | None:
         return self.inner.official_split(name)
 
+    def source_files(self, name: str) -> list[Path]:
+        return [*self.inner.source_files(name), Path(self.extras.where)]
+
     def load(self, name: str, *, with_map: bool = True, sweeps: int = 0) -> Scene:
         scene = self.inner.load(name, with_map=with_map, sweeps=sweeps)
         return replace(scene, frames=tuple(self._with_light(f) for f in scene.frames))

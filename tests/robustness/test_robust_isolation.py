@@ -99,9 +99,26 @@ def test_a_frame_level_failure_names_the_frame_token_and_its_files(
 
 
 def test_a_lidar_sweep_with_no_point_in_the_image_converts(nus3, small_record_config, tmp_path):
-    """Cut to one point behind the camera: the record says no depth, nothing raises."""
+    """Every point moved behind the camera (as many as before): no depth, nothing raises."""
     rows = json.loads((nus3 / VERSION / "sample_data.json").read_text())
     key = next(r for r in rows if r["is_key_frame"] and r["filename"].endswith(".pcd.bin"))
-    (nus3 / key["filename"]).write_bytes(np.array([[0, 0, -50, 0, 0]], np.float32).tobytes())
+    points = np.fromfile(nus3 / key["filename"], np.float32).reshape(-1, 5).copy()
+    points[:, :3] = [-50.0, 0.0, 0.0]  # behind the ego: in no camera's view
+    (nus3 / key["filename"]).write_bytes(points.tobytes())
     result = _build(nus3, tmp_path / "out", small_record_config)
     assert not result.errors and result.records > 0
+
+
+def test_a_sweep_cut_to_a_few_points_fails_its_scene_naming_the_file(
+    nus3, small_record_config, tmp_path
+):
+    """A file cut to a whole number of points reads without error: its scene's sweeps
+    tell (under a quarter of the median), and only that scene fails."""
+    rows = json.loads((nus3 / VERSION / "sample_data.json").read_text())
+    key = next(r for r in rows if r["is_key_frame"] and r["filename"].endswith(".pcd.bin"))
+    path = nus3 / key["filename"]
+    path.write_bytes(path.read_bytes()[: 20 * 100])  # 100 points of thousands
+    result = _build(nus3, tmp_path / "out", small_record_config)
+    (err,) = result.errors
+    assert key["filename"].split("/")[-1] in err["reason"] and "median" in err["reason"]
+    assert result.records > 0  # the other scenes converted

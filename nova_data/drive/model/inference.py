@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 
+from nova_data.config.check import check_config
 from nova_data.drive.model.config import LIGHT_CLASSES, ModelConfig
 from nova_data.drive.model.novadrive import NovaDrive
 from nova_data.drive.model.run_files import load_weights, read_checkpoint
@@ -18,6 +19,27 @@ from nova_data.features.context import RationaleTokenizer
 from nova_data.reading.dataset import collate
 
 __all__ = ["Policy"]
+
+
+def run_model_config(run: Path) -> ModelConfig:
+    """The ModelConfig of a run folder's config.json; ConfigError names the file and what
+    is wrong (not JSON, no model settings, a setting of the wrong type or value)."""
+    path = Path(run) / "config.json"
+    try:
+        raw = json.loads(path.read_text())["model"]
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{path}: not a run's config ({type(exc).__name__}: {exc})") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: its model settings are not an object")
+    raw = {"goal_value_code": False, "area_resample": False, **raw}  # runs from before them
+    names = {f.name for f in fields(ModelConfig)}
+    values = {k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items() if k in names}
+    try:
+        cfg = ModelConfig(**values)
+        check_config(cfg, "model.")
+    except (ConfigError, TypeError) as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    return cfg
 
 
 class Policy:
@@ -37,16 +59,25 @@ class Policy:
         run = Path(run)
         if not (run / "config.json").is_file() or not (run / "checkpoint.pt").is_file():
             raise ConfigError(f"{run}: not a training run (needs config.json and checkpoint.pt)")
-        raw = json.loads((run / "config.json").read_text())["model"]
-        raw.setdefault("goal_value_code", False)  # runs trained before the value code
-        raw.setdefault("area_resample", False)  # runs trained before area resampling
-        names = {f.name: f for f in fields(ModelConfig)}
-        cfg = ModelConfig(
-            **{k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items() if k in names}
-        )
-        model = NovaDrive(cfg)
+        cfg = run_model_config(run)
+        try:
+            model = NovaDrive(cfg)
+        except (RuntimeError, ValueError, TypeError, AssertionError) as exc:
+            raise ConfigError(
+                f"{run / 'config.json'}: its model settings do not make a model ({exc})"
+            ) from None
         state = read_checkpoint(run / "checkpoint.pt", device)
         load_weights(model, state["model"], run / "checkpoint.pt")
+        bad = [
+            name
+            for name, p in model.state_dict().items()
+            if p.is_floating_point() and not torch.isfinite(p).all()
+        ]
+        if bad:
+            raise ConfigError(
+                f"{run / 'checkpoint.pt'}: weights that are not finite ({', '.join(bad[:4])}"
+                f"{' ...' if len(bad) > 4 else ''}): a diverged run"
+            )
         return cls(model.to(device), **kwargs)
 
     @torch.no_grad()

@@ -364,6 +364,20 @@ def build_model(cfg: TrainConfig, mcfg: ModelConfig, device) -> tuple[NovaDrive,
     return model, added
 
 
+def _same_data(out: Path, cfg: TrainConfig) -> None:
+    """ConfigError when ``--resume`` is given other ``--data`` than the run was trained
+    on: its epochs' order and the skipped samples are of that data."""
+    try:
+        before = json.loads((out / "config.json").read_text())["train"]["data"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return  # no readable config.json: nothing to compare (the checkpoint is checked)
+    if before != _folders_json(cfg.data):
+        raise ConfigError(
+            f"{out}: was trained on {before}; --resume goes on with the same --data "
+            "(start a new run, or --init from this one, to train on other data)"
+        )
+
+
 def _resume(ckpt_path: Path, model: NovaDrive, opt, device) -> tuple[int, int, int]:
     """(step, epoch, samples into the epoch) of the checkpoint, its state loaded."""
     state = read_checkpoint(ckpt_path, device)
@@ -399,11 +413,37 @@ def write_config(out: Path, cfg: TrainConfig, mcfg: ModelConfig, data: TrainData
     )
 
 
+def _check_finite(loss: torch.Tensor, model: torch.nn.Module, step: int, out: Path) -> None:
+    """ConfigError when step ``step``'s loss or a gradient is not finite, before the step
+    is applied: the run stops with its last checkpoint (a finite one) as it was, instead of
+    training on and saving NaN weights."""
+    bad = not bool(torch.isfinite(loss.detach()))
+    if not bad:
+        grads = [p.grad for p in model.parameters() if p.grad is not None]
+        bad = bool(grads) and not bool(torch.stack([torch.isfinite(g).all() for g in grads]).all())
+    if bad:
+        raise ConfigError(
+            f"{out}: step {step}: the loss or its gradient is not finite (training diverged); "
+            "the last checkpoint is kept: lower --lr, or resume from it"
+        )
+
+
 def _device(name: str) -> torch.device:
-    """``auto``: CUDA when there is one, else the CPU; otherwise the device named."""
-    if name != "auto":
-        return torch.device(name)
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    """``auto``: CUDA when there is one, else the CPU; otherwise the device named (a
+    ConfigError names one torch does not know or this machine does not have)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError) as exc:
+        raise ConfigError(f"run.device: {name!r} is not a device ({exc})") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"run.device: {name!r}, but this machine has no CUDA device")
+    if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
+        raise ConfigError(f"run.device: {name!r}, but there are {torch.cuda.device_count()}")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"run.device: {name!r}: training runs on cpu or cuda")
+    return device
 
 
 @dataclass
@@ -487,6 +527,7 @@ class _Loop:
                     group["lr"] = learning_rate(self.cfg, fit.step, self.total_steps)
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
+                _check_finite(loss, self.model, fit.step + 1, self.cfg.out)
                 self.opt.step()
                 fit.step += 1
                 in_epoch += cur["action"].shape[0]
@@ -539,6 +580,7 @@ def train(cfg: TrainConfig, progress: Callable[[dict], None] | None = None) -> d
     fit = _Fit()
     if cfg.resume and (out / "checkpoint.pt").is_file():
         fit.step, fit.epoch, fit.skip = _resume(out / "checkpoint.pt", model, opt, device)
+        _same_data(out, cfg)
     write_config(out, cfg, mcfg, data)
     per_epoch = math.ceil(len(data.indices) / world / cfg.optim.batch_size)
     loop = _Loop(

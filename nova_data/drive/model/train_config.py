@@ -73,7 +73,7 @@ class RunSettings(_Section):
     preset: str = setting("tiny", "Model size (config.PRESETS).", choices=tuple(sorted(PRESETS)))
     epochs: int | None = setting(None, "Epochs [default: 10 unless --steps].", low=1)
     steps: int | None = setting(None, "Optimiser steps (instead of epochs).", low=1)
-    seed: int = setting(0, "Seed of the weights and of every epoch's order.")
+    seed: int = setting(0, "Seed of the weights and of every epoch's order.", low=0, high=2**63 - 1)
     val_every: int = setting(100, "Steps between validations (and one at the end).", low=1)
     device: str = setting("auto", "auto, cpu, cuda, cuda:1, ...")
     num_workers: int = setting(0, "DataLoader worker processes.", low=0)
@@ -82,7 +82,7 @@ class RunSettings(_Section):
 @dataclass(frozen=True)
 class OptimSettings(_Section):
     batch_size: int = setting(32, "Samples per optimiser step.", low=1)
-    lr: float = setting(2e-4, "Adam's learning rate (the paper's 2e-4).")
+    lr: float = setting(2e-4, "Adam's learning rate (the paper's 2e-4).", low=1e-12, high=1.0)
     lr_schedule: str = setting(
         "constant", "cosine: from --lr down to --lr / 20 at the last step.", choices=LR_SCHEDULES
     )

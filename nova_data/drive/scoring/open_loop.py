@@ -251,7 +251,7 @@ def score_text_answers(
     ``plans``, when given, receives each parsed answer's plan: its waypoints when it
     states them (:func:`nova_data.drive.scoring.planning.waypoint_plan`), else its action
     held."""
-    from nova_data.export.conversation import load_template, parse_answer, stated_action
+    from nova_data.export.conversation import load_template, read_answer, stated_action
 
     tmpl = load_template(template)
     answers, counts, problems = _read_answers(predictions)
@@ -266,11 +266,11 @@ def score_text_answers(
             if rid not in answers:
                 continue
             seen.add(rid)
-            parsed = parse_answer(tmpl, answers[rid])
+            parsed, why = read_answer(tmpl, answers[rid])
             if parsed is None:
                 unparseable += 1
                 if len(problems) < 10:
-                    problems.append(f"{rid}: the answer does not parse")
+                    problems.append(f"{rid}: the answer does not parse ({why})")
                 continue
             kept.append(rec)
             steer.append(parsed.steer_rad)

@@ -323,9 +323,15 @@ def score_plans(
     spacing (the record config's ``motion.future_dt_s``)."""
     world = _future_world(records, step_s)
     rows = defaultdict(list)
+    not_finite = 0
     for r in records:
-        if r.record_id in plans:
-            rows[r.split].append(_step_rows(r, plans[r.record_id], world.boxes[r.record_id]))
+        if r.record_id not in plans:
+            continue
+        plan = np.asarray(plans[r.record_id], np.float64)
+        if not np.all(np.isfinite(plan)):  # counted, never scored as "not scored" steps
+            not_finite += 1
+            continue
+        rows[r.split].append(_step_rows(r, plan, world.boxes[r.record_id]))
 
     def agg(group: list) -> dict[str, Any]:
         if not group:
@@ -343,6 +349,7 @@ def score_plans(
             "agents_gone_from_a_later_record": world.agents_left,
             # A source that labels no road users (WOD-E2E) has no collision to score.
             "records_without_agent_labels": sum(1 for r in records if not r.agents_labelled),
+            "plans_not_finite": not_finite,
         },
         "conventions": CONVENTIONS,
     }

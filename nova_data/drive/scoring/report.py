@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
+
+from nova_data.drive.scoring.json_out import write_scores
 
 __all__ = [
     "compare_sr",
@@ -99,7 +100,7 @@ def write_report(rows: list[dict], out: Path, comparisons: list[dict] = ()) -> s
     paired = {c["method"]: {k: v for k, v in c.items() if k != "method"} for c in comparisons}
     rows = [{**r, "paired_SR": paired[r["method"]]} if r["method"] in paired else r for r in rows]
     (out / "table1.md").write_text(md)
-    (out / "table1.json").write_text(json.dumps(rows, indent=1))
+    write_scores(out / "table1.json", rows)
     return md
 
 
@@ -168,7 +169,7 @@ def write_table2(rows: list[dict], out: Path) -> str:
     rows = table2_rows(rows)
     md = table2_markdown(rows)
     (out / "table2.md").write_text(md)
-    (out / "table2.json").write_text(json.dumps(rows, indent=1))
+    write_scores(out / "table2.json", rows)
     return md
 
 

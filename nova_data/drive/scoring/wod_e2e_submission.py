@@ -98,8 +98,11 @@ def encode_submission(meta: SubmissionMeta, predictions: list[tuple[str, NDArray
     msg = Message()
     for name, xy in predictions:
         xy = np.asarray(xy, np.float64)
-        if xy.shape != (WAYPOINTS, 2) or not np.all(np.isfinite(xy)):
-            raise ShardError(f"frame {name}: a submission needs 20 finite (x, y) waypoints")
+        # Finite as stored: the protos hold float32, where 1e300 m is inf.
+        if xy.shape != (WAYPOINTS, 2) or not np.all(np.isfinite(xy.astype(np.float32))):
+            raise ShardError(
+                f"frame {name}: a submission needs 20 (x, y) waypoints finite in float32"
+            )
         traj = Message().bytes(1, xy[:, 0].astype("<f4").tobytes())
         traj.bytes(2, xy[:, 1].astype("<f4").tobytes())
         msg.message(1, Message().string(1, name).message(2, traj))
@@ -220,7 +223,7 @@ def write_submission(
         want = [(n, np.asarray(xy, np.float64).astype("<f4").astype(np.float64)) for n, xy in part]
         same = back["submission_type"] == E2ED_SUBMISSION and len(back["predictions"]) == len(want)
         same = same and all(
-            a == c and b is not None and np.array_equal(b, d)
+            a == c and b is not None and np.all(np.isfinite(b)) and np.array_equal(b, d)
             for (a, b), (c, d) in zip(back["predictions"], want)
         )
         same = same and back["meta"]["account_name"] == meta.account_name

@@ -31,6 +31,7 @@ from nova_data.plausibility import (
     MAX_SPEED_MPS,
     check_ego_track,
     check_pose_near_track,
+    check_sweep_sizes,
 )
 from nova_data.sources.nuscenes.can import load_can
 from nova_data.sources.nuscenes.map_cache import cached_vector_map
@@ -179,21 +180,39 @@ class NuScenesSource:
                 f"shape ({type(exc).__name__}: {exc})"
             ) from exc
 
-    def _load(self, name: str, with_map: bool, sweeps: int) -> Scene:
+    def _samples(self, name: str) -> list[dict]:
+        """The scene's samples in time order."""
         if name not in self._by_name:
             raise SourceError(f"{self.tables.folder}: no scene named {name!r}")
-        scene = self._by_name[name]
-        t = self.tables
-        log_rec = self.log_of(name)
-        samples, token = [], scene["first_sample_token"]
+        t, samples, token = self.tables, [], self._by_name[name]["first_sample_token"]
         while token:
             sample = t.get("sample", token, referrer=f"scene {name}")
             samples.append(sample)
             token = sample["next"]
+        return samples
+
+    def source_files(self, name: str) -> list[Path]:
+        """The files scene ``name``'s records are made from: its key frames' camera and
+        LIDAR_TOP files, its CAN bus files and its location's map expansion (the tables
+        are recognised by the index's fingerprints instead)."""
+        files = []
+        for sample in self._samples(name):
+            rows = self.tables.sample_data_of(sample["token"], channels=(LIDAR, self.camera))
+            files += [self._file(self._key(rows, ch, sample)) for ch in (self.camera, LIDAR)]
+        scene_name = plain_name(name, what="scene name", error=SourceError)
+        files += sorted((self.dataroot / "can_bus").glob(f"{scene_name}_*.json"))
+        location = plain_name(self.log_of(name)["location"], what="log location", error=SourceError)
+        expansion = self.dataroot / "maps" / "expansion" / f"{location}.json"
+        return files + ([expansion] if expansion.is_file() else [])
+
+    def _load(self, name: str, with_map: bool, sweeps: int) -> Scene:
+        t = self.tables
+        log_rec = self.log_of(name)
+        samples = self._samples(name)
         can = load_can(
             self.dataroot / "can_bus", plain_name(name, what="scene name", error=SourceError)
         )
-        track_rows, frames = [], []
+        track_rows, frames, key_counts = [], [], []
         for index, sample in enumerate(samples):
             rows = t.sample_data_of(sample["token"], channels=(LIDAR, self.camera))
             for r in rows:
@@ -201,7 +220,10 @@ class NuScenesSource:
                     track_rows.append(r)
             cam = self._key(rows, self.camera, sample)
             lidar = self._key(rows, LIDAR, sample)
-            frames.append(self._frame(index, sample, cam, lidar, can, sweeps))
+            frame, key_points = self._frame(index, sample, cam, lidar, can, sweeps)
+            frames.append(frame)
+            key_counts.append(key_points)
+        check_sweep_sizes(key_counts, [str(f.lidar.source_path) for f in frames])
         track_rows.sort(key=lambda r: r["timestamp"])
         poses = [
             t.get("ego_pose", r["ego_pose_token"], referrer=f"sample_data {r['token']}")
@@ -295,7 +317,8 @@ class NuScenesSource:
 
     def _frame(
         self, index: int, sample: dict, cam_sd: dict, lidar_sd: dict, can, sweeps: int = 0
-    ) -> Frame:
+    ) -> tuple[Frame, int]:
+        """The key frame of ``sample`` and how many points its own LiDAR sweep holds."""
         t = self.tables
         cam_cal = t.get(
             "calibrated_sensor",
@@ -320,6 +343,7 @@ class NuScenesSource:
         )
         lidar_path = self._file(lidar_sd)
         points = read_pcd_bin(lidar_path)
+        key_points = len(points)
         if sweeps:
             lidar_ego = self._ego(lidar_sd).world_from_ego
             world_from_key = lidar_ego @ _pose(lid_cal, f"calibrated_sensor {lid_cal['token']}")
@@ -334,7 +358,7 @@ class NuScenesSource:
         )
         agents = tuple(self._agent(a) for a in t.annotations_of(sample["token"]))
         can_state = can.at(int(sample["timestamp"])) if can is not None else None
-        return Frame(
+        frame = Frame(
             index,
             int(sample["timestamp"]),
             sample["token"],
@@ -344,6 +368,7 @@ class NuScenesSource:
             agents,
             can_state,
         )
+        return frame, key_points
 
     def _agent(self, ann: dict) -> AgentBox:
         t = self.tables

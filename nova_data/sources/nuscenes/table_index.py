@@ -392,6 +392,23 @@ class _NpyFile:
         self._fh.close()
 
 
+def _check_meta(meta: dict[str, Any]) -> None:
+    """CorruptCacheError unless index.json lists its files (plain names, each with its
+    checksum) and summarises every indexed table: what opening the index relies on."""
+    files, summary = meta.get("files"), meta.get("summary")
+    if not isinstance(files, dict) or not files:
+        raise CorruptCacheError("index.json lists no files")
+    for name, want in files.items():
+        plain = isinstance(name, str) and "/" not in name and name not in (".", "..")
+        if not plain or not name.endswith(".npy") or not isinstance(want, dict):
+            raise CorruptCacheError(f"index.json lists {name!r}, not an index file")
+    if not isinstance(summary, dict) or not all(isinstance(summary.get(t), dict) for t in INDEXED):
+        raise CorruptCacheError("index.json does not summarise every table")
+    codec = meta.get("codec")
+    if not isinstance(codec, dict) or not {"kind", "width"} <= set(codec):
+        raise CorruptCacheError("index.json names no token codec")
+
+
 class TableIndex:
     """The opened index of one version folder (see the module doc for the files)."""
 
@@ -442,12 +459,17 @@ class TableIndex:
     def _load(
         cls, path: Path, prints: dict[str, Any], verified: dict[str, list[int]] | None = None
     ) -> TableIndex:
+        """The index in ``path`` (CorruptCacheError for anything but a whole, current one:
+        the caller rebuilds it)."""
         try:
             meta = json.loads((path / "index.json").read_text())
         except (OSError, ValueError) as exc:
             raise CorruptCacheError(f"index.json unreadable ({exc})") from None
+        if not isinstance(meta, dict):
+            raise CorruptCacheError("index.json is not an object")
         if meta.get("format") != INDEX_FORMAT or meta.get("tables") != prints:
             raise CorruptCacheError("index.json does not describe these tables")
+        _check_meta(meta)
         arrays: dict[str, np.ndarray | _NpyFile] = {}
         stamps: dict[str, list[int]] = {}
         for name, want in meta["files"].items():

@@ -10,6 +10,7 @@ defensively (real files mix float32 and float64); unknown columns are ignored.
 
 from __future__ import annotations
 
+import logging
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,8 @@ __all__ = [
     "discover",
     "read_columns",
 ]
+
+log = logging.getLogger(__name__)
 
 
 class ComponentTables(Protocol):
@@ -77,7 +80,13 @@ class ParquetComponents:
         return pq.read_table(self.seg.components[component], columns=columns)
 
 
-V1_NAME = re.compile(r"segment-(?P<name>.+?)(_with_camera_labels)?\.tfrecord")
+# A v1 segment file: segment-<name>[_with_camera_labels].tfrecord, also behind a download's
+# prefix (individual_files_validation_segment-<name>...), or a bare <name>.tfrecord whose
+# name is a context name (<log id>_<start>_<end>, five numbers).
+V1_NAME = re.compile(
+    r"(?:^|.*_)segment-(?P<name>.+?)(?:_with_camera_labels)?\.tfrecord"
+    r"|(?P<bare>\d+_\d+_\d+_\d+_\d+)(?:_with_camera_labels)?\.tfrecord"
+)
 V1_SPLITS = ("training", "validation", "testing")
 
 
@@ -113,23 +122,42 @@ class Segment:
         self._v1_index = None
 
 
+def _v1_split(path: Path) -> str:
+    """A v1 file's split: the nearest folder named training / validation / testing
+    (``_NNNN`` suffix allowed), else one the file name's download prefix names."""
+    for part in reversed(path.parts[:-1]):
+        if part.split("_")[0] in V1_SPLITS:
+            return part.split("_")[0]
+    return next((s for s in V1_SPLITS if f"{s}_segment-" in path.name), "")
+
+
 def discover(root: Path) -> dict[str, Segment]:
-    """Segments under ``root`` by context name, with their component files and TFRecord."""
+    """Segments under ``root`` by context name, with their component files and TFRecord.
+    A segment found twice (a component in two folders, two TFRecords of one segment) is a
+    SourceError naming both files: which one is the segment cannot be told."""
     root = Path(root)
     segments: dict[str, Segment] = {}
     for path in sorted(root.glob("*/*/*.parquet")):
         split, component = path.parent.parent.name, path.parent.name
         seg = segments.setdefault(path.stem, Segment(path.stem, split))
+        if component in seg.components:
+            raise SourceError(
+                f"segment {path.stem}: found twice: {seg.components[component]} and {path}"
+            )
         seg.components[component] = path
     v2 = set(segments)
     for path in sorted(root.rglob("*.tfrecord*")):
         matched = [segments[name] for name in v2 if name in path.name]
-        for seg in matched:
-            seg.tfrecord = path
         m = V1_NAME.fullmatch(path.name)
-        if not matched and m:
-            split = next((p for p in reversed(path.parts) if p.split("_")[0] in V1_SPLITS), "")
-            segments[m["name"]] = Segment(m["name"], split.split("_")[0], tfrecord=path, v1=True)
+        name = None if m is None else m["name"] or m["bare"]
+        for seg in matched or ([segments[name]] if name in segments else []):
+            if seg.tfrecord is not None:
+                raise SourceError(f"segment {seg.name}: found twice: {seg.tfrecord} and {path}")
+            seg.tfrecord = path
+        if not matched and name is not None and name not in segments:
+            segments[name] = Segment(name, _v1_split(path), tfrecord=path, v1=True)
+        elif not matched and name is None:
+            log.warning("%s: not named as a Waymo segment (segment-<name>.tfrecord); skipped", path)
     return segments
 
 

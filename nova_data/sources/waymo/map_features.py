@@ -31,8 +31,20 @@ LANE_WIDTH_M = 3.5
 YELLOW = {4, 5, 6, 7, 8}
 
 
+# What the fields used are (waymo_open_dataset's map.proto, dataset.proto), checked by
+# fields_by_number: a file of another kind is refused before it is read as a map.
+MAP_POINT = {1: "double", 2: "double", 3: "double"}
+FRAME_MAP = {10: "message", 11: "message"}
+MAP_FEATURE = {3: "message", 4: "message", 5: "message", 7: "message"}
+MAP_FEATURE.update({8: "message", 9: "message", 10: "message"})
+LANE = {8: "message"}
+ROAD_LINE = {1: "int", 2: "message"}
+STOP_SIGN = {2: "message"}
+POLYGON = {1: "message"}
+
+
 def _point(data, where: str) -> tuple[float, float]:
-    f = _fields(data, where)
+    f = _fields(data, where, MAP_POINT)
     return double_field(f, 1), double_field(f, 2)
 
 
@@ -44,9 +56,9 @@ def read_map(path: Path, segment: str) -> VectorMap | None:
     """The segment's vector map, or None when no frame carries map features."""
     offset, features = None, None
     for k, record in enumerate(read_records(path)):
-        f = _fields(record, f"{path}#{k}")
+        f = _fields(record, f"{path}#{k}", FRAME_MAP)
         if 11 in f and offset is None:
-            o = _fields(f[11][0], f"{path}#{k} map_pose_offset")
+            o = _fields(f[11][0], f"{path}#{k} map_pose_offset", MAP_POINT)
             offset = np.array([double_field(o, i) for i in (1, 2, 3)])
         if 10 in f:
             features = f[10]
@@ -58,14 +70,14 @@ def read_map(path: Path, segment: str) -> VectorMap | None:
     lanes, dividers, edges, crossings, driveways, bumps, stops = [], [], [], [], [], [], []
     for i, feat in enumerate(features):
         where = f"{path} map feature {i}"
-        f = _fields(feat, where)
+        f = _fields(feat, where, MAP_FEATURE)
         if 3 in f:
-            lane = _fields(f[3][0], where)
+            lane = _fields(f[3][0], where, LANE)
             pts = _polyline(lane.get(8, []), offset, where)
             if len(pts) >= 2:
                 lanes.append(shapely.LineString(pts))
         elif 4 in f or 5 in f:
-            body = _fields((f.get(4) or f.get(5))[0], where)
+            body = _fields((f.get(4) or f.get(5))[0], where, ROAD_LINE)
             kind = body[1][0] if 1 in body else 0
             pts = _polyline(body.get(2, []), offset, where)
             if len(pts) < 2:
@@ -75,13 +87,13 @@ def read_map(path: Path, segment: str) -> VectorMap | None:
             else:
                 edges.append(shapely.LineString(pts))
         elif 7 in f:
-            body = _fields(f[7][0], where)
+            body = _fields(f[7][0], where, STOP_SIGN)
             if 2 in body:
                 x, y = _point(body[2][0], where)
                 stops.append(shapely.Point(x - offset[0], y - offset[1]).buffer(1.0))
         elif 8 in f or 9 in f or 10 in f:
             number = 8 if 8 in f else 9 if 9 in f else 10
-            body = _fields(f[number][0], where)
+            body = _fields(f[number][0], where, POLYGON)
             pts = _polyline(body.get(1, []), offset, where)
             if len(pts) >= 3:
                 poly = shapely.make_valid(shapely.Polygon(pts))

@@ -113,6 +113,12 @@ class WaymoSource:
     def log_of(self, name: str) -> dict:
         return {"logfile": name, "split": self.segments[name].split}
 
+    def source_files(self, name: str) -> list[Path]:
+        """The segment's files: its v2 components and its TFRecord (map, or v1 frames)."""
+        seg = self.segments[name]
+        files = [seg.components[c] for c in sorted(seg.components)]
+        return files + ([seg.tfrecord] if seg.tfrecord is not None else [])
+
     def official_split(self, name: str) -> tuple[str, str] | None:
         """The segment's split folder (training, validation, testing) as its split."""
         return folder_split(self.segments[name].split)

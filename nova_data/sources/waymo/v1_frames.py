@@ -25,7 +25,7 @@ import pyarrow as pa
 from nova_data.errors import SourceError
 from nova_data.formats.protobuf_wire import double_field as _double
 from nova_data.formats.protobuf_wire import fields_by_number as _fields
-from nova_data.formats.protobuf_wire import packed_doubles, packed_varints
+from nova_data.formats.protobuf_wire import packed_doubles, packed_varints, string_field
 from nova_data.formats.tfrecord import iter_records
 from nova_data.sources.waymo.columns import (
     BOX,
@@ -41,6 +41,24 @@ from nova_data.sources.waymo.columns import (
 __all__ = ["V1Components", "V1Index", "camera_jpeg", "read_v1_index", "top_scan"]
 
 
+# What each message's fields used here are (waymo_open_dataset's dataset.proto, label.proto;
+# the field numbers are listed in nova_data/town/export/waymo_v1.py): fields_by_number
+# checks their wire types, so a file of another kind is refused before it is read as these.
+FRAME = {1: "message", 2: "int", 3: "message", 4: "message", 5: "message", 6: "message"}
+CONTEXT = {1: "string", 2: "message", 3: "message"}
+TRANSFORM = {1: "doubles"}
+CAMERA_IMAGE = {1: "int", 2: "bytes", 3: "message", 5: "double"}
+LASER = {1: "int", 2: "message", 3: "message"}
+RANGE_IMAGE = {2: "bytes", 4: "bytes"}
+MATRIX_FLOAT = {1: "bytes", 2: "message"}
+MATRIX_SHAPE = {1: "ints"}
+CAMERA_CALIBRATION = {1: "int", 2: "doubles", 3: "message", 4: "int", 5: "int"}
+LASER_CALIBRATION = {1: "int", 2: "doubles", 3: "double", 4: "double", 5: "message"}
+LABEL = {1: "message", 2: "message", 3: "int", 4: "string"}
+LABEL_BOX = dict.fromkeys(range(1, 8), "double")
+LABEL_METADATA = {1: "double", 2: "double"}
+
+
 def _doubles(values: list) -> list[float]:
     return [d for v in values for d in packed_doubles(v)]
 
@@ -54,7 +72,7 @@ def _ints(values: list, where: str) -> list[int]:
 
 
 def _transform(data, where: str) -> list[float]:
-    m = _doubles(_fields(data, where).get(1, []))
+    m = _doubles(_fields(data, where, TRANSFORM).get(1, []))
     if len(m) != 16:
         raise SourceError(f"{where}: Transform has {len(m)} values, not 16")
     return m
@@ -66,11 +84,11 @@ def _matrix(data, where: str) -> tuple[np.ndarray, list[int]]:
         raw = zlib.decompress(bytes(data))
     except zlib.error as exc:
         raise SourceError(f"{where}: range image is not zlib data ({exc})") from exc
-    f = _fields(raw, where)
+    f = _fields(raw, where, MATRIX_FLOAT)
     values = np.concatenate(
         [np.frombuffer(bytes(v), "<f4") for v in f.get(1, [])] or [np.zeros(0, "<f4")]
     )
-    shape = _ints(_fields(f[2][0], where).get(1, []), where) if 2 in f else []
+    shape = _ints(_fields(f[2][0], where, MATRIX_SHAPE).get(1, []), where) if 2 in f else []
     return values, shape
 
 
@@ -115,9 +133,9 @@ def read_v1_index(path: Path, segment: str) -> V1Index:
     calibration: dict | None = None
     for k, (offset, record) in enumerate(iter_records(path)):
         where = f"{path} segment {segment} frame {k}"
-        f = _fields(record, where)
-        ctx = _fields(f[1][0], where) if 1 in f else {}
-        name = bytes(ctx[1][0]).decode() if 1 in ctx else ""
+        f = _fields(record, where, FRAME)
+        ctx = _fields(f[1][0], where, CONTEXT) if 1 in f else {}
+        name = string_field(ctx, 1, f"{where} context")
         if name != segment:
             raise SourceError(f"{where}: context name {name!r}, expected {segment!r}")
         if 2 not in f or 3 not in f:
@@ -128,7 +146,7 @@ def read_v1_index(path: Path, segment: str) -> V1Index:
         if calibration is None:
             calibration = _calibrations(ctx, where)
         for img in f.get(4, []):
-            g = _fields(img, f"{where} image")
+            g = _fields(img, f"{where} image", CAMERA_IMAGE)
             images.append((t, g.get(1, [0])[0], _transform(g[3][0], where), _double(g, 5)))
         top = _top_laser(f, where)
         if top is not None:
@@ -145,16 +163,16 @@ def read_v1_index(path: Path, segment: str) -> V1Index:
 def _top_laser(f: dict, where: str) -> dict | None:
     """The fields of the TOP laser's first return (empty without one), or None: no TOP."""
     for laser in f.get(5, []):
-        g = _fields(laser, f"{where} laser")
+        g = _fields(laser, f"{where} laser", LASER)
         if g.get(1, [0])[0] == TOP:
-            return _fields(g[2][0], f"{where} TOP ri_return1") if 2 in g else {}
+            return _fields(g[2][0], f"{where} TOP ri_return1", RANGE_IMAGE) if 2 in g else {}
     return None
 
 
 def camera_jpeg(record: bytes, where: str, camera: int = FRONT) -> bytes:
     """The JPEG of camera ``camera`` (CameraName, default FRONT) in one Frame record."""
-    for img in _fields(record, where).get(4, []):
-        g = _fields(img, f"{where} image")
+    for img in _fields(record, where, FRAME).get(4, []):
+        g = _fields(img, f"{where} image", CAMERA_IMAGE)
         if g.get(1, [0])[0] == camera:
             return bytes(g[2][0])
     raise SourceError(f"{where}: no image of camera {CAMERA_NAMES.get(camera, camera)}")
@@ -164,7 +182,7 @@ def top_scan(
     record: bytes, where: str
 ) -> tuple[np.ndarray | None, list[int] | None, np.ndarray | None]:
     """The TOP first return of one Frame record: (range-image values, shape, pixel poses)."""
-    r1 = _top_laser(_fields(record, where), where)
+    r1 = _top_laser(_fields(record, where, FRAME), where)
     if r1 is None:
         raise SourceError(f"{where}: no TOP laser")
     values, shape = _matrix(r1[2][0], f"{where} TOP") if 2 in r1 else (None, None)
@@ -173,8 +191,8 @@ def top_scan(
 
 
 def _calibrations(ctx: dict, where: str) -> dict:
-    cams = [_fields(c, f"{where} camera calibration") for c in ctx.get(2, [])]
-    lasers = [_fields(c, f"{where} laser calibration") for c in ctx.get(3, [])]
+    cams = [_fields(c, f"{where} camera calibration", CAMERA_CALIBRATION) for c in ctx.get(2, [])]
+    lasers = [_fields(c, f"{where} laser calibration", LASER_CALIBRATION) for c in ctx.get(3, [])]
     out: dict = {"camera": {}, "laser": {}}
     for c in cams:
         intrinsic = _doubles(c.get(2, []))
@@ -197,11 +215,11 @@ def _calibrations(ctx: dict, where: str) -> dict:
 
 
 def _label(data, where: str) -> dict:
-    f = _fields(data, where)
-    box = _fields(f[1][0], where) if 1 in f else {}
-    meta = _fields(f[2][0], where) if 2 in f else {}
+    f = _fields(data, where, LABEL)
+    box = _fields(f[1][0], where, LABEL_BOX) if 1 in f else {}
+    meta = _fields(f[2][0], where, LABEL_METADATA) if 2 in f else {}
     return {
-        "id": bytes(f[4][0]).decode() if 4 in f else "",
+        "id": string_field(f, 4, where),
         "center": [_double(box, i) for i in (1, 2, 3)],
         "size": [_double(box, 5), _double(box, 4), _double(box, 6)],  # v2: x=length, y=width
         "heading": _double(box, 7),

@@ -27,6 +27,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import google_crc32c
 import numpy as np
 from numpy.typing import NDArray
 
@@ -39,7 +40,7 @@ __all__ = ["FrameIndex", "discover_shards", "index_shards", "split_folder"]
 
 log = logging.getLogger(__name__)
 _PREFIX_BYTES = 4096
-_INDEX_VERSION = 1
+_INDEX_VERSION = 2  # 2: the arrays carry their CRC-32C
 # Shard names of the release (training_<stamps>.tfrecord-NNNNN-of-NNNNN, val_..., test_...)
 # and the folder names a user may sort them into.
 _SPLIT_PREFIX = (
@@ -106,6 +107,8 @@ def _scan(path: Path) -> list[tuple[int, str, int]]:
     """(byte offset, sequence id, frame index) of every record of one shard."""
     found = []
     size = path.stat().st_size
+    if size == 0:  # read as empty, its frames would vanish from their sequences unnoticed
+        raise SourceError(f"{path}: 0 bytes: an empty shard (a download cut short?)")
     with open(path, "rb") as fh:
         offset = 0
         while offset < size:
@@ -145,12 +148,28 @@ def _build(shards: list[Path]) -> dict[str, np.ndarray]:
     return {k: v[order] for k, v in arrays.items()}
 
 
+_ARRAYS = ("shard", "offset", "sequence", "frame")
+
+
+def _checksum(arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """(1,) uint32 CRC-32C over the arrays' bytes, in order: an index edited (rows removed,
+    a value changed) no longer matches it."""
+    crc = 0
+    for k in _ARRAYS:
+        crc = google_crc32c.extend(crc, np.ascontiguousarray(arrays[k]).tobytes())
+    return np.array([crc], np.uint32)
+
+
 def _load(path: Path, n_shards: int) -> dict[str, np.ndarray] | None:
     try:
         with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in ("shard", "offset", "sequence", "frame")}
+            arrays = {k: z[k] for k in _ARRAYS}
+            stored = z["crc32c"]
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
         log.warning("%s: unreadable WOD-E2E index (%s); rebuilding it", path, exc)
+        return None
+    if not np.array_equal(stored, _checksum(arrays)):
+        log.warning("%s: WOD-E2E index does not match its checksum; rebuilding it", path)
         return None
     n = {len(v) for v in arrays.values()}
     bad = len(n) != 1 or (len(arrays["shard"]) and arrays["shard"].max() >= n_shards)
@@ -181,7 +200,7 @@ def index_shards(root: Path, cache_dir: Path | None = None) -> FrameIndex:
             folder.mkdir(parents=True, exist_ok=True)
             tmp = folder / f".{path.stem}.{uuid.uuid4().hex}.npz"
             with open(tmp, "wb") as fh:
-                np.savez(fh, **arrays)
+                np.savez(fh, **arrays, crc32c=_checksum(arrays))
                 fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, path)

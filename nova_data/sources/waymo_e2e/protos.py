@@ -124,7 +124,10 @@ def split_frame_name(name: str, where: str) -> tuple[str, int]:
     m = _NAME_RE.match(name)
     if m is None:
         raise SourceError(f"{where}: frame name {name!r} is not '<sequence id>-<frame index>'")
-    return m["seq"], int(m["index"])
+    index = int(m["index"])
+    if index >= 2**31:  # the index keeps int32 frame numbers; a 10 Hz sequence has < 1,000
+        raise SourceError(f"{where}: frame name {name[:60]!r}: frame index {index} is too large")
+    return m["seq"], index
 
 
 def _floats(values: list, where: str) -> NDArray[np.float64]:

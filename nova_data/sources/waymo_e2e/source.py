@@ -101,6 +101,11 @@ class WaymoE2ESource:
             )
         return {"logfile": name, "split": folders.pop()}
 
+    def source_files(self, name: str) -> list[Path]:
+        """The shards that hold the sequence's frames."""
+        rows = self.index.rows_of(name)
+        return [self.index.shards[k] for k in sorted({int(s) for s in self.index.shard[rows]})]
+
     def official_split(self, name: str) -> tuple[str, str] | None:
         """The split folder of the sequence's shards (training, validation, testing)."""
         return folder_split(self.log_of(name)["split"])
@@ -222,6 +227,14 @@ def _plan_labels(f: E2EFrame) -> PlanLabels:
     if f.future is not None and len(f.future.x):
         xy = f.future.xy[:RATED_STEPS]
         future = np.concatenate([xy, np.repeat(xy[-1:], RATED_STEPS - len(xy), axis=0)])
+    for k, p in enumerate(f.preferences):
+        # -1 is the release's placeholder; any other score outside 0-10 is corrupt, and
+        # dropping it would lose a rated trajectory (the expert's among them) unnoticed.
+        if p.score is not None and p.score != -1 and not 0 <= p.score <= 10:
+            raise SourceError(
+                f"frame {f.name}: preference {k} has score {p.score:g}, neither a rating "
+                "(0-10) nor the placeholder -1"
+            )
     valid = [p for p in f.preferences if p.score is not None and 0 <= p.score <= 10 and len(p.x)]
     rated = {}
     if valid:
