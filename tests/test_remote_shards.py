@@ -4,6 +4,7 @@ standalone server): build into it, read from it (cached or by range), train from
 from __future__ import annotations
 
 import json
+import time
 import os
 
 import numpy as np
@@ -112,6 +113,29 @@ def test_a_replaced_remote_shard_is_refused_by_its_sha256(s3, buckets, tmp_path)
     with pytest.raises(ShardError, match="do not match the manifest's sha256"):
         ds[0]
     assert not [p for p in (tmp_path / "c").iterdir()]  # nothing unverified kept
+
+
+def test_an_object_replaced_after_opening_is_refused_by_range_reads(s3, buckets, tmp_path):
+    """Read by range requests (no cache), a shard replaced after the dataset opened it by
+    another valid shard of the same size (its pages pass their own CRCs) is refused, not
+    read as this shard's records."""
+    import pyarrow.fs as pafs
+
+    uri, local = buckets
+    copy_uri = uri.replace("/ds?", "/swapped?")
+    fs, base = pafs.FileSystem.from_uri(copy_uri)
+    pafs.copy_files(str(local), base, destination_filesystem=fs)
+    ds = ShardDataset(copy_uri, transform=None, columns=["record_id"])
+    first = ds[0]["record_id"]  # opens shard 0
+    shard = json.loads((local / "manifest.json").read_text())["shards"][0]
+    data = (local / shard["path"]).read_bytes()
+    time.sleep(1.1)  # a later modification time, as an upload's
+    with fs.open_output_stream(f"{base}/{shard['path']}") as fh:
+        fh.write(data)  # the same bytes, another object
+    ds.shards._cache.clear()  # no row group held: the next read goes to the object
+    with pytest.raises(ShardError, match="replaced since the dataset opened it"):
+        ds[0]
+    assert first
 
 
 def test_workers_share_one_cache_and_see_every_record_once(buckets, tmp_path):

@@ -169,6 +169,7 @@ def export(cfg: ExportConfig) -> ExportResult:
     manifest = read_manifest(cfg.shards)
     out = Path(cfg.out)
     settings = _settings(cfg, manifest)
+    _apart(Path(cfg.shards), out)
     state = out / _STATE / "settings.json"
     if state.is_file():
         try:
@@ -182,7 +183,6 @@ def export(cfg: ExportConfig) -> ExportResult:
             )
     elif out.exists() and any(out.iterdir()):
         raise ConfigError(f"{out}: exists and is not an export folder; choose another --out")
-    _apart(Path(cfg.shards), out)
     with build_lock(out, state=_STATE, command="nova-data export"):
         for stale in out.rglob(".*.tmp-*"):  # left by a killed run: never part of an export
             stale.unlink()

@@ -87,7 +87,7 @@ class ShardMixture(_ElasticStream):
             raise ConfigError(
                 f"mixture: weights {list(weights)} must be finite numbers >= 0, not all 0"
             )
-        if not np.isfinite(w.sum()):  # weights near the float limit: their sum overflows
+        if w.max() > 1e300:  # weights near the float limit: their sum would overflow
             w = w / w.max()
         _check_same_kind(sources)
         self._start(seed, rank, world_size, batch_size)

@@ -99,7 +99,8 @@ def encode_submission(meta: SubmissionMeta, predictions: list[tuple[str, NDArray
     for name, xy in predictions:
         xy = np.asarray(xy, np.float64)
         # Finite as stored: the protos hold float32, where 1e300 m is inf.
-        if xy.shape != (WAYPOINTS, 2) or not np.all(np.isfinite(xy.astype(np.float32))):
+        finite32 = np.all(np.isfinite(xy)) and np.all(np.abs(xy) <= np.finfo(np.float32).max)
+        if xy.shape != (WAYPOINTS, 2) or not finite32:
             raise ShardError(
                 f"frame {name}: a submission needs 20 (x, y) waypoints finite in float32"
             )
