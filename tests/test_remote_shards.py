@@ -4,8 +4,8 @@ standalone server): build into it, read from it (cached or by range), train from
 from __future__ import annotations
 
 import json
-import time
 import os
+import time
 
 import numpy as np
 import pytest
