@@ -13,6 +13,7 @@ from nova_data_cli.params import NonEmptyPath
 
 from nova_data.config.check import check_setting
 from nova_data.drive.scoring.submission_config import SubmissionInputs
+from nova_data.errors import ConfigError
 from nova_data.export.config import SUBMISSION, ExportConfig, ExportRequest
 
 
@@ -84,8 +85,8 @@ def _submission(shards, out, splits, template, inputs: SubmissionInputs) -> None
         raise click.UsageError("--to wod-e2e-submission needs --submission-meta FILE (TOML)")
     try:
         raw = tomllib.loads(meta_path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise click.ClickException(f"{meta_path}: not readable TOML ({exc})") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{meta_path}: not readable TOML ({exc})") from None
     meta = sub.SubmissionMeta.from_mapping(raw, str(meta_path))
     ds = ShardDataset(shards, transform=None, columns=list(sub.SUBMISSION_COLUMNS))
     rows = [ds[i] for i in range(len(ds))]

@@ -50,8 +50,16 @@ def read_split_file(path: Path | None) -> dict[str, str]:
     """Log or scene name -> split, from JSON {"train": [...], "val": [...], "test": [...]}."""
     if path is None:
         return {}
-    data = json.loads(Path(path).read_text())
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{path}: not a readable JSON split file ({exc})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a split file is an object of split -> names")
     unknown = set(data) - set(SPLITS)
     if unknown:
         raise ConfigError(f"{path}: unknown split(s) {sorted(unknown)}; use {SPLITS}")
+    for split, names in data.items():
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise ConfigError(f"{path}: {split} is not a list of log or scene names")
     return {name: split for split, names in data.items() for name in names}
