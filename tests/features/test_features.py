@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
 
 import numpy as np
 import pytest
@@ -20,7 +18,7 @@ from nova_data.log_objects import VectorMap
 from nova_data.records import RecordConfig, scene_records
 from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.town.export.can_bus import STEERING_RATIO
-from tests.paths import DEVKIT_SCRIPTS
+from tests.devkit_run import run_devkit_script
 
 AREA_LAYERS = ("drivable_area", "lane", "ped_crossing", "walkway", "stop_line", "carpark_area")
 
@@ -41,7 +39,7 @@ def _iou(a, b) -> float:
 
 
 def test_every_key_frame_yields_a_valid_record(scene, records):
-    contract = load_contract()
+    contract = load_contract(RecordConfig().contract_version)
     assert len(records) == len(scene.frames)
     for r in records:
         assert validate_record(r, contract, RecordConfig().dims) == []
@@ -83,18 +81,8 @@ def test_map_tile_orientation_row0_ahead_col0_left():
 
 @pytest.fixture(scope="module")
 def devkit_features(nuscenes_root, tmp_path_factory):
-    python = os.environ.get("NOVA_DEVKIT_PYTHON")
-    if not python:
-        pytest.skip("NOVA_DEVKIT_PYTHON is not set (make test sets it up)")
     out = tmp_path_factory.mktemp("devkit")
-    script = DEVKIT_SCRIPTS / "devkit_features.py"
-    done = subprocess.run(
-        [python, str(script), str(nuscenes_root), "v1.0-mini", "boston-seaport", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
+    run_devkit_script("devkit_features.py", nuscenes_root, "v1.0-mini", "boston-seaport", out)
     return [np.load(p) for p in sorted(out.glob("sample_*.npz"))]
 
 

@@ -1,39 +1,24 @@
 """Conformance: the official nuscenes-devkit loads the synthetic export.
 
-The devkit pins numpy < 2, so it lives in its own virtual environment (``make test``
-builds ``.venv-devkit`` and points NOVA_DEVKIT_PYTHON at its interpreter). Without that
-variable the test is skipped with a reason; with it set to a missing interpreter it fails.
+The devkit runs in its own venv (tests/devkit_run.py): without it the tests skip with a
+reason.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 from pathlib import Path
 
 import pytest
 
-from tests.paths import DEVKIT_SCRIPTS
+from tests.devkit_run import run_devkit_script
 
 pytestmark = pytest.mark.slow  # the official devkit in its own venv: `make test-fast` skips it
 
-SCRIPT = DEVKIT_SCRIPTS / "check_nuscenes.py"
-
 
 def _devkit_check(root: Path) -> dict:
-    python = os.environ.get("NOVA_DEVKIT_PYTHON")
-    if not python:
-        pytest.skip("NOVA_DEVKIT_PYTHON is not set (make test sets it up)")
-    assert Path(python).exists(), f"NOVA_DEVKIT_PYTHON={python} does not exist"
-    out = subprocess.run(
-        [python, str(SCRIPT), str(root), "v1.0-mini", "boston-seaport"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert out.returncode == 0, out.stderr[-3000:]
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    out = run_devkit_script("check_nuscenes.py", root, "v1.0-mini", "boston-seaport")
+    return json.loads(out.strip().splitlines()[-1])
 
 
 @pytest.fixture(scope="module")
