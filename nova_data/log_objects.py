@@ -20,6 +20,7 @@ from shapely.geometry.base import BaseGeometry
 from nova_data.contract import LIGHT_STATES
 from nova_data.errors import NovaDataError, SourceError
 from nova_data.geometry import SE3
+from nova_data.map_elements import MapElements
 from nova_data.plausibility import (
     MAX_PLAN_OFFSET_M,
     MAX_SPEED_MPS,
@@ -406,11 +407,19 @@ class VectorMap:
         layers: layer name -> tuple of shapely geometries (polygons or lines), a read-only
             mapping.
         repairs: what the source repaired (invalid polygons), one message each.
+        elements: the map's elements as polylines with ids and a lane graph (the
+            vector-map columns are cut from them), or None when the source gives none.
     """
 
-    def __init__(self, location: str, layers: Mapping[str, tuple[BaseGeometry, ...]]) -> None:
+    def __init__(
+        self,
+        location: str,
+        layers: Mapping[str, tuple[BaseGeometry, ...]],
+        elements: MapElements | None = None,
+    ) -> None:
         self.location = location
         self.repairs: tuple[str, ...] = ()
+        self.elements = elements
         store = {}
         for name, geometries in layers.items():
             geoms = tuple(geometries)
@@ -435,6 +444,7 @@ class VectorMap:
         bounds, the (n + 1,) offsets of each geometry's WKB in ``blob``, and ``blob``."""
         vmap = cls.__new__(cls)
         vmap.location, vmap.repairs = location, tuple(repairs)
+        vmap.elements = None
         for name, (bounds, offsets, blob) in layers.items():
             if len(offsets) != len(bounds) + 1 or (len(offsets) and offsets[-1] != len(blob)):
                 raise SourceError(f"VectorMap({location}).{name}: WKB offsets do not fit")

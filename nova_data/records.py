@@ -19,7 +19,7 @@ import numpy as np
 
 from nova_data.config.check import check_config
 from nova_data.config.settings import setting
-from nova_data.contract import check_record, load_contract
+from nova_data.contract import MAP_VECTOR_CLASSES, check_record, load_contract
 from nova_data.contract.image_headers import jpeg_size
 from nova_data.errors import SourceError
 from nova_data.features.context import RationaleTokenizer, agents_in_ego, occupancy, rationale_text
@@ -39,6 +39,8 @@ from nova_data.features.goals import (
     render_goal,
 )
 from nova_data.features.map_raster import MapRasterConfig, SceneTiles
+from nova_data.features.map_vectors import LINKS as VECTOR_LINKS
+from nova_data.features.map_vectors import MapVectorConfig, empty_vectors, map_vectors
 from nova_data.features.motion import (
     MotionConfig,
     future_trajectory,
@@ -48,6 +50,7 @@ from nova_data.features.motion import (
 from nova_data.features.route_goal import RouteTurns, route_turns
 from nova_data.geometry import SE3, intrinsics_after_resize
 from nova_data.log_objects import Frame, PlanLabels, Scene
+from nova_data.map_elements import MapElements
 from nova_data.version import __version__
 
 __all__ = [
@@ -73,6 +76,14 @@ class RecordConfig:
     map: MapRasterConfig = setting(default_factory=MapRasterConfig, help="[map]", cli=None)
     goal: GoalConfig = setting(default_factory=GoalConfig, help="[goal]", cli=None)
     motion: MotionConfig = setting(default_factory=MotionConfig, help="[motion]", cli=None)
+    # Optional (contract v5): left out of the config and its hash unless enabled, so a
+    # build without vectors is the build it was before the family existed.
+    map_vectors: MapVectorConfig = setting(
+        default_factory=MapVectorConfig,
+        help="[map_vectors]",
+        cli=None,
+        hashed=lambda value: value.enabled,
+    )
     goal_k: int = setting(8, "Goal token ids per record.", low=1, cli=None)
     rationale_k: int = setting(16, "Rationale token ids per record.", low=1, cli=None)
 
@@ -80,13 +91,24 @@ class RecordConfig:
         check_config(self, "record.")  # types, finite numbers, declared bounds and choices
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The settings as plain values (the optional families only when enabled)."""
+        out = asdict(self)
+        if not self.map_vectors.enabled:
+            del out["map_vectors"]
+        return out
+
+    @property
+    def contract_version(self) -> int:
+        """The record contract the records follow: the oldest that holds what this config
+        asks for (v5 for the vector-map columns, else v4)."""
+        return 5 if self.map_vectors.enabled else 4
 
     @classmethod
     def from_dict(cls, raw: dict[str, Any]) -> RecordConfig:
         """The inverse of :meth:`to_dict` (e.g. a manifest's ``config.record``)."""
         parts = {"depth": DepthConfig, "map": MapRasterConfig, "goal": GoalConfig}
         parts["motion"] = MotionConfig
+        parts["map_vectors"] = MapVectorConfig
 
         def tuples(value: Any) -> Any:
             return tuple(value) if isinstance(value, list) else value
@@ -125,6 +147,15 @@ class RecordConfig:
             "rationale_k": self.rationale_k,
             "future_steps": self.motion.future_steps,
             "past_steps": self.motion.past_steps,
+            **(self._vector_dims() if self.map_vectors.enabled else {}),
+        }
+
+    def _vector_dims(self) -> dict[str, int]:
+        return {
+            "map_vec_elements": self.map_vectors.elements,
+            "map_vec_points": self.map_vectors.points,
+            "map_vec_links": VECTOR_LINKS,
+            "map_vec_classes": len(MAP_VECTOR_CLASSES),
         }
 
 
@@ -194,6 +225,8 @@ def frame_features(
     s_ego_m: float,
     ahead_m: float,
     goal_tok: GoalTokenizer,
+    *,
+    elements: MapElements | None = None,
 ) -> dict[str, Any]:
     """The sensor, map, goal and context fields of one frame: the part of a record that
     build-shards and the closed-loop scorer compute the same way.
@@ -201,7 +234,9 @@ def frame_features(
     ``route``: the episode route (the path the goal waypoints lie on, and its turns);
     ``s_ego_m``: the ego's arc length along it; ``ahead_m``: how far along the route the
     driving command looks (:mod:`nova_data.features.route_goal`). The prompt is in
-    ``cfg.goal.mode`` and ``goal_tok`` is that mode's tokenizer.
+    ``cfg.goal.mode`` and ``goal_tok`` is that mode's tokenizer. ``elements``: the map's
+    vector elements, for the ``map_vec_*`` columns when ``cfg.map_vectors`` is enabled
+    (None: the scene has no map, every row empty).
     """
     pose = frame.ego_pose.world_from_ego
     x, y, yaw = float(pose.translation[0]), float(pose.translation[1]), pose.yaw_rad
@@ -236,7 +271,17 @@ def frame_features(
         "goal_token_ids": goal_tok.encode(prompt),
         "agents": agents,
         "occupancy_bits": occupancy(agents, points_ego, cfg.map),
+        **_vector_columns(elements, (x, y, yaw), cfg.map_vectors),
     }
+
+
+def _vector_columns(
+    elements: MapElements | None, pose: tuple[float, float, float], cfg: MapVectorConfig
+) -> dict[str, Any]:
+    """The ``map_vec_*`` columns (none when the config writes no vectors)."""
+    if not cfg.enabled:
+        return {}
+    return empty_vectors(cfg) if elements is None else map_vectors(elements, *pose, cfg)
 
 
 def _depth(frame: Frame, cfg: RecordConfig, K_depth: np.ndarray) -> tuple:
@@ -307,7 +352,8 @@ class _SceneSetup:
     """What every record of a scene shares: the expert's kinematics, the route the goal
     lies on (and its arc length ``s_path`` in m at times ``t_path`` in s on the
     kinematics' clock), the last pose (the episode goal: x, y in m, yaw in rad), the map
-    tiles (None without a map), the tokenizers and the expert's acceleration (m/s^2)."""
+    tiles and vector elements (None without a map, or without vectors asked for), the
+    tokenizers and the expert's acceleration (m/s^2)."""
 
     contract: Any
     kin: Any
@@ -316,6 +362,7 @@ class _SceneSetup:
     route: RouteTurns
     goal_pose: np.ndarray
     raster: SceneTiles | None
+    elements: MapElements | None
     episode: str
     goal_tok: GoalTokenizer
     why_tok: RationaleTokenizer
@@ -333,19 +380,33 @@ def _scene_setup(scene: Scene, cfg: RecordConfig, episode_id: str | None) -> _Sc
     if scene.vector_map is not None:
         pad = cfg.map.radius_m * 1.5 + 2.0
         raster = SceneTiles(scene.vector_map, kin.xy, cfg.map, pad)
+    elements = _scene_elements(scene) if cfg.map_vectors.enabled else None
     return _SceneSetup(
-        contract=load_contract(),
+        contract=load_contract(cfg.contract_version),
         kin=kin,
         t_path=t_rel[inside] if inside.sum() >= 2 else t_rel,
         s_path=path_arclength(path),
         route=scene_goal_route(path, cfg.goal),
         goal_pose=np.array([*last_pose.translation[:2], last_pose.yaw_rad]),
         raster=raster,
+        elements=elements,
         episode=episode_id or scene.scene_id,
         goal_tok=GoalTokenizer(cfg.goal_k, cfg.goal.mode),
         why_tok=RationaleTokenizer(cfg.rationale_k),
         accel=np.gradient(kin.speed, kin.t_s) if len(kin.t_s) > 2 else np.zeros(len(kin.t_s)),
     )
+
+
+def _scene_elements(scene: Scene) -> MapElements | None:
+    """The scene's map elements (None: no map); SourceError when its map has none."""
+    if scene.vector_map is None:
+        return None
+    if scene.vector_map.elements is None:
+        raise SourceError(
+            f"scene {scene.scene_id}: its map {scene.vector_map.location!r} holds no vector "
+            f"elements ({scene.dataset} gives none), so the map_vec_* columns cannot be made"
+        )
+    return scene.vector_map.elements
 
 
 def iter_scene_records(
@@ -382,7 +443,9 @@ def _frame_record(
     # past the log's).
     t_ahead = t_frame + cfg.goal.command_horizon_s
     ahead = float(np.interp(t_ahead, setup.t_path, setup.s_path)) - s_ego
-    f = frame_features(frame, cfg, setup.raster, setup.route, s_ego, ahead, setup.goal_tok)
+    f = frame_features(
+        frame, cfg, setup.raster, setup.route, s_ego, ahead, setup.goal_tok, elements=setup.elements
+    )
     steer, speed = kin.at(frame.timestamp_us)
     accel = float(np.interp(t_frame, kin.t_s, setup.accel))
     future, future_ok = future_trajectory(kin, frame.timestamp_us, cfg.motion)
@@ -445,6 +508,7 @@ def _sensor_columns(frame: Frame, f: dict, cfg: RecordConfig, has_map: bool) -> 
         "map_bits": f["map_bits"],
         "map_resolution_m": np.float32(cfg.map.resolution_m),
         "map_available": has_map,
+        **{name: value for name, value in f.items() if name.startswith("map_vec_")},
     }
 
 

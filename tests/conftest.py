@@ -23,7 +23,10 @@ def _private_cache(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def contract() -> Contract:
-    return load_contract()
+    """The contract a default build writes (v4: no optional column family)."""
+    from nova_data.records import RecordConfig
+
+    return load_contract(RecordConfig().contract_version)
 
 
 # ---- synthetic town fixtures (small: short scenes, reduced images) ------------------------
@@ -126,4 +129,35 @@ def town_shards(tmp_path_factory, small_record_config) -> Path:
         )
     )
     assert not result.errors and not result.failed
+    return out
+
+
+VECTOR_TOML = """
+[record]
+image_size = [64, 64]
+
+[depth]
+width = 320
+height = 180
+
+[map_vectors]
+range_x_m = 25.0
+points = 12
+max_lane_centerline = 40
+"""
+
+
+@pytest.fixture(scope="session")
+def vector_build(nuscenes_root, tmp_path_factory):
+    """The one-scene export built with --map-vectors and a [map_vectors] table (CLI)."""
+    from click.testing import CliRunner
+    from nova_data_cli.main import cli
+
+    tmp = tmp_path_factory.mktemp("vec")
+    (tmp / "record.toml").write_text(VECTOR_TOML)
+    out = tmp / "out"
+    args = ["build-shards", "--root", str(nuscenes_root), "--out", str(out)]
+    args += ["--config", str(tmp / "record.toml"), "--map-vectors", "--workers", "1"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
     return out

@@ -58,7 +58,9 @@ def test_parquet_round_trip_gives_back_the_record(
     table = pq.read_table(built_dataset / shard["path"])
     back = [
         r
-        for r in table_to_records(table, load_contract(), small_record_config.dims)
+        for r in table_to_records(
+            table, load_contract(small_record_config.contract_version), small_record_config.dims
+        )
         if r["scene_id"] == "scene-0103"
     ]
     assert len(back) == len(fresh)

@@ -9,6 +9,7 @@ import sys
 from click.testing import CliRunner
 from nova_data_cli.main import cli
 
+from nova_data.contract import load_contract
 from nova_data.version import __version__
 
 
@@ -22,10 +23,10 @@ def test_version_and_help():
     assert "--log-level" in result.output
 
 
-def test_schema_json_is_the_contract(contract):
+def test_schema_json_is_the_newest_contract():
     result = CliRunner().invoke(cli, ["schema", "--format", "json"])
     assert result.exit_code == 0
-    assert json.loads(result.output)["version"] == contract.version == 4
+    assert json.loads(result.output)["version"] == load_contract().version == 5
     older = CliRunner().invoke(cli, ["schema", "--format", "json", "--version", "1"])
     assert older.exit_code == 0 and json.loads(older.output)["version"] == 1
 

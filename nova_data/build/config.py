@@ -13,7 +13,7 @@ import hashlib
 import json
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -135,8 +135,14 @@ class BuildConfig:
     )
     record: RecordConfig = setting(
         default_factory=RecordConfig,
-        help="TOML with [record], [depth], [map], [goal], [motion] settings.",
+        help="TOML with [record], [depth], [map], [goal], [motion], [map_vectors] settings.",
         cli=CliForm(flag="--config", path="file", parse=record_config_from_toml),
+    )
+    map_vectors: bool = setting(
+        False,
+        "Also write the map as vectors around the ego (map_vec_* columns, contract v5; "
+        "window, points and counts from [map_vectors] of --config).",
+        hashed=False,  # the record config it turns on is
     )
     engine: EngineConfig = section(EngineConfig, hashed=False)
     # The cache folder of source indexes (None: nova_data.storage.cache_dir.cache_root()).
@@ -177,6 +183,9 @@ class BuildConfig:
                 "synth export with --source nuscenes --root DIR)"
             )
         object.__setattr__(self, "source_options", _options(spec, self.source_options))
+        if self.map_vectors and not self.record.map_vectors.enabled:
+            vectors = replace(self.record.map_vectors, enabled=True)
+            object.__setattr__(self, "record", replace(self.record, map_vectors=vectors))
         if self.camera is None:
             object.__setattr__(self, "camera", spec.default_camera)
 

@@ -11,7 +11,6 @@ from typing import Any
 from nova_data.build.config import BuildConfig
 from nova_data.build.results import SceneResult
 from nova_data.build.splits import SPLITS
-from nova_data.contract import load_contract
 from nova_data.contract.manifest import MANIFEST_FORMAT, Manifest
 from nova_data.sources.protocol import Source
 from nova_data.storage.store import Store
@@ -34,7 +33,7 @@ def build_manifest(
     ok = [r for r in results if r.ok]
     raw = {
         "format": MANIFEST_FORMAT,
-        "schema_version": load_contract().version,
+        "schema_version": cfg.record.contract_version,
         "code_version": __version__,
         "config": cfg.content(),
         "config_hash": cfg.config_hash,

@@ -112,7 +112,10 @@ def _build(
     shards = _reuse(store, digest)
     if shards is None:
         settings = PackSettings(
-            load_contract(), cfg.record.dims, shard_metadata(cfg), cfg.row_group_size
+            load_contract(cfg.record.contract_version),
+            cfg.record.dims,
+            shard_metadata(cfg),
+            cfg.row_group_size,
         )
         shards = pack(
             store, ok, settings, sinks_for(cfg.format), max_shard_bytes=int(cfg.max_shard_mb * 1e6)

@@ -61,7 +61,7 @@ def setup(cfg: BuildConfig, request: SourceRequest, source: Source | None = None
         source=source,
         names=source.scene_names(cfg.scenes),
         assigned=read_split_file(cfg.split_file),
-        contract=load_contract(),
+        contract=load_contract(cfg.record.contract_version),
         root=request.root,
     )
 

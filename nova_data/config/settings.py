@@ -78,12 +78,14 @@ def setting(
     low: float | None = None,
     high: float | None = None,
     cli: CliForm | None = CliForm(),  # frozen: one shared instance is safe
-    hashed: bool = True,
+    hashed: bool | Callable[[Any], bool] = True,
 ) -> Any:
     """A config field: its ``default`` (or ``default_factory``), ``help`` text, allowed
     ``choices`` or inclusive bounds ``low`` / ``high`` (None: unbounded; a tuple's items
     are each checked), its command-line form (None: not an option) and whether it shapes
-    the output (``hashed`` False: paths, workers, caches; left out of config hashes)."""
+    the output (``hashed`` False: paths, workers, caches; left out of config hashes; a
+    function of the value: hashed where it returns True, as an optional column family
+    that leaves the hashes of builds without it as they were)."""
     metadata = {
         "help": help,
         "choices": choices,
@@ -139,9 +141,10 @@ def hashed_values(config: Any) -> dict[str, Any]:
     declared ``hashed=False``), nested dataclasses as dicts of theirs."""
     out = {}
     for f in dataclasses.fields(config):
-        if not f.metadata.get("hashed", True):
-            continue
+        hashed = f.metadata.get("hashed", True)
         value = getattr(config, f.name)
+        if not (hashed(value) if callable(hashed) else hashed):
+            continue
         out[f.name] = hashed_values(value) if dataclasses.is_dataclass(value) else value
     return out
 

@@ -32,10 +32,13 @@ from nova_data.contract.validate import (
 # The states of the light ahead (the records' light_ahead values), in the contract's order:
 # what a model that classifies lights predicts.
 LIGHT_STATES: tuple[str, ...] = tuple(load_contract().field("light_ahead").allowed)
+# The classes of the vector-map elements (map_vec_class indexes them), contract v5.
+MAP_VECTOR_CLASSES: tuple[str, ...] = tuple(load_contract(5).field("map_vec_class").allowed)
 
 __all__ = [
     "FIELD_KINDS",
     "LIGHT_STATES",
+    "MAP_VECTOR_CLASSES",
     "METADATA_CONTRACT_KEY",
     "METADATA_DIMS_KEY",
     "METADATA_VERSION_KEY",

@@ -24,7 +24,7 @@ __all__ = [
 
 # v2 added past_speed_mps, v3 the goal modes' columns and the ego box, v4 what sources
 # without LiDAR or labels lack and the end-to-end planning labels (WOD-E2E); older shards read.
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5  # the newest; a build writes the oldest that holds what it asks for
 
 # scalar: one numeric/bool value; string: UTF-8 text; vector: small fixed-size list;
 # tensor: raw little-endian array as fixed-size binary; bits: bool array packed with

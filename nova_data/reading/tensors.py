@@ -4,7 +4,8 @@ batch of them (:func:`to_tensors`, :func:`collate`).
 The names are the reading side's contract with any model (the reference NovaDrive reads
 them): ``image``, ``depth_tokens``, ``depth_coverage``, ``map``, ``goal_ids``,
 ``action``, ``future``, ``future_valid``, ``occupancy``, ``rationale_ids``,
-``past_speed``. :data:`TENSOR_COLUMNS` are the record columns they are made from, the
+``past_speed``, and the ``map_vec_*`` columns where the shards hold them (their own
+names). :data:`TENSOR_COLUMNS` are the record columns they are made from, the
 default column projection of a dataset whose transform is :func:`to_tensors`.
 """
 
@@ -16,7 +17,27 @@ import cv2
 import numpy as np
 import torch
 
-__all__ = ["TENSOR_COLUMNS", "TENSOR_KEYS", "collate", "tensor_columns", "to_tensors"]
+__all__ = [
+    "MAP_VECTOR_COLUMNS",
+    "TENSOR_COLUMNS",
+    "TENSOR_KEYS",
+    "collate",
+    "tensor_columns",
+    "to_tensors",
+]
+
+# The vector-map columns (contract v5), given as tensors under their own names.
+MAP_VECTOR_COLUMNS = (
+    "map_vec_points",
+    "map_vec_valid",
+    "map_vec_class",
+    "map_vec_id",
+    "map_vec_successors",
+    "map_vec_predecessors",
+    "map_vec_left",
+    "map_vec_right",
+    "map_vec_dropped",
+)
 
 TENSOR_COLUMNS = (
     "record_id",
@@ -33,6 +54,7 @@ TENSOR_COLUMNS = (
     "steer_rad",
     "speed_norm",
     "past_speed_mps",  # contract v2; left out of the projection on v1 shards
+    *MAP_VECTOR_COLUMNS,  # contract v5, where the build wrote vectors
 )
 TENSOR_KEYS = (
     "image",
@@ -62,6 +84,10 @@ def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
     depth_coverage (G, G) float32; map (L, N, N) and occupancy (2, N, N) bool; goal_ids /
     rationale_ids (k,) int64; action (2,) float32 = (steer_rad, speed_norm); future (T, 3)
     float32 and future_valid (T,) bool; past_speed (P,) float32 m/s (past_speed_mps).
+    Where the record holds vectors (contract v5), the ``map_vec_*`` columns under their
+    own names, padded with their masks: map_vec_points (E, P, 2) float32 m in the ego
+    frame, map_vec_valid (E,) bool, map_vec_class (E,) int8, map_vec_id (E,) int64, the
+    lane graph (E, 4) / (E,) int16 rows (-1 none), map_vec_dropped (C,) int16.
     """
     out: dict[str, Any] = {"record_id": record.get("record_id")}
     if "camera_rgb" in record:  # decoded already (nova_data.reading.augment)
@@ -80,8 +106,9 @@ def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
         "future_valid": "future_valid",
         "past_speed_mps": "past_speed",
     }
+    pairs.update({name: name for name in MAP_VECTOR_COLUMNS})
     for src, dst in pairs.items():
-        if src in record:
+        if record.get(src) is not None:
             value = record[src]
             # Writable arrays (the unpacked bit-planes) are shared read-only with no copy;
             # read-only views into Arrow buffers are copied.

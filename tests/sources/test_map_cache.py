@@ -151,3 +151,36 @@ def test_queries_return_every_box_that_meets_the_region_in_layer_order():
     bounds, offsets, blob = vmap.to_wkb("area")
     with pytest.raises(SourceError, match="offsets do not fit"):
         VectorMap.from_wkb("test", {"area": (bounds, offsets[:-1], blob)})
+
+
+def _same_elements(a, b) -> None:
+    assert a.ids == b.ids
+    for name, value in a.to_arrays().items():
+        assert np.array_equal(value, getattr(b, name)), name
+
+
+def test_a_cached_map_keeps_the_vector_elements(expansion, tmp_path):
+    parsed = load_vector_map(expansion).elements
+    cache = tmp_path / "cache"
+    cached_vector_map(expansion, cache)
+    again = cached_vector_map(expansion, cache).elements
+    assert len(parsed) > 100
+    _same_elements(again, parsed)
+
+
+@pytest.mark.parametrize("damage", ["flip", "ids"])
+def test_damaged_cached_elements_are_rebuilt_with_a_warning(expansion, tmp_path, caplog, damage):
+    cache = tmp_path / "cache"
+    cached_vector_map(expansion, cache)
+    (entry,) = _entries(cache)
+    if damage == "flip":
+        path = entry / "elements.points.npy"
+        data = bytearray(path.read_bytes())
+        data[-5] ^= 0xFF
+        path.write_bytes(bytes(data))
+    else:
+        (entry / "elements.ids.json").unlink()
+    with caplog.at_level(logging.WARNING):
+        vmap = cached_vector_map(expansion, cache)
+    assert any("parsing the map expansion again" in r.getMessage() for r in caplog.records)
+    _same_elements(vmap.elements, load_vector_map(expansion).elements)

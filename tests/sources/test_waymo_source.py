@@ -49,7 +49,7 @@ def test_every_frame_yields_a_valid_record(waymo_scene):
     cfg = RecordConfig()
     records = scene_records(waymo_scene, cfg, split="train")
     assert len(records) == len(waymo_scene.frames) == 30
-    contract = load_contract()
+    contract = load_contract(cfg.contract_version)
     for r in records:
         assert validate_record(r, contract, cfg.dims) == []
         assert r["map_available"] and r["steer_can_rad"] is None and r["dataset"] == "waymo"

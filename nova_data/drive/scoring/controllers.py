@@ -125,6 +125,7 @@ class ModelDriver:
         pad = self.cfg.map.radius_m * 1.5 + 2.0
         lo, hi = route.min(0) - pad - 60.0, route.max(0) + pad + 60.0
         self.raster = SceneRaster(env.vector_map, (lo[0], lo[1], hi[0], hi[1]), self.cfg.map)
+        self.elements = env.vector_map.elements
         self.route, self.s_route = route, path_arclength(route)
         self.goal_route = scene_goal_route(route, self.cfg.goal)
         # The speeds driven so far, for the records' past_speed_mps (same definition).
@@ -167,7 +168,14 @@ class ModelDriver:
         # carries it in the command horizon (features.route_goal).
         ahead = obs.speed_mps * self.cfg.goal.command_horizon_s
         f = frame_features(
-            self.frame(env, obs), self.cfg, self.raster, self.goal_route, s, ahead, self.goal_tok
+            self.frame(env, obs),
+            self.cfg,
+            self.raster,
+            self.goal_route,
+            s,
+            ahead,
+            self.goal_tok,
+            elements=self.elements,
         )
         sample = to_tensors(
             {

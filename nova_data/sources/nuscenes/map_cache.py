@@ -7,6 +7,9 @@ every process that meets the location. The parsed map is kept instead in
 * ``<layer>.bounds.npy`` (n, 4) float64: each geometry's bounding box (m, world frame);
 * ``<layer>.offsets.npy`` (n + 1,) int64: where each geometry's WKB starts in
   ``<layer>.wkb``, the geometries' WKB one after the other (coordinates exact, float64);
+* ``elements.<array>.npy`` and ``elements.ids.json``: the map's vector elements
+  (:class:`~nova_data.map_elements.MapElements`: classes, stable ids, flat points, bounds
+  and lane graph) and their source ids, so the ``map_vec_*`` columns need no parse either;
 * ``map.json``: the format, location, the expansion's fingerprint, the repairs the parse
   made (logged again on every load, as a parse would) and each file's size and sha256.
 
@@ -32,6 +35,7 @@ import numpy as np
 
 from nova_data.errors import SourceError
 from nova_data.log_objects import VectorMap
+from nova_data.map_elements import MapElements
 from nova_data.sources.nuscenes.map_expansion import load_vector_map
 from nova_data.storage.cache_dir import (
     CorruptCacheError,
@@ -45,7 +49,7 @@ __all__ = ["MAP_CACHE_FORMAT", "cached_vector_map"]
 
 log = logging.getLogger(__name__)
 # Bump when the parse (map_expansion.py) or these files change meaning.
-MAP_CACHE_FORMAT = 2  # 2: files checked by CRC-32C (1: by sha256)
+MAP_CACHE_FORMAT = 3  # 3: the vector elements (2: files checked by CRC-32C; 1: by sha256)
 _META = "map.json"
 
 
@@ -75,6 +79,9 @@ def cached_vector_map(path: Path, cache_dir: Path, fingerprint: str = "quick") -
             np.save(tmp / f"{layer}.bounds.npy", bounds)
             np.save(tmp / f"{layer}.offsets.npy", offsets)
             (tmp / f"{layer}.wkb").write_bytes(blob)
+        for name, array in vmap.elements.to_arrays().items():
+            np.save(tmp / f"elements.{name}.npy", array)
+        (tmp / "elements.ids.json").write_text(json.dumps(list(vmap.elements.ids)))
         return {
             "format": MAP_CACHE_FORMAT,
             "source": str(path.resolve()),
@@ -110,13 +117,33 @@ def _load(folder: Path, prints: dict[str, Any]) -> VectorMap:
         raise CorruptCacheError(f"{_META} lists no {exc.args[0]}") from None
     except ValueError as exc:
         raise CorruptCacheError(f"a layer file is not a NumPy array ({exc})") from None
+    elements = _load_elements(folder, files)
     repairs = tuple(meta.get("repairs", ()))
     for message in repairs:
         log.warning("%s: %s", meta.get("source"), message)
     try:
-        return VectorMap.from_wkb(meta["location"], layers, repairs)
+        vmap = VectorMap.from_wkb(meta["location"], layers, repairs)
     except SourceError as exc:  # offsets that do not fit: not the files that were written
         raise CorruptCacheError(str(exc)) from None
+    vmap.elements = elements
+    return vmap
+
+
+def _load_elements(folder: Path, files: dict[str, Any]) -> MapElements:
+    """The cached vector elements (CorruptCacheError when a file is missing or they do
+    not fit together)."""
+    try:
+        arrays = {}
+        for name in MapElements.ARRAYS:
+            raw = read_verified(folder, f"elements.{name}.npy", files[f"elements.{name}.npy"])
+            arrays[name] = np.load(io.BytesIO(raw), allow_pickle=False)
+        raw = read_verified(folder, "elements.ids.json", files["elements.ids.json"])
+        ids = json.loads(raw)
+        return MapElements.from_arrays(arrays, ids)
+    except KeyError as exc:
+        raise CorruptCacheError(f"{_META} lists no {exc.args[0]}") from None
+    except (ValueError, TypeError) as exc:
+        raise CorruptCacheError(f"the vector elements do not read back ({exc})") from None
 
 
 def _drop_stale(root: Path, key: str, source: str) -> None:

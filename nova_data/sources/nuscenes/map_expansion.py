@@ -17,6 +17,7 @@ import shapely
 
 from nova_data.errors import SourceError
 from nova_data.log_objects import VectorMap
+from nova_data.sources.nuscenes.map_elements import map_elements
 from nova_data.sources.nuscenes.tables import read_json
 
 __all__ = [
@@ -132,6 +133,8 @@ def vector_map_from_expansion(
     layers["traffic_control"] = control
     for message in repairs:
         log.warning("%s: %s", where, message)
-    vmap = VectorMap(location, {k: tuple(v) for k, v in layers.items()})
+    road = [*layers["road_segment"], *layers["lane"]]
+    elements = map_elements(data, polygons, lines, road, where)
+    vmap = VectorMap(location, {k: tuple(v) for k, v in layers.items()}, elements)
     vmap.repairs = tuple(repairs)
     return vmap

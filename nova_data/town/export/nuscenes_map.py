@@ -15,6 +15,8 @@ import numpy as np
 import shapely
 
 from nova_data.log_objects import VectorMap
+from nova_data.map_elements import MapElements
+from nova_data.sources.nuscenes.map_elements import map_elements
 from nova_data.sources.nuscenes.map_expansion import (
     CONTROL_STOP_LINES,
     LIGHT_BUFFER_M,
@@ -243,7 +245,21 @@ def town_vector_map(town: Town) -> VectorMap:
     ]
     control += [line.buffer(LIGHT_BUFFER_M) for line in layers["traffic_light"]]
     layers["traffic_control"] = tuple(control)
-    return VectorMap(town.config.location, layers)
+    return VectorMap(town.config.location, layers, _elements(mb, layers))
+
+
+def _elements(mb: _MapBuilder, layers: dict[str, tuple]) -> MapElements:
+    """The map's vector elements as the nuScenes reader makes them from the written map."""
+    polygons, lines = {}, {}
+    for token, geom in mb.geometry.items():
+        if geom.geom_type == "Polygon":
+            holes = [list(r.coords)[:-1] for r in geom.interiors]
+            polygons[token] = (list(geom.exterior.coords)[:-1], holes)
+        else:
+            lines[token] = list(geom.coords)
+    data = {**mb.layers, "arcline_path_3": mb.arclines, "connectivity": mb.connectivity}
+    road = [*layers["road_segment"], *layers["lane"]]
+    return map_elements(data, polygons, lines, road, f"town map {mb.tok.namespace}")
 
 
 def _build(town: Town) -> _MapBuilder:
