@@ -54,6 +54,12 @@ class ExportConfig:
         cli=CliForm(default="camera", parse=name_list),
     )
     waypoints: bool = setting(False, "The answer also gives the future waypoints (m, ego frame).")
+    map_text: bool = setting(
+        False,
+        "The user turn also says in words what the map's vectors show (lanes going the "
+        "car's way, the next junction, crossing and stop line ahead); needs shards built "
+        "with --map-vectors.",
+    )
     workers: int = setting(
         1, "Processes writing the parts (the output does not depend on it).", low=1
     )

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from nova_data.errors import ConfigError
+from nova_data.export.map_text import MapFacts, map_facts
 
 __all__ = [
     "VIEWS",
@@ -56,6 +57,18 @@ _KEYS = (
     "depth_max_m",
 )
 _NUMBERS = ("steer_rad", "speed_mps", "waypoint_m", "past_speed_mps")
+# Optional, for ``export --map-text``: the line and its phrases (a template without them
+# exports without the map in words).
+MAP_PHRASES = (
+    "lanes",
+    "no_lanes",
+    "junction",
+    "no_junction",
+    "crossing",
+    "no_crossing",
+    "stop_line",
+    "no_stop_line",
+)
 
 
 @dataclass(frozen=True)
@@ -124,6 +137,7 @@ def load_template(path: Path | None = None) -> Template:
             if not isinstance(raw[key], dict) or view not in raw[key]:
                 raise ConfigError(f"{where}: {key} has no {view!r}")
     _check_values(raw, where)
+    _check_map_text(raw, where)
     template = Template(raw, where)
     _check_round_trip(template)
     return template
@@ -170,6 +184,47 @@ def _check_values(raw: dict[str, Any], where: str) -> None:
         raise ConfigError(f"{where}: depth_max_m is {depth!r}, not a distance in m above 0")
 
 
+def _check_map_text(raw: dict[str, Any], where: str) -> None:
+    """ConfigError unless the map-text keys are all there with strings (or all absent)."""
+    given = [k for k in ("map_text", "map_phrases") if k in raw]
+    if not given:
+        return
+    if len(given) == 1:
+        raise ConfigError(f"{where}: map_text and map_phrases go together ({given[0]} alone)")
+    phrases = raw["map_phrases"]
+    if not isinstance(raw["map_text"], str) or not isinstance(phrases, dict):
+        raise ConfigError(f"{where}: map_text is a string and map_phrases an object")
+    missing = [p for p in MAP_PHRASES if not isinstance(phrases.get(p), str)]
+    if missing:
+        raise ConfigError(f"{where}: map_phrases has no text for {missing}")
+    try:
+        format(1.5, raw["numbers"].get("map_m"))
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: numbers.map_m is not a number format") from None
+
+
+def has_map_text(template: Template) -> bool:
+    """Whether the template can put the map in words (its map_text keys)."""
+    return "map_text" in template.raw and "{map_text}" in template["user"]
+
+
+def _map_line(template: Template, facts: MapFacts, reach_m: float) -> str:
+    """The user turn's map line of ``facts`` (reach_m: how far ahead the vectors see)."""
+    p = template["map_phrases"]
+
+    def dist(value: float | None, yes: str, no: str) -> str:
+        m = _num(template, "map_m", reach_m if value is None else value)
+        return p[no if value is None else yes].format(m=m)
+
+    lanes = p["lanes"].format(n=facts.lanes) if facts.lanes else p["no_lanes"]
+    return template["map_text"].format(
+        lanes=lanes,
+        junction=dist(facts.junction_m, "junction", "no_junction"),
+        crossing=dist(facts.crossing_m, "crossing", "no_crossing"),
+        stop_line=dist(facts.stop_line_m, "stop_line", "no_stop_line"),
+    )
+
+
 # What the round trip renders: every placeholder filled, numbers of both signs.
 _PROBE = {
     "goal_prompt": "<goal> east=12.3m, north=-4.5m, yaw=-20\u00b0 </goal>",
@@ -194,6 +249,13 @@ def _check_round_trip(template: Template) -> None:
     parsed, why = read_answer(template, conv.assistant)
     if parsed is None:
         raise ConfigError(f"{where}: its own answer does not parse back ({why})")
+    if "map_text" in template.raw:
+        try:
+            _map_line(template, MapFacts(2, 12.0, None, 30.0), 30.0)
+        except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
+            raise ConfigError(
+                f"{where}: a map_text placeholder cannot be filled ({exc!r})"
+            ) from None
     stated = stated_action(template, _PROBE)
     if (parsed.steer_rad, parsed.speed_mps) != stated:
         raise ConfigError(
@@ -239,10 +301,13 @@ def render(
     map_layers: tuple[str, ...] = (),
     past_dt_s: float = 0.5,
     waypoints: bool = False,
+    map_reach_m: float | None = None,
 ) -> Conversation:
     """The conversation of one decoded record (``goal_prompt``, ``rationale``,
     ``steer_rad``, ``speed_mps``, ``past_speed_mps``, and ``future_xyyaw`` /
-    ``future_valid`` when ``waypoints``); ``map_layers``: the dataset's layer names."""
+    ``future_valid`` when ``waypoints``); ``map_layers``: the dataset's layer names;
+    ``map_reach_m``: put the map in words from the record's vector columns
+    (:mod:`nova_data.export.map_text`), which reach this far ahead (None: no map line)."""
     unknown = [v for v in views if v not in VIEWS]
     if unknown:
         raise ConfigError(f"views: {unknown} are not among {list(VIEWS)}")
@@ -265,6 +330,9 @@ def render(
         "goal_prompt": record["goal_prompt"],
         "past_speeds": ", ".join(_num(template, "past_speed_mps", s) for s in past),
         "past_dt_s": format(past_dt_s, "g"),
+        "map_text": ""
+        if map_reach_m is None
+        else _map_line(template, map_facts(record, map_reach_m), map_reach_m),
     }
     wp = ""
     if waypoints:

@@ -17,6 +17,7 @@ from nova_data.contract.manifest import Manifest
 from nova_data.errors import ShardError
 from nova_data.export.conversation import Conversation, Template, render
 from nova_data.export.files import HF_SPLITS, atomic_file, safe_name, write_atomic
+from nova_data.export.map_text import MAP_TEXT_COLUMNS
 from nova_data.export.tokens import TokenCounter
 from nova_data.export.views import view_image
 
@@ -25,13 +26,15 @@ __all__ = ["columns_needed", "dataset_meta", "token_report", "writer"]
 TURNS = ("system", "user", "assistant")
 
 
-def columns_needed(views: tuple[str, ...], waypoints: bool) -> list[str]:
+def columns_needed(views: tuple[str, ...], waypoints: bool, map_text: bool = False) -> list[str]:
     """The record columns an export reads."""
     cols = ["record_id", "goal_prompt", "rationale", "steer_rad", "speed_mps", "past_speed_mps"]
     image = {"camera": "camera_jpeg", "map": "map_bits", "depth": "depth_u16"}
     cols += [image[v] for v in views]
     if waypoints:
         cols += ["future_xyyaw", "future_valid"]
+    if map_text:
+        cols += list(MAP_TEXT_COLUMNS)
     return cols
 
 
@@ -44,7 +47,16 @@ def dataset_meta(manifest: Manifest) -> dict[str, Any]:
         "map_layers": list(manifest.map_layers),
         "past_dt_s": float(motion.get("past_dt_s", 0.5)),
         "image_wh": [int(dims["image_width"]), int(dims["image_height"])],
+        "map_reach_m": _vector_reach(manifest),
     }
+
+
+def _vector_reach(manifest: Manifest) -> float | None:
+    """How far ahead the dataset's vector columns reach (m), None without vectors."""
+    vectors = manifest.config.get("record", {}).get("map_vectors") or {}
+    if manifest.schema_version < 5 or not vectors.get("enabled"):
+        return None
+    return float(vectors["range_x_m"])
 
 
 def _part_file(split: str, part: int) -> str:
@@ -75,6 +87,7 @@ class _Writer:
             map_layers=tuple(self.meta["map_layers"]),
             past_dt_s=self.meta["past_dt_s"],
             waypoints=self.cfg.waypoints,
+            map_reach_m=self.meta["map_reach_m"] if self.cfg.map_text else None,
         )
 
     def _images(self, rec: dict[str, Any], conv: Conversation) -> list[tuple[str, bytes, str]]:

@@ -32,7 +32,7 @@ from nova_data.engine import limit_threads
 from nova_data.errors import ConfigError, ShardError
 from nova_data.export import formats
 from nova_data.export.config import FORMATS, ExportConfig
-from nova_data.export.conversation import VIEWS, load_template
+from nova_data.export.conversation import VIEWS, has_map_text, load_template
 from nova_data.export.files import HF_SPLITS, sha256_file, write_atomic
 from nova_data.export.tokens import TokenCounter
 from nova_data.reading.dataset import ShardDataset, read_manifest
@@ -68,6 +68,7 @@ def _settings(cfg: ExportConfig, manifest: Manifest) -> dict[str, Any]:
         "template": hashlib.sha256(json.dumps(template.raw, sort_keys=True).encode()).hexdigest(),
         "views": [v for v in VIEWS if v in cfg.views],
         "waypoints": cfg.waypoints,
+        **({"map_text": True} if cfg.map_text else {}),  # absent: exports made before it
         "part_records": cfg.part_records,
         "tokenizer": None if cfg.tokenizer is None else sha256_file(Path(cfg.tokenizer)),
         "dataset": manifest.parts_digest or manifest.config_hash or None,
@@ -147,7 +148,7 @@ def _run_part(cfg: ExportConfig, task: dict[str, Any], meta: dict[str, Any]) -> 
     """Write one part and its marker; returns the marker."""
     template = load_template(cfg.template)
     counter = TokenCounter(cfg.tokenizer)
-    columns = tuple(formats.columns_needed(cfg.views, cfg.waypoints))
+    columns = tuple(formats.columns_needed(cfg.views, cfg.waypoints, cfg.map_text))
     ds = _split_dataset(cfg.shards, task["split"], columns, meta["dataset"])
     records = (ds[i] for i in range(task["start"], task["stop"]))
     writer = formats.writer(cfg, template, meta)
@@ -155,6 +156,21 @@ def _run_part(cfg: ExportConfig, task: dict[str, Any], meta: dict[str, Any]) -> 
     marker = {"task": task, "files": files, "tokens": tokens}
     write_marker(Store(cfg.out), str(_marker_path(cfg.out, task).relative_to(cfg.out)), marker)
     return marker
+
+
+def _check_map_text(cfg: ExportConfig, manifest: Manifest) -> None:
+    """ConfigError unless the shards hold vectors and the template words them."""
+    if formats.dataset_meta(manifest)["map_reach_m"] is None:
+        raise ConfigError(
+            f"--map-text: {cfg.shards} holds no vector-map columns (contract "
+            f"v{manifest.schema_version}); build the shards with --map-vectors"
+        )
+    template = load_template(cfg.template)
+    if not has_map_text(template):
+        raise ConfigError(
+            f"--map-text: {template.source} has no map_text / map_phrases keys or no "
+            "{map_text} in its user turn"
+        )
 
 
 def _apart(shards: Path, out: Path) -> None:
@@ -170,6 +186,8 @@ def export(cfg: ExportConfig) -> ExportResult:
     out = Path(cfg.out)
     settings = _settings(cfg, manifest)
     _apart(Path(cfg.shards), out)
+    if cfg.map_text:
+        _check_map_text(cfg, manifest)
     state = out / _STATE / "settings.json"
     if state.is_file():
         try:

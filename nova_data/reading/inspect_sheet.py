@@ -2,7 +2,9 @@
 
 One row per frame: the camera with the completed depth overlaid (turbo colour map where
 ``depth_valid``), the depth image, the map layers in colour with the goal waypoint (white
-disc) and the future trajectory (magenta), the occupancy (agents red, LiDAR obstacles
+disc) and the future trajectory (magenta), the vector-map elements over it where the
+record holds them (one colour per class, lane centrelines with an arrow at their end:
+their direction of travel), the occupancy (agents red, LiDAR obstacles
 white), and the prompt / rationale / action text.
 """
 
@@ -21,6 +23,8 @@ from nova_data.contract import load_contract
 from nova_data.contract.arrow import decode_columns
 from nova_data.errors import ShardError
 from nova_data.geometry import SE3
+from nova_data.map_elements import MAP_VECTOR_CLASSES
+from nova_data.sinks.mcap_vectors import CLASS_COLOURS
 
 __all__ = ["LAYER_COLOURS", "contact_sheet", "records_from_dataset"]
 
@@ -63,6 +67,7 @@ def _map_panel(rec: dict[str, Any]) -> np.ndarray:
     def px(x: float, y: float) -> tuple[int, int]:  # ego x forward, y left -> (col, row)
         return round((R - y) / res - 1), round((R - x) / res - 1)
 
+    _draw_vectors(panel, rec, px)
     fut = [px(x, y) for (x, y, _), ok in zip(rec["future_xyyaw"], rec["future_valid"]) if ok]
     if fut:
         cv2.polylines(panel, [np.array([px(0, 0), *fut], np.int32)], False, (255, 0, 255), 2)
@@ -72,6 +77,25 @@ def _map_panel(rec: dict[str, Any]) -> np.ndarray:
     cv2.circle(panel, px(c * e + s * nn, -s * e + c * nn), 4, (255, 255, 255), -1)
     cv2.circle(panel, px(0, 0), 3, (0, 255, 0), -1)
     return cv2.resize(panel, (TILE, TILE), interpolation=cv2.INTER_NEAREST)
+
+
+def _draw_vectors(panel: np.ndarray, rec: dict[str, Any], px) -> None:
+    """The record's vector-map rows in their class colours (none when it has none)."""
+    if rec.get("map_vec_points") is None:
+        return
+    valid = np.asarray(rec["map_vec_valid"], bool)
+    for k in np.flatnonzero(valid):
+        name = MAP_VECTOR_CLASSES[int(rec["map_vec_class"][k])]
+        r, g, b, _ = CLASS_COLOURS[name]
+        bgr = (int(255 * b), int(255 * g), int(255 * r))
+        pts = np.array([px(float(x), float(y)) for x, y in rec["map_vec_points"][k]], np.int32)
+        if name == "stop_sign":
+            cv2.circle(panel, tuple(int(v) for v in pts[0]), 3, bgr, -1)
+            continue
+        cv2.polylines(panel, [pts], False, bgr, 1, cv2.LINE_AA)
+        if name == "lane_centerline" and len(pts) >= 2:
+            a, b_ = (tuple(int(v) for v in p) for p in pts[-2:])
+            cv2.arrowedLine(panel, a, b_, bgr, 1, cv2.LINE_AA, tipLength=0.6)
 
 
 def contact_sheet(rec: dict[str, Any]) -> np.ndarray:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 
-__all__ = ["SCHEMAS", "schema_bytes"]
+__all__ = ["OPTIONAL_SCHEMAS", "SCHEMAS", "schema_bytes"]
 
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
@@ -106,5 +106,50 @@ SCHEMAS = {
 }
 
 
+_COLOR = {"type": "object", "properties": {k: {"type": "number"} for k in "rgba"}}
+_LINE = _obj(
+    "foxglove.LinePrimitive",
+    type={"type": "integer", "description": "0 LINE_STRIP, 1 LINE_LOOP, 2 LINE_LIST"},
+    pose=_POSE,
+    thickness={"type": "number"},
+    scale_invariant={"type": "boolean"},
+    points={"type": "array", "items": _VEC3},
+    color=_COLOR,
+    colors={"type": "array", "items": _COLOR},
+    indices={"type": "array", "items": {"type": "integer"}},
+)
+_SPHERE = _obj("foxglove.SpherePrimitive", pose=_POSE, size=_VEC3, color=_COLOR)
+_ENTITY = _obj(
+    "foxglove.SceneEntity",
+    timestamp=_TIME,
+    frame_id={"type": "string"},
+    id={"type": "string"},
+    lifetime=_TIME,
+    frame_locked={"type": "boolean"},
+    metadata={
+        "type": "array",
+        "items": _obj("foxglove.KeyValuePair", key={"type": "string"}, value={"type": "string"}),
+    },
+    arrows={"type": "array"},
+    cubes={"type": "array"},
+    spheres={"type": "array", "items": _SPHERE},
+    cylinders={"type": "array"},
+    lines={"type": "array", "items": _LINE},
+    triangles={"type": "array"},
+    texts={"type": "array"},
+    models={"type": "array"},
+)
+# Registered only by a file that uses them (a mirror of shards with vector-map columns),
+# so the files of builds without them keep their bytes.
+OPTIONAL_SCHEMAS = {
+    "foxglove.SceneUpdate": _obj(
+        "foxglove.SceneUpdate",
+        deletions={"type": "array"},
+        entities={"type": "array", "items": _ENTITY},
+    ),
+}
+
+
 def schema_bytes(name: str) -> bytes:
-    return json.dumps(SCHEMAS[name], sort_keys=True).encode()
+    schema = SCHEMAS[name] if name in SCHEMAS else OPTIONAL_SCHEMAS[name]
+    return json.dumps(schema, sort_keys=True).encode()

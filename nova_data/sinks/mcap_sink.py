@@ -4,8 +4,10 @@ Topics (JSON, schemas in :mod:`foxglove_schemas`): ``/tf`` (world -> ego, ego ->
 ``/camera/image`` (CompressedImage, JPEG), ``/camera/calibration``, ``/depth`` (RawImage
 16UC1, metres x 256), ``/map`` and ``/occupancy`` (Grid in the ego frame, one uint8 per
 cell with bit k = layer k), ``/future`` (PosesInFrame), ``/goal`` and ``/rationale``
-(Log), ``/actions``. ``/nova/record`` carries each record losslessly as a one-row Arrow
-IPC stream (message encoding ``nova-data.arrow-ipc``), which is what the reader uses.
+(Log), ``/actions``, and for shards with vector-map columns ``/map/vectors``
+(SceneUpdate, :mod:`nova_data.sinks.mcap_vectors`). ``/nova/record`` carries each record
+losslessly as a one-row Arrow IPC stream (message encoding ``nova-data.arrow-ipc``),
+which is what the reader uses.
 The LiDAR points themselves are not in records, so no PointCloud topic is written.
 """
 
@@ -27,6 +29,7 @@ from nova_data.errors import ShardError
 from nova_data.sinks.base import PackSettings, PartFiles, ShardInfo, describe_local
 from nova_data.sinks.foxglove_mcap import FoxgloveMcapWriter
 from nova_data.sinks.foxglove_schemas import SCHEMAS
+from nova_data.sinks.mcap_vectors import VECTOR_TOPIC, has_vectors, vector_scene
 from nova_data.storage.store import Store
 
 __all__ = ["RECORD_TOPIC", "McapSink", "read_mcap_tables", "write_mcap_shard"]
@@ -222,6 +225,9 @@ def write_mcap_shard(
                 out.schema(name)
             for topic, name in _TOPICS.items():
                 out.channel(topic, name)
+            vectors = has_vectors(dims)
+            if vectors:  # only then: mirrors of shards without vectors keep their bytes
+                out.channel(VECTOR_TOPIC, "foxglove.SceneUpdate")
             record_channel = out.writer.register_channel(
                 RECORD_TOPIC, RECORD_ENCODING, 0, {"contract_version": str(contract.version)}
             )
@@ -229,6 +235,9 @@ def write_mcap_shard(
                 t_ns = int(rec["timestamp_us"]) * 1000
                 for topic, msg in _frame_messages(rec):
                     out.add_json(topic, _TOPICS[topic], t_ns, msg, seq, sort_keys=True)
+                if vectors:
+                    scene = vector_scene(rec, _time(rec["timestamp_us"]))
+                    out.add_json(VECTOR_TOPIC, "foxglove.SceneUpdate", t_ns, scene, seq)
                 sink = io.BytesIO()
                 with pa.ipc.new_stream(sink, schema) as ipc:
                     ipc.write_table(records_to_table([rec], contract, dims, metadata))

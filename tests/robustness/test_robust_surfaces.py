@@ -267,10 +267,13 @@ def test_wod_e2e_speeds_principal_points_and_scores_out_of_range_are_errors():
                     "speed_mps": ".2f",
                     "waypoint_m": "+.2f",
                     "past_speed_mps": ".1f",
+                    "map_m": ".0f",
                 }
             },
             "does not parse back",
         ),
+        ({"map_phrases": {"lanes": "{n} lanes"}}, "map_phrases has no text for"),
+        ({"map_text": "Map: {lanes} {nope}\n"}, "map_text placeholder"),
         ({"depth_max_m": 0}, "depth_max_m is 0"),
         ({"depth_max_m": "far"}, "depth_max_m is 'far'"),
         ({"map_colours": {}}, "map_colours"),
