@@ -141,3 +141,24 @@ def test_the_inspect_sheet_draws_the_vectors_over_the_raster(vector_build, tmp_p
     panel = cv2.imread(str(out))[:256, 910:1166]
     lane_bgr = np.array([255, 140, 64])  # the lane centreline colour (0.25, 0.55, 1.0)
     assert (np.abs(panel.astype(int) - lane_bgr).max(axis=2) <= 2).sum() > 50
+
+
+def test_the_town_source_builds_vectors_from_its_own_map(small_record_config, tmp_path):
+    from dataclasses import replace
+
+    from nova_data.features.map_vectors import MapVectorConfig
+    from nova_data.map_elements import MAP_VECTOR_CLASSES
+    from nova_data.reading.check import validate_dataset
+
+    record = replace(small_record_config, map_vectors=MapVectorConfig(enabled=True))
+    out = tmp_path / "town"
+    cfg = BuildConfig(out=out, source_options={"scenes": 1, "duration_s": 2.0}, record=record)
+    assert not build_shards(cfg).failed
+    assert validate_dataset(out) == []
+    ds = ShardDataset(out, transform=None)
+    classes = set()
+    for i in range(len(ds)):
+        r = ds[i]
+        assert r["map_available"] and r["map_vec_valid"].any()
+        classes |= {MAP_VECTOR_CLASSES[c] for c in r["map_vec_class"][r["map_vec_valid"]]}
+    assert {"lane_centerline", "road_boundary"} <= classes
