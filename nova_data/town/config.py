@@ -28,7 +28,10 @@ __all__ = [
 #    nodes.
 # 5: the export writes town.json (the ego box, each key frame's light ahead), which the
 #    town source reads instead of generating the town in every worker.
-DRIVE_REVISION = 5
+# 6: drivers keep clear of where a walking pedestrian will be over the next 2 s (they
+#    stopped with the bumper over a crossing a pedestrian was walking into: the logged
+#    expert touched pedestrians).
+DRIVE_REVISION = 6
 
 THREE_WAY_CONTROLS = ("stop_sign", "traffic_light")
 # front: CAM_FRONT (Waymo: FRONT) alone; all: nuScenes' six cameras, Waymo's five.

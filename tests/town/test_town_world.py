@@ -203,3 +203,21 @@ def test_recovery_drift_pushes_the_ego_off_centre_and_the_expert_steers_back(tow
     assert np.corrcoef(off[moving], steer[moving] - steer[moving].mean())[0, 1] < -0.3
     with pytest.raises(ConfigError, match="ego_drift_m"):
         TownConfig(ego_drift_m=3.0)
+
+
+def test_the_expert_keeps_clear_of_a_pedestrian_walking_into_its_path():
+    # The default town's scene 1: a pedestrian steps onto the crossing just ahead of the
+    # ego. Drivers look where a walking pedestrian will be (town.PED_LOOKAHEAD_TIMES_S);
+    # before they did, the expert stopped with its bumper touching the pedestrian's box
+    # (clearance 0.0 m), and the exported logs showed a collision.
+    world = World(Town.generate(CONFIG, seed=0), scene_seed=1)
+    clearance = math.inf
+    for _ in range(400):  # 20 s
+        world.step(0.05)
+        ego = world.ego
+        fp = shapely.Polygon(footprint(ego.box_center, ego.state.yaw_rad, *CAR_SIZE_LWH[:2]))
+        for box in world.actor_boxes():
+            if box.kind == "pedestrian":
+                ped = shapely.Polygon(footprint(box.center, box.yaw_rad, *box.size_lwh[:2]))
+                clearance = min(clearance, fp.distance(ped))
+    assert 1.0 < clearance < 5.0, clearance  # it did meet one, and stopped well short

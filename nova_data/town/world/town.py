@@ -240,14 +240,26 @@ class World:
             CAR_SIZE_LWH,
             np.array([v.state.speed_mps for v in self.vehicles]),
         )
-        # Pedestrians are inflated: drivers keep clear of where one is about to be.
-        peds = _samples_many(
-            np.array([p.xy for p in self.pedestrians]).reshape(-1, 2),
-            np.array([p.yaw_rad for p in self.pedestrians]),
-            (2.6, 2.6, 0.0),
-            np.zeros(len(self.pedestrians)),
+        return np.concatenate([cars, self._static_samples(), self._pedestrian_samples()])
+
+    def _pedestrian_samples(self) -> np.ndarray:
+        """(K, 5, 3) footprints drivers keep clear of: each pedestrian where it is and, while
+        it walks, where it will be every PED_LOOKAHEAD_STEP_S up to PED_LOOKAHEAD_S ahead
+        (a driver yields to someone walking into its path before they reach it), inflated
+        to PED_CLEARANCE_M square."""
+        centres, yaws = [], []
+        for p in self.pedestrians:
+            heading = np.array([math.cos(p.yaw_rad), math.sin(p.yaw_rad)])
+            ahead = PED_LOOKAHEAD_TIMES_S if p.walking else (0.0,)
+            for tau in ahead:
+                centres.append(p.xy + heading * p.speed_mps * tau)
+                yaws.append(p.yaw_rad)
+        return _samples_many(
+            np.array(centres).reshape(-1, 2),
+            np.array(yaws),
+            (PED_CLEARANCE_M, PED_CLEARANCE_M, 0.0),
+            np.zeros(len(yaws)),
         )
-        return np.concatenate([cars, self._static_samples(), peds])
 
     def step(self, dt: float, ego_command: tuple[float, float] | None = None) -> None:
         """Advance ``dt`` s. ``ego_command`` (steer rad, speed m/s) overrides the expert."""
@@ -318,6 +330,10 @@ class World:
                 )
             )
         return out
+
+
+PED_CLEARANCE_M = 2.6  # side of the square a driver keeps clear around a pedestrian
+PED_LOOKAHEAD_TIMES_S = (0.0, 0.5, 1.0, 1.5, 2.0)  # where a walking pedestrian will be
 
 
 def _samples_many(
