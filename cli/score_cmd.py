@@ -158,7 +158,9 @@ def _score_open_loop(cfg: ScoreConfig) -> None:
         )
         for line in a["problems"]:
             click.echo(f"  {line}")
-    planning = score_planning(data, plans, references=baselines)
+    planning = score_planning(
+        data, plans, references=baselines, exclude_logged_collisions=cfg.exclude_logged_collisions
+    )
     write_scores(out / "open_loop_planning.json", planning)
     tables = [_open_loop_table(rows)] if rows else []
     tables.append(_planning_tables(planning))
@@ -210,6 +212,16 @@ def _planning_tables(results: dict) -> str:
                 else "."
             )
         )
+        steps = ex["steps_where_the_logged_future_collides"]
+        out.append(
+            f"The logged future itself collides at {steps} future step(s): "
+            + (
+                "a method's collision there counts as none (ST-P3 / UniAD; "
+                "--count-logged-collisions counts them)."
+                if first["logged_collisions_excluded"]
+                else "counted for every method (--count-logged-collisions)."
+            )
+        )
     return "\n\n".join(out)
 
 
@@ -219,17 +231,22 @@ def _rfs_table(results: dict) -> str:
     def cell(value, fmt="{:.3f}") -> str:
         return "-" if value is None else fmt.format(value)
 
-    lines = ["Rater Feedback Score (WOD-E2E definition) on the rated frames:", ""]
+    lines = [
+        "Rater Feedback Score (WOD-E2E definition) on the rated frames; ADE against the "
+        "top-rated trajectory (the leaderboard's), tutorial ADE against the logged future "
+        "over 5 s (Waymo's tutorial self-check):",
+        "",
+    ]
     lines.append(
         "| method | frames | RFS | RFS cluster mean | inside trust region | "
-        "ADE 3 s (m) | ADE 5 s (m) |"
+        "ADE 3 s (m) | ADE 5 s (m) | tutorial ADE (m) |"
     )
-    lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for name, m in results.items():
         lines.append(
             f"| {name} | {m['frames']} | {cell(m['rfs'])} | {cell(m['rfs_cluster_mean'])} | "
             f"{cell(m['inside_trust_region_share'], '{:.1%}')} | {cell(m['ade_3s_m'])} | "
-            f"{cell(m['ade_5s_m'])} |"
+            f"{cell(m['ade_5s_m'])} | {cell(m['tutorial_ade_m'])} |"
         )
     clusters = sorted({c for m in results.values() for c in m["rfs_by_cluster"]})
     if clusters:

@@ -23,8 +23,6 @@ Placeholders (score -1, no points) are not ratings: the caller drops them first.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -75,18 +73,21 @@ def trust_scale(speed_mps: float) -> float:
     return float(np.clip(0.5 + 0.5 * (speed_mps - 1.4) / (11.0 - 1.4), 0.5, 1.0))
 
 
-def _directions(rated: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(K, 20, 2) unit longitudinal direction of each step of each rated trajectory."""
+def _directions(rated: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(K, 20, 2) unit longitudinal and lateral directions of each step of each rated
+    trajectory. The arithmetic is the published code's, operation for operation (a zero
+    step carries the previous displacement, +x at the first; each direction divided by its
+    ``np.linalg.norm``), so the scores agree with it to the last bit."""
     steps = np.diff(np.concatenate([np.zeros((len(rated), 1, 2)), rated], axis=1), axis=1)
-    out = np.empty_like(steps)
-    for k in range(len(rated)):
-        previous = np.array([1.0, 0.0])
-        for j in range(steps.shape[1]):
-            norm = math.hypot(*steps[k, j])
-            if norm > 0:
-                previous = steps[k, j] / norm
-            out[k, j] = previous
-    return out
+    still = np.linalg.norm(steps, axis=-1) == 0
+    lng = steps.copy()
+    lng[:, 0] = np.where(still[:, :1], [1.0, 0.0], lng[:, 0])
+    for j in range(1, lng.shape[1]):
+        lng[:, j] = np.where(still[:, j : j + 1], lng[:, j - 1], lng[:, j])
+    lat = np.stack([lng[..., 1] * -1, lng[..., 0]], axis=-1)
+    lng = lng / np.linalg.norm(lng, axis=-1, keepdims=True)
+    lat = lat / np.linalg.norm(lat, axis=-1, keepdims=True)
+    return lng, lat
 
 
 def frame_rfs(
@@ -103,16 +104,16 @@ def frame_rfs(
     scores = np.asarray(rated_scores, np.float64)
     if pred.shape != (RATED_STEPS, 2):
         raise ValueError(f"prediction: expected ({RATED_STEPS}, 2) waypoints, got {pred.shape}")
-    lng_dir = _directions(rated)
-    lat_dir = np.stack([-lng_dir[..., 1], lng_dir[..., 0]], axis=-1)
+    lng_dir, lat_dir = _directions(rated)
     scale = trust_scale(speed_mps)
     normalized = np.zeros((len(rated), len(CHECKPOINT_STEPS)))
     for c, (step, lat_half) in enumerate(zip(CHECKPOINT_STEPS, LATERAL_HALF_M)):
         delta = pred[step] - rated[:, step]
-        lng = np.abs((delta * lng_dir[:, step]).sum(axis=1))
-        lat = np.abs((delta * lat_dir[:, step]).sum(axis=1))
-        lat_m = lat_half * scale
-        normalized[:, c] = np.maximum(lng / (LONGITUDINAL_FACTOR * lat_m), lat / lat_m)
+        lng = np.abs(np.sum(lng_dir[:, step] * delta, axis=-1))
+        lat = np.abs(np.sum(lat_dir[:, step] * delta, axis=-1))
+        lat_m = scale * (lat_half * 1.0)  # the published order: scale times the base
+        lng_m = scale * (lat_half * LONGITUDINAL_FACTOR)
+        normalized[:, c] = np.maximum(lng / lng_m, lat / lat_m)
     inside = bool(np.any(np.all(normalized <= 1.0, axis=1)))
     pair = scores[:, None] * DECAY ** np.maximum(normalized - 1.0, 0.0)
     score = float(pair.max(axis=0).mean())

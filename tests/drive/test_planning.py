@@ -17,6 +17,7 @@ from nova_data.drive.scoring.planning import (
 )
 
 STEP_S = 0.5
+COUNT_ALL = {"exclude_logged_collisions": False}  # the plans below are the logged future
 EGO = (4.0, 2.0, 1.0)  # length, width, rear overhang: the box centre is 1 m ahead
 
 
@@ -103,7 +104,7 @@ def test_a_collision_at_exactly_2_s():
     # [24, 28]).
     recs = _drive(agents_world=[("barrier", 21.0, 0.0)])
     first = recs[0]
-    m = score_plans(recs, {first.record_id: first.future}, STEP_S)["all"]
+    m = score_plans(recs, {first.record_id: first.future}, STEP_S, **COUNT_ALL)["all"]
     assert m["uniad"]["collision_1s_pct"] == 0.0
     assert m["uniad"]["collision_2s_pct"] == 100.0
     assert m["uniad"]["collision_3s_pct"] == 0.0
@@ -112,7 +113,7 @@ def test_a_collision_at_exactly_2_s():
     assert m["stp3"]["collision_3s_pct"] == pytest.approx(100 / 6)  # 1 of the 6 steps
     # Side by side 1.5 m off the path it is missed by 0.25 m (half widths 1 + 0.25).
     recs = _drive(agents_world=[("barrier", 21.0, 1.5)])
-    m = score_plans(recs, {recs[0].record_id: recs[0].future}, STEP_S)["all"]
+    m = score_plans(recs, {recs[0].record_id: recs[0].future}, STEP_S, **COUNT_ALL)["all"]
     assert m["uniad"]["collision_2s_pct"] == 0.0
 
 
@@ -122,11 +123,35 @@ def test_agents_come_from_the_later_records_in_the_current_ego_frame():
     rows = _drive(agents_world=[("barrier", 21.0, 0.0)])
     at_2s = rows[4]
     recs[4] = at_2s
-    m = score_plans(recs, {recs[0].record_id: recs[0].future}, STEP_S)
+    m = score_plans(recs, {recs[0].record_id: recs[0].future}, STEP_S, **COUNT_ALL)
     assert m["all"]["uniad"]["collision_2s_pct"] == 100.0
     # Record 4 holds an agent that record 0 does not: nothing gone; then records 5, 6, 7
     # ... do not hold it: 8 steps of record 4 (and earlier records' later steps) lose it.
     assert m["excluded"]["agents_gone_from_a_later_record"] > 0
+
+
+def test_a_step_where_the_logged_future_collides_counts_as_none_for_every_plan():
+    # The barrier meets the logged future at 2 s only; the plan also swerves into a
+    # second barrier at 1 s (y = 2). ST-P3 / UniAD: the 2 s collision is not counted, the
+    # 1 s one is, and the record still counts at every horizon.
+    recs = _drive(agents_world=[("barrier", 21.0, 0.0), ("side", 11.0, 2.0)])
+    first = recs[0]
+    plan = first.future.copy()
+    plan[1, 1] = 2.0  # 1 s: 2 m to the left, onto the side barrier
+    excluded = score_plans(recs, {first.record_id: plan}, STEP_S)
+    counted = score_plans(recs, {first.record_id: plan}, STEP_S, **COUNT_ALL)
+    assert excluded["logged_collisions_excluded"] and not counted["logged_collisions_excluded"]
+    e, c = excluded["all"]["uniad"], counted["all"]["uniad"]
+    assert e["collision_1s_pct"] == c["collision_1s_pct"] == 100.0
+    assert c["collision_2s_pct"] == 100.0 and e["collision_2s_pct"] == 0.0
+    assert e["records_2s"] == c["records_2s"] == 1
+    assert excluded["excluded"]["steps_where_the_logged_future_collides"] == 1
+    expert = score_plans(recs, reference_plans(recs, STEP_S)["expert (logged future)"], STEP_S)
+    assert expert["all"]["uniad"]["collision_2s_pct"] == 0.0  # zero by construction
+    floor = score_plans(
+        recs, reference_plans(recs, STEP_S)["expert (logged future)"], STEP_S, **COUNT_ALL
+    )
+    assert floor["all"]["uniad"]["collision_2s_pct"] > 0.0  # the floor, counted
 
 
 def test_steps_past_the_episode_end_are_excluded_and_counted():
@@ -203,3 +228,25 @@ def test_a_waypoint_plan_heads_along_each_step_and_keeps_it_when_standing():
     recs = _drive()
     m = score_plans(recs, {recs[0].record_id: waypoint_plan([(5.0, 0.0), (10.0, 0.0)])}, STEP_S)
     assert m["all"]["uniad"]["l2_1s_m"] == 0.0 and m["all"]["uniad"]["records_2s"] == 0
+
+
+def test_the_logged_future_is_not_scored_past_its_last_valid_step():
+    # Record 8 (t = 4 s, rear axle at x = 40 m) with a future valid for its first step
+    # only, zeros after (as a log that ends between records pads it), while the record at
+    # 5 s exists and holds a barrier where record 8's ego box stands (x = 41 m): the
+    # padding would stand the expert there. The expert row's plan stops at the last valid
+    # step, so the 1 s step is not scored rather than scored as a collision.
+    from dataclasses import replace
+
+    recs = _drive()
+    recs[10] = _drive(agents_world=[("barrier", 41.0, 0.0)])[10]
+    r8 = recs[8]
+    valid = np.zeros_like(r8.valid)
+    valid[0] = True
+    recs[8] = r8 = replace(r8, valid=valid, future=r8.future * valid[:, None])
+    plan = reference_plans(recs, STEP_S)["expert (logged future)"][r8.record_id]
+    assert len(plan) == 1
+    m = score_plans(recs, {r8.record_id: plan}, STEP_S, **COUNT_ALL)["all"]["uniad"]
+    assert m["records_1s"] == 0 and m["collision_1s_pct"] is None
+    padded = score_plans(recs, {r8.record_id: r8.future}, STEP_S, **COUNT_ALL)["all"]["uniad"]
+    assert padded["collision_1s_pct"] == 100.0  # what the zeros did

@@ -138,3 +138,17 @@ def test_score_rfs_means_over_frames_and_clusters_and_counts_exclusions():
     assert partial["one"]["frames"] == 1
     assert partial["one"]["excluded"]["rated_frames_without_a_plan"] == 2
     assert math.isclose(partial["one"]["rfs"], 4.0)
+
+
+def test_the_tutorial_ade_is_against_the_logged_future_not_the_top_rated():
+    # The top-rated trajectory turns away from the logged future (straight at 11 m/s);
+    # a plan on the logged future has tutorial ADE 0 and a leaderboard ADE that is not.
+    turning = straight(11.0).copy()
+    turning[:, 1] = 0.1 * T**2
+    rows = [_row("a", [turning, straight(11.0)], [10.0, 5.0], "Construction")]
+    out = score_rfs(rows, {"logged": {"a": straight(11.0)}}, 0.5, references=False)["logged"]
+    assert out["tutorial_ade_m"] == 0.0
+    assert out["ade_5s_m"] == pytest.approx(float((0.1 * T**2).mean()))
+    no_log = [{**rows[0], "source_future_xy": None}]
+    out = score_rfs(no_log, {"logged": {"a": straight(11.0)}}, 0.5, references=False)["logged"]
+    assert out["tutorial_ade_m"] is None and out["ade_5s_m"] > 0

@@ -24,6 +24,7 @@ from nova_data.drive.model.safety import _sample, rollout_footprint
 from nova_data.drive.scoring.planning import (
     PLANNING_COLUMNS,
     held_action_plan,
+    logged_collisions,
     planning_records,
     reference_plans,
     score_plans,
@@ -172,18 +173,33 @@ def score_open_loop(policy, root: Path, batch_size: int = 32, plans: Plans | Non
 
 
 def score_planning(
-    root: Path, methods: dict[str, Plans], *, references: bool = True
+    root: Path,
+    methods: dict[str, Plans],
+    *,
+    references: bool = True,
+    exclude_logged_collisions: bool = True,
 ) -> dict[str, dict]:
     """The planning metrics (:func:`nova_data.drive.scoring.planning.score_plans`) of each
     method's plans over the records at ``root``, after the reference rows (the logged
-    future and constant velocity) when ``references``."""
+    future and constant velocity) when ``references``; ``exclude_logged_collisions``: as
+    score_plans (ST-P3 / UniAD's exclusion, the default)."""
     names = ShardDataset(root, transform=None, columns=["record_id"]).shards.contract.names
     ds = ShardDataset(root, transform=None, columns=[c for c in PLANNING_COLUMNS if c in names])
     records = planning_records([ds[i] for i in range(len(ds))])
     step_s = future_step_s(ds)
     every = dict(reference_plans(records, step_s)) if references else {}
     every.update(methods)
-    return {name: score_plans(records, plans, step_s) for name, plans in every.items()}
+    logged = logged_collisions(records, step_s)
+    return {
+        name: score_plans(
+            records,
+            plans,
+            step_s,
+            exclude_logged_collisions=exclude_logged_collisions,
+            logged=logged,
+        )
+        for name, plans in every.items()
+    }
 
 
 def score_rater_feedback(root: Path, methods: dict[str, Plans]) -> dict[str, dict] | None:

@@ -17,8 +17,14 @@ current record's ego frame through the two ego poses). The later record is the o
 a quarter step of the step's time; a step with none (past the episode's end, or a gap) is
 excluded from collision and counted, and so is each agent of the current record that the
 later record no longer holds (matched by track id). Unlike ST-P3 and UniAD, which rasterise
-the boxes to a 0.5 m BEV grid and drop the steps where the logged trajectory itself
-collides, boxes are tested exactly and nothing is dropped: the expert row shows the floor.
+the boxes to a 0.5 m BEV grid, boxes are tested exactly.
+
+Steps where the logged future itself collides: ST-P3's ``evaluate_coll`` (which UniAD and
+VAD inherit) counts a plan's collision at such a step as none, the record still counted
+("obviously the expert did not crash"). ``exclude_logged_collisions`` (the default) does
+the same; without it every collision counts, and the expert row shows the floor. Either
+way the result says how many steps the logged future collides at
+(``excluded.steps_where_the_logged_future_collides``) and which convention it used.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ __all__ = [
     "PlanningRecord",
     "boxes_overlap",
     "held_action_plan",
+    "logged_collisions",
     "planning_records",
     "reference_plans",
     "score_plans",
@@ -304,9 +311,10 @@ def waypoint_plan(points: Sequence[tuple[float, float]]) -> NDArray[np.float64]:
 def reference_plans(
     records: Sequence[PlanningRecord], step_s: float
 ) -> dict[str, dict[str, NDArray[np.float64]]]:
-    """The reference rows' plans: ``expert`` (the logged future) and ``constant velocity``
+    """The reference rows' plans: ``expert`` (the logged future, up to its first invalid
+    step: the padding after it is not a place the expert went) and ``constant velocity``
     (straight ahead at the record's speed)."""
-    expert = {r.record_id: r.future for r in records}
+    expert = {r.record_id: _logged_plan(r) for r in records}
     cv = {}
     for r in records:
         t = step_s * np.arange(1, len(r.future) + 1)
@@ -314,14 +322,42 @@ def reference_plans(
     return {"expert (logged future)": expert, "constant velocity": cv}
 
 
+def _logged_plan(rec: PlanningRecord) -> NDArray[np.float64]:
+    """The logged future up to its first invalid step (zeros pad it past the log's end)."""
+    invalid = np.flatnonzero(~rec.valid)
+    return rec.future[: invalid[0]] if len(invalid) else rec.future
+
+
+def logged_collisions(
+    records: Sequence[PlanningRecord], step_s: float
+) -> dict[str, NDArray[np.bool_]]:
+    """Record id -> (T,) whether the logged future's ego box overlaps an agent at each step
+    (False where the step is not scored)."""
+    world = _future_world(records, step_s)
+    return {
+        r.record_id: _step_rows(r, _logged_plan(r), world.boxes[r.record_id])[1] == 1.0
+        for r in records
+    }
+
+
 def score_plans(
-    records: Sequence[PlanningRecord], plans: Mapping[str, NDArray[np.float64]], step_s: float
+    records: Sequence[PlanningRecord],
+    plans: Mapping[str, NDArray[np.float64]],
+    step_s: float,
+    *,
+    exclude_logged_collisions: bool = True,
+    logged: Mapping[str, NDArray[np.bool_]] | None = None,
 ) -> dict[str, Any]:
     """Planning metrics of ``plans`` (record id -> (T, 3) trajectory) over ``records``
     (all of them supply the future agents; those without a plan are not scored), overall
     and per split, with the counts of what was excluded. ``step_s``: the future steps'
-    spacing (the record config's ``motion.future_dt_s``)."""
+    spacing (the record config's ``motion.future_dt_s``); ``exclude_logged_collisions``:
+    a collision at a step where the logged future collides counts as none (ST-P3 /
+    UniAD, the module doc); ``logged``: :func:`logged_collisions` of ``records``, when the
+    caller scores several methods (computed here otherwise)."""
     world = _future_world(records, step_s)
+    if logged is None:
+        logged = logged_collisions(records, step_s)
     rows = defaultdict(list)
     not_finite = 0
     for r in records:
@@ -331,7 +367,10 @@ def score_plans(
         if not np.all(np.isfinite(plan)):  # counted, never scored as "not scored" steps
             not_finite += 1
             continue
-        rows[r.split].append(_step_rows(r, plan, world.boxes[r.record_id]))
+        l2, col = _step_rows(r, plan, world.boxes[r.record_id])
+        if exclude_logged_collisions:
+            col[logged[r.record_id] & np.isfinite(col)] = 0.0
+        rows[r.split].append((l2, col))
 
     def agg(group: list) -> dict[str, Any]:
         if not group:
@@ -350,6 +389,10 @@ def score_plans(
             # A source that labels no road users (WOD-E2E) has no collision to score.
             "records_without_agent_labels": sum(1 for r in records if not r.agents_labelled),
             "plans_not_finite": not_finite,
+            "steps_where_the_logged_future_collides": int(
+                sum(int(logged[r.record_id].sum()) for r in records if r.record_id in plans)
+            ),
         },
         "conventions": CONVENTIONS,
+        "logged_collisions_excluded": exclude_logged_collisions,
     }

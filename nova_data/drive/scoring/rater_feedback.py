@@ -4,8 +4,13 @@ reports them (shared/reference/wod-e2e-format.md section 8).
 * RFS per rated frame: :func:`nova_data.features.rater_feedback.frame_rfs` (the
   published definition); a method's RFS is the mean over its rated frames, per scenario
   cluster, and the mean over the clusters present (the leaderboard's ``average_score``).
-* ADE at 3 s and 5 s: mean L2 (m) over the first 12 / 20 waypoints against the
-  highest-scored rated trajectory (made 20 points as RFS makes it).
+* ADE at 3 s and 5 s (``ade_3s_m``, ``ade_5s_m``): mean L2 (m) over the first 12 / 20
+  waypoints against the highest-scored rated trajectory (made 20 points as RFS makes
+  it): the leaderboard's ``ade_at_three_sec`` / ``ade_at_five_sec``, as
+  end_to_end_driving_metrics.proto defines them.
+* ``tutorial_ade_m``: mean L2 over the 20 waypoints against the logged future (the
+  record's ``source_future_xy``): the self-check ADE of Waymo's end-to-end tutorial
+  (``average_distance_per_step`` against ``future_states``), not the leaderboard's.
 * A plan (record id -> (T, 3) x, y, yaw at the record's future steps) becomes 20
   waypoints at 4 Hz by linear interpolation from the origin; steps past its last point
   continue at its last step's velocity (the reference model plans 4 s). A plan shorter
@@ -126,24 +131,39 @@ def rfs_reference_plans(rows: Sequence[Mapping[str, Any]], step_s: float) -> dic
     return {"expert (logged future)": expert, "constant velocity": cv}
 
 
-def _frame(r: Mapping[str, Any], waypoints: NDArray) -> dict[str, float]:
+def _frame(r: Mapping[str, Any], waypoints: NDArray, logged: NDArray | None) -> dict[str, float]:
+    """One rated frame's RFS, whether inside a trust region, the leaderboard's ADE at 3 s
+    and 5 s, and the tutorial's ADE against ``logged`` (None without a logged future)."""
     rated, scores = np.asarray(r["rated_xy"], np.float64), np.asarray(r["rated_scores"])
     speed = r.get("source_speed_mps")
     speed = float(r["speed_mps"] if speed is None else speed)
     score, inside = frame_rfs(waypoints, rated, scores, speed)
     best = rated[int(np.argmax(scores))]
-    err = np.hypot(*(waypoints - best).T)
+    err = np.linalg.norm(waypoints - best, axis=-1)
     n3 = CHECKPOINT_STEPS[0] + 1
-    return {
+    out = {
         "rfs": score,
         "inside": float(inside),
         "ade_3s": float(err[:n3].mean()),
         "ade_5s": float(err.mean()),
     }
+    if logged is not None:
+        out["tutorial_ade"] = float(np.linalg.norm(waypoints - logged, axis=-1).mean())
+    return out
+
+
+def _logged_future(r: Mapping[str, Any]) -> NDArray[np.float64] | None:
+    """The frame's logged 20-waypoint future (the source's own), or None."""
+    future = r.get("source_future_xy")
+    if future is None:
+        return None
+    future = np.asarray(future, np.float64).reshape(-1, 2)
+    return future if future.shape == (RATED_STEPS, 2) else None
 
 
 def _mean(values: list[dict], key: str) -> float | None:
-    return float(np.mean([v[key] for v in values])) if values else None
+    values = [v[key] for v in values if key in v]
+    return float(np.mean(values)) if values else None
 
 
 def score_rfs(
@@ -175,7 +195,7 @@ def score_rfs(
             if waypoints is None:
                 too_short += 1
                 continue
-            m = _frame(r, waypoints)
+            m = _frame(r, waypoints, _logged_future(r))
             frames.append(m)
             by_cluster[cluster_key(r.get("scenario_cluster")) or "unclustered"].append(m)
             by_split[r["split"]].append(m)
@@ -188,6 +208,7 @@ def score_rfs(
             "inside_trust_region_share": _mean(frames, "inside"),
             "ade_3s_m": _mean(frames, "ade_3s"),
             "ade_5s_m": _mean(frames, "ade_5s"),
+            "tutorial_ade_m": _mean(frames, "tutorial_ade"),
             "rfs_by_cluster": clusters,
             "rfs_by_split": {s: _mean(v, "rfs") for s, v in sorted(by_split.items())},
             "excluded": {

@@ -82,6 +82,13 @@ class ScoreConfig:
         cli=CliForm(path="file"),
     )
     template: Path | None = like(ExportConfig, "template")
+    exclude_logged_collisions: bool = setting(
+        True,
+        "Open loop: a plan's collision at a step where the logged future itself collides "
+        "counts as none (ST-P3 / UniAD); --count-logged-collisions counts every collision "
+        "(the expert row then shows the floor).",
+        cli=CliForm(flag="--exclude-logged-collisions/--count-logged-collisions"),
+    )
     workers: int = like(AblationConfig, "workers")
 
     def __post_init__(self) -> None:
