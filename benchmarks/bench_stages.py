@@ -32,12 +32,12 @@ from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
 
-import nova_data.build as build_mod
 import nova_data.features.map_raster as map_mod
 import nova_data.records as records_mod
 import nova_data.sinks.parquet as parquet_mod
 from nova_data.build import BuildConfig, build_shards
 from nova_data.engine import limit_threads
+from nova_data.sources.nuscenes.source import NuScenesSource
 from nova_data.town.config import TownConfig
 from nova_data.town.export.nuscenes_export import export_nuscenes
 
@@ -57,7 +57,7 @@ FRAME_STAGES = [
     (records_mod, "frame_features", "(frame features, all)", "frame-total"),
 ]
 SCENE_STAGES = [
-    (build_mod.NuScenesSource, "load", "load the scene from the tables", "scene"),
+    (NuScenesSource, "load", "load the scene from the tables", "scene"),
     (records_mod, "track_kinematics", "kinematics of the ego track", "scene"),
     (map_mod, "SceneRaster", "pre-draw the map region", "scene"),
 ]
