@@ -30,7 +30,8 @@ __all__ = ["MAP_VECTOR_CLASSES", "MapElement", "MapElements", "element_id_code"]
 class MapElement:
     """One element as a source gives it: its class (a MAP_VECTOR_CLASSES name), source
     id, (N, 2) world points (m) and, for a lane centreline, the source ids of the lanes it
-    leads into, comes from, and its left / right same-direction neighbours (or None)."""
+    leads into, comes from, and its left / right same-direction neighbours (or None), and
+    whether it runs through a junction."""
 
     kind: str
     id: str
@@ -39,6 +40,7 @@ class MapElement:
     predecessors: Sequence[str] = ()
     left: str | None = None
     right: str | None = None
+    junction: bool = False
 
 
 def element_id_code(kind: str, source_id: str) -> int:
@@ -94,7 +96,7 @@ def _check_arrays(a: dict[str, np.ndarray], n: int) -> None:
     for name, off in (("succ", "succ_offsets"), ("pred", "pred_offsets")):
         if a[off][-1] != len(a[name]) or np.any((a[name] < 0) | (a[name] >= n)):
             raise ValueError(f"{name}: links do not fit {n} elements")
-    for name in ("kinds", "codes", "left", "right"):
+    for name in ("kinds", "codes", "left", "right", "junction"):
         if a[name].shape != (n,):
             raise ValueError(f"{name}: shape {a[name].shape}, not ({n},)")
     if np.any((a["kinds"] < 0) | (a["kinds"] >= len(MAP_VECTOR_CLASSES))):
@@ -117,6 +119,7 @@ class MapElements:
         succ_offsets, succ: the successors of element i, ``succ[succ_offsets[i]:...]``
             (element indices); pred_offsets, pred: its predecessors, alike.
         left, right: (E,) int32 the same-direction neighbour's index, -1 for none.
+        junction: (E,) bool whether the element is a lane through a junction.
         chunk_bounds, chunk_element, chunk_first, chunk_last: the elements cut into runs
             of at most CHUNK_SEGMENTS segments (derived, not stored): each chunk's
             bounding box (C, 4), element (C,) and first / last global point index (C,),
@@ -136,6 +139,7 @@ class MapElements:
     pred: NDArray[np.int32]
     left: NDArray[np.int32]
     right: NDArray[np.int32]
+    junction: NDArray[np.bool_]
     chunk_bounds: NDArray[np.float64] = field(init=False, repr=False)
     chunk_element: NDArray[np.int64] = field(init=False, repr=False)
     chunk_first: NDArray[np.int64] = field(init=False, repr=False)
@@ -192,11 +196,12 @@ class MapElements:
             pred=p,
             left=np.array(left, np.int32),
             right=np.array(right, np.int32),
+            junction=np.array([bool(e.junction) for e in elements], bool),
         )
 
     # The arrays a cache stores (the chunks are derived from them on load).
     ARRAYS = ("kinds", "codes", "offsets", "points", "bounds", "succ_offsets", "succ")
-    ARRAYS += ("pred_offsets", "pred", "left", "right")
+    ARRAYS += ("pred_offsets", "pred", "left", "right", "junction")
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """The arrays to cache (the ids go with them as a list: :meth:`from_arrays`)."""

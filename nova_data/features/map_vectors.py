@@ -92,6 +92,7 @@ def empty_vectors(cfg: MapVectorConfig) -> dict[str, NDArray]:
         "map_vec_predecessors": np.full((n, LINKS), -1, np.int16),
         "map_vec_left": np.full(n, -1, np.int16),
         "map_vec_right": np.full(n, -1, np.int16),
+        "map_vec_junction": np.zeros(n, bool),
         "map_vec_dropped": np.zeros(len(MAP_VECTOR_CLASSES), np.int16),
     }
 
@@ -276,6 +277,7 @@ def _fill(
     out["map_vec_valid"][slot] = True
     out["map_vec_class"][slot] = kinds
     out["map_vec_id"][slot] = elements.codes[elem]
+    out["map_vec_junction"][slot] = elements.junction[elem]
     lane = MAP_VECTOR_CLASSES.index("lane_centerline")
     first, last = {}, {}
     for s, e, k in zip(slot.tolist(), elem.tolist(), kinds.tolist()):

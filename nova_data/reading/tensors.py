@@ -36,6 +36,7 @@ MAP_VECTOR_COLUMNS = (
     "map_vec_predecessors",
     "map_vec_left",
     "map_vec_right",
+    "map_vec_junction",
     "map_vec_dropped",
 )
 
@@ -87,7 +88,8 @@ def to_tensors(record: dict[str, Any]) -> dict[str, Any]:
     Where the record holds vectors (contract v5), the ``map_vec_*`` columns under their
     own names, padded with their masks: map_vec_points (E, P, 2) float32 m in the ego
     frame, map_vec_valid (E,) bool, map_vec_class (E,) int8, map_vec_id (E,) int64, the
-    lane graph (E, 4) / (E,) int16 rows (-1 none), map_vec_dropped (C,) int16.
+    lane graph (E, 4) / (E,) int16 rows (-1 none), map_vec_junction (E,) bool,
+    map_vec_dropped (C,) int16.
     """
     out: dict[str, Any] = {"record_id": record.get("record_id")}
     if "camera_rgb" in record:  # decoded already (nova_data.reading.augment)

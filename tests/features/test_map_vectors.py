@@ -103,6 +103,18 @@ def test_the_lane_graph_points_at_rows_of_the_same_record():
     assert (out["map_vec_successors"][rb] == -1).all()  # "far" is outside the window
 
 
+def test_a_lane_through_a_junction_is_flagged_in_its_row():
+    a = MapElement("lane_centerline", "a", [(-20.0, 0.0), (0.0, 0.0)])
+    j = MapElement("lane_centerline", "j", [(0.0, 0.0), (20.0, 0.0)], junction=True)
+    elements = MapElements.build([a, j], "test")
+    assert elements.junction.tolist() == [False, True]
+    out = map_vectors(elements, 0.0, 0.0, 0.0, CFG)
+    row = {int(out["map_vec_id"][k]): k for k in _rows(out, "lane_centerline")}
+    assert not out["map_vec_junction"][row[element_id_code("lane_centerline", "a")]]
+    assert out["map_vec_junction"][row[element_id_code("lane_centerline", "j")]]
+    assert not out["map_vec_junction"][~out["map_vec_valid"]].any()
+
+
 def test_an_outline_is_clipped_closed():
     crossing = MapElement(
         "ped_crossing", "x", [(25.0, -3.0), (40.0, -3.0), (40.0, 3.0), (25.0, 3.0), (25.0, -3.0)]

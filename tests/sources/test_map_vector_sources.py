@@ -4,6 +4,7 @@ town's are the nuScenes reader's of its export; WOD-E2E has no map and says so."
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -121,8 +122,9 @@ def _polyline(body, field, coords):
 
 
 def test_a_waymo_map_with_neighbours_and_every_feature_kind(tmp_path):
-    def lane(fid, y, *, left=None, right=None, entry=(), packed=True):
-        body = _polyline(Message(), 8, [(0.0, y), (30.0, y)])
+    def lane(fid, y, *, left=None, right=None, entry=(), packed=True, interpolating=False):
+        body = Message().int(3, 1) if interpolating else Message()
+        body = _polyline(body, 8, [(0.0, y), (30.0, y)])
         if packed:
             body.packed_ints(9, list(entry))
         else:
@@ -138,7 +140,7 @@ def test_a_waymo_map_with_neighbours_and_every_feature_kind(tmp_path):
         lane(1, 0.0, left=2, right=3, entry=(4,)),
         lane(2, 3.5, right=1),
         lane(3, -3.5, left=1, entry=(4,), packed=False),
-        lane(4, -20.0),
+        lane(4, -20.0, interpolating=True),
         Message().int(1, 10).message(4, _polyline(Message().int(1, 7), 2, [(0, 1.7), (30, 1.7)])),
         Message().int(1, 11).message(4, _polyline(Message().int(1, 1), 2, [(0, -1.7), (30, -1.7)])),
         Message().int(1, 12).message(5, _polyline(Message().int(1, 1), 2, [(0, -5.5), (30, -5.5)])),
@@ -175,6 +177,8 @@ def test_a_waymo_map_with_neighbours_and_every_feature_kind(tmp_path):
     assert elements.left[one] == by_id["2"] and elements.right[one] == by_id["3"]
     assert elements.predecessors(one).tolist() == [by_id["4"]]
     assert elements.predecessors(by_id["3"]).tolist() == [by_id["4"]]  # unpacked entry lanes
+    # An interpolating lane is one through a junction.
+    assert [bool(elements.junction[by_id[f]]) for f in "1234"] == [False, False, False, True]
     np.testing.assert_allclose(elements.polyline(one), [(-100.0, -200.0), (-70.0, -200.0)])
     np.testing.assert_allclose(elements.polyline(by_id["15"]), [(-71.0, -204.0)])
     ring = elements.polyline(by_id["13"])
@@ -186,6 +190,11 @@ def test_the_towns_elements_are_the_nuscenes_readers_of_its_export(nuscenes_root
     ours = town_vector_map(town).elements
     read = load_vector_map(nuscenes_root / "maps" / "expansion" / "boston-seaport.json").elements
     assert ours.ids == read.ids and len(ours) > 100
+    # Lane connectors are the lanes through a junction.
+    with open(nuscenes_root / "maps" / "expansion" / "boston-seaport.json") as f:
+        connectors = {rec["token"] for rec in json.load(f)["lane_connector"]}
+    lanes = np.flatnonzero(read.kinds == MAP_VECTOR_CLASSES.index("lane_centerline"))
+    assert connectors and {read.ids[i] for i in lanes if read.junction[i]} == connectors
     for name, value in read.to_arrays().items():
         assert np.array_equal(getattr(ours, name), value), name
 

@@ -1,7 +1,8 @@
 """The elements of a nuScenes map expansion for the vector columns
 (:class:`~nova_data.map_elements.MapElements`).
 
-- lane_centerline: every lane and lane connector, its centreline from its arcline paths
+- lane_centerline: every lane and lane connector (connectors: through a junction), its
+  centreline from its arcline paths
   (``arcline_path_3``, :mod:`nova_data.sources.nuscenes.arclines`), successors and
   predecessors from ``connectivity`` (outgoing / incoming, as the devkit's
   ``get_outgoing_lane_ids`` / ``get_incoming_lane_ids`` read them); nuScenes states no
@@ -35,14 +36,14 @@ def _lanes(data: dict[str, Any]) -> list[MapElement]:
     links = data.get("connectivity", {})
     # A lane without a centreline in the expansion has none to give.
     records = [
-        rec
+        (layer, rec)
         for layer in ("lane", "lane_connector")
         for rec in data.get(layer, [])
         if arclines.get(rec["token"])
     ]
-    lines = lane_centerlines([arclines[rec["token"]] for rec in records])
+    lines = lane_centerlines([arclines[rec["token"]] for _, rec in records])
     out = []
-    for rec, line in zip(records, lines):
+    for (layer, rec), line in zip(records, lines):
         link = links.get(rec["token"], {})
         out.append(
             MapElement(
@@ -51,6 +52,7 @@ def _lanes(data: dict[str, Any]) -> list[MapElement]:
                 line,
                 successors=tuple(link.get("outgoing", ())),
                 predecessors=tuple(link.get("incoming", ())),
+                junction=layer == "lane_connector",
             )
         )
     return out

@@ -13,7 +13,8 @@ Layer mapping (Waymo has polylines, nuScenes-style layers are areas):
 
 The vector elements (``VectorMap.elements``, the ``map_vec_*`` columns) are the features'
 own points: lanes as lane centrelines (exit / entry lanes as successors / predecessors,
-the first left / right neighbour listed as the neighbours), road lines as road or lane
+the first left / right neighbour listed as the neighbours, ``interpolating`` lanes as
+through a junction), road lines as road or lane
 dividers (yellow or not, as the layers), road edges as road boundaries, crosswalks as
 pedestrian crossings (closed), stop signs as points; speed bumps and driveways have no
 vector class.
@@ -45,7 +46,7 @@ MAP_POINT = {1: "double", 2: "double", 3: "double"}
 FRAME_MAP = {10: "message", 11: "message"}
 MAP_FEATURE = {1: "int", 3: "message", 4: "message", 5: "message", 7: "message"}
 MAP_FEATURE.update({8: "message", 9: "message", 10: "message"})
-LANE = {8: "message", 9: "ints", 10: "ints", 11: "message", 12: "message"}
+LANE = {3: "int", 8: "message", 9: "ints", 10: "ints", 11: "message", 12: "message"}
 LANE_NEIGHBOR = {1: "int"}
 ROAD_LINE = {1: "int", 2: "message"}
 STOP_SIGN = {2: "message"}
@@ -144,6 +145,7 @@ def _feature(out: _Parsed, feat, offset: np.ndarray, where: str, position: int) 
                     predecessors=[str(v) for v in _ints(lane.get(9, []), where)],
                     left=_neighbour(lane.get(11, []), where),
                     right=_neighbour(lane.get(12, []), where),
+                    junction=bool(lane.get(3, [0])[0]),  # interpolating: a lane in a junction
                 )
             )
     elif 4 in f or 5 in f:
