@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 
-.PHONY: install devkit demo test test-fast lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote bench-source-hashes bench-map-vectors clean
+.PHONY: install devkit demo test test-fast lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote bench-source-hashes bench-map-vectors bench-epdms clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -103,6 +103,9 @@ bench-source-hashes: install
 
 bench-map-vectors: install
 	$(PY) benchmarks/bench_map_vectors.py
+
+bench-epdms: install
+	$(PY) benchmarks/bench_epdms.py
 
 bench-export: install
 	$(PY) benchmarks/bench_export.py

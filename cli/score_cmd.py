@@ -114,7 +114,9 @@ def _model_variants(
 def _score_open_loop(cfg: ScoreConfig) -> None:
     """Open loop: the model's actions (--checkpoint) and / or text answers (--predictions),
     each into its own JSON and one Markdown table of both; then the planning metrics of
-    every method and the reference rows in both conventions (open_loop_planning.json)."""
+    every method and the reference rows in both conventions (open_loop_planning.json),
+    NAVSIM's EPDMS / PDMS where the shards hold vectors (open_loop_epdms.json) and WOD-E2E's
+    RFS where they hold ratings (open_loop_rfs.json)."""
     runs, data, predictions, template = cfg.runs, cfg.data, cfg.predictions, cfg.template
     out, baselines = cfg.out, cfg.baselines
     from nova_data.drive.scoring.open_loop import (
@@ -164,6 +166,7 @@ def _score_open_loop(cfg: ScoreConfig) -> None:
     write_scores(out / "open_loop_planning.json", planning)
     tables = [_open_loop_table(rows)] if rows else []
     tables.append(_planning_tables(planning))
+    tables.append(_epdms_section(data, plans, baselines, out))
     rfs = score_rater_feedback(data, plans)
     if rfs is not None:
         write_scores(out / "open_loop_rfs.json", rfs)
@@ -223,6 +226,67 @@ def _planning_tables(results: dict) -> str:
             )
         )
     return "\n\n".join(out)
+
+
+def _epdms_section(data, plans: dict, baselines: bool, out) -> str:
+    """EPDMS of every method into open_loop_epdms.json and its Markdown table, or a line
+    saying why there is none."""
+    from nova_data.drive.scoring.navsim.shards import score_navsim_shards
+
+    epdms = score_navsim_shards(data, plans, references=baselines)
+    if epdms is None:
+        return (
+            "EPDMS / PDMS: not scored, the shards hold no vector-map columns "
+            "(NAVSIM's scores need the lanes: build with --map-vectors)."
+        )
+    if not epdms:
+        return "EPDMS / PDMS: no method to score (give --checkpoint, --predictions or --baselines)."
+    write_scores(out / "open_loop_epdms.json", epdms)
+    return _epdms_table(epdms)
+
+
+# EPDMS table columns: (JSON key, header); sub-scores as NAVSIM's CSV names them.
+_EPDMS_COLUMNS = (
+    ("epdms", "EPDMS"),
+    ("pdms", "PDMS (v1)"),
+    ("no_at_fault_collisions", "NC"),
+    ("drivable_area_compliance", "DAC"),
+    ("driving_direction_compliance", "DDC"),
+    ("traffic_light_compliance", "TLC"),
+    ("ego_progress", "EP"),
+    ("time_to_collision_within_bound", "TTC"),
+    ("lane_keeping", "LK"),
+    ("history_comfort", "HC"),
+    ("two_frame_extended_comfort", "EC"),
+)
+
+
+def _epdms_table(results: dict) -> str:
+    """Markdown: EPDMS, PDMS and the sub-scores of every method, overall and by split."""
+    head = " | ".join(label for _, label in _EPDMS_COLUMNS)
+    lines = [
+        "NAVSIM scores (one-stage, non-reactive; definitions and where ours differs from "
+        "NAVSIM: docs/scoring.md), means over the records scored:",
+        "",
+        f"| method | records | {head} |",
+        "| --- | ---: |" + " ---: |" * len(_EPDMS_COLUMNS),
+    ]
+    for name, result in results.items():
+        groups = [(name, result["all"])]
+        if len(result["by_split"]) > 1:
+            groups += [(f"{name}, {s}", m) for s, m in result["by_split"].items()]
+        for label, m in groups:
+            cells = ["-" if m.get(k) is None else f"{m[k]:.3f}" for k, _ in _EPDMS_COLUMNS]
+            lines.append(f"| {label} | {m['records']} | " + " | ".join(cells) + " |")
+    first = next(iter(results.values()))
+    left = ", ".join(f"{n} {why.replace('_', ' ')}" for why, n in first["excluded"].items() if n)
+    lines += [
+        "",
+        "TLC '-': the source records no light state (not available, left out of the product). "
+        "EC '-': no plan 0.5 s earlier in the same scene (EC's weight left out). "
+        f"Left out: {left or 'none'}; per method in open_loop_epdms.json.",
+    ]
+    return "\n".join(lines)
 
 
 def _rfs_table(results: dict) -> str:

@@ -49,6 +49,7 @@ __all__ = [
     "held_action_plan",
     "logged_collisions",
     "planning_records",
+    "pose_xyyaw",
     "reference_plans",
     "score_plans",
     "waypoint_plan",
@@ -104,7 +105,8 @@ class PlanningRecord:
     agents_labelled: bool = True
 
 
-def _pose_xyyaw(pose7: Sequence[float]) -> tuple[float, float, float]:
+def pose_xyyaw(pose7: Sequence[float]) -> tuple[float, float, float]:
+    """(x m, y m, yaw rad) of a record's (7,) pose x, y, z, qw, qx, qy, qz."""
     x, y, _, w, qx, qy, qz = (float(v) for v in pose7)
     return x, y, math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
 
@@ -127,7 +129,7 @@ def planning_records(rows: Sequence[Mapping[str, Any]]) -> list[PlanningRecord]:
                 split=r["split"],
                 episode_id=r["episode_id"],
                 timestamp_us=int(r["timestamp_us"]),
-                pose=_pose_xyyaw(r["ego_pose"]),
+                pose=pose_xyyaw(r["ego_pose"]),
                 ego=ego,
                 track_ids=tuple(a["track_id"] for a in agents),
                 boxes=boxes,
