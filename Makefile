@@ -4,8 +4,9 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
+AV2_VENV ?= .venv-av2
 
-.PHONY: install devkit demo test test-fast lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote bench-source-hashes bench-map-vectors bench-epdms clean
+.PHONY: install devkit av2-oracle demo test test-fast lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote bench-source-hashes bench-map-vectors bench-epdms clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +28,17 @@ $(DEVKIT_VENV)/.installed: tests/devkit/requirements.txt
 
 devkit: $(DEVKIT_VENV)/.installed
 
+# The official av2 package for the Argoverse 2 checks on real log files, in its own venv
+# (it pulls torch, numba, kornia and polars; the CPU torch goes first, as for ours).
+$(AV2_VENV)/.installed: tests/av2/requirements.txt
+	$(PYTHON) -m venv $(AV2_VENV)
+	$(AV2_VENV)/bin/python -m pip install --upgrade pip
+	$(AV2_VENV)/bin/python -m pip install torch==2.13.0
+	$(AV2_VENV)/bin/python -m pip install -r tests/av2/requirements.txt
+	touch $@
+
+av2-oracle: $(AV2_VENV)/.installed
+
 # The main job on the built-in default: drive the synthetic town (2 scenes, nuScenes
 # layout), convert it to token-ready shards and validate them, train the tiny NovaDrive
 # for 100 steps (a pipeline check, not a driver), and score it in closed loop next to
@@ -44,18 +56,20 @@ demo: install
 	@echo "demo: shards in $(OUT)/shards, the 100-step run in $(DEMO_RUN), Table I in $(OUT)/score/table1.md"
 	@echo "demo: 'model (pipeline-check-100-steps)' is 100 training steps; 'model (tiny320)' and 'model (reader320) + red-light hold' are the packed trained runs (models/README.md); two episodes decide nothing: the held-out test of 100 is in docs/scoring.md"
 
-test: install devkit
+test: install devkit av2-oracle
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	# pytest exits 5 when it collects nothing: a test run that ran no test is a failure.
-	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python $(PY) -m pytest $(PYTEST_ARGS); status=$$?; \
+	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python NOVA_AV2_PYTHON=$(abspath $(AV2_VENV))/bin/python \
+	$(PY) -m pytest $(PYTEST_ARGS); status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; \
 	exit $$status
 
 # The development loop: the same suite without the tests marked slow (generated
 # datasets, subprocesses, fuzzing); CI and `make test` run everything.
-test-fast: install devkit
-	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python $(PY) -m pytest -m "not slow" $(PYTEST_ARGS); status=$$?; \
+test-fast: install devkit av2-oracle
+	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python NOVA_AV2_PYTHON=$(abspath $(AV2_VENV))/bin/python \
+	$(PY) -m pytest -m "not slow" $(PYTEST_ARGS); status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test-fast: pytest collected no tests" >&2; exit 1; fi; \
 	exit $$status
 
@@ -127,4 +141,4 @@ bench-features: install devkit
 	$(PY) benchmarks/bench_features.py
 
 clean:
-	rm -rf $(VENV) $(DEVKIT_VENV) $(OUT) .pytest_cache
+	rm -rf $(VENV) $(DEVKIT_VENV) $(AV2_VENV) $(OUT) .pytest_cache

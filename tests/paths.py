@@ -4,3 +4,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 DEVKIT_SCRIPTS = REPO / "tests" / "devkit"
+AV2_SCRIPTS = REPO / "tests" / "av2"
+# Real Argoverse 2 sensor-log files from argoverse/av2-api's own test data (CC BY-NC-SA
+# 4.0: tests/fixtures/av2/NOTICE.md).
+AV2_FIXTURE = REPO / "tests" / "fixtures" / "av2"
