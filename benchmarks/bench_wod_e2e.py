@@ -9,7 +9,9 @@ Reported, one core: the cold index pass over the shards, the warm one (cached), 
 ``build-shards --workers 1`` in a fresh process (frames/s end to end, the worker's peak
 RSS). Last, the same sequence hidden among 15 copies under other sequence ids, spread
 over 16 shards: the build of that one sequence must cost the same memory (flat in the
-number of shards and frames around it).
+number of shards and frames around it); its wall time includes hashing all 16 shards,
+which its frames come from. Then every sequence of those shards, with and without
+``--source-hashes``: each shard is hashed once per worker process, not once per sequence.
 """
 
 from __future__ import annotations
@@ -45,8 +47,13 @@ def _renamed(data: bytes, old: str, new: str) -> bytes:
     return data.replace(old.encode(), new.encode(), 1)
 
 
-def _build(root: Path, out: Path, cache: Path, name: str) -> tuple[float, float, int]:
+def _build(
+    root: Path, out: Path, cache: Path, name: str | None, *extra: str
+) -> tuple[float, float, int]:
+    """(wall s, peak worker RSS MB, records) of a fresh build-shards process converting
+    sequence ``name`` (None: every sequence; the RSS and records are then the first's)."""
     cli = [sys.executable, "-m", "nova_data_cli.main", "build-shards", "--source", "waymo-e2e"]
+    scenes = [] if name is None else ["--scenes", name]
     t = time.perf_counter()
     subprocess.run(
         [
@@ -57,15 +64,17 @@ def _build(root: Path, out: Path, cache: Path, name: str) -> tuple[float, float,
             str(out),
             "--workers",
             "1",
-            "--scenes",
-            name,
+            *scenes,
             "--index-cache",
             str(cache),
+            *extra,
         ],
         check=True,
         capture_output=True,
     )
     wall = time.perf_counter() - t
+    if name is None:
+        name = sorted(p.stem for p in (out / ".state").glob("*.json"))[0]
     marker = json.loads((out / ".state" / f"{name}.json").read_text())
     return wall, marker["peak_rss_mb"], marker["episode"]["records"]
 
@@ -109,7 +118,13 @@ def main() -> None:
     flat = [d for group in copies for d in group]
     for k in range(16):
         write_records(many / f"val_202504211843.tfrecord-{k:05d}-of-00016", flat[k::16])
-    wall_many, peak_many, _ = _build(many, tmp / "out-many", tmp / "cache-many", name)
+    wall_many, peak_many, _ = _build(
+        many, tmp / "out-many", tmp / "cache-many", name, "--source-hashes"
+    )
+    # Every sequence of the 16 shards, each spread over all of them: what recording the
+    # shards' sha256 (--source-hashes) costs a whole build.
+    wall_all, _, _ = _build(many, tmp / "out-all", tmp / "cache-many", None, "--source-hashes")
+    wall_bare, _, _ = _build(many, tmp / "out-bare", tmp / "cache-many", None, "--no-source-hashes")
     print(f"| WOD-E2E conversion (1 worker; town sequence, {seconds:g} s) | value |")
     print("| --- | ---: |")
     print(f"| frames, bytes per frame | {n}, {size_mb / n:.2f} MB |")
@@ -123,6 +138,10 @@ def main() -> None:
         f"{peak_many:,.0f} ({peak_many / peak:.2f}x) |"
     )
     print(f"| same, build wall s (ratio) | {wall_many:.1f} ({wall_many / wall:.2f}x) |")
+    print(
+        f"| all 16 sequences: build wall s, with / without --source-hashes (ratio) | "
+        f"{wall_all:.1f} / {wall_bare:.1f} ({wall_all / wall_bare:.2f}x) |"
+    )
     shutil.rmtree(tmp, ignore_errors=True)
 
 

@@ -411,3 +411,30 @@ def test_a_choice_outside_its_declaration_is_refused_by_name(setting, choices, t
     option = "--" + setting.replace("_", "-")
     params = {p.opts[0]: p for p in cli.get_command(None, "build-shards").params}
     assert str(list(params[option].type.choices)) == choices
+
+
+def test_a_source_file_many_scenes_share_is_hashed_once_until_it_changes(tmp_path, monkeypatch):
+    import hashlib
+    import os
+    import time
+
+    from nova_data.build import scene_job
+
+    calls = []
+    real = scene_job.sha256_of
+    monkeypatch.setattr(scene_job, "sha256_of", lambda p: calls.append(p) or real(p))
+    monkeypatch.setattr(scene_job, "_HASHED", {})
+    shard = tmp_path / "shard.tfrecord"
+    shard.write_bytes(b"a" * 1000)
+    first = scene_job._source_sha256(shard)
+    assert (
+        scene_job._source_sha256(shard) == first == (1000, hashlib.sha256(b"a" * 1000).hexdigest())
+    )
+    assert len(calls) == 1  # the second scene reuses the hash
+    # The same size rewritten, even with its mtime put back: the stamp (ctime) changed.
+    st = shard.stat()
+    time.sleep(0.05)  # past the file system's coarse timestamp tick
+    shard.write_bytes(b"b" * 1000)
+    os.utime(shard, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert scene_job._source_sha256(shard) == (1000, hashlib.sha256(b"b" * 1000).hexdigest())
+    assert len(calls) == 2

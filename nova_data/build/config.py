@@ -154,10 +154,12 @@ class BuildConfig:
         cli=CliForm(path="folder"),
         hashed=False,
     )
-    source_hashes: bool = setting(
-        True,
+    source_hashes: bool | None = setting(
+        None,
         "Record each source file's size and sha256 in the manifest, so that validate "
-        "--sources can tell the source changed.",
+        "--sources can tell the source changed [default: the source's: on, but off for "
+        "WOD-E2E, whose sequences share shards of GBs: hashing them reads the dataset "
+        "twice].",
         cli=CliForm(flag="--source-hashes/--no-source-hashes"),
         hashed=False,  # the manifest's, not the shards'
     )
@@ -188,6 +190,8 @@ class BuildConfig:
             object.__setattr__(self, "record", replace(self.record, map_vectors=vectors))
         if self.camera is None:
             object.__setattr__(self, "camera", spec.default_camera)
+        if self.source_hashes is None:
+            object.__setattr__(self, "source_hashes", spec.source_hashes)
 
     @property
     def spec(self) -> SourceSpec:

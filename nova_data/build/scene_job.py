@@ -116,6 +116,24 @@ def _reusable(ctx: SceneContext, name: str, marker: str) -> SceneResult | None:
     return None
 
 
+# sha256 of the source files this process has hashed, by their stamp: a file many scenes
+# share (a WOD-E2E shard holds frames of many sequences) is read once per process.
+_HASHED: dict[tuple, str] = {}
+_HASHED_MAX = 4096
+
+
+def _source_sha256(path: Path) -> tuple[int, str]:
+    """(size, sha256) of a source file, reusing this process's hash while the file keeps
+    its stamp (device, inode, size, mtime_ns, ctime_ns: any write changes ctime)."""
+    st = path.stat()
+    key = (str(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    if key not in _HASHED:
+        if len(_HASHED) >= _HASHED_MAX:
+            _HASHED.clear()
+        _HASHED[key] = sha256_of(path)
+    return st.st_size, _HASHED[key]
+
+
 def source_file_entries(ctx: SceneContext, name: str) -> list[dict[str, Any]]:
     """Size and sha256 of each file scene ``name``'s records are made from (the source's
     ``source_files``; none for a source that does not list them), named relative to the
@@ -129,7 +147,8 @@ def source_file_entries(ctx: SceneContext, name: str) -> list[dict[str, Any]]:
         except ValueError:
             rel = str(path)
         try:
-            out.append({"path": rel, "bytes": path.stat().st_size, "sha256": sha256_of(path)})
+            size, digest = _source_sha256(path)
+            out.append({"path": rel, "bytes": size, "sha256": digest})
         except OSError as exc:
             raise SourceError(
                 f"{path}: cannot be read to record its sha256 ({exc.strerror})"

@@ -119,6 +119,8 @@ class SourceSpec:
             every process reads (the town synthesises its drives there), or None.
         needs_root: whether ``--root`` is required (False: it is refused).
         default_camera: the camera records use when none is asked for.
+        source_hashes: whether a build records the source files' sha256 unless told
+            (``--source-hashes`` / ``--no-source-hashes``).
         worker_modules: what a scene job imports beyond the build, for the workers'
             process server to import ahead.
     """
@@ -131,6 +133,7 @@ class SourceSpec:
     needs_root: bool = True
     default_camera: str = "CAM_FRONT"
     worker_modules: tuple[str, ...] = ()
+    source_hashes: bool = True
 
 
 # The split folders of Waymo's releases (perception v1 / v2, end-to-end) -> record splits.

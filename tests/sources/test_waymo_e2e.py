@@ -5,6 +5,7 @@ cache, the trajectories' alignment, and the records end to end."""
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import struct
@@ -388,3 +389,22 @@ def test_a_frame_written_by_hand_from_the_proto_decodes():
     from nova_data.sources.waymo_e2e.protos import camera_jpeg
 
     assert camera_jpeg(data, 1, "hand-built") == b"\xff\xd8\xff\xd9"
+
+
+def test_source_hashes_are_off_by_default_for_wod_e2e_and_on_when_asked(export, tmp_path):
+    from click.testing import CliRunner
+    from nova_data_cli.main import cli
+
+    def episodes(out):
+        return json.loads((out / "manifest.json").read_text())["episodes"]
+
+    args = ["build-shards", "--source", "waymo-e2e", "--root", str(export), "--workers", "1"]
+    args += ["--scenes", sequence_id(3, 0), "--index-cache", str(tmp_path / "c")]
+    for extra, hashed in (([], False), (["--source-hashes"], True)):
+        out = tmp_path / f"out{len(extra)}"
+        result = CliRunner().invoke(cli, [*args, "--out", str(out), *extra])
+        assert result.exit_code == 0, result.output
+        (episode,) = episodes(out)
+        assert ("source_files" in episode) == hashed
+    files = episode["source_files"]
+    assert files and all("tfrecord" in f["path"] and len(f["sha256"]) == 64 for f in files)

@@ -33,4 +33,7 @@ SPEC = SourceSpec(
     open=_open,
     default_camera="FRONT",
     worker_modules=("nova_data.sources.waymo_e2e.source",),
+    # A sequence's frames are spread over many shards of GBs: hashing them is a second read
+    # of the dataset (1.38x a whole build in bench-wod-e2e), so it is asked for, not default.
+    source_hashes=False,
 )
