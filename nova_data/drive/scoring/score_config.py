@@ -31,7 +31,9 @@ class ScoreConfig:
     data: Path | None = setting(
         None,
         "Open loop on these shards instead: the checkpoint's and / or the answers' errors, "
-        "and L2 / collision at 1, 2, 3 s in the ST-P3 and UniAD conventions (docs/scoring.md).",
+        "L2 / collision at 1, 2, 3 s in the ST-P3 and UniAD conventions, NAVSIM's EPDMS / "
+        "PDMS where the shards hold the vector map, WOD-E2E's RFS where they hold ratings "
+        "(docs/scoring.md).",
         cli=CliForm(path="dir"),
     )
     episodes: int = like(AblationConfig, "episodes", help="Closed loop: episodes to drive.")

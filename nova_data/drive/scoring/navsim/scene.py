@@ -7,18 +7,20 @@ world over the next 4 s in its own ego frame (rear axle at the origin, x forward
   interpolates its 2 Hz detections; each keeps the box it had when first seen and exists
   only within the span it was seen in. An agent whose box meets the ego's at t = 0 is left
   out (NAVSIM's log replay does the same).
-- **Drivable area**: the records' own map rasters from t to t + 4 s (drivable area, lanes
-  and car parks: the areas NAVSIM's drivable map holds), each covering 50 x 50 m around
-  its pose; a point no raster covers is not drivable (the map is unknown there).
-- **Lanes**: the records' lane centrelines (the vector-map columns, ``--map-vectors``)
-  from t to t + 4 s, with their junction flags; a point is in a lane within
+- **Drivable area**: the map rasters of the records from t to t + 4 s, one every
+  ``MAP_STEP_S`` (drivable area, lanes and car parks: the areas NAVSIM's drivable map
+  holds), each covering 50 x 50 m around its pose; a point no raster covers is not
+  drivable (the map is unknown there).
+- **Lanes**: the lane centrelines of the same records (the vector-map columns,
+  ``--map-vectors``), with their junction flags; a point is in a lane within
   ``LANE_HALF_WIDTH_M`` of its centreline.
 - **Route**: the lanes the logged future runs along (within half a lane, heading within
   45 degrees) and the same-direction lanes beside them (NAVSIM's route is the roadblocks
   the log drives through; a roadblock holds a road's lanes of one direction).
 - **Red lights** (only where the source records the light ahead, the town): the first
-  stop line ahead on the route, red at each step the record of that time says the light
-  ahead is red and the logged ego has not passed it.
+  stop line ahead on the logged path (extended ``STOP_LOOKAHEAD_M`` straight on), red at
+  each step the record of that time says the light ahead is red and the logged ego has
+  not reached it.
 - The logged future (the human's plan, up to 4 s), the ego's past poses (1.5 s back, at
   0.1 s) and the initial state (speed, acceleration from the past speeds, steering).
 """
