@@ -149,6 +149,7 @@ def test_a_map_that_does_not_parse_and_a_root_without_logs_are_named(tmp_path):
     log = tmp_path / "val" / LOG_ID
     shutil.copytree(AV2_FIXTURE / "sensor" / "val" / LOG_ID, log)
     assert [x.log_id for x in find_logs(tmp_path)] == [LOG_ID]  # split folders at the root
+    assert [(x.split, x.log_id) for x in find_logs(tmp_path / "val")] == [("val", LOG_ID)]
     (log / "map" / "log_map_archive_second____PIT_city_2.json").write_text("{}")
     with pytest.raises(SourceError, match=r"map: 2 log_map_archive_\*.json, not one"):
         find_logs(tmp_path)

@@ -1,9 +1,9 @@
 """An Argoverse 2 Sensor root: its logs, each log's split, city and sensor files.
 
-A root holds split folders (``train``, ``val``, ``test``), itself or under ``sensor/``;
-a log folder is ``<split>/<log_id>`` with ``city_SE3_egovehicle.feather``. The city is
-the map archive's: ``map/log_map_archive_<log_id>____<CITY>_city_<n>.json``. Sensor files
-are named by their nanosecond timestamp: ``sensors/lidar/<ts>.feather``,
+A root holds split folders (``train``, ``val``, ``test``), itself or under ``sensor/``,
+or is one; a log folder is ``<split>/<log_id>`` with ``city_SE3_egovehicle.feather``. The
+city is the map archive's: ``map/log_map_archive_<log_id>____<CITY>_city_<n>.json``.
+Sensor files are named by their nanosecond timestamp: ``sensors/lidar/<ts>.feather``,
 ``sensors/cameras/<camera>/<ts>.jpg``.
 """
 
@@ -71,13 +71,15 @@ def _city(log_dir: Path) -> tuple[str, Path]:
 
 
 def find_logs(root: Path) -> list[AV2Log]:
-    """Every log under ``root`` (split folders in ``root`` or ``root/sensor``), by split
-    then log id. Raises SourceError naming the root when it holds none."""
+    """Every log under ``root`` (split folders in ``root`` or ``root/sensor``, or ``root``
+    a split folder), by split then log id. Raises SourceError naming the root when it
+    holds none."""
     root = Path(root)
     base = root / "sensor" if (root / "sensor").is_dir() else root
+    # A split folder itself (``.../sensor/val``) holds that split's logs.
+    folders = [(root.name, root)] if root.name in SPLITS else [(s, base / s) for s in SPLITS]
     logs = []
-    for split in SPLITS:
-        folder = base / split
+    for split, folder in folders:
         if not folder.is_dir():
             continue
         for log_dir in sorted(p for p in folder.iterdir() if (p / _POSES).is_file()):
