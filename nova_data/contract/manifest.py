@@ -359,6 +359,11 @@ class Manifest:
         return float(self.record_config["motion"]["future_dt_s"])
 
     @property
+    def past_step_s(self) -> float:
+        """The spacing of the records' past speeds (``past_speed_mps``), s."""
+        return float(self.record_config["motion"]["past_dt_s"])
+
+    @property
     def goal_mode(self) -> str:
         """The goal mode the prompts are written in ("waypoint" before goal modes)."""
         return str(self.record_config.get("goal", {}).get("mode", "waypoint"))

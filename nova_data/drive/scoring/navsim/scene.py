@@ -47,6 +47,8 @@ from nova_data.drive.scoring.navsim.tracking import (
     YAW_RATE,
 )
 from nova_data.drive.scoring.planning import pose_xyyaw
+from nova_data.features.motion import MotionConfig
+from nova_data.geometry.se2 import wrap_angle, xy_from_frame, xy_to_frame
 from nova_data.map_elements import MAP_VECTOR_CLASSES
 
 __all__ = [
@@ -126,17 +128,19 @@ class NavsimScene:
     drivable_tiles: list[tuple[tuple[float, float, float], NDArray[np.bool_], float]]
     red: NDArray[np.bool_] | None
     stop_line: Any
-    _index: LaneIndex = field(init=False, repr=False)
+    # The lanes' index (built from ``lanes`` when not given).
+    index: LaneIndex | None = field(default=None, repr=False, compare=False)
     # What the metrics derive from the scene alone, once for every plan scored in it.
     cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        self._index = LaneIndex(self.lanes)
+        if self.index is None:
+            self.index = LaneIndex(self.lanes)
 
     def lane_distance(self, points: NDArray[np.float64], within_m: float) -> NDArray[np.float64]:
         """(K, L) distance (m) from each (K, 2) point to each lane centreline, inf where it
         is more than ``within_m``."""
-        return self._index.distance(points, within_m)
+        return self.index.distance(points, within_m)
 
     def drivable(self, points: NDArray[np.float64]) -> NDArray[np.bool_]:
         """(K,) whether each (K, 2) point (this ego frame) is on a raster's drivable pixel."""
@@ -205,13 +209,11 @@ class LaneIndex:
 
 
 def _to_frame(xy: NDArray, src: tuple, dst: tuple) -> NDArray[np.float64]:
-    """(..., 2) points from the ego frame at world pose ``src`` to the one at ``dst``."""
-    c, s = math.cos(src[2]), math.sin(src[2])
-    wx = src[0] + c * xy[..., 0] - s * xy[..., 1]
-    wy = src[1] + s * xy[..., 0] + c * xy[..., 1]
-    c, s = math.cos(dst[2]), math.sin(dst[2])
-    dx, dy = wx - dst[0], wy - dst[1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+    """(..., 2) points from the ego frame at world pose ``src`` (x, y, yaw) to the one at
+    ``dst``."""
+    flat = np.asarray(xy, np.float64).reshape(-1, 2)
+    world = xy_from_frame(flat, src[:2], src[2])
+    return xy_to_frame(world, dst[:2], dst[2]).reshape(np.shape(xy))
 
 
 def _agent_tracks(window: list[dict], here: tuple, t0_us: int) -> dict[str, dict]:
@@ -247,17 +249,12 @@ def _interpolate_agents(tracks: dict[str, dict]) -> tuple:
         t = np.asarray(tr["t"])[order]
         s = np.asarray(tr["s"], np.float64)[order]
         s[:, 2] = np.unwrap(s[:, 2])
-        inside = (times >= t[0] - 1e-6) & (times <= t[-1] + 1e-6)
-        present[k] = inside
-        for j in range(5):
-            val = np.interp(times, t, s[:, j])
-            if j < 3:
-                boxes[k, :, j] = val
-            elif j == 3:
-                vx = val
-            else:
-                speed[k] = np.hypot(vx, val)
-        boxes[k, :, 3:] = tr["size"]
+        present[k] = (times >= t[0] - 1e-6) & (times <= t[-1] + 1e-6)
+        x, y, yaw, vx, vy = (np.interp(times, t, s[:, j]) for j in range(5))
+        boxes[k] = np.column_stack(
+            [x, y, yaw, np.full_like(x, tr["size"][0]), np.full_like(x, tr["size"][1])]
+        )
+        speed[k] = np.hypot(vx, vy)
     is_agent = np.array([str(tracks[t]["cat"]).startswith(_AGENT_PREFIXES) for t in ids], bool)
     return boxes, present, speed, is_agent, tuple(ids)
 
@@ -287,23 +284,20 @@ def _headings(line: NDArray) -> NDArray[np.float64]:
     return np.append(h, h[-1:]) if len(h) else np.zeros(len(line))
 
 
-def _near_lane(points: NDArray, yaws: NDArray | None, line: NDArray, tol_rad: float) -> NDArray:
-    """(K,) whether each point lies within half a lane of ``line`` (and, with ``yaws``,
-    heads within ``tol_rad`` of the lane at its nearest point)."""
-    d = np.linalg.norm(points[:, None, :] - line[None, :, :], axis=-1)  # (K, P)
-    ok = LaneIndex([line]).distance(points, LANE_HALF_WIDTH_M)[:, 0] < np.inf
-    if yaws is not None:
-        nearest = _headings(line)[np.argmin(d, axis=1)]
-        diff = np.abs(np.arctan2(np.sin(yaws - nearest), np.cos(yaws - nearest)))
-        ok &= diff <= tol_rad
-    return ok
-
-
-def _route(lanes: list, human_xy: NDArray, human_yaw: NDArray, junction: NDArray) -> NDArray:
-    """(L,) on-route lanes: those the logged path runs along, and the same-direction lanes
-    beside those that are not junction lanes (within two lane widths, heading within 30
-    degrees at their nearest point)."""
-    on = np.array([_near_lane(human_xy, human_yaw, ln, math.pi / 4).any() for ln in lanes], bool)
+def _route(
+    lanes: list, index: LaneIndex, human_xy: NDArray, human_yaw: NDArray, junction: NDArray
+) -> NDArray:
+    """(L,) on-route lanes: those the logged path runs along (a pose within half a lane,
+    heading within 45 degrees of the lane at its nearest point), and the same-direction
+    lanes beside those that are not junction lanes (within two lane widths, heading within
+    30 degrees at their nearest point). ``index``: the lanes' :class:`LaneIndex`."""
+    near = index.distance(human_xy, LANE_HALF_WIDTH_M) < np.inf  # (K, L)
+    on = np.zeros(len(lanes), bool)
+    for k in np.flatnonzero(near.any(axis=0)):
+        ln = lanes[k]
+        nearest = np.argmin(np.linalg.norm(human_xy[:, None] - ln[None], axis=-1), axis=1)
+        turn = np.abs(wrap_angle(human_yaw - _headings(ln)[nearest]))
+        on[k] = bool((near[:, k] & (turn <= math.pi / 4)).any())
     if not on.any():
         return on
     route_pts = np.concatenate([lanes[k] for k in np.flatnonzero(on)])
@@ -312,27 +306,23 @@ def _route(lanes: list, human_xy: NDArray, human_yaw: NDArray, junction: NDArray
         ln = lanes[k]
         d = np.linalg.norm(ln[:, None, :] - route_pts[None], axis=-1)
         j = np.argmin(d, axis=1)
-        diff = np.abs(
-            np.arctan2(np.sin(_headings(ln) - route_yaw[j]), np.cos(_headings(ln) - route_yaw[j]))
-        )
+        diff = np.abs(wrap_angle(_headings(ln) - route_yaw[j]))
         close = (d[np.arange(len(ln)), j] <= 4 * LANE_HALF_WIDTH_M) & (diff <= math.pi / 6)
         on[k] = close.mean() >= 0.5
     return on
 
 
-def _initial(r: Mapping[str, Any], wheelbase_m: float) -> NDArray[np.float64]:
-    """The state at t = 0: speed, acceleration from the last past speed, steering."""
+def _initial(r: Mapping[str, Any], wheelbase_m: float, past_step_s: float) -> NDArray[np.float64]:
+    """The state at t = 0: speed, acceleration from the last past speed (``past_step_s``
+    earlier: the records' motion.past_dt_s), steering."""
     state = np.zeros(STATE_SIZE)
     v = float(r["speed_mps"])
     past = r.get("past_speed_mps")
     state[SPEED] = v
-    state[ACCEL] = (v - float(past[0])) / PAST_DT_S if past is not None and len(past) else 0.0
+    state[ACCEL] = (v - float(past[0])) / past_step_s if past is not None and len(past) else 0.0
     state[STEER] = float(r["steer_rad"])
     state[YAW_RATE] = v * math.tan(state[STEER]) / wheelbase_m
     return state
-
-
-PAST_DT_S = 0.5  # past_speed_mps' default spacing (the record config's motion.past_dt_s)
 
 
 def _past_states(past: list[dict], here: tuple, t0_us: int) -> NDArray[np.float64] | None:
@@ -431,18 +421,29 @@ def _map_records(window: list[dict], t0_us: int) -> list[dict]:
     return out
 
 
-def _scene(rows: list[dict], i: int, layers: Sequence[str], step_s: float, wheelbase_m: float):
+def _scene(
+    rows: list[dict],
+    times_us: NDArray[np.int64],
+    i: int,
+    layers: Sequence[str],
+    steps_s: tuple[float, float],
+    wheelbase_m: float,
+) -> NavsimScene:
+    """Record ``i``'s scene; ``times_us``: the (N,) sorted records' times; ``steps_s``: the
+    future and past steps' spacing."""
     r = rows[i]
     here, t0 = r["_pose"], int(r["timestamp_us"])
-    human = _human(r, step_s)
-    window = [w for w in rows[i:] if int(w["timestamp_us"]) - t0 <= (WINDOW_S + 0.26) * 1e6]
-    past = [w for w in rows[:i] if t0 - int(w["timestamp_us"]) <= PAST_S * 1e6 + 1e3]
+    human = _human(r, steps_s[0])
+    last = int(np.searchsorted(times_us, t0 + (WINDOW_S + 0.26) * 1e6, side="right"))
+    first = int(np.searchsorted(times_us, t0 - PAST_S * 1e6 - 1e3, side="left"))
+    window, past = rows[i:last], rows[first:i]
     boxes, present, speed, is_agent, ids = _interpolate_agents(_agent_tracks(window, here, t0))
     maps = _map_records(window, t0)
     lanes, lane_ids, junction, stops = _lanes(maps, here)
     human_xy = np.vstack([[0.0, 0.0], human[:, :2]])
     human_yaw = np.concatenate([[0.0], human[:, 2]])
-    on_route = _route(lanes, human_xy, human_yaw, junction)
+    index = LaneIndex(lanes)
+    on_route = _route(lanes, index, human_xy, human_yaw, junction)
     red, stop_line = _red_light(r, window, here, stops, human_xy, float(human_yaw[-1]), t0)
     length, width, overhang = (float(v) for v in r["ego_dimensions_m"])
     return NavsimScene(
@@ -452,7 +453,7 @@ def _scene(rows: list[dict], i: int, layers: Sequence[str], step_s: float, wheel
         timestamp_us=t0,
         ego=(length, width, overhang),
         wheelbase_m=wheelbase_m,
-        initial=_initial(r, wheelbase_m),
+        initial=_initial(r, wheelbase_m, steps_s[1]),
         human=human,
         past=_past_states(past, here, t0),
         agents=boxes,
@@ -467,6 +468,7 @@ def _scene(rows: list[dict], i: int, layers: Sequence[str], step_s: float, wheel
         drivable_tiles=_tiles(maps, here, layers),
         red=red,
         stop_line=stop_line,
+        index=index,
     )
 
 
@@ -486,18 +488,23 @@ def episode_scenes(
     layers: Sequence[str],
     step_s: float,
     wheelbase_m: Mapping[str, float],
+    *,
+    past_step_s: float = MotionConfig().past_dt_s,
 ) -> tuple[list[NavsimScene], dict[str, int]]:
     """The scenes of one episode's records (any order; NAVSIM_COLUMNS each) and the count
     of records left out, by reason. ``layers``: the shards' map layer names; ``step_s``:
-    the future steps' spacing; ``wheelbase_m``: by dataset."""
+    the future steps' spacing; ``wheelbase_m``: by dataset; ``past_step_s``: the spacing
+    of ``past_speed_mps`` (the records' motion.past_dt_s)."""
     ordered = sorted((dict(r) for r in rows), key=lambda r: int(r["timestamp_us"]))
     for r in ordered:
         r["_pose"] = pose_xyyaw(r["ego_pose"])
+    times_us = np.array([int(r["timestamp_us"]) for r in ordered], np.int64)
     scenes, skipped = [], {}
     for i, r in enumerate(ordered):
         why = _why_not(r, step_s)
         if why is not None:
             skipped[why] = skipped.get(why, 0) + 1
             continue
-        scenes.append(_scene(ordered, i, layers, step_s, wheelbase_m[r["dataset"]]))
+        steps = (step_s, past_step_s)
+        scenes.append(_scene(ordered, times_us, i, layers, steps, wheelbase_m[r["dataset"]]))
     return scenes, skipped

@@ -38,6 +38,7 @@ def score_navsim_shards(
         return None
     layers = list(light.shards.manifest.map_layers)
     step_s = light.shards.manifest.future_step_s
+    past_step_s = light.shards.manifest.past_step_s
     episodes: dict[str, list[int]] = defaultdict(list)
     for i in range(len(light)):
         episodes[light[i]["episode_id"]].append(i)
@@ -47,7 +48,7 @@ def score_navsim_shards(
         rows = [ds[i] for i in idx]
         known = [r for r in rows if r["dataset"] in WHEELBASE_M]
         skipped["records_of_a_dataset_of_unknown_wheelbase"] += len(rows) - len(known)
-        scenes, left = episode_scenes(known, layers, step_s, WHEELBASE_M)
+        scenes, left = episode_scenes(known, layers, step_s, WHEELBASE_M, past_step_s=past_step_s)
         for why, n in left.items():
             skipped[why] += n
         every = dict(reference_plans(planning_records(known), step_s)) if references else {}
