@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nova_data.geometry import bicycle_rollout
+from nova_data.geometry.boxes import box_corners, corners_overlap
 
 __all__ = [
     "CONVENTIONS",
@@ -144,36 +145,12 @@ def planning_records(rows: Sequence[Mapping[str, Any]]) -> list[PlanningRecord]:
     return out
 
 
-def _corners(boxes: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(N, 4, 2) corners of (N, 5) boxes x, y, yaw, length, width."""
-    c, s = np.cos(boxes[:, 2]), np.sin(boxes[:, 2])
-    half_l, half_w = boxes[:, 3] / 2, boxes[:, 4] / 2
-    signs = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], np.float64)
-    dx = signs[None, :, 0] * half_l[:, None]
-    dy = signs[None, :, 1] * half_w[:, None]
-    x = boxes[:, None, 0] + dx * c[:, None] - dy * s[:, None]
-    y = boxes[:, None, 1] + dx * s[:, None] + dy * c[:, None]
-    return np.stack([x, y], -1)
-
-
 def boxes_overlap(box: NDArray[np.float64], others: NDArray[np.float64]) -> NDArray[np.bool_]:
     """(N,) whether the (5,) box overlaps each of the (N, 5) boxes (x, y, yaw, length,
     width; separating-axis test; touching edges overlap)."""
     if len(others) == 0:
         return np.zeros(0, bool)
-    a = _corners(box[None])[0]  # (4, 2)
-    b = _corners(others)  # (N, 4, 2)
-    yaws = np.array([box[2], box[2] + math.pi / 2])
-    axes_a = np.stack([np.cos(yaws), np.sin(yaws)], -1)  # (2, 2)
-    axes_b = np.stack(
-        [np.cos(others[:, 2]), np.sin(others[:, 2]), -np.sin(others[:, 2]), np.cos(others[:, 2])],
-        -1,
-    ).reshape(-1, 2, 2)  # (N, 2, 2)
-    axes = np.concatenate([np.broadcast_to(axes_a, (len(others), 2, 2)), axes_b], 1)  # (N, 4, 2)
-    pa = np.einsum("kd,nad->nak", a, axes)  # (N, 4 axes, 4 corners)
-    pb = np.einsum("nkd,nad->nak", b, axes)
-    apart = (pa.max(-1) < pb.min(-1) - 1e-9) | (pb.max(-1) < pa.min(-1) - 1e-9)
-    return ~apart.any(-1)
+    return corners_overlap(box_corners(box)[None], box_corners(others))
 
 
 def _to_frame(

@@ -28,6 +28,7 @@ from nova_data.drive.scoring.navsim.tracking import (
     YAW_ACCEL,
     YAW_RATE,
 )
+from nova_data.geometry.boxes import box_corners, corners_overlap
 
 __all__ = [
     "EgoAreas",
@@ -63,34 +64,7 @@ def _boxes(states: NDArray, ego: tuple[float, float, float]) -> NDArray[np.float
 
 def ego_corners(states: NDArray, ego: tuple[float, float, float]) -> NDArray[np.float64]:
     """(T, 4, 2) corners front-left, rear-left, rear-right, front-right."""
-    return _corners(_boxes(states, ego))
-
-
-def _corners(boxes: NDArray) -> NDArray[np.float64]:
-    """(..., 4, 2) corners FL, RL, RR, FR of (..., 5) boxes."""
-    c, s = np.cos(boxes[..., 2]), np.sin(boxes[..., 2])
-    hl, hw = boxes[..., 3] / 2, boxes[..., 4] / 2
-    signs = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], np.float64)
-    dx = signs[:, 0] * hl[..., None]
-    dy = signs[:, 1] * hw[..., None]
-    x = boxes[..., 0, None] + dx * c[..., None] - dy * s[..., None]
-    y = boxes[..., 1, None] + dx * s[..., None] + dy * c[..., None]
-    return np.stack([x, y], axis=-1)
-
-
-def _overlap(a: NDArray, b: NDArray) -> NDArray[np.bool_]:
-    """Whether corner sets (..., 4, 2) ``a`` and ``b`` (broadcast) overlap (separating
-    axes; touching counts, as shapely's intersects does)."""
-
-    def axes(c):
-        e1, e2 = c[..., 0, :] - c[..., 1, :], c[..., 0, :] - c[..., 3, :]
-        return np.stack([e1, e2], axis=-2)
-
-    ax = np.concatenate(np.broadcast_arrays(axes(a), axes(b)), axis=-2)  # (..., 4, 2)
-    pa = np.einsum("...kd,...ad->...ak", a, ax)
-    pb = np.einsum("...kd,...ad->...ak", b, ax)
-    apart = (pa.max(-1) < pb.min(-1) - 1e-9) | (pb.max(-1) < pa.min(-1) - 1e-9)
-    return ~apart.any(-1)
+    return box_corners(_boxes(states, ego))
 
 
 @dataclass
@@ -149,7 +123,7 @@ def _angle_to(states: NDArray, points: NDArray) -> NDArray[np.float64]:
 def _agent_corners(scene: NavsimScene) -> NDArray[np.float64]:
     """(N, 41, 4, 2) the agents' box corners (computed once per scene)."""
     if "agent_corners" not in scene.cache:
-        scene.cache["agent_corners"] = _corners(scene.agents)
+        scene.cache["agent_corners"] = box_corners(scene.agents)
     return scene.cache["agent_corners"]
 
 
@@ -159,7 +133,7 @@ def _initially_hit(scene: NavsimScene) -> set[int]:
     if "initially_hit" not in scene.cache:
         origin = np.zeros((1, len(scene.initial)))
         ego = ego_corners(origin, scene.ego)[0]
-        at0 = _overlap(ego[None], _agent_corners(scene)[:, 0]) & scene.present[:, 0]
+        at0 = corners_overlap(ego[None], _agent_corners(scene)[:, 0]) & scene.present[:, 0]
         scene.cache["initially_hit"] = frozenset(np.flatnonzero(at0).tolist())
     return set(scene.cache["initially_hit"])
 
@@ -169,7 +143,7 @@ def _collisions(states: NDArray, ego: NDArray, scene: NavsimScene, areas: EgoAre
     1 without (nuPlan's collision types; a not-at-fault contact ignores that track).
     ``ego``: (T, 4, 2) the states' box corners."""
     agents = _agent_corners(scene)  # (N, T, 4, 2)
-    touching = _overlap(ego[None], agents) & scene.present  # (N, T)
+    touching = corners_overlap(ego[None], agents) & scene.present  # (N, T)
     ignored = _initially_hit(scene)
     score = 1.0
     for k in np.flatnonzero(touching.any(axis=0)):
@@ -210,7 +184,7 @@ def _ttc(states: NDArray, ego: NDArray, scene: NavsimScene, areas: EgoAreas) -> 
     moved = ego[steps, None] + velocity[steps, None, None] * (0.1 * shift)[None, :, None, None]
     later = steps[:, None] + shift[None]  # (K, D)
     # Every projected box against every agent at its later step at once: (N, K, D).
-    hits = _overlap(moved[None], agents[:, later]) & scene.present[:, later]
+    hits = corners_overlap(moved[None], agents[:, later]) & scene.present[:, later]
     for k in steps:
         if states[k, SPEED] < TTC_STOPPED_MPS or not hits[:, k].any():
             continue
