@@ -87,9 +87,9 @@ def _usable(plan: Any, step_s: float) -> NDArray[np.float64] | None:
     return plan[:n, :3]
 
 
-def _record_scores(agent: dict, human: dict) -> tuple[dict, float, float]:
-    """One record's filtered sub-scores, EPDMS without EC (numerator and denominator)
-    and PDMS."""
+def _record_scores(agent: dict, human: dict) -> tuple[dict, float]:
+    """One record's sub-scores after the human filter (EP normalised, EC still to come)
+    and its PDMS."""
     norm = max(
         agent["progress_m"] * _multiplier(agent, MULTIPLIERS),
         human["progress_m"] * _multiplier(human, MULTIPLIERS),
@@ -117,7 +117,7 @@ def _record_scores(agent: dict, human: dict) -> tuple[dict, float, float]:
         * (5 * agent["time_to_collision_within_bound"] + 5 * v1_ep + 2 * agent["comfort"])
         / 12
     )
-    return filtered, pdms, v1_ep
+    return filtered, pdms
 
 
 def _epdms(s: Mapping[str, Any]) -> float:
@@ -173,7 +173,7 @@ def score_scenes(
         rows = []
         for i, st in states.items():
             sc = scenes[i]
-            filtered, pdms, _ = _record_scores(score_states(st, sc), human_scores[i])
+            filtered, pdms = _record_scores(score_states(st, sc), human_scores[i])
             prev = previous[i]
             filtered["two_frame_extended_comfort"] = (
                 None
