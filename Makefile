@@ -6,7 +6,7 @@ OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 AV2_VENV ?= .venv-av2
 
-.PHONY: install devkit av2-oracle demo test test-fast lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote bench-source-hashes bench-map-vectors bench-epdms clean
+.PHONY: install devkit av2-oracle demo test test-fast lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote bench-source-hashes bench-map-vectors bench-epdms bench-av2 clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -136,6 +136,9 @@ bench-waymo: install
 
 bench-wod-e2e: install
 	$(PY) benchmarks/bench_wod_e2e.py
+
+bench-av2: install
+	$(PY) benchmarks/bench_av2.py
 
 bench-features: install devkit
 	$(PY) benchmarks/bench_features.py

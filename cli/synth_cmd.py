@@ -1,5 +1,5 @@
 """``nova-data synth`` (its options are SynthConfig's and TownConfig's declared settings):
-write synthetic-town drives as a nuScenes, Waymo or WOD-E2E dataset."""
+write synthetic-town drives as a nuScenes, Waymo, WOD-E2E or Argoverse 2 dataset."""
 
 from __future__ import annotations
 
@@ -40,6 +40,7 @@ def synth(**options) -> None:
             workers=cfg.workers,
             progress=progress,
             split=cfg.e2e_split,
+            av2_split=cfg.av2_split,
             traps=cfg.e2e_traps,
             image_scale=cfg.e2e_scale,
         )

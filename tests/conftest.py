@@ -70,6 +70,18 @@ def waymo_root(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def av2_root(tmp_path_factory) -> Path:
+    """A two-log AV2 Sensor export of the small town (4 s, ring cameras 320x242), seed 0:
+    ``sensor/val/<log_id>``."""
+    from dataclasses import replace
+
+    from nova_data.town.export.av2_export import export_av2
+
+    config = replace(SMALL_TOWN, scene_duration_s=4.0, av2_image_size=(320, 242))
+    return export_av2(tmp_path_factory.mktemp("av2") / "av2", config, 0, 2)
+
+
+@pytest.fixture(scope="session")
 def nuscenes_root3(tmp_path_factory) -> Path:
     """A three-scene, 3 s nuScenes export of the small town (for builds and datasets)."""
     from dataclasses import replace

@@ -20,6 +20,7 @@ SOURCES = {
     "nuscenes": "nova_data.sources.nuscenes.spec:SPEC",
     "waymo": "nova_data.sources.waymo.spec:SPEC",
     "waymo-e2e": "nova_data.sources.waymo_e2e.spec:SPEC",
+    "av2": "nova_data.sources.av2.spec:SPEC",
     "town": "nova_data.town.source:SPEC",
 }
 

@@ -105,6 +105,8 @@ class TownConfig:
         parked_per_road: mean parked cars per road.
         image_size: (width, height) of the nuScenes camera, px (the real one is 1600x900).
         waymo_image_size: (width, height) of the Waymo FRONT camera, px (real: 1920x1280).
+        av2_image_size: (width, height) of the AV2 ring cameras, px (real: 2048x1550;
+            ring_front_center is 1550x2048).
         camera_hz: camera rate (nuScenes CAM_FRONT runs at 12 Hz).
         lidar_hz: LiDAR rate (20 Hz for nuScenes).
         route_length_m: (min, max) length of the ego's planned route, m.
@@ -156,6 +158,13 @@ class TownConfig:
     )
     waymo_image_size: tuple[int, int] = setting(
         (1920, 1280), "Waymo FRONT camera (width, height), px.", low=16, high=8192, cli=None
+    )
+    av2_image_size: tuple[int, int] = setting(
+        (2048, 1550),
+        "AV2 ring cameras (width, height), px; ring_front_center is portrait (height, width).",
+        low=16,
+        high=8192,
+        cli=None,
     )
     camera_hz: float = setting(
         12.0, "nuScenes CAM_FRONT rate (key frames stay at 2 Hz).", low=2.0, high=12.0

@@ -3,7 +3,8 @@ readers to (run by the av2 venv's interpreter: ``python check_av2.py LOG_DIR SWE
 QUERY_XY.npy OUT_DIR``).
 
 Writes ``OUT_DIR/arrays.npz`` (poses, calibration, intrinsics, the sweep, its projection
-into every ring camera, cuboids, the drivable-area raster's value at each query point)
+into every ring camera, cuboids, the drivable-area raster's value at each query point,
+and, for a log with images, the ring_front_center image av2 matches to each sweep)
 and ``OUT_DIR/map.json`` (each lane segment's centreline, links and neighbours, the
 crossings' and drivable areas' polygons).
 """
@@ -15,6 +16,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from av2.datasets.sensor.av2_sensor_dataloader import AV2SensorDataLoader
 from av2.datasets.sensor.constants import RingCameras
 from av2.geometry.camera.pinhole_camera import PinholeCamera
 from av2.map.map_api import ArgoverseStaticMap, DrivableAreaMapLayer
@@ -62,6 +64,15 @@ def main() -> None:
     arrays["drivable_at_query"] = raster.get_raster_values_at_coords(
         np.load(query_path), fill_value=0
     )
+    if (log_dir / "sensors" / "cameras" / "ring_front_center").is_dir():
+        loader = AV2SensorDataLoader(log_dir.parent, log_dir.parent)
+        sweeps = [int(p.stem) for p in sorted((log_dir / "sensors" / "lidar").glob("*.feather"))]
+        arrays["sync_sweep_ns"] = np.array(sweeps, np.int64)
+        matched = []
+        for ts in sweeps:
+            path = loader.get_closest_img_fpath(log_dir.name, "ring_front_center", ts)
+            matched.append(-1 if path is None else int(path.stem))
+        arrays["sync_image_ns"] = np.array(matched, np.int64)
     np.savez(out / "arrays.npz", **arrays)
     lanes = {}
     for lane_id, seg in avm.vector_lane_segments.items():

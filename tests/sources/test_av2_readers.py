@@ -36,8 +36,9 @@ def _poses(path, stamps, qw=1.0):
 
 def test_pose_tables_that_do_not_fit_are_refused_by_file_and_value(tmp_path):
     path = tmp_path / "city_SE3_egovehicle.feather"
-    _poses(path, [3, 1, 2])
-    assert read_poses(path).timestamps_ns.tolist() == [1, 2, 3]  # sorted on read
+    _poses(path, [1, 3, 2])
+    with pytest.raises(SourceError, match=r"poses out of time order: row 2 at 2 ns"):
+        read_poses(path)
     _poses(path, [1, 2, 2])
     with pytest.raises(SourceError, match=r"city_SE3_egovehicle.feather: two poses at 2 ns"):
         read_poses(path)
@@ -151,5 +152,6 @@ def test_a_map_that_does_not_parse_and_a_root_without_logs_are_named(tmp_path):
     assert [x.log_id for x in find_logs(tmp_path)] == [LOG_ID]  # split folders at the root
     assert [(x.split, x.log_id) for x in find_logs(tmp_path / "val")] == [("val", LOG_ID)]
     (log / "map" / "log_map_archive_second____PIT_city_2.json").write_text("{}")
+    (found,) = find_logs(tmp_path)  # listed, and refused when it is read
     with pytest.raises(SourceError, match=r"map: 2 log_map_archive_\*.json, not one"):
-        find_logs(tmp_path)
+        found.require_map()

@@ -26,13 +26,22 @@ _POSES = "city_SE3_egovehicle.feather"
 @dataclass(frozen=True)
 class AV2Log:
     """One log folder: ``path``, its ``split`` (the folder's), ``log_id`` and ``city``
-    (three letters, from the map archive's name) and ``map_path`` (the archive)."""
+    (three letters, from the map archive's name) and ``map_path`` (the archive); a log
+    whose map folder does not name one has ``problem`` set instead (city "", no path), so
+    that it fails alone when it is read (:meth:`require_map`)."""
 
     path: Path
     split: str
     log_id: str
     city: str
-    map_path: Path
+    map_path: Path | None
+    problem: str | None = None
+
+    def require_map(self) -> Path:
+        """The map archive; SourceError with the problem the log was found with."""
+        if self.map_path is None:
+            raise SourceError(self.problem or f"{self.path}: no map archive")
+        return self.map_path
 
     def sweep_times_ns(self) -> NDArray[np.int64]:
         """(S,) int64 the LiDAR sweeps' timestamps (ns, sorted)."""
@@ -73,7 +82,8 @@ def _city(log_dir: Path) -> tuple[str, Path]:
 def find_logs(root: Path) -> list[AV2Log]:
     """Every log under ``root`` (split folders in ``root`` or ``root/sensor``, or ``root``
     a split folder), by split then log id. Raises SourceError naming the root when it
-    holds none."""
+    holds none; a log without exactly one well-named map archive is listed with its
+    ``problem``."""
     root = Path(root)
     base = root / "sensor" if (root / "sensor").is_dir() else root
     # A split folder itself (``.../sensor/val``) holds that split's logs.
@@ -83,7 +93,11 @@ def find_logs(root: Path) -> list[AV2Log]:
         if not folder.is_dir():
             continue
         for log_dir in sorted(p for p in folder.iterdir() if (p / _POSES).is_file()):
-            city, archive = _city(log_dir)
+            try:
+                city, archive = _city(log_dir)
+            except SourceError as exc:
+                logs.append(AV2Log(log_dir, split, log_dir.name, "", None, str(exc)))
+                continue
             logs.append(AV2Log(log_dir, split, log_dir.name, city, archive))
     if not logs:
         raise SourceError(f"{root}: no Argoverse 2 log (<split>/<log_id>/{_POSES})")

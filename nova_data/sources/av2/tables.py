@@ -94,15 +94,17 @@ class PoseTrack:
 
 
 def read_poses(path: Path) -> PoseTrack:
-    """``city_SE3_egovehicle.feather``: the ego's pose track (timestamps strictly
-    increasing, or SourceError)."""
+    """``city_SE3_egovehicle.feather``: the ego's pose track. The dataset writes it in
+    time order; timestamps that repeat or go back are refused (SourceError naming the
+    file, the row and the time)."""
     t = read_table(path, {"timestamp_ns": "int64", **{k: "double" for k in _POSE}})
-    order = np.argsort(t["timestamp_ns"], kind="stable")
-    stamps = t["timestamp_ns"][order]
-    if len(stamps) and np.any(np.diff(stamps) <= 0):
-        k = int(np.flatnonzero(np.diff(stamps) <= 0)[0])
-        raise SourceError(f"{path}: two poses at {int(stamps[k])} ns")
-    t = {k: v[order] for k, v in t.items()}
+    stamps = t["timestamp_ns"]
+    step = np.diff(stamps)
+    if len(stamps) and np.any(step <= 0):
+        k = int(np.flatnonzero(step <= 0)[0])
+        what = "two poses at" if step[k] == 0 else "poses out of time order: row"
+        where = f"{int(stamps[k])} ns" if step[k] == 0 else f"{k + 1} at {int(stamps[k + 1])} ns"
+        raise SourceError(f"{path}: {what} {where}")
     rotations = _rotations(t, path, lambda i: f"pose at {int(stamps[i])} ns")
     translations = np.stack([t["tx_m"], t["ty_m"], t["tz_m"]], axis=1)
     return PoseTrack(path, stamps, rotations, translations)
@@ -159,6 +161,7 @@ class Cuboids:
     sizes: NDArray[np.float64]
     rotations: NDArray[np.float64]
     centres: NDArray[np.float64]
+    path: Path | None = None  # the file read, for errors
 
     def at(self, timestamp_ns: int) -> NDArray[np.int64]:
         """The rows annotated at ``timestamp_ns``."""
@@ -182,4 +185,5 @@ def read_annotations(path: Path) -> Cuboids:
         sizes=sizes,
         rotations=_rotations(t, path, lambda i: f"cuboid row {i} at {int(stamps[i])} ns"),
         centres=np.stack([t["tx_m"], t["ty_m"], t["tz_m"]], axis=1),
+        path=path,
     )

@@ -30,7 +30,13 @@ from nova_data.storage.store import Store
 from nova_data.town.config import DRIVE_REVISION, TownConfig
 from nova_data.version import __version__
 
-__all__ = ["finish_output", "map_scenes_resumable", "start_output", "town_output_key"]
+__all__ = [
+    "export_scenes",
+    "finish_output",
+    "map_scenes_resumable",
+    "start_output",
+    "town_output_key",
+]
 
 log = logging.getLogger(__name__)
 _STATE = ".state"
@@ -97,6 +103,27 @@ def map_scenes_resumable(
         fresh = map_scenes(jobs, workers)
     for i in range(scenes):
         yield saved[i] if i in saved else next(fresh)
+
+
+def export_scenes(
+    out_dir: Path,
+    key: dict[str, Any],
+    scenes: int,
+    setup: Callable[..., Any],
+    setup_args: tuple,
+    job: Callable[[Any, int], Any],
+    workers: int,
+    progress: Callable[[int], None] | None,
+) -> Path:
+    """An export whose scenes are all its files: each ``job(setup(*setup_args, tmp), i)``
+    writes scene i under the temporary folder (resumable, :func:`map_scenes_resumable`);
+    ``progress(n)`` after each; the folder is moved into place as ``out_dir`` at the end."""
+    tmp = start_output(out_dir, scenes, key)
+    jobs = map_scenes_resumable(tmp, setup, (*setup_args, tmp), job, scenes, workers)
+    for i, _ in enumerate(jobs):
+        if progress is not None:
+            progress(i + 1)
+    return finish_output(tmp, out_dir)
 
 
 def finish_output(tmp: Path, out_dir: Path) -> Path:

@@ -14,9 +14,10 @@ from nova_data.config.settings import CliForm, setting
 from nova_data.errors import ConfigError
 from nova_data.town.config import TownConfig
 
-__all__ = ["E2E_SPLITS", "FORMATS", "SynthConfig", "parse_image_size", "synthesize"]
+__all__ = ["AV2_SPLITS", "E2E_SPLITS", "FORMATS", "SynthConfig", "parse_image_size", "synthesize"]
 
-FORMATS = ("nuscenes", "waymo", "waymo-e2e")
+FORMATS = ("nuscenes", "waymo", "waymo-e2e", "av2")
+AV2_SPLITS = ("train", "val", "test")
 E2E_SPLITS = ("training", "validation", "testing")
 
 
@@ -42,17 +43,21 @@ class SynthConfig:
         cli=CliForm(path="folder", required=True),
     )
     format: str = setting("nuscenes", "On-disk layout to write.", choices=FORMATS)
-    scenes: int = setting(2, "Scenes (nuScenes) or segments (Waymo) to drive.", low=1)
+    scenes: int = setting(2, "Scenes (nuScenes), segments (Waymo) or logs (AV2) to drive.", low=1)
     seed: int = setting(0, "Town and traffic seed: same seed and options, same bytes.")
     image_size: tuple[int, int] | None = setting(
         None,
-        "Camera WIDTHxHEIGHT [default: 1600x900 nuScenes, 1920x1280 Waymo].",
+        "Camera WIDTHxHEIGHT [default: 1600x900 nuScenes, 1920x1280 Waymo, 2048x1550 AV2 ring "
+        "cameras (ring_front_center HEIGHTxWIDTH)].",
         cli=CliForm(parse=parse_image_size),
     )
     e2e_split: str = setting(
         "validation",
         "waymo-e2e: the split written (validation carries rated trajectories, testing no future).",
         choices=E2E_SPLITS,
+    )
+    av2_split: str = setting(
+        "val", "av2: the split folder written (test logs carry no annotations).", choices=AV2_SPLITS
     )
     e2e_scale: float = setting(
         0.25,
@@ -83,7 +88,8 @@ class SynthConfig:
 
         if self.image_size is None:
             return config
-        key = "waymo_image_size" if self.format == "waymo" else "image_size"
+        keys = {"waymo": "waymo_image_size", "av2": "av2_image_size"}
+        key = keys.get(self.format, "image_size")
         return replace(config, **{key: self.image_size})
 
 
@@ -97,13 +103,15 @@ def synthesize(
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
     split: str = "validation",
+    av2_split: str = "val",
     traps: bool = True,
     image_scale: float = 0.25,
 ) -> Path:
-    """Write ``scenes`` synthetic drives in ``fmt`` (nuscenes | waymo | waymo-e2e) to
-    ``out_dir``; ``split``: the Waymo end-to-end split written (training | validation |
-    testing), whether the release's known problems are reproduced (``traps``) and the
-    cameras' size as a share of the release's (``image_scale``)."""
+    """Write ``scenes`` synthetic drives in ``fmt`` (nuscenes | waymo | waymo-e2e | av2)
+    to ``out_dir``; ``split``: the Waymo end-to-end split written (training | validation |
+    testing), ``av2_split`` the AV2 one (train | val | test), whether the release's known
+    problems are reproduced (``traps``) and the cameras' size as a share of the release's
+    (``image_scale``)."""
     if fmt == "nuscenes":
         from nova_data.town.export.nuscenes_export import export_nuscenes
 
@@ -112,6 +120,12 @@ def synthesize(
         from nova_data.town.export.waymo_export import export_waymo
 
         return export_waymo(out_dir, config, seed, scenes, workers=workers, progress=progress)
+    if fmt == "av2":
+        from nova_data.town.export.av2_export import export_av2
+
+        return export_av2(
+            out_dir, config, seed, scenes, split=av2_split, workers=workers, progress=progress
+        )
     if fmt == "waymo-e2e":
         from dataclasses import fields
 

@@ -23,12 +23,7 @@ import pyarrow.parquet as pq
 
 from nova_data.geometry import SE3
 from nova_data.town.config import TownConfig
-from nova_data.town.export.atomic_dir import (
-    finish_output,
-    map_scenes_resumable,
-    start_output,
-    town_output_key,
-)
+from nova_data.town.export.atomic_dir import export_scenes, town_output_key
 from nova_data.town.export.waymo_v1 import write_v1_segment
 from nova_data.town.render.sensors import SensorRig
 from nova_data.town.render.texture import paint_ground
@@ -83,18 +78,12 @@ def export_waymo(
 ) -> Path:
     """Synthesise ``scenes`` segments of the town of ``seed`` into ``out_dir`` (atomic; a
     killed run is resumed by the same call, town.export.atomic_dir)."""
-    out_dir = Path(out_dir)
-    tmp = start_output(out_dir, scenes, town_output_key("waymo", config, seed, scenes, split=split))
-    jobs = map_scenes_resumable(
-        tmp, _setup, (config, seed, tmp, split), _segment_job, scenes, workers
-    )
-    for i, _ in enumerate(jobs):
-        if progress is not None:
-            progress(i + 1)
-    return finish_output(tmp, out_dir)
+    key = town_output_key("waymo", config, seed, scenes, split=split)
+    args = (config, seed, split)
+    return export_scenes(Path(out_dir), key, scenes, _setup, args, _segment_job, workers, progress)
 
 
-def _setup(config: TownConfig, seed: int, root: Path, split: str) -> dict:
+def _setup(config: TownConfig, seed: int, split: str, root: Path) -> dict:
     town = Town.generate(config, seed)
     base = SensorRig(town, paint_ground(town.layout, town.network), config)
     return {
