@@ -88,6 +88,19 @@ class Conversation:
     user: str
     assistant: str
     views: tuple[str, ...]  # one image per view, in this order, where the user turn has them
+    image_token: str = "<image>"  # marks each view's image in ``user``, once per view
+
+    def user_parts(self) -> list[str | int]:
+        """The user turn as text and image blocks in order, the image token taken out:
+        text pieces (non-empty str) and each view's index (int) where its token stood."""
+        pieces = self.user.split(self.image_token)
+        out: list[str | int] = []
+        for k, text in enumerate(pieces):
+            if k:
+                out.append(k - 1)
+            if text:
+                out.append(text)
+        return out
 
 
 @dataclass(frozen=True)
@@ -350,14 +363,22 @@ def render(
         "waypoints": wp,
     }
     try:
-        return Conversation(
+        conv = Conversation(
             template["system"].format(**fill),
             template["user"].format(**fill),
             template["assistant"].format(**answer),
             views,
+            template["image_token"],
         )
     except (KeyError, IndexError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{template.source}: a placeholder cannot be filled ({exc!r})") from None
+    found = conv.user.count(conv.image_token)
+    if found != len(views):
+        raise ConfigError(
+            f"{template.source}: the user turn holds {found} image token(s) "
+            f"{conv.image_token!r} for {len(views)} view(s); each view's image_line gives one"
+        )
+    return conv
 
 
 def parse_answer(template: Template, text: str) -> ParsedAnswer | None:

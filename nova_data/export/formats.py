@@ -171,10 +171,31 @@ class _JsonWriter(_Writer):
     def _extra(self, split_files: list[str]) -> list[str]:
         return []
 
+    def _dataset_info(self, split_files: list[str], columns: dict, tags: dict) -> list[str]:
+        """``dataset_info.json``: LLaMA-Factory's registry of each split file as
+        ``nova_data_<split>`` (sharegpt formatting, these ``columns`` and ``tags``)."""
+        info = {
+            f"nova_data_{Path(name).stem}": {
+                "file_name": name,
+                "formatting": "sharegpt",
+                "columns": columns,
+                "tags": tags,
+            }
+            for name in split_files
+        }
+        write_atomic(self.out / "dataset_info.json", (json.dumps(info, indent=2) + "\n").encode())
+        return ["dataset_info.json"]
+
 
 class LlavaWriter(_JsonWriter):
     """LLaVA's instruction data: ``{"id", "image": [...], "conversations": [...]}``. LLaVA
-    has no system turn: the system text opens the human turn."""
+    has no system turn: the system text opens the human turn. ``dataset_info.json``
+    registers the splits for LLaMA-Factory too (its sharegpt reader with LLaVA's keys)."""
+
+    def _extra(self, split_files: list[str]) -> list[str]:
+        columns = {"messages": "conversations", "images": "image"}
+        tags = {"role_tag": "from", "content_tag": "value", "user_tag": "human"}
+        return self._dataset_info(split_files, columns, {**tags, "assistant_tag": "gpt"})
 
     def _entry(self, rec, conv, images) -> dict:
         return {
@@ -203,23 +224,9 @@ class ShareGPTWriter(_JsonWriter):
         }
 
     def _extra(self, split_files: list[str]) -> list[str]:
-        info = {
-            f"nova_data_{Path(name).stem}": {
-                "file_name": name,
-                "formatting": "sharegpt",
-                "columns": {"messages": "messages", "images": "images"},
-                "tags": {
-                    "role_tag": "role",
-                    "content_tag": "content",
-                    "user_tag": "user",
-                    "assistant_tag": "assistant",
-                    "system_tag": "system",
-                },
-            }
-            for name in split_files
-        }
-        write_atomic(self.out / "dataset_info.json", (json.dumps(info, indent=2) + "\n").encode())
-        return ["dataset_info.json"]
+        tags = {"role_tag": "role", "content_tag": "content", "user_tag": "user"}
+        tags |= {"assistant_tag": "assistant", "system_tag": "system"}
+        return self._dataset_info(split_files, {"messages": "messages", "images": "images"}, tags)
 
 
 # The datasets library's features, in the list form every datasets version reads.
@@ -273,8 +280,14 @@ class HFWriter(_Writer):
                     for view, data, ext in views
                 ]
             )
-            user = [{"type": "image", "text": None, "index": i} for i in range(len(views))]
-            user.append({"type": "text", "text": conv.user, "index": None})
+            # Each image block where the text named it, the token itself taken out: TRL's
+            # processors add their own image tokens for each image block.
+            user = [
+                _text(part)
+                if isinstance(part, str)
+                else {"type": "image", "text": None, "index": part}
+                for part in conv.user_parts()
+            ]
             rows["messages"].append(
                 [
                     {"role": "system", "content": [_text(conv.system)]},

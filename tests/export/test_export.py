@@ -72,8 +72,13 @@ def test_hf_folder_loads_with_datasets_with_splits_and_decoded_images(shards, tm
         assert row["id"] == want[0]["record_id"]
         roles = [m["role"] for m in row["messages"]]
         assert roles == ["system", "user", "assistant"]
-        images = [c for c in row["messages"][1]["content"] if c["type"] == "image"]
-        assert [c["index"] for c in images] == [0, 1, 2]
+        content = row["messages"][1]["content"]
+        images = [k for k, c in enumerate(content) if c["type"] == "image"]
+        assert [content[k]["index"] for k in images] == [0, 1, 2]
+        # Each image where the text names it, and no literal token left for a processor
+        # to count as a second image.
+        assert not any("<image>" in (c["text"] or "") for c in content)
+        assert all(content[k + 1]["text"].startswith(" is ") for k in images)
     card = (out / "README.md").read_text()
     assert card.startswith("---\nlicense: other\nconfigs:") and "path: data/validation-*" in card
     manifest = read_manifest(shards)
@@ -90,6 +95,19 @@ def test_llava_and_sharegpt_load_as_their_trainers_read_them(shards, tmp_path):
         assert [t["from"] for t in e["conversations"]] == ["human", "gpt"]
         assert e["conversations"][0]["value"].count("<image>") == len(e["image"]) == 2
         assert all((llava / p).is_file() for p in e["image"])
+    # LLaMA-Factory reads the llava files through the registry the export ships.
+    info = json.loads((llava / "dataset_info.json").read_text())
+    assert info["nova_data_train"] == {
+        "file_name": "train.json",
+        "formatting": "sharegpt",
+        "columns": {"messages": "conversations", "images": "image"},
+        "tags": {
+            "role_tag": "from",
+            "content_tag": "value",
+            "user_tag": "human",
+            "assistant_tag": "gpt",
+        },
+    }
     share = _export(shards, tmp_path / "sharegpt", "sharegpt")
     info = json.loads((share / "dataset_info.json").read_text())
     assert info["nova_data_train"]["file_name"] == "train.json"
