@@ -82,6 +82,24 @@ def av2_root(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def py123d_pair(tmp_path_factory) -> tuple[Path, Path]:
+    """(nuScenes dataroot, py123d data root): a two-scene six-camera nuScenes export of the
+    small town (6 s, official names scene-0061 / scene-0103: mini_train and mini_val) and
+    py123d's own conversion of it (its venv, tests/py123d/convert.py; skipped without)."""
+    from dataclasses import replace
+
+    from nova_data.town.export.nuscenes_export import export_nuscenes
+    from tests.devkit_run import run_venv_script
+    from tests.paths import PY123D_SCRIPTS
+
+    tmp = tmp_path_factory.mktemp("py123d")
+    config = replace(SMALL_TOWN, scene_duration_s=6.0, cameras="all", image_size=(400, 225))
+    root = export_nuscenes(tmp / "nuscenes", config, 0, 2)
+    run_venv_script("NOVA_PY123D_PYTHON", PY123D_SCRIPTS / "convert.py", root, tmp / "py123d")
+    return root, tmp / "py123d"
+
+
+@pytest.fixture(scope="session")
 def nuscenes_root3(tmp_path_factory) -> Path:
     """A three-scene, 3 s nuScenes export of the small town (for builds and datasets)."""
     from dataclasses import replace

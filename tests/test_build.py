@@ -393,7 +393,7 @@ def test_the_town_folder_names_every_town_option(tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     ("setting", "choices"),
     [
-        ("source", "['nuscenes', 'waymo', 'waymo-e2e', 'av2', 'town']"),
+        ("source", "['nuscenes', 'waymo', 'waymo-e2e', 'av2', 'py123d', 'town']"),
         ("format", "['parquet', 'mcap', 'both']"),
         ("on_error", "['skip', 'fail']"),
         ("split_by", "['official', 'log-hash']"),

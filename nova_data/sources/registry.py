@@ -21,6 +21,7 @@ SOURCES = {
     "waymo": "nova_data.sources.waymo.spec:SPEC",
     "waymo-e2e": "nova_data.sources.waymo_e2e.spec:SPEC",
     "av2": "nova_data.sources.av2.spec:SPEC",
+    "py123d": "nova_data.sources.py123d.spec:SPEC",
     "town": "nova_data.town.source:SPEC",
 }
 

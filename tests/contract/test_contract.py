@@ -114,12 +114,13 @@ def test_older_contracts_still_load_and_each_version_only_adds_fields(contract):
     assert contract.dims == v3.dims
     changed = [n for n in v3.names if contract.field(n) != v3.field(n)]
     assert changed == ["dataset", "goal_intent"]  # a new dataset; the intent's source said
-    # waymo_e2e came with v4; av2 joined v4 and v5 in place, a value without a column
-    # (docs/conventions.md), so AV2 records and the others' share one version.
+    # waymo_e2e came with v4; av2 and py123d joined v4 and v5 in place, values without a
+    # column (docs/conventions.md), so their records and the others' share one version.
     assert contract.field("dataset").allowed == (
         *v3.field("dataset").allowed,
         "waymo_e2e",
         "av2",
+        "py123d",
     )
     assert load_contract(5).field("dataset") == contract.field("dataset")
     intent3, intent4 = v3.field("goal_intent"), contract.field("goal_intent")
