@@ -3,6 +3,8 @@ arrays, column checks that name the file and the column, label enums, split name
 
 from __future__ import annotations
 
+import math
+
 import msgspec
 import numpy as np
 import pyarrow as pa
@@ -84,3 +86,26 @@ def test_labels_splits_and_an_empty_root():
 def test_a_root_without_logs_is_named(tmp_path):
     with pytest.raises(SourceError, match="no py123d log"):
         find_logs(tmp_path)
+
+
+def test_the_light_ahead_is_the_first_stated_one_along_the_ego_lane():
+    from nova_data.map_elements import MapElement, MapElements
+    from nova_data.sources.py123d.lights import light_ahead
+
+    # a (0 -> 30 m east) leads into b (30 -> 60 m) and c (60 -> 100 m); d runs west beside a.
+    lanes = [
+        MapElement("lane_centerline", "1", [(0.0, 0.0), (30.0, 0.0)], successors=("2",)),
+        MapElement("lane_centerline", "2", [(30.0, 0.0), (60.0, 0.0)], successors=("3",)),
+        MapElement("lane_centerline", "3", [(60.0, 0.0), (100.0, 0.0)]),
+        MapElement("lane_centerline", "4", [(30.0, 3.5), (0.0, 3.5)]),
+    ]
+    el = MapElements.build(lanes, "test")
+    assert light_ahead(el, 5.0, 0.5, 0.0, {"2": 2}) == "red"  # the next lane's light
+    assert light_ahead(el, 5.0, 0.5, 0.0, {"1": 0, "2": 2}) == "green"  # its own comes first
+    assert light_ahead(el, 5.0, 0.5, 0.0, {"3": 1}) == "none"  # 55 m on: beyond 45 m
+    assert light_ahead(el, 20.0, 0.0, 0.0, {"3": 1}) == "yellow"  # 40 m on
+    # Nearer to d than to a, but d runs the other way: a is the ego's lane.
+    assert light_ahead(el, 5.0, 1.9, 0.0, {"2": 2, "4": 0}) == "red"
+    assert light_ahead(el, 5.0, 3.4, math.pi, {"2": 2, "4": 0}) == "green"  # on d, westbound
+    assert light_ahead(el, 5.0, 0.5, 0.0, {"2": 3}) == "none"  # OFF
+    assert light_ahead(el, 5.0, 9.0, 0.0, {"1": 2}) == "none"  # on no lane

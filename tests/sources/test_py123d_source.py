@@ -178,3 +178,44 @@ def test_bad_input_names_the_file_and_the_other_log_builds(
     assert [e["scene"] for e in result.errors] == [bad.name]
     assert re.search(message, result.errors[0]["reason"]), result.errors[0]
     assert {r["scene_id"] for r in _records(tmp_path / "out").values()} == {good.name}
+
+
+def test_stated_traffic_lights_give_the_light_ahead(py123d_pair, tmp_path):
+    """py123d's nuScenes logs state no lights (records say null); a log with
+    traffic_light_detections (here: every lane red at every sync row, written as py123d
+    writes the modality) gives red ahead wherever the ego is on a lane."""
+    import msgspec
+    import pyarrow as pa
+
+    from nova_data.sources.py123d.arrow import ModalityFile
+
+    nus, py0 = py123d_pair
+    py = tmp_path / "py123d"
+    shutil.copytree(py0, py)
+    log = sorted(py.glob("logs/*/*"))[0]
+    plain = Py123dSource(py, sensor_root=nus).load(log.name)
+    assert {f.light_ahead for f in plain.frames} == {None}
+    lanes = [
+        str(i)
+        for i, k in zip(plain.vector_map.elements.ids, plain.vector_map.elements.kinds)
+        if k == 0
+    ]
+    sync = ModalityFile(log / "sync.arrow", "sync")
+    n = sync.rows
+    key = "traffic_light_detections"
+    table = pa.table(
+        {
+            f"{key}.timestamp_us": sync.table.column("timestamp_us"),
+            f"{key}.lane_id": pa.array([[int(x) for x in lanes]] * n, pa.list_(pa.int32())),
+            f"{key}.status": pa.array([[2] * len(lanes)] * n, pa.list_(pa.uint8())),
+        }
+    ).replace_schema_metadata({b"metadata": msgspec.msgpack.encode({})})
+    with pa.ipc.new_file(str(log / f"{key}.arrow"), table.schema) as w:
+        w.write_table(table)
+    raw = pa.ipc.open_file(pa.memory_map(str(log / "sync.arrow"))).read_all()
+    raw = raw.append_column(key, pa.array(range(n), pa.int64()))
+    (log / "sync.arrow").unlink()
+    with pa.ipc.new_file(str(log / "sync.arrow"), raw.schema) as w:
+        w.write_table(raw)
+    lit = Py123dSource(py, sensor_root=nus).load(log.name)
+    assert [f.light_ahead for f in lit.frames] == ["red"] * len(plain.frames)

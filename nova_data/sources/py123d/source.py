@@ -18,6 +18,7 @@ Sensor files stored by path (py123d's default for nuScenes and AV2) are read fro
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
@@ -41,11 +42,13 @@ from nova_data.sources.protocol import select_scenes
 from nova_data.sources.py123d.arrow import ModalityFile, read_modality
 from nova_data.sources.py123d.labels import category_of
 from nova_data.sources.py123d.layout import Py123dLog, find_logs, record_split
+from nova_data.sources.py123d.lights import light_ahead
 from nova_data.sources.py123d.map import read_map
 
 __all__ = ["Py123dSource", "pose_se3"]
 
 LIDAR = "lidar.lidar_merged"
+LIGHTS = "traffic_light_detections"
 
 
 def pose_se3(values, name: str = "pose") -> SE3:
@@ -106,12 +109,16 @@ class Py123dSource:
         if log.problem:
             raise SourceError(log.problem)
         files = _LogFiles(log, self._camera_key(log))
+        vmap = None
+        if with_map and log.map_path is not None:
+            vmap = read_map(log.map_path, log.location or "")
         frames = []
         for i, t in enumerate(files.sync.ints("timestamp_us").tolist()):
             rows = {k: v[i] for k, v in files.rows.items()}
             if rows["ego_state_se3"] is None or rows[files.cam_key] is None or rows[LIDAR] is None:
                 continue
-            frames.append(self._frame(files, name, len(frames), t, rows))
+            frame = self._frame(files, name, len(frames), t, rows)
+            frames.append(_with_light(frame, files, rows, vmap))
         if not frames:
             raise SourceError(
                 f"{log.path}: no sync row has an ego state, {files.cam_key} and {LIDAR}"
@@ -122,9 +129,6 @@ class Py123dSource:
         xyz = np.array([f.ego_pose.world_from_ego.translation for f in frames])
         names = [f.token for f in frames]
         check_ego_track(times, xyz, names, str(ego_path), self.max_speed_mps)
-        vmap = None
-        if with_map and log.map_path is not None:
-            vmap = read_map(log.map_path, log.location or "")
         return Scene(
             self.dataset,
             name,
@@ -237,8 +241,37 @@ class _LogFiles:
         self.lidar_data = self.lidar.column("data").to_pylist()
         has_boxes = (log.path / "box_detections_se3.arrow").is_file()
         self.boxes = _boxes(log.path) if has_boxes else None
-        keys = ("ego_state_se3", cam_key, LIDAR, "box_detections_se3")
+        keys = ("ego_state_se3", cam_key, LIDAR, "box_detections_se3", LIGHTS)
         self.rows = {k: _sync_rows(self.sync, k) for k in keys}
+        has_lights = (log.path / f"{LIGHTS}.arrow").is_file()
+        self.lights = _lights(log.path) if has_lights else None
+
+
+def _lights(folder: Path) -> list[dict[str, int]]:
+    """Per row of traffic_light_detections: lane id -> py123d status."""
+    f = read_modality(folder, LIGHTS)
+    lanes, status = f.column("lane_id").to_pylist(), f.column("status").to_pylist()
+    out = []
+    for row, (ids, states) in enumerate(zip(lanes, status)):
+        if len(ids or ()) != len(states or ()):
+            raise SourceError(
+                f"{f.path}: row {row} has {len(ids or ())} lanes and {len(states or ())} states"
+            )
+        out.append({str(i): int(s) for i, s in zip(ids or (), states or ())})
+    return out
+
+
+def _with_light(frame: Frame, files: _LogFiles, rows: dict, vmap) -> Frame:
+    """``frame`` with its light ahead when the log states lights and the map has lanes
+    (none stated at this row: none); unchanged (None: not recorded) otherwise."""
+    row = rows[LIGHTS]
+    if files.lights is None or vmap is None or vmap.elements is None:
+        return frame
+    lights = files.lights[row] if row is not None else {}
+    pose = frame.ego_pose.world_from_ego
+    x, y = pose.translation[:2]
+    state = light_ahead(vmap.elements, float(x), float(y), pose.yaw_rad, lights)
+    return replace(frame, light_ahead=state)
 
 
 def _sync_rows(sync: ModalityFile, key: str) -> list[int | None]:
