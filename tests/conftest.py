@@ -100,6 +100,24 @@ def py123d_pair(tmp_path_factory) -> tuple[Path, Path]:
 
 
 @pytest.fixture(scope="session")
+def py123d_av2_pair(tmp_path_factory) -> tuple[Path, Path]:
+    """(AV2 root, py123d data root): a one-log AV2 export of the small town with all nine
+    cameras (py123d's AV2 converter needs them; 3 s, 160x121) and py123d's conversion."""
+    from dataclasses import replace
+
+    from nova_data.town.export.av2_export import export_av2
+    from tests.devkit_run import run_venv_script
+    from tests.paths import PY123D_SCRIPTS
+
+    tmp = tmp_path_factory.mktemp("py123d_av2")
+    config = replace(SMALL_TOWN, scene_duration_s=3.0, av2_image_size=(160, 121), cameras="all")
+    root = export_av2(tmp / "av2", config, 0, 1)
+    script = PY123D_SCRIPTS / "convert.py"
+    run_venv_script("NOVA_PY123D_PYTHON", script, root, tmp / "py123d", "av2-sensor")
+    return root, tmp / "py123d"
+
+
+@pytest.fixture(scope="session")
 def nuscenes_root3(tmp_path_factory) -> Path:
     """A three-scene, 3 s nuScenes export of the small town (for builds and datasets)."""
     from dataclasses import replace

@@ -199,7 +199,8 @@ def test_synth_all_ring_cameras_into_the_test_split_then_build_a_side_camera(tmp
     assert done.exit_code == 0, done.output
     (log,) = find_logs(root)
     cams = sorted(p.name for p in (log.path / "sensors" / "cameras").iterdir())
-    assert len(cams) == 7 and "ring_front_center" in cams and log.split == "test"
+    assert len(cams) == 9 and {"ring_front_center", "stereo_front_left"} <= set(cams)
+    assert log.split == "test"
     assert not (log.path / "annotations.feather").exists()
     build = ["build-shards", "--source", "av2", "--root", str(root), "--out", str(out)]
     done = CliRunner().invoke(cli, [*build, "--camera", "ring_side_left", "--workers", "1"])

@@ -219,3 +219,46 @@ def test_stated_traffic_lights_give_the_light_ahead(py123d_pair, tmp_path):
         w.write_table(raw)
     lit = Py123dSource(py, sensor_root=nus).load(log.name)
     assert [f.light_ahead for f in lit.frames] == ["red"] * len(plain.frames)
+
+
+def test_av2_through_py123d_agrees_with_our_av2_source(
+    py123d_av2_pair, small_record_config, tmp_path
+):
+    """The town's AV2 log converted by py123d's AV2 converter and built by the py123d
+    source, against our AV2 source on the same log. Measured: raster IoU 0.995 drivable,
+    0.992 lane, 0.993 crossing, 0.954 divider (py123d keeps both lanes' copies of a
+    shared painted boundary, we keep one: one-pixel lines differ along their length);
+    depth, poses, camera, agents and the future equal. The ego box is py123d's Ford
+    Fusion (2.127 m wide with mirrors, its own centre offset), ours the maker's 1.852 m."""
+    av2, py = py123d_av2_pair
+    direct = _build("av2", av2, tmp_path / "direct", small_record_config)
+    via = _build(
+        "py123d",
+        py,
+        tmp_path / "via",
+        small_record_config,
+        source_options={"sensor_root": av2 / "sensor"},
+    )
+    assert not direct.errors and not via.errors
+    a, b = _records(tmp_path / "direct"), _records(tmp_path / "via")
+    assert set(a) == set(b) and len(a) == 30
+    manifest = read_manifest(tmp_path / "via")
+    layers, size = list(manifest.map_layers), manifest.dims["map_size"]
+    inter, union = np.zeros(len(layers)), np.zeros(len(layers))
+    for key, ra in a.items():
+        rb = b[key]
+        pa_, pb = _planes(ra, len(layers), size), _planes(rb, len(layers), size)
+        inter += (pa_ & pb).sum(axis=(1, 2))
+        union += (pa_ | pb).sum(axis=(1, 2))
+        da, db = _depth(ra), _depth(rb)
+        np.testing.assert_array_equal(da, db)
+        np.testing.assert_allclose(rb["ego_pose"], ra["ego_pose"], atol=1e-6)
+        assert rb["camera_timestamp_us"] == ra["camera_timestamp_us"]
+        np.testing.assert_allclose(rb["camera_from_ego"], ra["camera_from_ego"], atol=1e-6)
+        assert sorted(x["track_id"] for x in ra["agents"]) == sorted(
+            x["track_id"] for x in rb["agents"]
+        )
+        assert {x["category"] for x in ra["agents"]} == {x["category"] for x in rb["agents"]}
+    iou = {name: i / u for name, i, u in zip(layers, inter, union) if u}
+    assert all(iou[n] >= 0.98 for n in ("drivable_area", "lane", "ped_crossing")), iou
+    assert iou["divider"] >= 0.9, iou

@@ -4,8 +4,8 @@
 (a pose at every sensor timestamp and every 10 ms between), ``calibration/`` (the nine
 cameras' and both LiDARs' real calibration of an AV2 log, the intrinsics scaled to the
 written size), ``sensors/lidar/<ns>.feather`` at 10 Hz (both units merged, ego frame,
-float16 xyz), ``sensors/cameras/<camera>/<ns>.jpg`` at 20 Hz (ring_front_center, or the
-seven ring cameras with ``TownConfig.cameras = "all"``; each fires as the LiDAR passes its
+float16 xyz), ``sensors/cameras/<camera>/<ns>.jpg`` at 20 Hz (ring_front_center, or all
+nine cameras with ``TownConfig.cameras = "all"``; each fires as the LiDAR passes its
 view, :mod:`nova_data.town.render.av2_sensors`), ``annotations.feather`` (cuboids of the
 actors the sweep hits, not in the test split) and ``map/`` (:mod:`.av2_map`, city PIT).
 Timestamps are nanoseconds on AV2's clock (about 3.16e17).

@@ -1,5 +1,5 @@
-"""Argoverse 2-like sensors for the town: the nine cameras' calibrations, the seven ring
-cameras' images and the two 32-beam LiDARs merged into one ego-frame sweep.
+"""Argoverse 2-like sensors for the town: the nine cameras (seven ring cameras and the
+stereo pair) and the two 32-beam LiDARs merged into one ego-frame sweep.
 
 The calibration (extrinsics, intrinsics) is the real one of the validation log
 ``7fab2350-7eaf-3b7e-a39d-6937a4c1bede`` (av2-api's test data); ``ring_front_center`` is
@@ -134,14 +134,14 @@ def _camera(name: str, ring_size: tuple[int, int]) -> AV2Camera:
 class AV2Rig:
     """Renders the ring cameras and the merged LiDAR sweep of the ego in a town.
 
-    ``cameras``: "front" renders ring_front_center, "all" the seven ring cameras (the
-    stereo pair is calibrated, never rendered); ``ring_size``: (w, h) of the landscape
-    ring cameras (ring_front_center gets (h, w))."""
+    ``cameras``: "front" renders ring_front_center, "all" the nine (the seven ring
+    cameras and the stereo pair); ``ring_size``: (w, h) of the landscape cameras
+    (ring_front_center gets (h, w))."""
 
     def __init__(self, base: SensorRig, ring_size: tuple[int, int], cameras: str) -> None:
         self.base = base
         self.calibrated = {n: _camera(n, ring_size) for n in AV2_CAMERAS}
-        rendered = RING_CAMERAS if cameras == "all" else ("ring_front_center",)
+        rendered = tuple(AV2_CAMERAS) if cameras == "all" else ("ring_front_center",)
         self.cameras = [self.calibrated[n] for n in rendered]
         self.lidars = {n: SE3.from_quaternion(q, t) for n, (q, t) in AV2_LIDARS.items()}
         dirs, rings = nuscenes_beam_directions()
