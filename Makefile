@@ -6,8 +6,9 @@ OUT ?= demo_out
 DEVKIT_VENV ?= .venv-devkit
 AV2_VENV ?= .venv-av2
 PY123D_VENV ?= .venv-py123d
+TRL_VENV ?= .venv-trl
 
-.PHONY: install devkit av2-oracle py123d-oracle demo test test-fast lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote bench-source-hashes bench-map-vectors bench-epdms bench-av2 bench-py123d clean
+.PHONY: install devkit av2-oracle py123d-oracle trainers demo test test-fast lint format docs bench bench-features bench-shards bench-waymo bench-wod-e2e bench-model bench-scale bench-closed-loop bench-score-workers bench-reader-steps bench-tables bench-stages bench-keyframes bench-export bench-remote bench-source-hashes bench-map-vectors bench-epdms bench-av2 bench-py123d clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -50,6 +51,17 @@ $(PY123D_VENV)/.installed: tests/py123d/requirements.txt
 
 py123d-oracle: $(PY123D_VENV)/.installed
 
+# TRL's SFTTrainer (transformers, datasets, accelerate) for the export's trainer check, in
+# its own venv; the CPU torch first, as for ours.
+$(TRL_VENV)/.installed: tests/trainers/requirements.txt
+	$(PYTHON) -m venv $(TRL_VENV)
+	$(TRL_VENV)/bin/python -m pip install --upgrade pip
+	$(TRL_VENV)/bin/python -m pip install torch==2.13.0
+	$(TRL_VENV)/bin/python -m pip install -r tests/trainers/requirements.txt
+	touch $@
+
+trainers: $(TRL_VENV)/.installed
+
 # The main job on the built-in default: drive the synthetic town (2 scenes, nuScenes
 # layout), convert it to token-ready shards and validate them, train the tiny NovaDrive
 # for 100 steps (a pipeline check, not a driver), and score it in closed loop next to
@@ -67,20 +79,22 @@ demo: install
 	@echo "demo: shards in $(OUT)/shards, the 100-step run in $(DEMO_RUN), Table I in $(OUT)/score/table1.md"
 	@echo "demo: 'model (pipeline-check-100-steps)' is 100 training steps; 'model (tiny320)' and 'model (reader320) + red-light hold' are the packed trained runs (models/README.md); two episodes decide nothing: the held-out test of 100 is in docs/scoring.md"
 
-test: install devkit av2-oracle py123d-oracle
+test: install devkit av2-oracle py123d-oracle trainers
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	# pytest exits 5 when it collects nothing: a test run that ran no test is a failure.
 	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python NOVA_AV2_PYTHON=$(abspath $(AV2_VENV))/bin/python \
-	NOVA_PY123D_PYTHON=$(abspath $(PY123D_VENV))/bin/python $(PY) -m pytest $(PYTEST_ARGS); status=$$?; \
+	NOVA_PY123D_PYTHON=$(abspath $(PY123D_VENV))/bin/python NOVA_TRL_PYTHON=$(abspath $(TRL_VENV))/bin/python \
+	$(PY) -m pytest $(PYTEST_ARGS); status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; \
 	exit $$status
 
 # The development loop: the same suite without the tests marked slow (generated
 # datasets, subprocesses, fuzzing); CI and `make test` run everything.
-test-fast: install devkit av2-oracle py123d-oracle
+test-fast: install devkit av2-oracle py123d-oracle trainers
 	NOVA_DEVKIT_PYTHON=$(abspath $(DEVKIT_VENV))/bin/python NOVA_AV2_PYTHON=$(abspath $(AV2_VENV))/bin/python \
-	NOVA_PY123D_PYTHON=$(abspath $(PY123D_VENV))/bin/python $(PY) -m pytest -m "not slow" $(PYTEST_ARGS); status=$$?; \
+	NOVA_PY123D_PYTHON=$(abspath $(PY123D_VENV))/bin/python NOVA_TRL_PYTHON=$(abspath $(TRL_VENV))/bin/python \
+	$(PY) -m pytest -m "not slow" $(PYTEST_ARGS); status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test-fast: pytest collected no tests" >&2; exit 1; fi; \
 	exit $$status
 
@@ -158,4 +172,4 @@ bench-features: install devkit
 	$(PY) benchmarks/bench_features.py
 
 clean:
-	rm -rf $(VENV) $(DEVKIT_VENV) $(AV2_VENV) $(PY123D_VENV) $(OUT) .pytest_cache
+	rm -rf $(VENV) $(DEVKIT_VENV) $(AV2_VENV) $(PY123D_VENV) $(TRL_VENV) $(OUT) .pytest_cache
