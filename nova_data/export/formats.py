@@ -115,6 +115,8 @@ class _Writer:
             for turn in TURNS:
                 for name, n in counter.count(getattr(conv, turn)).items():
                     tokens[turn].setdefault(name, []).append(n)
+            # The images the user turn carries: each costs the model's own token count.
+            tokens["user"].setdefault("images", []).append(len(conv.views))
             items.append((rec, conv, self._images(rec, conv)))
         return self._write(items, task), tokens
 
@@ -248,6 +250,7 @@ _HF_FEATURES = {
     "steer_rad": {"dtype": "float32", "_type": "Value"},
     "speed_mps": {"dtype": "float32", "_type": "Value"},
 }
+IMAGES_LABEL = "images in the turn (each costs the model's own number of tokens)"
 _CONTENT = pa.struct([("type", pa.string()), ("text", pa.string()), ("index", pa.int64())])
 _HF_SCHEMA = pa.schema(
     [
@@ -365,8 +368,9 @@ def writer(cfg, template: Template, meta: dict[str, Any]) -> _Writer:
 
 
 def token_report(markers: list[dict[str, Any]], labels: dict[str, str]) -> dict[str, Any]:
-    """Per turn and counter: min / median / max tokens over the exported records."""
-    report: dict[str, Any] = {"counters": labels, "turns": {}}
+    """Per turn and counter: min / median / max tokens over the exported records, and the
+    user turn's images (counter ``images``)."""
+    report: dict[str, Any] = {"counters": {**labels, "images": IMAGES_LABEL}, "turns": {}}
     for turn in TURNS:
         per: dict[str, list[int]] = {}
         for m in markers:

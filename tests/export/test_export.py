@@ -293,6 +293,9 @@ def test_token_report_counts_with_a_users_tokenizer(shards, tmp_path):
     assert (assistant["min"], assistant["max"]) == (counts[0], counts[-1])
     assert "not a model tokenizer" in report["counters"]["builtin"]
     assert "| assistant | tokenizer |" in res.output
+    # The user turn's images are counted: one per view (the camera alone here).
+    assert report["turns"]["user"]["images"] == {"min": 1, "median": 1, "max": 1}
+    assert "| user | images | 1 | 1 | 1 |" in res.output
 
 
 def test_a_template_without_a_key_is_refused_by_name(tmp_path):
