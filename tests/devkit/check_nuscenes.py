@@ -104,6 +104,7 @@ def main(dataroot: str, version: str, location: str) -> dict:
         [len(a) for a in can.get_pose_and_route(scene["name"])] for scene in nusc.scene
     ]
     report["cameras"] = cameras(nusc)
+    report["camera_frames"] = camera_frames(nusc)
     report["box_points"] = 0
     if best is not None and best[1].sum() > 0:
         box, inside, pc, lidar_token, cam_token, K = best
@@ -253,6 +254,28 @@ def cameras(nusc) -> dict:
             "projected_points": int(points.shape[1]),
             "fx": float(np.array(K)[0, 0]),
         }
+    return out
+
+
+def camera_frames(nusc) -> dict:
+    """Per camera channel, per sample (by its timestamp): the key camera sample_data's timestamp,
+    the intrinsics get_sample_data gives and its calibrated_sensor's translation and
+    rotation (camera -> ego, [w, x, y, z])."""
+    out: dict = {}
+    for sample in nusc.sample:
+        for channel, token in sample["data"].items():
+            if not channel.startswith("CAM"):
+                continue
+            sd = nusc.get("sample_data", token)
+            _, _, K = nusc.get_sample_data(token)
+            cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+            out.setdefault(channel, {})[str(sample["timestamp"])] = {
+                "timestamp": sd["timestamp"],
+                "K": np.array(K).tolist(),
+                "size": [sd["width"], sd["height"]],
+                "translation": list(cs["translation"]),
+                "rotation": list(cs["rotation"]),
+            }
     return out
 
 

@@ -27,8 +27,8 @@ def devkit_report(nuscenes_root) -> dict:
 
 
 @pytest.fixture(scope="module")
-def surround_report(small_town_config, tmp_path_factory) -> dict:
-    """A 2 s export with ``cameras="all"`` (six cameras at 480x270), as the devkit sees it."""
+def surround_root(small_town_config, tmp_path_factory) -> Path:
+    """A 2 s export with ``cameras="all"`` (six cameras at 480x270)."""
     from dataclasses import replace
 
     from nova_data.town.export.nuscenes_export import export_nuscenes
@@ -40,8 +40,13 @@ def surround_report(small_town_config, tmp_path_factory) -> dict:
         image_size=(480, 270),
         cameras="all",
     )
-    root = export_nuscenes(tmp_path_factory.mktemp("six") / "nuscenes", config, 0, 1)
-    return _devkit_check(root)
+    return export_nuscenes(tmp_path_factory.mktemp("six") / "nuscenes", config, 0, 1)
+
+
+@pytest.fixture(scope="module")
+def surround_report(surround_root) -> dict:
+    """The six-camera export as the devkit sees it."""
+    return _devkit_check(surround_root)
 
 
 def test_nuscenes_map_and_can_bus_load(devkit_report):
@@ -143,3 +148,47 @@ def test_six_cameras_load_and_project_with_the_devkit(surround_report, devkit_re
     assert sum(cam["boxes"] for cam in cams.values()) > cams["CAM_FRONT"]["boxes"]
     assert list(devkit_report["cameras"]) == ["CAM_FRONT"]  # the default writes one
     assert surround_report["box_count_max_diff"] <= 1
+
+
+def test_every_cameras_records_agree_with_the_devkits_sample_data(
+    surround_root, surround_report, small_record_config, tmp_path
+):
+    """For each of the six cameras, a build with ``--camera`` gives records whose image
+    time, camera_from_ego and intrinsics (after the resize) are the devkit's
+    get_sample_data / calibrated_sensor for that key frame's sample_data."""
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from nova_data.build import BuildConfig, build_shards
+    from nova_data.geometry import SE3
+
+    frames = surround_report["camera_frames"]
+    assert len(frames) == 6
+    for channel, by_time in frames.items():
+        out = tmp_path / channel
+        cfg = BuildConfig(
+            out=out,
+            source="nuscenes",
+            root=surround_root,
+            record=small_record_config,
+            camera=channel,
+        )
+        assert not build_shards(cfg).errors
+        cols = ["timestamp_us", "camera_timestamp_us", "camera_intrinsics", "camera_size_original"]
+        rows = pq.read_table(sorted(out.rglob("*.parquet"))[0], columns=[*cols, "camera_from_ego"])
+        rows = rows.to_pylist()
+        assert len(rows) == len(by_time) > 0, channel
+        dims = json.loads((out / "manifest.json").read_text())["dims"]
+        for r in rows:
+            want = by_time[str(r["timestamp_us"])]
+            assert r["camera_timestamp_us"] == want["timestamp"], channel
+            assert r["camera_size_original"] == want["size"], channel
+            cam = SE3.from_quaternion(want["rotation"], want["translation"]).inverse()
+            np.testing.assert_allclose(r["camera_from_ego"][:3], cam.translation, atol=1e-5)
+            assert abs(abs(float(np.dot(r["camera_from_ego"][3:], cam.quaternion))) - 1) < 1e-6
+            K, got = np.array(want["K"]), np.array(r["camera_intrinsics"]).reshape(3, 3)
+            sx, sy = dims["image_width"] / want["size"][0], dims["image_height"] / want["size"][1]
+            np.testing.assert_allclose(got[0, 0], K[0, 0] * sx, rtol=1e-5)
+            np.testing.assert_allclose(got[1, 1], K[1, 1] * sy, rtol=1e-5)
+            np.testing.assert_allclose(got[0, 2], (K[0, 2] + 0.5) * sx - 0.5, atol=1e-3)
+            np.testing.assert_allclose(got[1, 2], (K[1, 2] + 0.5) * sy - 0.5, atol=1e-3)
