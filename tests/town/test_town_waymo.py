@@ -176,3 +176,22 @@ def test_five_cameras_leave_the_front_records_unchanged(small_town_config, tmp_p
     with pytest.raises(SourceError, match="SIDE_LEFT"):
         source = WaymoSource(roots["front"], camera="SIDE_LEFT", allow_empty_map=True)
         source.load(source.scene_names()[0])
+    # Every camera's calibration, from v2 and from the v1 frames alone, is the v2
+    # CameraCalibrationComponent's row in OpenCV terms (c_u - 0.5; Waymo camera axes).
+    from nova_data.sources.waymo.source import WAYMO_FROM_OPENCV
+
+    C = "[CameraCalibrationComponent]."
+    rows = cal.to_pylist()
+    names = {1: "FRONT", 2: "FRONT_LEFT", 3: "FRONT_RIGHT", 4: "SIDE_LEFT", 5: "SIDE_RIGHT"}
+    for row in rows:
+        camera = names[row["key.camera_name"]]
+        fu, fv = row[C + "intrinsic.f_u"], row[C + "intrinsic.f_v"]
+        cu, cv = row[C + "intrinsic.c_u"], row[C + "intrinsic.c_v"]
+        want_k = np.array([[fu, 0, cu - 0.5], [0, fv, cv - 0.5], [0, 0, 1]])
+        want_pose = np.array(row[C + "extrinsic.transform"]).reshape(4, 4) @ WAYMO_FROM_OPENCV
+        for root in (roots["all"], v1_only):
+            source = WaymoSource(root, camera=camera, allow_empty_map=True)
+            cam = source.load(source.scene_names()[0], with_map=False).frames[0].camera
+            np.testing.assert_allclose(cam.intrinsics, want_k, atol=1e-9)
+            np.testing.assert_allclose(cam.ego_from_camera.matrix, want_pose, atol=1e-9)
+            assert (cam.width_px, cam.height_px) == (row[C + "width"], row[C + "height"])
