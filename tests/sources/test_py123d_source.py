@@ -152,8 +152,22 @@ def _scene_of_lidar(nus: Path, filename: str) -> str:
     return ""
 
 
+def _binary_sweeps(log: Path, nus: Path) -> None:
+    import pyarrow as pa
+
+    path = log / "lidar.lidar_merged.arrow"
+    table = pa.ipc.open_file(pa.memory_map(str(path))).read_all()
+    k = table.column_names.index("lidar.lidar_merged.data")
+    blobs = pa.array([b"\x00" * 8] * table.num_rows, pa.binary())
+    table = table.set_column(k, pa.field("lidar.lidar_merged.data", pa.binary()), blobs)
+    path.unlink()
+    with pa.ipc.new_file(str(path), table.schema) as writer:
+        writer.write_table(table)
+
+
 BREAKS = {
     "sync table truncated": (_truncate_sync, r"sync\.arrow: not a readable Arrow IPC file"),
+    "sweeps stored as bytes": (_binary_sweeps, r"sweeps stored as bytes .* are not read"),
     "sensor file missing": (_drop_a_sweep, r"LIDAR_TOP.*\.pcd\.bin: LiDAR file is missing"),
 }
 

@@ -163,6 +163,11 @@ class Py123dSource:
             distortion=meta["distortion"],
             **self._image(files.camera, files.cam_data[c], c),
         )
+        if isinstance(files.lidar_data[p], bytes):
+            raise SourceError(
+                f"{files.lidar.path}: row {p}: sweeps stored as bytes (py123d's binary store, "
+                "laz / draco / ipc codecs) are not read; convert with lidar_store_option: path"
+            )
         path = self._sensor_path(files.lidar_data[p], files.lidar, p)
         sweep = LidarSweep(
             "lidar_merged",
