@@ -26,7 +26,6 @@ from nova_data.town.world.town import ActorBox
 __all__ = [
     "AV2_CAMERAS",
     "AV2_LIDARS",
-    "RING_CAMERAS",
     "RING_SIZE",
     "AV2Camera",
     "AV2Rig",
@@ -35,16 +34,6 @@ __all__ = [
 RING_SIZE = (2048, 1550)  # (w, h) of every camera but ring_front_center, which is portrait
 LIDAR_RANGE_M = 200.0
 SWEEP_S = 0.1  # both units spin at 10 Hz
-# av2's RingCameras order.
-RING_CAMERAS = (
-    "ring_rear_left",
-    "ring_side_left",
-    "ring_front_left",
-    "ring_front_center",
-    "ring_front_right",
-    "ring_side_right",
-    "ring_rear_right",
-)
 # name: (qw, qx, qy, qz) ego_from_camera, (tx, ty, tz) m, fx = fy, cx, cy px at full size.
 AV2_CAMERAS = {
     "ring_front_center": (
